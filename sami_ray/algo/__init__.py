@@ -1,0 +1,1 @@
+"""Learner, policy and environment loop: plain PyTorch/numpy, no Ray."""

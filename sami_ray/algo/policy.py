@@ -1,0 +1,68 @@
+"""Batched acting with explicit recurrent state: act(obs, prev_action, state, episode_start)."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sami_ray.algo.learner import Learner, LearnerSpec
+from sami_ray.models import ContextEncoder, TanhGaussianActor
+
+
+class Policy:
+    """The actor and (optionally) the online context encoder, for N environments at once.
+
+    The encoder reads (a_{t-1}, s_t) with a_{-1} = 0 and a zero state at every episode start, the same
+    stream the learner replays, so the context used online equals the one computed in training.
+    """
+
+    def __init__(self, spec: LearnerSpec):
+        ctx = spec.context_dim if spec.encoder_hidden else 0
+        self.actor = TanhGaussianActor(spec.obs_dim + ctx, spec.act_dim, spec.hidden,
+                                       torch.tensor(spec.action_low), torch.tensor(spec.action_high))
+        self.encoder = (ContextEncoder(spec.act_dim + spec.obs_dim, spec.encoder_hidden, ctx,
+                                       spec.key_projection) if spec.encoder_hidden else None)
+        self.act_dim, self.hidden = spec.act_dim, spec.encoder_hidden
+        self.version = 0
+
+    @classmethod
+    def from_learner(cls, learner: Learner) -> "Policy":
+        policy = cls(learner.spec)
+        policy.load_weights(learner.version, learner.acting_weights())
+        return policy
+
+    def load_weights(self, version: int, weights: dict[str, dict[str, np.ndarray]]) -> None:
+        self.actor.load_state_dict({k: torch.as_tensor(v) for k, v in weights["actor"].items()})
+        if self.encoder is not None:
+            self.encoder.load_state_dict({k: torch.as_tensor(v) for k, v in weights["encoder"].items()})
+        self.version = int(version)
+
+    def initial_state(self, n: int) -> np.ndarray:
+        """[n, 2, H]: the (h, c) rows per environment."""
+        return np.zeros((n, 2, self.hidden), np.float32)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
+            episode_start: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
+        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        if self.encoder is None:
+            action, _ = self.actor(obs_t, deterministic)
+            return action.numpy(), state
+        keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]
+        prev = torch.as_tensor(prev_action, dtype=torch.float32) * keep
+        st = torch.as_tensor(state) * keep[:, :, None]
+        h, c = st[:, 0][None].contiguous(), st[:, 1][None].contiguous()
+        ctx, (h, c) = self.encoder(torch.cat([prev, obs_t], -1)[:, None], (h, c))
+        action, _ = self.actor(torch.cat([obs_t, ctx[:, 0]], -1), deterministic)
+        return action.numpy(), torch.stack([h[0], c[0]], 1).numpy()
+
+    @torch.no_grad()
+    def context(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """The context c_t for plots and evaluation: [n, D]."""
+        if self.encoder is None:
+            return np.zeros((len(obs), 0), np.float32)
+        h = torch.as_tensor(state[:, 0])[None].contiguous()
+        c = torch.as_tensor(state[:, 1])[None].contiguous()
+        x = torch.cat([torch.as_tensor(prev_action), torch.as_tensor(obs, dtype=torch.float32)], -1)
+        ctx, _ = self.encoder(x[:, None], (h, c))
+        return ctx[:, 0].numpy()

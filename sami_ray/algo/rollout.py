@@ -1,0 +1,115 @@
+"""The environment loop: M task environments stepped together with one batched policy call.
+
+Episodes run across ``collect`` calls; a finished episode becomes one ``Trajectory``. New weights are
+picked up at an episode boundary (the next time any environment finishes an episode), and every
+trajectory is stamped with the oldest weight version that acted in it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+import gymnasium as gym
+import numpy as np
+
+from sami_ray.algo.policy import Policy
+from sami_ray.types import Trajectory
+
+
+@dataclass
+class _Episode:
+    obs: list = field(default_factory=list)
+    actions: list = field(default_factory=list)
+    rewards: list = field(default_factory=list)
+    states: list = field(default_factory=list)
+    task_id: int = 0
+    version: int = 0
+
+
+@dataclass
+class EpisodeStats:
+    task_id: int
+    episode_return: float
+    length: int
+    info: dict
+
+
+class EnvLoop:
+    def __init__(self, make_env: Callable[[int], gym.Env], num_envs: int, policy: Policy,
+                 state_stride: int, seed: int, worker_id: int = 0):
+        self.envs = [make_env(i) for i in range(num_envs)]
+        self.policy, self.stride, self.worker_id = policy, state_stride, worker_id
+        self.rng = np.random.default_rng(seed)
+        act_space = self.envs[0].action_space
+        self.act_low, self.act_high = act_space.low, act_space.high
+        self.act_dim = act_space.shape[0]
+        self.pending: tuple[int, dict] | None = None
+        self.episodes_done = 0
+        self.env_steps = 0
+        self._reset_all(seed)
+
+    def _reset_all(self, seed: int) -> None:
+        n = len(self.envs)
+        self.obs = np.zeros((n,) + self.envs[0].observation_space.shape, np.float32)
+        self.eps = [_Episode() for _ in range(n)]
+        for i, env in enumerate(self.envs):
+            self._begin(i, *env.reset(seed=seed * 1000 + self.worker_id * 100 + i))
+        self.prev_action = np.zeros((n, self.act_dim), np.float32)
+        self.state = self.policy.initial_state(n)
+        self.episode_start = np.ones(n, bool)
+
+    def _begin(self, i: int, obs: np.ndarray, info: dict) -> None:
+        self.obs[i] = obs
+        self.eps[i] = _Episode(obs=[np.asarray(obs, np.float32)], task_id=int(info.get("task_id", 0)),
+                               version=self.policy.version)
+
+    def set_weights(self, version: int, weights: dict) -> None:
+        if version > max(self.policy.version, self.pending[0] if self.pending else -1):
+            self.pending = (version, weights)
+
+    def _apply_pending(self) -> None:
+        if self.pending is not None:
+            self.policy.load_weights(*self.pending)
+            self.pending = None
+
+    def collect(self, num_steps: int, random_actions: bool = False
+                ) -> tuple[list[Trajectory], list[EpisodeStats]]:
+        """Steps every env ``ceil(num_steps / M)`` times; returns the episodes that finished."""
+        trajs, stats = [], []
+        for _ in range(-(-num_steps // len(self.envs))):
+            state_before = self.state
+            action, self.state = self.policy.act(self.obs, self.prev_action, self.state, self.episode_start)
+            if random_actions:
+                action = self.rng.uniform(self.act_low, self.act_high, action.shape).astype(np.float32)
+            self.episode_start[:] = False
+            finished = False
+            for i, env in enumerate(self.envs):
+                ep = self.eps[i]
+                if len(ep.actions) % self.stride == 0 and self.policy.hidden:
+                    ep.states.append(state_before[i] if len(ep.actions) else np.zeros_like(state_before[i]))
+                obs, reward, terminated, truncated, info = env.step(action[i])
+                ep.actions.append(action[i].astype(np.float32))
+                ep.rewards.append(float(reward))
+                ep.obs.append(np.asarray(obs, np.float32))
+                self.prev_action[i] = action[i]
+                self.obs[i] = obs
+                if terminated or truncated:
+                    trajs.append(self._finish(ep, bool(terminated)))
+                    stats.append(EpisodeStats(ep.task_id, float(np.sum(ep.rewards)), len(ep.rewards), info))
+                    self._begin(i, *env.reset())
+                    self.episode_start[i] = True
+                    self.prev_action[i] = 0.0
+                    finished = True
+            self.env_steps += len(self.envs)
+            if finished:
+                self._apply_pending()
+        return trajs, stats
+
+    def _finish(self, ep: _Episode, terminated: bool) -> Trajectory:
+        self.episodes_done += 1
+        hidden = self.policy.hidden
+        states = np.stack(ep.states) if hidden else np.zeros((0, 2, 0), np.float32)
+        return Trajectory(obs=np.stack(ep.obs), actions=np.stack(ep.actions),
+                          rewards=np.asarray(ep.rewards, np.float32), terminated=terminated,
+                          task_id=ep.task_id, policy_version=ep.version, lstm_states=states,
+                          worker_id=self.worker_id, episode_index=self.episodes_done)

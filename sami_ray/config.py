@@ -1,0 +1,295 @@
+"""One typed, frozen configuration for a run, validated once at load.
+
+A YAML file in ``configs/`` gives any subset of the fields below; ``--set a.b=value`` overrides single
+fields. Every field carries its help text and its allowed range in ``metadata``; ``load_config`` rejects
+an unknown key, a wrong type or an out-of-range value with a one-line :class:`ConfigError` naming the
+field and what is allowed. The resolved config is saved with every run and checkpoint.
+"""
+from __future__ import annotations
+
+import dataclasses
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+METHODS = ("sac", "tesac", "ccm", "satesac", "saccm")
+SAMPLERS = ("none", "env_diff", "one", "half")
+LOSS_FORMS = ("nce", "infonce")
+WEIGHT_RULES = ("return_gap", "constant")
+BATCH_MODES = ("window", "full")
+
+
+class ConfigError(ValueError):
+    """A config value is unknown, mistyped or out of range. The message is one line."""
+
+
+def _f(default: Any, help: str, *, low: float | None = None, high: float | None = None,
+       low_open: bool = False, choices: tuple | None = None, factory: bool = False):
+    meta = {"help": help, "low": low, "high": high, "low_open": low_open, "choices": choices}
+    if factory:
+        return field(default_factory=default, metadata=meta)
+    return field(default=default, metadata=meta)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    family: str = _f("HalfCheetah", "task family registered as sami/<family>-v0 (see `sami-ray envs`)")
+    train_split: str = _f("train", "task split the agent trains on")
+    eval_splits: tuple[str, ...] = _f(("train", "moderate", "extreme"), "splits evaluated zero-shot")
+    max_episode_steps: int = _f(0, "episode length; 0 = the family's default", low=0)
+    expose_context: bool = _f(False, "append the true feature values to observations (oracle baseline)")
+
+
+@dataclass(frozen=True)
+class AlgoConfig:
+    method: str = _f("satesac", "which method to train", choices=METHODS)
+    seed: int = _f(0, "seed of everything: envs, networks, sampling", low=0)
+    total_env_steps: int = _f(100_000, "environment steps over all tasks before the run stops", low=1)
+    learning_starts: int = _f(2_000, "uniform-random env steps (all tasks together) before learning", low=0)
+    train_every: int = _f(128, "env steps between training rounds", low=1)
+    gradient_steps: int = _f(16, "gradient steps per training round", low=1)
+
+
+@dataclass(frozen=True)
+class SACConfig:
+    gamma: float = _f(0.95, "discount", low=0.0, high=1.0, low_open=True)
+    tau: float = _f(0.05, "Polyak rate of the target critics per gradient step", low=0.0, high=1.0, low_open=True)
+    lr: float = _f(1e-3, "Adam learning rate of actor, critics and alpha", low=0.0, high=1.0, low_open=True)
+    hidden: tuple[int, ...] = _f((512, 512, 512), "MLP hidden sizes of the actor and each critic")
+    init_alpha: float = _f(1.0, "initial entropy coefficient", low=0.0, low_open=True)
+    target_entropy_scale: float = _f(1.0, "target entropy = -scale * dim(A)", low=0.0)
+
+
+@dataclass(frozen=True)
+class EncoderConfig:
+    hidden: int = _f(128, "LSTM hidden size", low=1)
+    context_dim: int = _f(6, "context embedding size", low=1)
+    momentum_tau: float = _f(0.05, "Polyak rate of the momentum (key) encoder", low=0.0, high=1.0, low_open=True)
+    lr: float = _f(1e-3, "Adam learning rate of the encoder", low=0.0, high=1.0, low_open=True)
+    key_projection: bool = _f(False, "bias-free Linear(D, D) on the contrastive keys")
+
+
+@dataclass(frozen=True)
+class ContrastConfig:
+    sampler: str = _f("auto", "contrastive sampler; auto = the method's own", choices=("auto",) + SAMPLERS)
+    form: str = _f("nce", "estimator: binary NCE (reference) or K-sample softmax InfoNCE", choices=LOSS_FORMS)
+    k: int = _f(16, "contrastive batch size in trajectories", low=2)
+    negative_ratio: float = _f(0.5, "fraction of the K trajectories used as negatives", low=0.0, high=1.0,
+                               low_open=True)
+    temperature: float = _f(0.1, "cosine-similarity temperature", low=0.0, low_open=True)
+    weight_coef: float = _f(0.1, "loss weight: clip(coef * return gap, 0, 1), or coef for CCM", low=0.0)
+    weight_rule: str = _f("auto", "auto = constant for ccm, return_gap otherwise",
+                          choices=("auto",) + WEIGHT_RULES)
+    window: int = _f(64, "time steps per contrastive trajectory (0 = whole trajectory)", low=0)
+
+
+@dataclass(frozen=True)
+class ReplayConfig:
+    capacity_per_task: int = _f(100, "trajectories kept per task (ring)", low=1)
+    capacity_bytes: int = _f(4 << 30, "upper bound of stored trajectory bytes over all tasks", low=1 << 20)
+    batch_mode: str = _f("window", "RL batch: sequence windows (+burn-in) or whole trajectories",
+                         choices=BATCH_MODES)
+    batch_trajectories: int = _f(16, "trajectories (windows) per RL batch", low=1)
+    window: int = _f(32, "time steps per RL window (batch_mode=window)", low=1)
+    burn_in: int = _f(16, "LSTM burn-in steps before each window, from the stored state", low=0)
+    state_stride: int = _f(16, "acting-time LSTM state stored every N steps", low=1)
+
+
+@dataclass(frozen=True)
+class RuntimeConfig:
+    address: str = _f("", "Ray address to join; empty = start Ray in-process")
+    num_cpus: int = _f(0, "CPUs for the in-process Ray; 0 = all of this machine's", low=0)
+    num_workers: int = _f(1, "rollout worker actors", low=1)
+    envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1)
+    chunk_steps: int = _f(200, "env steps per worker call between weight pick-ups", low=1)
+    max_inflight_inserts: int = _f(4, "trajectory inserts a worker may have unacknowledged", low=1)
+    learner_threads: int = _f(1, "torch threads of the learner actor", low=1)
+    device: str = _f("cpu", "torch device of the learner", choices=("cpu", "cuda", "auto"))
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    root: str = _f("runs", "directory under which run directories are made")
+    name: str = _f("", "run directory name; empty = <family>-<method>-<timestamp>")
+    log_every_s: float = _f(10.0, "seconds between TensorBoard flushes of scalars", low=0.0, low_open=True)
+    checkpoint_every: int = _f(0, "env steps between checkpoints; 0 = only at the end", low=0)
+    keep_checkpoints: int = _f(3, "newest checkpoints kept", low=1)
+    progress: bool = _f(True, "show a progress bar")
+
+
+@dataclass(frozen=True)
+class Config:
+    env: EnvConfig = field(default_factory=EnvConfig)
+    algo: AlgoConfig = field(default_factory=AlgoConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
+    encoder: EncoderConfig = field(default_factory=EncoderConfig)
+    contrast: ContrastConfig = field(default_factory=ContrastConfig)
+    replay: ReplayConfig = field(default_factory=ReplayConfig)
+    runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    log: LogConfig = field(default_factory=LogConfig)
+
+
+# ---- what a method is made of ---------------------------------------------------------------------
+_METHOD_SAMPLER = {"sac": "none", "tesac": "none", "ccm": "env_diff", "satesac": "one", "saccm": "half"}
+
+
+def uses_encoder(cfg: Config) -> bool:
+    return cfg.algo.method != "sac"
+
+
+def contrast_sampler(cfg: Config) -> str:
+    return _METHOD_SAMPLER[cfg.algo.method] if cfg.contrast.sampler == "auto" else cfg.contrast.sampler
+
+
+def contrast_weight_rule(cfg: Config) -> str:
+    if cfg.contrast.weight_rule != "auto":
+        return cfg.contrast.weight_rule
+    return "constant" if contrast_sampler(cfg) == "env_diff" else "return_gap"
+
+
+# ---- loading and validation -------------------------------------------------------------------------
+def _describe(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        return f"a list of {_describe(typing.get_args(tp)[0])}"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _coerce(path: str, tp: Any, value: Any, meta: dict) -> Any:
+    origin = typing.get_origin(tp)
+    if origin is tuple:
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{path}: expected {_describe(tp)}, got {value!r}")
+        item_tp = typing.get_args(tp)[0]
+        return tuple(_coerce(f"{path}[{i}]", item_tp, v, {}) for i, v in enumerate(value))
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{path}: expected true or false, got {value!r}")
+    elif tp is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{path}: expected an integer, got {value!r}")
+    elif tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{path}: expected a number, got {value!r}")
+        value = float(value)
+    elif tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{path}: expected a string, got {value!r}")
+    _check_range(path, value, meta)
+    return value
+
+
+def _check_range(path: str, value: Any, meta: dict) -> None:
+    choices, low, high = meta.get("choices"), meta.get("low"), meta.get("high")
+    if choices is not None and value not in choices:
+        raise ConfigError(f"{path}={value!r} is not allowed: choose one of {', '.join(map(str, choices))}")
+    if low is not None:
+        bad_low = value <= low if meta.get("low_open") else value < low
+        if bad_low or (high is not None and value > high):
+            lo = f"{low} < x" if meta.get("low_open") else f"{low} <= x"
+            allowed = f"{lo} <= {high}" if high is not None else lo
+            raise ConfigError(f"{path}={value!r} is out of range: allowed {allowed}")
+
+
+def _build(cls: type, data: dict, prefix: str) -> Any:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{prefix or 'config'}: expected a mapping of fields, got {data!r}")
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        where = f"{prefix}." if prefix else ""
+        raise ConfigError(f"unknown key {where}{unknown[0]}: allowed keys are {', '.join(fields)}")
+    kwargs = {}
+    for name, value in data.items():
+        path = f"{prefix}.{name}" if prefix else name
+        tp = hints[name]
+        if dataclasses.is_dataclass(tp):
+            kwargs[name] = _build(tp, value, path)
+        else:
+            kwargs[name] = _coerce(path, tp, value, dict(fields[name].metadata))
+    return cls(**kwargs)
+
+
+def _parse_override(item: str) -> tuple[list[str], Any]:
+    if "=" not in item:
+        raise ConfigError(f"--set {item!r}: expected section.field=value, e.g. algo.seed=3")
+    key, raw = item.split("=", 1)
+    return key.strip().split("."), yaml.safe_load(raw) if raw.strip() else ""
+
+
+def merge_overrides(data: dict, overrides: list[str]) -> dict:
+    """Applies ``section.field=value`` strings (values parsed as YAML) to a nested dict."""
+    data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
+    for item in overrides:
+        keys, value = _parse_override(item)
+        node = data
+        for k in keys[:-1]:
+            node = node.setdefault(k, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {item!r}: {k} is not a section")
+        node[keys[-1]] = value
+    return data
+
+
+def _validate_cross_fields(cfg: Config) -> None:
+    if cfg.replay.batch_mode == "window" and cfg.replay.burn_in % cfg.replay.state_stride:
+        raise ConfigError(f"replay.burn_in={cfg.replay.burn_in} must be a multiple of replay.state_stride="
+                          f"{cfg.replay.state_stride} (windows start where an LSTM state is stored)")
+    if cfg.replay.batch_mode == "window" and cfg.replay.window % cfg.replay.state_stride and cfg.replay.window > 1:
+        raise ConfigError(f"replay.window={cfg.replay.window} must be 1 or a multiple of replay.state_stride="
+                          f"{cfg.replay.state_stride}")
+    if any(h < 1 for h in cfg.sac.hidden) or not cfg.sac.hidden:
+        raise ConfigError(f"sac.hidden={list(cfg.sac.hidden)}: expected a non-empty list of positive sizes")
+    n_neg = round(cfg.contrast.k * cfg.contrast.negative_ratio)
+    if contrast_sampler(cfg) != "none" and not 1 <= n_neg <= cfg.contrast.k - 1:
+        raise ConfigError(f"contrast.k={cfg.contrast.k} with contrast.negative_ratio="
+                          f"{cfg.contrast.negative_ratio} leaves no positives or no negatives")
+    if contrast_sampler(cfg) != "none" and not uses_encoder(cfg):
+        raise ConfigError("contrast.sampler needs an encoder: algo.method=sac has none (use tesac or none)")
+
+
+def config_from_dict(data: dict) -> Config:
+    cfg = _build(Config, data or {}, "")
+    _validate_cross_fields(cfg)
+    return cfg
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
+    """Reads a YAML config (or the defaults), applies overrides and validates everything once."""
+    data: dict = {}
+    if path is not None:
+        path = Path(path)
+        if not path.is_file():
+            raise ConfigError(f"config file {path} does not exist")
+        try:
+            data = yaml.safe_load(path.read_text()) or {}
+        except yaml.YAMLError as err:
+            raise ConfigError(f"config file {path} is not valid YAML: {str(err).splitlines()[0]}") from None
+    return config_from_dict(merge_overrides(data, overrides or []))
+
+
+def to_dict(cfg: Config) -> dict:
+    def plain(v: Any) -> Any:
+        if isinstance(v, tuple):
+            return [plain(x) for x in v]
+        return v
+    return {sec.name: {k: plain(v) for k, v in dataclasses.asdict(getattr(cfg, sec.name)).items()}
+            for sec in dataclasses.fields(cfg)}
+
+
+def to_yaml(cfg: Config) -> str:
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)
+
+
+def field_help(cfg_cls: type = Config) -> list[tuple[str, str]]:
+    """(dotted name, help) for every field, for `sami-ray config --help-fields`."""
+    rows = []
+    for sec in dataclasses.fields(cfg_cls):
+        for f in dataclasses.fields(typing.get_type_hints(cfg_cls)[sec.name]):
+            rows.append((f"{sec.name}.{f.name}", f.metadata.get("help", "")))
+    return rows
+

@@ -1,0 +1,73 @@
+"""Contrastive losses on context embeddings: the reference binary NCE and the K-sample InfoNCE.
+
+Queries come from the online encoder on positive trajectories; keys from the momentum encoder on the
+positive (k_pos) and negative (k_neg) trajectories. All vectors are L2-normalised (cosine similarity)
+and divided by a temperature. Masks *select* valid time steps before any pair is formed, so padding
+neither enters the means nor costs compute.
+
+SaNCE, CCM's InfoNCE and Sa+InfoNCE are these same losses over different positive/negative draws
+(see ``sami_ray.replay.samplers``).
+"""
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+
+
+def _valid(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """x [..., D] with mask [...] -> the valid vectors [N, D]."""
+    x = x.reshape(-1, x.shape[-1])
+    return x if mask is None else x[mask.reshape(-1).bool()]
+
+
+def similarity(q: torch.Tensor, k: torch.Tensor, temperature: float) -> torch.Tensor:
+    """Cosine similarity over temperature: q [Nq, D], k [Nk, D] -> [Nq, Nk]."""
+    return F.normalize(q, dim=-1) @ F.normalize(k, dim=-1).T / temperature
+
+
+def nce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperature: float,
+             q_mask: torch.Tensor | None = None, pos_mask: torch.Tensor | None = None,
+             neg_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """Binary (logistic) NCE over all pairs, the reference form:
+
+    L = - mean_{i,j} log sigma(q_i . k+_j / tau) - mean_{i,m} log(1 - sigma(q_i . k-_m / tau)).
+    """
+    q, k_pos, k_neg = _valid(q, q_mask), _valid(k_pos, pos_mask), _valid(k_neg, neg_mask)
+    s_pos = similarity(q, k_pos, temperature)  # [Nq, Np]
+    s_neg = similarity(q, k_neg, temperature)  # [Nq, Nn]
+    return -F.logsigmoid(s_pos).mean() - F.logsigmoid(-s_neg).mean()
+
+
+def infonce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperature: float,
+                 q_mask: torch.Tensor | None = None, pos_mask: torch.Tensor | None = None,
+                 neg_mask: torch.Tensor | None = None) -> torch.Tensor:
+    """K-sample softmax InfoNCE: every (query, positive key) pair against all negatives of that query.
+
+    L = - mean_{i,j} log( exp(s_ij) / (exp(s_ij) + sum_m exp(s_im)) ), with K = 1 + N_neg samples.
+    The log-sum-exp over negatives is computed once per query, so no [Nq, Np, Nn] tensor is formed.
+    """
+    q, k_pos, k_neg = _valid(q, q_mask), _valid(k_pos, pos_mask), _valid(k_neg, neg_mask)
+    s_pos = similarity(q, k_pos, temperature)  # [Nq, Np]
+    lse_neg = torch.logsumexp(similarity(q, k_neg, temperature), dim=1, keepdim=True)  # [Nq, 1]
+    return (torch.logaddexp(s_pos, lse_neg) - s_pos).mean()
+
+
+def infonce_estimate(loss: torch.Tensor | float, num_negatives: int) -> float:
+    """The InfoNCE lower bound on mutual information in nats: log K - L, K = 1 + negatives (<= log K)."""
+    return math.log(1 + num_negatives) - float(loss)
+
+
+LOSS_FORMS = {"nce": nce_loss, "infonce": infonce_loss}
+
+
+def contrastive_weight(rule: str, coef: float, pos_return: torch.Tensor, neg_return: torch.Tensor) -> float:
+    """w = clip(coef * (mean return of positives - mean return of negatives), 0, 1); CCM: w = coef.
+
+    Returns are the mean per-step rewards the replay tags each trajectory with.
+    """
+    if rule == "constant":
+        return float(coef)
+    gap = float(pos_return.float().mean() - neg_return.float().mean())
+    return min(max(coef * gap, 0.0), 1.0)

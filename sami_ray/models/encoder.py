@@ -1,0 +1,33 @@
+"""LSTM context encoder: (a_{t-1}, s_t) -> context c_t, with explicit recurrent state."""
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+State = tuple[torch.Tensor, torch.Tensor]  # (h, c), each [1, B, H]
+
+
+class ContextEncoder(nn.Module):
+    """One bias-free LSTM layer -> ReLU -> Linear to a D-dimensional context (reference architecture).
+
+    The optional bias-free ``key_projection`` maps contrastive keys (the reference's "bilinear" keys).
+    """
+
+    def __init__(self, in_dim: int, hidden: int, context_dim: int, key_projection: bool = False):
+        super().__init__()
+        self.in_dim, self.hidden_size, self.context_dim = in_dim, hidden, context_dim
+        self.lstm = nn.LSTM(in_dim, hidden, num_layers=1, bias=False, batch_first=True)
+        self.head = nn.Linear(hidden, context_dim)
+        self.key_projection = nn.Linear(context_dim, context_dim, bias=False) if key_projection else None
+
+    def initial_state(self, batch: int, device: torch.device | None = None) -> State:
+        z = torch.zeros(1, batch, self.hidden_size, device=device)
+        return z, z.clone()
+
+    def forward(self, seq: torch.Tensor, state: State | None = None) -> tuple[torch.Tensor, State]:
+        """seq [B, T, in] -> (contexts [B, T, D], final state)."""
+        out, state = self.lstm(seq, state)
+        return self.head(torch.relu(out)), state
+
+    def keys(self, contexts: torch.Tensor) -> torch.Tensor:
+        return contexts if self.key_projection is None else self.key_projection(contexts)

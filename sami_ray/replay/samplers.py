@@ -1,0 +1,84 @@
+"""Which trajectories a batch is made of.
+
+RL windows: uniform over stored trajectories, then a uniform window start inside the episode.
+Contrastive draws (one strategy per method, spec section 4), each returning (positive slots,
+negative slots), or ``None`` when the replay cannot serve that strategy yet -- the learner then skips
+the contrastive term for that step rather than failing:
+
+- ``none``: no contrastive loss (SAC, TESAC);
+- ``env_diff`` (CCM): positives from task i, negatives from a task j != i; needs two tasks with data;
+- ``one`` (SaNCE): K from one task sorted by return, top part positive, bottom part negative; needs
+  two trajectories in some task, and draws with replacement while a task has fewer than K;
+- ``half`` (Sa+InfoNCE): negatives are the lowest-return part of a draw over all tasks; positives are
+  trajectories of one task whose return exceeds every negative.
+"""
+from __future__ import annotations
+
+from enum import Enum
+
+import numpy as np
+
+from sami_ray.replay.storage import TrajectoryStorage
+
+Draw = tuple[np.ndarray, np.ndarray] | None
+
+
+class ContrastSampler(str, Enum):
+    NONE = "none"
+    ENV_DIFF = "env_diff"
+    ONE = "one"
+    HALF = "half"
+
+
+def _choose(rng: np.random.Generator, slots: np.ndarray, n: int) -> np.ndarray:
+    return rng.choice(slots, size=n, replace=len(slots) < n)
+
+
+def sample_one(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
+    tasks = np.flatnonzero(storage.count >= 2)
+    if len(tasks) == 0:
+        return None
+    slots = _choose(rng, storage.filled_slots(int(rng.choice(tasks))), k)
+    order = slots[np.argsort(storage.return_tag[slots], kind="stable")]
+    return order[n_neg:], order[:n_neg]
+
+
+def sample_env_diff(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
+    tasks = np.flatnonzero(storage.count >= 1)
+    if len(tasks) < 2:
+        return None
+    pos_task, neg_task = rng.choice(tasks, size=2, replace=False)
+    return (_choose(rng, storage.filled_slots(int(pos_task)), k - n_neg),
+            _choose(rng, storage.filled_slots(int(neg_task)), n_neg))
+
+
+def sample_half(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
+    filled = storage.filled_slots()
+    if len(filled) < 2:
+        return None
+    draw = _choose(rng, filled, k)
+    negatives = draw[np.argsort(storage.return_tag[draw], kind="stable")[:n_neg]]
+    best_negative = storage.return_tag[negatives].max()
+    above = filled[storage.return_tag[filled] > best_negative]
+    if len(above) == 0:
+        return None
+    tasks, counts = np.unique(storage.task[above], return_counts=True)
+    pos_task = tasks[rng.choice(np.flatnonzero(counts == counts.max()))]
+    return _choose(rng, above[storage.task[above] == pos_task], k - n_neg), negatives
+
+
+CONTRAST_SAMPLERS = {ContrastSampler.ONE: sample_one, ContrastSampler.ENV_DIFF: sample_env_diff,
+                     ContrastSampler.HALF: sample_half}
+
+
+def sample_contrast(strategy: ContrastSampler, storage: TrajectoryStorage, rng: np.random.Generator,
+                    k: int, n_neg: int) -> Draw:
+    if strategy == ContrastSampler.NONE:
+        return None
+    return CONTRAST_SAMPLERS[strategy](storage, rng, k, n_neg)
+
+
+def window_starts(rng: np.random.Generator, lengths: np.ndarray, stride: int) -> np.ndarray:
+    """A uniform start per trajectory, on a multiple of ``stride`` (where an LSTM state is stored)."""
+    n_starts = (lengths - 1) // stride + 1  # aligned starts that still hold >= 1 transition
+    return (rng.integers(0, np.iinfo(np.int64).max, size=len(lengths)) % n_starts) * stride

@@ -1,0 +1,72 @@
+"""Per-task rings of whole trajectories in preallocated arrays.
+
+Slot ``task * capacity + i`` holds ring entry ``i`` of ``task``. Arrays are allocated with ``np.zeros``
+(pages are committed only when written) and each trajectory is *copied* in, so no caller-owned or
+object-store memory is referenced after ``add`` returns.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from sami_ray.types import Trajectory
+
+
+def trajectory_bytes(max_len: int, obs_dim: int, act_dim: int, n_states: int, hidden: int) -> int:
+    return 4 * ((max_len + 1) * obs_dim + max_len * (act_dim + 1) + n_states * 2 * hidden)
+
+
+class TrajectoryStorage:
+    def __init__(self, num_tasks: int, capacity: int, max_len: int, obs_dim: int, act_dim: int,
+                 hidden: int, state_stride: int):
+        self.num_tasks, self.capacity, self.max_len = num_tasks, capacity, max_len
+        self.state_stride, self.hidden = state_stride, hidden
+        n = num_tasks * capacity
+        self.n_states = max_len // state_stride + 1
+        self.obs = np.zeros((n, max_len + 1, obs_dim), np.float32)
+        self.actions = np.zeros((n, max_len, act_dim), np.float32)
+        self.rewards = np.zeros((n, max_len), np.float32)
+        self.states = np.zeros((n, self.n_states, 2, hidden), np.float32)
+        self.length = np.zeros(n, np.int64)
+        self.terminated = np.zeros(n, bool)
+        self.return_tag = np.zeros(n, np.float64)
+        self.policy_version = np.zeros(n, np.int64)
+        self.task = np.repeat(np.arange(num_tasks), capacity)
+        self.cursor = np.zeros(num_tasks, np.int64)   # next ring entry per task
+        self.count = np.zeros(num_tasks, np.int64)    # filled entries per task
+        self.inserted = 0
+
+    def add(self, traj: Trajectory) -> int:
+        if not 0 <= traj.task_id < self.num_tasks:
+            raise ValueError(f"trajectory task_id={traj.task_id}: expected 0..{self.num_tasks - 1}")
+        T = traj.length
+        if not 1 <= T <= self.max_len:
+            raise ValueError(f"trajectory length {T}: expected 1..{self.max_len}")
+        t = traj.task_id
+        slot = t * self.capacity + int(self.cursor[t])
+        self.obs[slot, : T + 1] = traj.obs
+        self.obs[slot, T + 1:] = 0.0
+        self.actions[slot, :T] = traj.actions
+        self.rewards[slot, :T] = traj.rewards
+        if self.hidden:
+            self.states[slot, : len(traj.lstm_states)] = traj.lstm_states
+        self.length[slot] = T
+        self.terminated[slot] = traj.terminated
+        self.return_tag[slot] = traj.return_tag
+        self.policy_version[slot] = traj.policy_version
+        self.cursor[t] = (self.cursor[t] + 1) % self.capacity
+        self.count[t] = min(self.count[t] + 1, self.capacity)
+        self.inserted += 1
+        return slot
+
+    def filled_slots(self, task: int | None = None) -> np.ndarray:
+        tasks = range(self.num_tasks) if task is None else [task]
+        return np.concatenate([t * self.capacity + np.arange(self.count[t]) for t in tasks]).astype(np.int64)
+
+    def __len__(self) -> int:
+        return int(self.count.sum())
+
+    def transitions(self) -> int:
+        return int(self.length[self.filled_slots()].sum()) if len(self) else 0
+
+    def nbytes(self) -> int:
+        return sum(a.nbytes for a in (self.obs, self.actions, self.rewards, self.states))

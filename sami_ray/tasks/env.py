@@ -1,0 +1,88 @@
+"""The task environment: a gymnasium wrapper that re-samples a task's features at every reset."""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from sami_ray.tasks.families import TaskFamily, get_family
+from sami_ray.tasks.features import TaskError, feature_vector
+from sami_ray.tasks.tasksets import TaskSet, load_task_sets
+
+
+class TaskEnv(gym.Wrapper):
+    """Applies a sampled task's feature values at every reset, from the pristine simulator values.
+
+    ``reset(options={"task_id": i})`` forces task ``i`` of the split; otherwise a task is drawn uniformly.
+    ``info`` carries ``task_id``, ``split`` and ``features`` (the sampled values) at reset and every step.
+    With ``expose_context`` the numeric feature values are appended to the observation (oracle baseline).
+    """
+
+    def __init__(self, env: gym.Env, family: TaskFamily, task_set: TaskSet, expose_context: bool = False):
+        super().__init__(env)
+        self.family, self.task_set, self.expose_context = family, task_set, expose_context
+        self.features = family.features()
+        base = env.unwrapped
+        self._pristine = {name: f.capture(base) for name, f in self.features.items()}
+        for f in self.features.values():
+            if f.validate is not None:
+                for task in task_set.tasks:
+                    for v in task.values[f.name]:
+                        f.validate(base, v)
+        self._rng = np.random.default_rng()
+        self.task_id = 0
+        self.values = {n: f.default for n, f in self.features.items()}
+        if expose_context:
+            n_ctx = len(feature_vector(self.features, self.values))
+            low = np.concatenate([env.observation_space.low, np.full(n_ctx, -np.inf)]).astype(np.float32)
+            high = np.concatenate([env.observation_space.high, np.full(n_ctx, np.inf)]).astype(np.float32)
+            self.observation_space = gym.spaces.Box(low, high, dtype=np.float32)
+
+    @property
+    def num_tasks(self) -> int:
+        return len(self.task_set)
+
+    def _info(self, info: dict) -> dict:
+        info = dict(info)
+        info.update(task_id=self.task_id, split=self.task_set.split, features=dict(self.values))
+        return info
+
+    def _obs(self, obs: np.ndarray) -> np.ndarray:
+        if not self.expose_context:
+            return obs
+        return np.concatenate([obs, feature_vector(self.features, self.values)]).astype(np.float32)
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        options = dict(options or {})
+        task_id = options.pop("task_id", None)
+        if task_id is None:
+            task_id = int(self._rng.integers(self.num_tasks))
+        elif not 0 <= task_id < self.num_tasks:
+            raise TaskError(f"task_id={task_id} out of range: split {self.task_set.split} of "
+                            f"{self.family.name} has tasks 0..{self.num_tasks - 1}")
+        self.task_id = int(task_id)
+        self.values = self.task_set.tasks[self.task_id].sample(self._rng)
+        base = self.env.unwrapped
+        for name, feature in self.features.items():
+            feature.apply(base, self._pristine[name], self.values[name])
+        obs, info = self.env.reset(seed=seed, options=options or None)
+        return self._obs(obs), self._info(info)
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return self._obs(obs), reward, terminated, truncated, self._info(info)
+
+
+def make_task_env(family: str, split: str = "train", *, task_file: str | None = None,
+                  max_episode_steps: int | None = None, expose_context: bool = False,
+                  render_mode: str | None = None) -> gym.Env:
+    """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0."""
+    fam = get_family(family)
+    sets = load_task_sets(fam.name, fam.features(), task_file)
+    if split not in sets:
+        raise TaskError(f"unknown split {split!r} for {fam.name}: choose one of {', '.join(sets)}")
+    env = TaskEnv(fam.make_base(render_mode=render_mode), fam, sets[split], expose_context)
+    return gym.wrappers.TimeLimit(env, max_episode_steps or fam.max_episode_steps)
