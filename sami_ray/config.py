@@ -236,6 +236,11 @@ def merge_overrides(data: dict, overrides: list[str]) -> dict:
 
 
 def _validate_cross_fields(cfg: Config) -> None:
+    from sami_ray.tasks.families import FAMILIES  # pure module; the families are the allowed values
+
+    if cfg.env.family not in FAMILIES:
+        raise ConfigError(f"env.family={cfg.env.family!r} is not allowed: choose one of "
+                          f"{', '.join(sorted(FAMILIES))}")
     if cfg.replay.batch_mode == "window" and cfg.replay.burn_in % cfg.replay.state_stride:
         raise ConfigError(f"replay.burn_in={cfg.replay.burn_in} must be a multiple of replay.state_stride="
                           f"{cfg.replay.state_stride} (windows start where an LSTM state is stored)")

@@ -53,7 +53,7 @@ def _adam(params, lr: float) -> torch.optim.Adam:
 
 
 def _as_tensors(batch: SequenceBatch, device: torch.device) -> SequenceBatch:
-    return SequenceBatch(*(torch.as_tensor(np.asarray(x), device=device) for x in batch))
+    return SequenceBatch(*(torch.tensor(np.asarray(x), device=device) for x in batch))  # copy: Ray hands out read-only views
 
 
 class Learner:
@@ -181,7 +181,7 @@ class Learner:
         self._polyak()
         self.updates += 1
         self.version += 1
-        metrics["alpha_value"] = float(self.log_alpha.exp())
+        metrics["alpha_value"] = float(self.log_alpha.detach().exp())
         return metrics
 
     @torch.no_grad()

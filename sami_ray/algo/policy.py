@@ -31,9 +31,9 @@ class Policy:
         return policy
 
     def load_weights(self, version: int, weights: dict[str, dict[str, np.ndarray]]) -> None:
-        self.actor.load_state_dict({k: torch.as_tensor(v) for k, v in weights["actor"].items()})
+        self.actor.load_state_dict({k: torch.tensor(v) for k, v in weights["actor"].items()})
         if self.encoder is not None:
-            self.encoder.load_state_dict({k: torch.as_tensor(v) for k, v in weights["encoder"].items()})
+            self.encoder.load_state_dict({k: torch.tensor(v) for k, v in weights["encoder"].items()})
         self.version = int(version)
 
     def initial_state(self, n: int) -> np.ndarray:

@@ -1,0 +1,2 @@
+"""sami-ray: Skill-aware Mutual Information (SaMI) with the SaNCE estimator on a Ray actor-learner runtime."""
+__version__ = "0.1.0"

@@ -1,0 +1,1 @@
+"""Zero-shot evaluation over task sets (no Ray)."""

@@ -1,0 +1,28 @@
+"""Small builders shared by tests: synthetic trajectories and tiny specs."""
+import numpy as np
+
+from sami_ray.replay.buffer import ReplaySpec, TrajectoryReplay
+from sami_ray.types import Trajectory
+
+
+def make_traj(task_id: int, rewards, obs_dim: int = 3, act_dim: int = 2, hidden: int = 4, stride: int = 4,
+              terminated: bool = False, seed: int = 0) -> Trajectory:
+    rng = np.random.default_rng(seed)
+    rewards = np.asarray(rewards, np.float32)
+    T = len(rewards)
+    obs = np.arange(T + 1, dtype=np.float32)[:, None] + np.zeros((1, obs_dim), np.float32)  # obs[t] = t
+    actions = (np.arange(T, dtype=np.float32)[:, None] + 0.5) * np.ones((1, act_dim), np.float32)
+    n_states = -(-T // stride)
+    states = rng.normal(size=(n_states, 2, hidden)).astype(np.float32) if hidden else np.zeros((0, 2, 0), np.float32)
+    if hidden:
+        states[0] = 0.0
+    return Trajectory(obs, actions, rewards, terminated, task_id, 0, states)
+
+
+def make_replay(num_tasks=3, max_len=20, hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4,
+                batch_mode="window", capacity=10, seed=0, obs_dim=3, act_dim=2) -> TrajectoryReplay:
+    return TrajectoryReplay(ReplaySpec(
+        num_tasks=num_tasks, max_len=max_len, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden,
+        capacity_per_task=capacity, capacity_bytes=1 << 30, batch_mode=batch_mode, batch_trajectories=8,
+        window=window, burn_in=burn_in, state_stride=stride, contrast_sampler=sampler, contrast_k=k,
+        contrast_negatives=k // 2, contrast_window=0, seed=seed))

@@ -1,0 +1,71 @@
+import pytest
+
+from sami_ray.config import (Config, ConfigError, contrast_sampler, contrast_weight_rule, load_config,
+                             to_yaml, uses_encoder)
+
+
+def test_defaults_are_the_reference_hyper_parameters():
+    cfg = load_config()
+    assert cfg.sac.gamma == 0.95 and cfg.sac.tau == 0.05 and cfg.sac.lr == 1e-3
+    assert cfg.sac.hidden == (512, 512, 512)
+    assert cfg.encoder.hidden == 128 and cfg.encoder.context_dim == 6 and cfg.encoder.momentum_tau == 0.05
+    assert cfg.contrast.temperature == 0.1 and cfg.contrast.negative_ratio == 0.5
+    assert cfg.algo.train_every == 128 and cfg.algo.gradient_steps == 16
+
+
+@pytest.mark.parametrize("override, fragment", [
+    (["sac.gamma=1.5"], "sac.gamma=1.5 is out of range: allowed 0.0 < x <= 1.0"),
+    (["sac.gamma=zero"], "sac.gamma: expected a number"),
+    (["algo.total_env_steps=0"], "algo.total_env_steps=0 is out of range"),
+    (["algo.method=ppo"], "choose one of sac, tesac, ccm, satesac, saccm"),
+    (["bogus.field=1"], "unknown key bogus"),
+    (["sac.bogus=1"], "unknown key sac.bogus: allowed keys are gamma"),
+    (["sac.hidden=5"], "sac.hidden: expected a list of int"),
+    (["env.family=Nope"], "env.family='Nope' is not allowed: choose one of"),
+    (["log.progress=3"], "log.progress: expected true or false"),
+    (["algo.seed"], "expected section.field=value"),
+    (["replay.burn_in=10"], "must be a multiple of replay.state_stride"),
+    (["algo.method=sac", "contrast.sampler=one"], "contrast.sampler needs an encoder"),
+])
+def test_bad_values_are_one_line_errors_naming_the_field(override, fragment):
+    with pytest.raises(ConfigError) as err:
+        load_config(None, override)
+    assert fragment in str(err.value)
+    assert "\n" not in str(err.value)
+
+
+def test_yaml_round_trip_and_overrides(tmp_path):
+    path = tmp_path / "c.yaml"
+    path.write_text("algo:\n  method: tesac\nsac:\n  hidden: [64, 64]\n")
+    cfg = load_config(path, ["algo.seed=7", "sac.hidden=[32]"])
+    assert cfg.algo.method == "tesac" and cfg.algo.seed == 7 and cfg.sac.hidden == (32,)
+    again = tmp_path / "again.yaml"
+    again.write_text(to_yaml(cfg))
+    assert load_config(again) == cfg
+
+
+def test_malformed_yaml_and_missing_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("algo: [unclosed\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        load_config(bad)
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "missing.yaml")
+
+
+@pytest.mark.parametrize("method, encoder, sampler, rule", [
+    ("sac", False, "none", "return_gap"), ("tesac", True, "none", "return_gap"),
+    ("ccm", True, "env_diff", "constant"), ("satesac", True, "one", "return_gap"),
+    ("saccm", True, "half", "return_gap"),
+])
+def test_a_method_is_a_combination_of_parts(method, encoder, sampler, rule):
+    cfg = load_config(None, [f"algo.method={method}"])
+    assert uses_encoder(cfg) is encoder
+    assert contrast_sampler(cfg) == sampler
+    assert contrast_weight_rule(cfg) == rule
+
+
+def test_config_is_frozen():
+    cfg = Config()
+    with pytest.raises(Exception):
+        cfg.sac.gamma = 0.5  # type: ignore[misc]

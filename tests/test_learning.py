@@ -1,0 +1,43 @@
+"""A short TESAC run on the cheap randomized-Pendulum family beats a uniformly random policy."""
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import sami_ray.tasks  # noqa: F401
+from sami_ray.config import load_config
+
+QUICK_TESAC = [
+    "env.family=Pendulum", "env.eval_splits=[train]", "algo.method=tesac", "algo.seed=1",
+    "algo.total_env_steps=6000", "algo.learning_starts=800", "algo.train_every=16", "algo.gradient_steps=16",
+    "sac.gamma=0.99", "sac.hidden=[64,64]", "encoder.hidden=16",
+    "replay.batch_trajectories=16", "replay.window=16", "replay.burn_in=16",
+    "runtime.num_workers=1", "runtime.envs_per_worker=4", "log.progress=false",
+]
+
+
+def random_policy_return(split: str, seed: int = 100) -> float:
+    env = gym.make("sami/Pendulum-v0", split=split)
+    env.action_space.seed(seed)
+    totals = []
+    for task_id in range(env.get_wrapper_attr("num_tasks")):
+        env.reset(seed=seed + task_id, options={"task_id": task_id})
+        total, done = 0.0, False
+        while not done:
+            _, r, term, trunc, _ = env.step(env.action_space.sample())
+            total, done = total + r, term or trunc
+        totals.append(total)
+    return float(np.mean(totals))
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path):
+    from sami_ray.runtime.driver import run
+
+    baseline = random_policy_return("train")
+    cfg = load_config(None, QUICK_TESAC + [f"log.root={tmp_path}", "log.name=learn"])
+    summary = run(cfg, eval_episodes=2)
+    trained = summary["eval"]["train"]["mean"]
+    print(f"random {baseline:.1f}  trained {trained:.1f}")
+    assert baseline < -900          # sanity: the random baseline does not swing the pole up
+    assert trained > baseline + 400  # a clear margin: the trained policy swings up and balances

@@ -1,0 +1,41 @@
+"""Real Ray actors, real MuJoCo: trajectories reach the replay, the learner updates, workers get weights."""
+import json
+
+import pytest
+
+from sami_ray.config import load_config
+
+TINY_HALFCHEETAH = [
+    "env.family=HalfCheetah", "env.max_episode_steps=100", "env.eval_splits=[extreme]",
+    "algo.method=satesac", "algo.total_env_steps=2400", "algo.learning_starts=400",
+    "algo.train_every=100", "algo.gradient_steps=8",
+    "sac.hidden=[32,32]", "encoder.hidden=16", "contrast.k=4", "contrast.window=16",
+    "replay.batch_trajectories=4", "replay.window=16", "replay.burn_in=16",
+    "runtime.num_workers=2", "runtime.envs_per_worker=2", "runtime.chunk_steps=200",
+    "log.progress=false",
+]
+
+
+@pytest.mark.timeout(300)
+def test_actor_learner_run_end_to_end(ray_session, tmp_path):
+    from sami_ray.runtime.driver import run
+
+    cfg = load_config(None, TINY_HALFCHEETAH + [f"log.root={tmp_path}", "log.name=run"])
+    summary = run(cfg, eval_episodes=1)
+    c = summary["counters"]
+    assert c["env_steps"] >= 2400
+    # every finished episode reached the replay actor as one trajectory
+    assert summary["replay"]["inserted"] == c["episodes"] == c["env_steps"] // 100
+    assert summary["replay"]["transitions"] == summary["replay"]["inserted"] * 100
+    # the learner kept to the schedule: 8 updates per 100 env steps after learning starts
+    assert c["updates"] == ((c["env_steps"] - 400) // 100 + 1) * 8
+    assert c["version"] == c["updates"]
+    # both workers picked up new weights between episodes
+    assert len(c["worker_versions"]) == 2 and min(c["worker_versions"]) > 0
+    run_dir = tmp_path / "run"
+    assert (run_dir / "config.yaml").is_file()
+    assert list((run_dir / "tb").glob("events.out.tfevents.*"))
+    ckpt = run_dir / "checkpoints" / f"ckpt-{c['env_steps']:012d}"
+    assert (ckpt / "learner.pt").is_file()
+    assert json.loads((ckpt / "counters.json").read_text())["updates"] == c["updates"]
+    assert set(summary["eval"]) == {"extreme"} and len(summary["eval"]["extreme"]["per_task"]) == 16
