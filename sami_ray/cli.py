@@ -39,8 +39,11 @@ def _train(args: argparse.Namespace) -> int:
         return 0
     from sami_ray.runtime.driver import run  # imports Ray only when training
     summary = run(cfg, resume=args.resume, eval_episodes=args.eval_episodes)
-    print(json.dumps({k: summary[k] for k in ("run_dir", "checkpoint", "counters", "rates", "eval")
+    print(json.dumps({k: summary[k] for k in ("run_dir", "status", "checkpoint", "counters", "steady", "eval")
                       if k in summary}, indent=1, default=str))
+    if summary["status"].startswith("stopped"):
+        print(f"sami-ray: error: {summary['status']} (checkpoint {summary['checkpoint']})", file=sys.stderr)
+        return 3
     return 130 if summary["interrupted"] else 0
 
 

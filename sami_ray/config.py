@@ -41,6 +41,9 @@ class EnvConfig:
     eval_splits: tuple[str, ...] = _f(("train", "moderate", "extreme"), "splits evaluated zero-shot")
     max_episode_steps: int = _f(0, "episode length; 0 = the family's default", low=0)
     expose_context: bool = _f(False, "append the true feature values to observations (oracle baseline)")
+    crash_probability: float = _f(0.0, "fault injection: probability that an env step raises", low=0.0,
+                                  high=1.0)
+    crash_workers: tuple[int, ...] = _f((), "fault injection: worker ids whose envs crash; empty = all")
 
 
 @dataclass(frozen=True)
@@ -96,6 +99,11 @@ class ReplayConfig:
     window: int = _f(32, "time steps per RL window (batch_mode=window)", low=1)
     burn_in: int = _f(16, "LSTM burn-in steps before each window, from the stored state", low=0)
     state_stride: int = _f(16, "acting-time LSTM state stored every N steps", low=1)
+    durable: bool = _f(True, "log every acknowledged trajectory to <run>/replay (Arrow) and reload it on "
+                             "restart or resume")
+    fsync: bool = _f(False, "fsync the replay log before each acknowledgement (survives power loss, slower)")
+    snapshot_every: int = _f(0, "inserts between replay snapshots that bound the log; 0 = one ring's worth",
+                             low=0)
 
 
 @dataclass(frozen=True)
@@ -106,6 +114,8 @@ class RuntimeConfig:
     envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1)
     chunk_steps: int = _f(200, "env steps per worker call between weight pick-ups", low=1)
     max_inflight_inserts: int = _f(4, "trajectory inserts a worker may have unacknowledged", low=1)
+    max_actor_restarts: int = _f(-1, "restarts Ray may make of a crashed actor; -1 = unlimited", low=-1)
+    max_consecutive_skips: int = _f(100, "non-finite updates in a row that stop the run", low=1)
     learner_threads: int = _f(1, "torch threads of the learner actor", low=1)
     device: str = _f("cpu", "torch device of the learner", choices=("cpu", "cuda", "auto"))
 

@@ -7,7 +7,7 @@ from pathlib import Path
 RETURN_TASK = "return/task_{task}"
 RETURN_MEAN = "return/mean"
 EPISODE_LENGTH = "episode/length"
-LOSS = "losses/{name}"          # critic, actor, alpha, contrastive
+LOSS = "losses/{name}"          # critic, actor, alpha, encoder_td, contrastive
 ALPHA = "charts/alpha"
 CONTRAST_WEIGHT = "charts/contrastive_weight"
 Q_MEAN = "charts/q_mean"
@@ -21,7 +21,7 @@ POLICY_LAG = "perf/policy_lag_versions"
 SKIPPED_UPDATES = "perf/skipped_updates"
 EVAL_RETURN = "eval/{split}/return_mean"
 
-LEARNER_LOSSES = ("critic", "actor", "alpha", "contrastive")
+LEARNER_LOSSES = ("critic", "actor", "alpha", "encoder_td", "contrastive")
 
 
 class ScalarLog:
@@ -45,10 +45,12 @@ class ScalarLog:
                 out[name] = metrics[key]
         self.scalars(out, step)
 
-    def flush_every(self, seconds: float) -> None:
-        if time.monotonic() - self.last_flush >= seconds:
-            self.writer.flush()
-            self.last_flush = time.monotonic()
+    def flush_every(self, seconds: float) -> bool:
+        if time.monotonic() - self.last_flush < seconds:
+            return False
+        self.writer.flush()
+        self.last_flush = time.monotonic()
+        return True
 
     def close(self) -> None:
         self.writer.close()

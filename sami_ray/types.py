@@ -24,7 +24,7 @@ class Trajectory(NamedTuple):
     policy_version: int
     lstm_states: np.ndarray  # [ceil(T / stride), 2, H] float32, or [0, 2, 0]
     worker_id: int = 0
-    episode_index: int = 0
+    uid: int = 0             # random 63-bit id: the replay drops a re-sent duplicate
 
     @property
     def length(self) -> int:

@@ -41,3 +41,26 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
 def test_envs_lists_the_families(tmp_path):
     out = sami("envs", cwd=tmp_path)
     assert out.returncode == 0 and "sami/HalfCheetah-v0" in out.stdout and "sami/Pendulum-v0" in out.stdout
+
+
+def test_ctrl_c_writes_a_checkpoint_and_shuts_down(tmp_path):
+    import json
+    import os
+    import signal
+    import time
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sami_ray.cli", "train", "--config", str(ROOT / "configs/quickstart.yaml"),
+         "--set", f"log.root={tmp_path}", "--set", "log.name=r", "--set", "log.progress=false"],
+        cwd=tmp_path, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while not list(tmp_path.glob("r/tb/events*")) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    time.sleep(5)
+    os.killpg(proc.pid, signal.SIGINT)  # what a terminal sends on Ctrl-C: the whole process group
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 130, err[-2000:]
+    summary = json.loads((tmp_path / "r/summary.json").read_text())
+    assert summary["interrupted"] is True
+    ckpt = Path(summary["checkpoint"])
+    assert (ckpt / "learner.pt").is_file() and ckpt.name == f"ckpt-{summary['counters']['env_steps']:012d}"

@@ -159,6 +159,9 @@ class Learner:
     def update(self, batch: LearnerBatch) -> dict[str, float]:
         """One gradient step. A non-finite loss skips the whole step, leaving every weight untouched."""
         rl = _as_tensors(batch.rl, self.device)
+        if not all(bool(torch.isfinite(x).all()) for x in (rl.obs, rl.rewards, rl.actions, rl.inputs)):
+            self.skipped_updates += 1
+            return {"skipped": 1.0}
         losses = self._sac_losses(rl)
         if not all(torch.isfinite(v) for v in losses.values()):
             self.skipped_updates += 1
@@ -172,6 +175,8 @@ class Learner:
         for opt in sac_opts:
             opt.step()
         metrics = {k: float(v.detach()) for k, v in losses.items()}
+        if self.encoder is not None:
+            metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
         if batch.contrast is not None and self.encoder is not None:
             cb = ContrastBatch(*(_as_tensors(x, self.device) for x in batch.contrast))
             loss, w = self._contrastive_loss(cb)

@@ -2,18 +2,23 @@
 
 Episodes run across ``collect`` calls; a finished episode becomes one ``Trajectory``. New weights are
 picked up at an episode boundary (the next time any environment finishes an episode), and every
-trajectory is stamped with the oldest weight version that acted in it.
+trajectory is stamped with the oldest weight version that acted in it. An environment that raises in
+``step`` or ``reset`` is rebuilt, and only its in-flight episode is lost.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from typing import Callable
 
+import logging
+
 import gymnasium as gym
 import numpy as np
 
 from sami_ray.algo.policy import Policy
 from sami_ray.types import Trajectory
+
+log = logging.getLogger("sami_ray")
 
 
 @dataclass
@@ -37,9 +42,12 @@ class EpisodeStats:
 class EnvLoop:
     def __init__(self, make_env: Callable[[int], gym.Env], num_envs: int, policy: Policy,
                  state_stride: int, seed: int, worker_id: int = 0):
+        self.make_env = make_env
         self.envs = [make_env(i) for i in range(num_envs)]
         self.policy, self.stride, self.worker_id = policy, state_stride, worker_id
         self.rng = np.random.default_rng(seed)
+        self.uid_rng = np.random.default_rng()  # ids must differ across restarts, so not from the seed
+        self.env_crashes = 0
         act_space = self.envs[0].action_space
         self.act_low, self.act_high = act_space.low, act_space.high
         self.act_dim = act_space.shape[0]
@@ -83,11 +91,15 @@ class EnvLoop:
                 action = self.rng.uniform(self.act_low, self.act_high, action.shape).astype(np.float32)
             self.episode_start[:] = False
             finished = False
-            for i, env in enumerate(self.envs):
+            for i in range(len(self.envs)):
                 ep = self.eps[i]
                 if len(ep.actions) % self.stride == 0 and self.policy.hidden:
                     ep.states.append(state_before[i] if len(ep.actions) else np.zeros_like(state_before[i]))
-                obs, reward, terminated, truncated, info = env.step(action[i])
+                try:
+                    obs, reward, terminated, truncated, info = self.envs[i].step(action[i])
+                except Exception as err:  # noqa: BLE001 - any simulator failure costs only this episode
+                    self._rebuild(i, err)
+                    continue
                 ep.actions.append(action[i].astype(np.float32))
                 ep.rewards.append(float(reward))
                 ep.obs.append(np.asarray(obs, np.float32))
@@ -96,14 +108,36 @@ class EnvLoop:
                 if terminated or truncated:
                     trajs.append(self._finish(ep, bool(terminated)))
                     stats.append(EpisodeStats(ep.task_id, float(np.sum(ep.rewards)), len(ep.rewards), info))
-                    self._begin(i, *env.reset())
-                    self.episode_start[i] = True
-                    self.prev_action[i] = 0.0
+                    self._restart_episode(i)
                     finished = True
             self.env_steps += len(self.envs)
             if finished:
                 self._apply_pending()
         return trajs, stats
+
+    def _restart_episode(self, i: int) -> None:
+        try:
+            self._begin(i, *self.envs[i].reset())
+        except Exception as err:  # noqa: BLE001
+            self._rebuild(i, err)
+            return
+        self.episode_start[i] = True
+        self.prev_action[i] = 0.0
+
+    def _rebuild(self, i: int, err: Exception) -> None:
+        """Replaces a crashed environment; its in-flight episode is dropped."""
+        self.env_crashes += 1
+        log.warning("worker %d env %d crashed (%s: %s); rebuilding it, its episode is lost",
+                    self.worker_id, i, type(err).__name__, err)
+        try:
+            self.envs[i].close()
+        except Exception:  # noqa: BLE001 - a broken env may fail to close too
+            pass
+        self.envs[i] = self.make_env(i)
+        seed = int(self.rng.integers(2**31))
+        self._begin(i, *self.envs[i].reset(seed=seed))
+        self.episode_start[i] = True
+        self.prev_action[i] = 0.0
 
     def _finish(self, ep: _Episode, terminated: bool) -> Trajectory:
         self.episodes_done += 1
@@ -112,4 +146,4 @@ class EnvLoop:
         return Trajectory(obs=np.stack(ep.obs), actions=np.stack(ep.actions),
                           rewards=np.asarray(ep.rewards, np.float32), terminated=terminated,
                           task_id=ep.task_id, policy_version=ep.version, lstm_states=states,
-                          worker_id=self.worker_id, episode_index=self.episodes_done)
+                          worker_id=self.worker_id, uid=int(self.uid_rng.integers(1, 2**63 - 1)))

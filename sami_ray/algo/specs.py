@@ -10,6 +10,7 @@ from sami_ray.algo.learner import LearnerSpec
 from sami_ray.config import Config, contrast_sampler, contrast_weight_rule, uses_encoder
 from sami_ray.replay.buffer import ReplaySpec
 from sami_ray.tasks import make_task_env
+from sami_ray.tasks.faults import CrashingEnv
 
 
 @dataclass(frozen=True)
@@ -22,15 +23,19 @@ class EnvSpec:
     max_episode_steps: int
 
 
-def make_env(cfg: Config, split: str | None = None, index: int = 0) -> gym.Env:
-    del index  # every env of a split is built alike; seeds differ at reset
-    return make_task_env(cfg.env.family, split or cfg.env.train_split,
-                         max_episode_steps=cfg.env.max_episode_steps or None,
-                         expose_context=cfg.env.expose_context)
+def make_env(cfg: Config, split: str | None = None, worker_id: int | None = None, index: int = 0) -> gym.Env:
+    """The task env of a split; every env of a split is built alike (seeds differ at reset)."""
+    env = make_task_env(cfg.env.family, split or cfg.env.train_split,
+                        max_episode_steps=cfg.env.max_episode_steps or None,
+                        expose_context=cfg.env.expose_context)
+    crashes = cfg.env.crash_probability > 0 and worker_id is not None and (
+        not cfg.env.crash_workers or worker_id in cfg.env.crash_workers)
+    return CrashingEnv(env, cfg.env.crash_probability) if crashes else env
 
 
-def env_factory(cfg: Config, split: str | None = None):
-    return partial(make_env, cfg, split)
+def env_factory(cfg: Config, split: str | None = None, worker_id: int | None = None):
+    """index -> env; fault injection applies only to rollout workers (``worker_id`` given)."""
+    return partial(make_env, cfg, split, worker_id)
 
 
 def probe_env(cfg: Config) -> EnvSpec:

@@ -55,8 +55,19 @@ class TrajectoryReplay:
         self.contrast_strategy = ContrastSampler(spec.contrast_sampler)
 
     # ---- writing ------------------------------------------------------------------------------
+    def validate(self, traj: Trajectory) -> None:
+        """A trajectory with a non-finite value never enters the replay: ValueError naming the field."""
+        for name in ("obs", "actions", "rewards"):
+            if not np.isfinite(getattr(traj, name)).all():
+                raise ValueError(f"trajectory from worker {traj.worker_id} (task {traj.task_id}): {name} "
+                                 f"holds NaN or Inf; rejected")
+
     def add(self, traj: Trajectory) -> int:
+        self.validate(traj)
         return self.storage.add(traj)
+
+    def is_duplicate(self, traj: Trajectory) -> bool:
+        return self.storage.contains(traj.task_id, traj.uid)
 
     def __len__(self) -> int:
         return len(self.storage)

@@ -30,6 +30,8 @@ class TrajectoryStorage:
         self.terminated = np.zeros(n, bool)
         self.return_tag = np.zeros(n, np.float64)
         self.policy_version = np.zeros(n, np.int64)
+        self.worker_id = np.zeros(n, np.int64)
+        self.uid = np.zeros(n, np.int64)
         self.task = np.repeat(np.arange(num_tasks), capacity)
         self.cursor = np.zeros(num_tasks, np.int64)   # next ring entry per task
         self.count = np.zeros(num_tasks, np.int64)    # filled entries per task
@@ -53,10 +55,35 @@ class TrajectoryStorage:
         self.terminated[slot] = traj.terminated
         self.return_tag[slot] = traj.return_tag
         self.policy_version[slot] = traj.policy_version
+        self.worker_id[slot] = traj.worker_id
+        self.uid[slot] = traj.uid
         self.cursor[t] = (self.cursor[t] + 1) % self.capacity
         self.count[t] = min(self.count[t] + 1, self.capacity)
         self.inserted += 1
         return slot
+
+    def contains(self, task_id: int, uid: int) -> bool:
+        """Whether a trajectory with this id is stored (a re-sent insert after a replay restart)."""
+        if uid == 0 or not 0 <= task_id < self.num_tasks:
+            return False
+        lo = task_id * self.capacity
+        return bool((self.uid[lo: lo + self.count[task_id]] == uid).any())
+
+    def get(self, slot: int) -> Trajectory:
+        T = int(self.length[slot])
+        states = (self.states[slot, : -(-T // self.state_stride)].copy() if self.hidden
+                  else np.zeros((0, 2, 0), np.float32))
+        return Trajectory(self.obs[slot, : T + 1].copy(), self.actions[slot, :T].copy(),
+                          self.rewards[slot, :T].copy(), bool(self.terminated[slot]), int(self.task[slot]),
+                          int(self.policy_version[slot]), states, int(self.worker_id[slot]), int(self.uid[slot]))
+
+    def trajectories(self):
+        """Every stored trajectory, oldest first within each task's ring."""
+        for t in range(self.num_tasks):
+            n, cap, cur = int(self.count[t]), self.capacity, int(self.cursor[t])
+            order = range(n) if n < cap else [(cur + i) % cap for i in range(cap)]
+            for i in order:
+                yield self.get(t * cap + i)
 
     def filled_slots(self, task: int | None = None) -> np.ndarray:
         tasks = range(self.num_tasks) if task is None else [task]
