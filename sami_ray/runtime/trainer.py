@@ -18,7 +18,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import ray
-from ray.exceptions import RayActorError
+from ray.exceptions import ActorUnavailableError, RayActorError
 
 from sami_ray import metrics as M
 from sami_ray.checkpoint import save_checkpoint
@@ -28,6 +28,7 @@ from sami_ray.rundir import RunDir
 log = logging.getLogger("sami_ray")
 MAX_UPDATES_PER_CALL = 64   # the learner reports back (metrics, new weights) at least this often
 MAX_WORKER_FAILURES = 5     # consecutive failed calls after which a worker is given up
+RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
 
 
 class TrainingStopped(RuntimeError):
@@ -55,6 +56,18 @@ class Actors:
     replay: "ray.actor.ActorHandle"
     learner: "ray.actor.ActorHandle"
     workers: list
+
+
+def _when_available(call, timeout: float = RESTART_TIMEOUT_S):
+    """Retries ``call`` while its actor is restarting (calls to it fail fast meanwhile)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return call()
+        except ActorUnavailableError:
+            if time.monotonic() > deadline:
+                raise TrainingStopped(f"an actor did not come back within {timeout:.0f} s") from None
+            time.sleep(0.5)
 
 
 def required_updates(cfg: Config, env_steps: int) -> int:
@@ -159,7 +172,7 @@ class Trainer:
         log.warning("learner failed (%s): waiting for its restart from the newest checkpoint",
                     type(err).__name__)
         self.c.learner_restarts += 1
-        counters = ray.get(self.actors.learner.counters.remote())  # waits for the restarted actor
+        counters = _when_available(lambda: ray.get(self.actors.learner.counters.remote()))
         self.c.updates, self.c.version = counters["updates"], counters["version"]
         self.weights_ref = self.actors.learner.weights.remote()
         self.weights_version = self.c.version

@@ -1,0 +1,131 @@
+"""Fault injection on real Ray actors and real MuJoCo: every run completes and loses no acknowledged
+trajectory. Counters come from the driver (acknowledged uids) and from the replay's Arrow log (which
+survives the replay's own restarts)."""
+import threading
+import time
+
+import pytest
+import ray
+
+from sami_ray.config import load_config
+
+TINY = [
+    "env.family=HalfCheetah", "env.max_episode_steps=50", "env.eval_splits=[]",
+    "algo.method=tesac", "algo.learning_starts=200", "algo.train_every=50", "algo.gradient_steps=4",
+    "sac.hidden=[16,16]", "encoder.hidden=8", "replay.batch_trajectories=4", "replay.window=16",
+    "replay.burn_in=16", "replay.capacity_per_task=1000", "runtime.envs_per_worker=2",
+    "runtime.chunk_steps=100", "log.progress=false",
+]
+
+
+def tiny(tmp_path, name, steps=3000, workers=2, extra=()):
+    return load_config(None, TINY + [f"algo.total_env_steps={steps}", f"runtime.num_workers={workers}",
+                                     f"log.root={tmp_path}", f"log.name={name}", *extra])
+
+
+def kill_when(actor_name: str, ready, no_restart: bool = False, timeout: float = 120.0) -> threading.Thread:
+    """Kills the named actor once ``ready()`` holds (polled from a side thread)."""
+    def go():
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                if ready():
+                    ray.kill(ray.get_actor(actor_name), no_restart=no_restart)
+                    return
+            except (ValueError, ray.exceptions.RayError):  # not created yet, or busy starting up
+                pass
+            time.sleep(0.2)
+    thread = threading.Thread(target=go, daemon=True)
+    thread.start()
+    return thread
+
+
+def replay_inserted(run_name: str):
+    def ready():
+        stats = ray.get(ray.get_actor(f"sami-ray/{run_name}/replay").stats.remote(), timeout=10)
+        return stats["inserted_total"] >= 10
+    return ready
+
+
+def assert_complete_and_lossless(summary, steps):
+    c, d = summary["counters"], summary["delivery"]
+    assert summary["status"] == "completed"
+    assert c["env_steps"] >= steps
+    assert c["updates"] > 0 and c["updates"] == c["version"]
+    assert d["evicted"] == 0
+    assert d["acknowledged"] > 0
+    assert d["lost_acknowledged"] == 0, d
+    return c, d
+
+
+def run_cfg(cfg):
+    from sami_ray.runtime.driver import run
+    return run(cfg, eval_episodes=0)
+
+
+@pytest.mark.timeout(300)
+def test_env_crashes_in_step_cost_only_their_episodes(ray_session, tmp_path):
+    cfg = tiny(tmp_path, "envcrash", extra=["env.crash_probability=0.01", "env.crash_workers=[0]"])
+    c, d = assert_complete_and_lossless(run_cfg(cfg), 3000)
+    assert c["env_crashes"] > 0
+    assert c["worker_failures"] == 0
+    # a crash costs its in-flight episode and nothing more: of the 3000 / 50 episodes a fault-free run
+    # makes, at most one per crash (plus the 4 envs' episodes in flight at the end) is missing
+    assert 3000 // 50 - c["env_crashes"] - 4 <= d["produced"] < 3000 // 50
+
+
+@pytest.mark.timeout(300)
+def test_killed_rollout_worker_restarts_and_the_run_goes_on(ray_session, tmp_path):
+    killer = kill_when("sami-ray/wkill/worker-1", replay_inserted("wkill"))
+    c, _ = assert_complete_and_lossless(run_cfg(tiny(tmp_path, "wkill")), 3000)
+    killer.join(1)
+    assert c["worker_failures"] >= 1
+    assert min(c["worker_versions"]) > 0  # the restarted worker got the newest weights again
+
+
+@pytest.mark.timeout(300)
+def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
+    killer = kill_when("sami-ray/rkill/replay", replay_inserted("rkill"))
+    summary = run_cfg(tiny(tmp_path, "rkill"))
+    killer.join(1)
+    _, d = assert_complete_and_lossless(summary, 3000)
+    assert d["recovered_on_restart"] >= 10   # the restarted replay read its Arrow log back
+    assert summary["replay"]["inserted_total"] == d["stored"]
+
+
+@pytest.mark.timeout(300)
+def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
+    def checkpoint_written():
+        return any((tmp_path / "lkill" / "checkpoints").glob("ckpt-*"))
+    killer = kill_when("sami-ray/lkill/learner", checkpoint_written)
+    cfg = tiny(tmp_path, "lkill", steps=4000, extra=["log.checkpoint_every=1000"])
+    c, _ = assert_complete_and_lossless(run_cfg(cfg), 4000)
+    killer.join(1)
+    assert c["learner_restarts"] >= 1
+    # the restarted learner caught up with the schedule: every due update was made
+    assert c["updates"] == ((c["env_steps"] - 200) // 50 + 1) * 4
+
+
+@pytest.mark.timeout(300)
+def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session, tmp_path):
+    import torch
+
+    from sami_ray.checkpoint import list_checkpoints
+    from sami_ray.runtime.driver import run
+    from sami_ray.rundir import RunDir
+
+    first = run_cfg(tiny(tmp_path, "nan", steps=600, workers=1))
+    run_dir = tmp_path / "nan"
+    # poison the critic of the newest checkpoint: every TD loss from it is non-finite
+    ckpt = list_checkpoints(run_dir)[-1] / "learner.pt"
+    state = torch.load(ckpt, weights_only=True)
+    for k in state["critic"]:
+        state["critic"][k].fill_(float("inf"))
+    torch.save(state, ckpt)
+    cfg = RunDir.load_config(run_dir, ["algo.total_env_steps=3000", "runtime.max_consecutive_skips=5"])
+    summary = run(cfg, resume=run_dir, eval_episodes=0)
+    assert summary["status"].startswith("stopped:") and "NaN/Inf" in summary["status"], summary["status"]
+    assert summary["counters"]["updates"] == first["counters"]["updates"]   # no update was applied
+    final = torch.load(summary["checkpoint"] + "/learner.pt", weights_only=True)
+    for k, v in final["actor"].items():
+        assert torch.equal(v, state["actor"][k]), k                          # the weights are untouched

@@ -1,0 +1,73 @@
+"""The learner in isolation: a gradient step changes the right parameters; non-finite input changes none."""
+import copy
+
+import numpy as np
+import torch
+
+from helpers import make_replay, make_traj
+from sami_ray.algo.learner import Learner, LearnerSpec
+
+
+def spec(**kw):
+    base = dict(obs_dim=3, act_dim=2, action_low=(-1.0, -1.0), action_high=(1.0, 1.0), hidden=(16, 16),
+                gamma=0.9, tau=0.05, lr=1e-3, init_alpha=1.0, target_entropy=-2.0, encoder_hidden=4,
+                context_dim=3, encoder_tau=0.05, encoder_lr=1e-3, key_projection=False, contrast_form="nce",
+                contrast_temperature=0.1, contrast_weight_rule="return_gap", contrast_weight_coef=0.1, seed=0)
+    base.update(kw)
+    return LearnerSpec(**base)
+
+
+def batch():
+    replay = make_replay(num_tasks=2, max_len=20, hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4)
+    rng = np.random.default_rng(0)
+    for i in range(8):
+        t = make_traj(i % 2, rng.normal(size=12), seed=i)
+        replay.add(t._replace(actions=np.clip(t.actions / 20, -1, 1), obs=t.obs / 20))
+    return replay.sample()
+
+
+def params(module):
+    return [p.detach().clone() for p in module.parameters()]
+
+
+def test_one_update_moves_every_trained_network_and_the_targets():
+    learner = Learner(spec())
+    before = {n: params(getattr(learner, n)) for n in ("actor", "critic", "encoder", "critic_target",
+                                                        "encoder_target")}
+    metrics = learner.update(batch())
+    for name, old in before.items():
+        new = params(getattr(learner, name))
+        assert any(not torch.equal(a, b) for a, b in zip(old, new)), name
+    assert {"critic", "actor", "alpha", "contrastive", "encoder_td"} <= set(metrics)
+    assert learner.updates == learner.version == 1
+
+
+def test_a_nan_in_the_batch_skips_the_update_and_touches_nothing():
+    learner = Learner(spec())
+    b = batch()
+    rl = b.rl._replace(rewards=np.where(np.arange(b.rl.rewards.size).reshape(b.rl.rewards.shape) == 3,
+                                        np.nan, b.rl.rewards))
+    state = copy.deepcopy(learner.state_dict())
+    assert learner.update(b._replace(rl=rl)) == {"skipped": 1.0}
+    assert learner.skipped_updates == 1 and learner.updates == 0
+    for k, v in learner.actor.state_dict().items():
+        assert torch.equal(v, state["actor"][k])
+
+
+def test_a_non_finite_loss_skips_the_update():
+    learner = Learner(spec())
+    with torch.no_grad():
+        next(learner.critic.parameters()).fill_(float("inf"))
+    actor_before = params(learner.actor)
+    assert "skipped" in learner.update(batch())
+    assert all(torch.equal(a, b) for a, b in zip(actor_before, params(learner.actor)))
+
+
+def test_state_dict_round_trip_restores_everything():
+    a, b = Learner(spec(seed=0)), Learner(spec(seed=1))
+    a.update(batch())
+    b.load_state_dict(a.state_dict())
+    for name in ("actor", "critic", "critic_target", "encoder", "encoder_target"):
+        for x, y in zip(params(getattr(a, name)), params(getattr(b, name))):
+            assert torch.equal(x, y), name
+    assert b.updates == a.updates and float(b.log_alpha.detach()) == float(a.log_alpha.detach())
