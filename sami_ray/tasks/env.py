@@ -16,6 +16,7 @@ class TaskEnv(gym.Wrapper):
 
     ``reset(options={"task_id": i})`` forces task ``i`` of the split; otherwise a task is drawn uniformly.
     ``info`` carries ``task_id``, ``split`` and ``features`` (the sampled values) at reset and every step.
+    Features with an ``action_mask`` (crippling) have the mask multiplied into every action.
     With ``expose_context`` the numeric feature values are appended to the observation (oracle baseline).
     """
 
@@ -33,6 +34,10 @@ class TaskEnv(gym.Wrapper):
         self._rng = np.random.default_rng()
         self.task_id = 0
         self.values = {n: f.default for n, f in self.features.items()}
+        self._features_info = dict(self.values)
+        self._split = task_set.split
+        self._mask: np.ndarray | None = None
+        self._context = feature_vector(self.features, self.values)
         if expose_context:
             n_ctx = len(feature_vector(self.features, self.values))
             low = np.concatenate([env.observation_space.low, np.full(n_ctx, -np.inf)]).astype(np.float32)
@@ -44,14 +49,17 @@ class TaskEnv(gym.Wrapper):
         return len(self.task_set)
 
     def _info(self, info: dict) -> dict:
-        info = dict(info)
-        info.update(task_id=self.task_id, split=self.task_set.split, features=dict(self.values))
+        # The base envs return a fresh info dict every call, so it is updated in place; ``features`` is
+        # one dict per episode (shared by that episode's steps: treat it as read-only).
+        info["task_id"] = self.task_id
+        info["split"] = self._split
+        info["features"] = self._features_info
         return info
 
     def _obs(self, obs: np.ndarray) -> np.ndarray:
         if not self.expose_context:
             return obs
-        return np.concatenate([obs, feature_vector(self.features, self.values)]).astype(np.float32)
+        return np.concatenate([obs, self._context]).astype(np.float32)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None:
@@ -65,13 +73,24 @@ class TaskEnv(gym.Wrapper):
                             f"{self.family.name} has tasks 0..{self.num_tasks - 1}")
         self.task_id = int(task_id)
         self.values = self.task_set.tasks[self.task_id].sample(self._rng)
+        self._features_info = dict(self.values)
         base = self.env.unwrapped
+        mask = None
         for name, feature in self.features.items():
             feature.apply(base, self._pristine[name], self.values[name])
+            if feature.action_mask is not None:
+                m = feature.action_mask(self.values[name])
+                if m is not None:
+                    mask = m if mask is None else mask * m
+        self._mask = mask
+        if self.expose_context:
+            self._context = feature_vector(self.features, self.values)
         obs, info = self.env.reset(seed=seed, options=options or None)
-        return self._obs(obs), self._info(info)
+        return self._obs(obs), self._info(dict(info))
 
     def step(self, action: Any):
+        if self._mask is not None:
+            action = np.asarray(action) * self._mask
         obs, reward, terminated, truncated, info = self.env.step(action)
         return self._obs(obs), reward, terminated, truncated, self._info(info)
 

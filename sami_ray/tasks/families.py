@@ -9,8 +9,9 @@ from typing import Any, Callable
 
 import gymnasium as gym
 
-from sami_ray.tasks.features import (ContextFeature, TaskError, attribute_scale, damping_scale,
-                                     mass_scale)
+from sami_ray.tasks.features import (ContextFeature, TaskError, attribute_scale, body_mass_absolute,
+                                     contact_friction, cripple, damping_scale, leg_damping_scale,
+                                     leg_mass_scale, mass_scale)
 
 
 @dataclass(frozen=True)
@@ -21,11 +22,16 @@ class TaskFamily:
     make_features: Callable[[], dict[str, ContextFeature]]
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     description: str = ""
+    # Builds the base env itself (render_mode=..., **env_kwargs) instead of gym.make(base_env_id);
+    # base_env_id then names the bare gymnasium env it derives from (for benchmarks and docs).
+    base_factory: Callable[..., gym.Env] | None = None
 
     def features(self) -> dict[str, ContextFeature]:
         return self.make_features()
 
     def make_base(self, render_mode: str | None = None) -> gym.Env:
+        if self.base_factory is not None:
+            return self.base_factory(render_mode=render_mode, **self.env_kwargs)
         # max_episode_steps is enforced by our own TimeLimit so the family controls it.
         return gym.make(self.base_env_id, render_mode=render_mode, max_episode_steps=None,
                         disable_env_checker=True, **self.env_kwargs).unwrapped
@@ -40,6 +46,35 @@ def _pendulum() -> dict[str, ContextFeature]:
             "length": attribute_scale("length", "l", 0.0, 10.0, "scale of the pole length")}
 
 
+def _ant() -> dict[str, ContextFeature]:
+    return {"mass": leg_mass_scale(), "damping": leg_damping_scale()}
+
+
+# Ant-v5 actuators are ordered hip_4, ankle_4, hip_1, ankle_1, hip_2, ankle_2, hip_3, ankle_3. Leg k of
+# the crippling feature (as in the reference's crippled Ant) is XML leg k+1: legs 0..2 are front-left,
+# front-right and back, leg 3 is right-back (actuators 0, 1).
+ANT_LEGS = ((2, 3), (4, 5), (6, 7), (0, 1))
+
+
+def _crippled(nu: int, base: Callable[[], dict[str, ContextFeature]], groups=None, unit: str = "joint",
+              shrink: float | None = None) -> Callable[[], dict[str, ContextFeature]]:
+    def make() -> dict[str, ContextFeature]:
+        return {"cripple": cripple(nu, groups, unit=unit, shrink=shrink), **base()}
+    return make
+
+
+def _fetch() -> dict[str, ContextFeature]:
+    from sami_ray.tasks.fetch import cube_geoms, table_geoms
+    return {"friction": contact_friction(lambda env: cube_geoms(env.model) + table_geoms(env.model),
+                                         default=1.0),
+            "mass": body_mass_absolute("object0", default=2.0)}
+
+
+def _fetch_base(render_mode: str | None = None, **kwargs: Any) -> gym.Env:
+    from sami_ray.tasks.fetch import FetchTableEnv
+    return FetchTableEnv(render_mode=render_mode, **kwargs)
+
+
 FAMILIES: dict[str, TaskFamily] = {}
 
 
@@ -50,6 +85,33 @@ def register_family(family: TaskFamily) -> TaskFamily:
 
 register_family(TaskFamily("HalfCheetah", "HalfCheetah-v5", 1000, _mass_damping,
                            description="HalfCheetah-v5 with body mass and joint damping scaled"))
+register_family(TaskFamily("Ant", "Ant-v5", 2000, _ant,
+                           description="Ant-v5; legs 1-2 mass/damping x s, legs 3-4 x 1/s"))
+register_family(TaskFamily("Hopper", "Hopper-v5", 2000, _mass_damping,
+                           description="Hopper-v5 with body mass and joint damping scaled"))
+register_family(TaskFamily("Walker", "Walker2d-v5", 2000, _mass_damping,
+                           description="Walker2d-v5 with body mass and joint damping scaled"))
+# SlimHumanoid (as in CaDM): Humanoid without cinert/cvel/qfrc_actuator/cfrc_ext in the observation (45-d).
+register_family(TaskFamily("SlimHumanoid", "Humanoid-v5", 1000, _mass_damping,
+                           env_kwargs=dict(include_cinert_in_observation=False,
+                                           include_cvel_in_observation=False,
+                                           include_qfrc_actuator_in_observation=False,
+                                           include_cfrc_ext_in_observation=False),
+                           description="Humanoid-v5 with the slim 45-d observation, mass and damping scaled"))
+register_family(TaskFamily("HumanoidStandup", "HumanoidStandup-v5", 2000, _mass_damping,
+                           description="HumanoidStandup-v5 with body mass and joint damping scaled"))
+register_family(TaskFamily("CrippledHalfCheetah", "HalfCheetah-v5", 1000, _crippled(6, _mass_damping),
+                           description="HalfCheetah-v5 with crippled joints (and mass/damping scales)"))
+register_family(TaskFamily("CrippledAnt", "Ant-v5", 2000,
+                           _crippled(8, _ant, groups=ANT_LEGS, unit="leg", shrink=0.5),
+                           description="Ant-v5 with crippled (masked, red, shrunk) legs"))
+register_family(TaskFamily("CrippledHopper", "Hopper-v5", 1000, _crippled(3, _mass_damping),
+                           description="Hopper-v5 with crippled joints"))
+register_family(TaskFamily("CrippledWalker", "Walker2d-v5", 2000, _crippled(6, _mass_damping, shrink=0.5),
+                           description="Walker2d-v5 with crippled (masked, red, shrunk) joints"))
+register_family(TaskFamily("Fetch", "FetchPickAndPlace-v4", 50, _fetch, base_factory=_fetch_base,
+                           description="Fetch pick-and-place, goal on the table: cube mass (kg) and "
+                                       "cube/table sliding friction"))
 register_family(TaskFamily("Pendulum", "Pendulum-v1", 200, _pendulum,
                            description="cheap test family: Pendulum-v1 with pole mass and length scaled"))
 
