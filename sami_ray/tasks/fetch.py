@@ -9,7 +9,13 @@ Built on gymnasium-robotics' ``MujocoFetchPickAndPlaceEnv`` (``FetchPickAndPlace
   step of an episode (terminated or truncated) it is the episode's label. pick&place if at any step the
   cube was lifted with both fingers touching it and no table contact; else roll if it was ever lifted;
   else push. "Lifted": the cube centre is more than ``LIFT_MARGIN`` above its resting height (a cube
-  tipped onto an edge rises by 0.25*(sqrt 2 - 1) of its side ~ 10 mm, so 5 mm counts rolling).
+  tipped onto an edge rises by 0.25*(sqrt 2 - 1) of its side ~ 10 mm, so 5 mm counts rolling). The cube
+  is checked every ``LABEL_SUBSTEPS`` physics substeps: a fast flip can pass the lifted range of
+  angles (about 12-78 degrees) within one 40 ms control step.
+
+Physics change from the stock env: **elliptic friction cones** (``opt.cone``). With MuJoCo's default
+pyramidal cone, a sliding friction of 5 already lets the resting cube sink 15 mm into the table and at
+10 or 30 it falls through the table within a second; with elliptic cones it rests at every grid value.
 """
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
 from gymnasium_robotics.envs.fetch.pick_and_place import MODEL_XML_PATH
 
 LIFT_MARGIN = 0.005  # m above the resting height of the cube centre
+LABEL_SUBSTEPS = 5  # the labeller looks at the cube every 5 physics substeps (100 Hz), not only per step
 SKILLS = ("push", "roll", "pick&place")
 
 
@@ -105,6 +112,19 @@ class FetchTableEnv(MujocoFetchEnv):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self.skills = SkillLabeller(self.model)
 
+    def _initialize_simulation(self) -> None:
+        super()._initialize_simulation()
+        # Before _env_setup settles the robot, so the initial state is computed with the same physics.
+        self.model.opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+
+    def _mujoco_step(self, action: Any = None) -> None:
+        left = self.n_substeps
+        while left > 0:
+            k = min(LABEL_SUBSTEPS, left)
+            self._mujoco.mj_step(self.model, self.data, nstep=k)
+            self.skills.update(self.data)
+            left -= k
+
     @staticmethod
     def _flat(obs: dict) -> np.ndarray:
         return np.concatenate([obs["observation"], obs["achieved_goal"], obs["desired_goal"]])
@@ -129,5 +149,5 @@ class FetchTableEnv(MujocoFetchEnv):
         success = d < self.distance_threshold
         info["is_success"] = success
         info["distance"] = d
-        info["skill"] = self.skills.update(self.data)
+        info["skill"] = self.skills.label
         return self._flat(obs), -d, success, False, info
