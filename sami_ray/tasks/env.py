@@ -89,10 +89,16 @@ class TaskEnv(gym.Wrapper):
         return self._obs(obs), self._info(dict(info))
 
     def step(self, action: Any):
+        # Hot path: no dict copies, no feature re-encoding (the context vector is cached per episode).
         if self._mask is not None:
             action = np.asarray(action) * self._mask
         obs, reward, terminated, truncated, info = self.env.step(action)
-        return self._obs(obs), reward, terminated, truncated, self._info(info)
+        info["task_id"] = self.task_id
+        info["split"] = self._split
+        info["features"] = self._features_info
+        if self.expose_context:
+            obs = np.concatenate([obs, self._context]).astype(np.float32)
+        return obs, reward, terminated, truncated, info
 
 
 def make_task_env(family: str, split: str = "train", *, task_file: str | None = None,

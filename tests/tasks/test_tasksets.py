@@ -214,3 +214,14 @@ def test_task_id_out_of_range():
     with pytest.raises(TaskError) as e:
         env.reset(options={"task_id": 1})
     assert "0..0" in one_line(e)
+
+
+def test_cripple_checked_against_env_action_dim():
+    """A crippling feature declared for 6 actuators refuses an env with 3 (one line, naming both)."""
+    from sami_ray.tasks.env import TaskEnv
+    fam = get_family("CrippledHalfCheetah")
+    sets = load_task_sets(fam.name, fam.features())
+    with pytest.raises(TaskError) as e:
+        TaskEnv(get_family("Hopper").make_base(), fam, sets["extreme"])
+    msg = one_line(e)
+    assert "6" in msg and "3" in msg
