@@ -36,6 +36,7 @@ class TaskEnv(gym.Wrapper):
         self.values = {n: f.default for n, f in self.features.items()}
         self._features_info = dict(self.values)
         self._split = task_set.split
+        self._extra = {"task_id": self.task_id, "split": self._split, "features": self._features_info}
         self._mask: np.ndarray | None = None
         self._context = feature_vector(self.features, self.values)
         if expose_context:
@@ -49,11 +50,9 @@ class TaskEnv(gym.Wrapper):
         return len(self.task_set)
 
     def _info(self, info: dict) -> dict:
-        # The base envs return a fresh info dict every call, so it is updated in place; ``features`` is
-        # one dict per episode (shared by that episode's steps: treat it as read-only).
-        info["task_id"] = self.task_id
-        info["split"] = self._split
-        info["features"] = self._features_info
+        # The base envs return a fresh info dict every call, so it is updated in place from one dict
+        # built per episode; ``features`` is shared by that episode's steps: treat it as read-only.
+        info.update(self._extra)
         return info
 
     def _obs(self, obs: np.ndarray) -> np.ndarray:
@@ -74,6 +73,7 @@ class TaskEnv(gym.Wrapper):
         self.task_id = int(task_id)
         self.values = self.task_set.tasks[self.task_id].sample(self._rng)
         self._features_info = dict(self.values)
+        self._extra = {"task_id": self.task_id, "split": self._split, "features": self._features_info}
         base = self.env.unwrapped
         mask = None
         for name, feature in self.features.items():
@@ -93,9 +93,7 @@ class TaskEnv(gym.Wrapper):
         if self._mask is not None:
             action = np.asarray(action) * self._mask
         obs, reward, terminated, truncated, info = self.env.step(action)
-        info["task_id"] = self.task_id
-        info["split"] = self._split
-        info["features"] = self._features_info
+        info.update(self._extra)
         if self.expose_context:
             obs = np.concatenate([obs, self._context]).astype(np.float32)
         return obs, reward, terminated, truncated, info
