@@ -1,0 +1,1 @@
+"""Evaluation helpers without an environment or Ray: synthetic skill data, contrastive training, clustering scores."""
