@@ -1,0 +1,50 @@
+"""A tiny Learner and a real LearnerBatch from the synthetic skill data (shared by the loss tests)."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from sami_ray.algo.learner import Learner, LearnerSpec
+from sami_ray.eval.synthetic import SkillDataSpec, make_replay, make_skill_data, to_tensors
+from sami_ray.types import ContrastBatch, LearnerBatch
+
+DATA = SkillDataSpec(num_tasks=2, per_behaviour=4, length=6)
+
+
+def tiny_spec(key_projection: bool = True, form: str = "nce") -> LearnerSpec:
+    return LearnerSpec(obs_dim=DATA.obs_dim, act_dim=DATA.act_dim, action_low=(-1.0,) * DATA.act_dim,
+                       action_high=(1.0,) * DATA.act_dim, hidden=(16, 16), gamma=0.95, tau=0.05, lr=1e-3,
+                       init_alpha=0.2, target_entropy=-float(DATA.act_dim), encoder_hidden=8, context_dim=6,
+                       encoder_tau=0.05, encoder_lr=1e-3, key_projection=key_projection, contrast_form=form,
+                       contrast_temperature=0.1, contrast_weight_rule="return_gap", contrast_weight_coef=1.0,
+                       seed=0)
+
+
+def learner_and_batch(key_projection: bool = True, form: str = "nce"):
+    learner = Learner(tiny_spec(key_projection, form))
+    replay, _ = make_replay(make_skill_data(DATA), hidden=8, sampler="one", k=4, n_neg=2)
+    batch = replay.sample()
+    assert batch.contrast is not None
+    return learner, batch
+
+
+def tensors(batch: LearnerBatch):
+    return to_tensors(batch.rl), ContrastBatch(*(to_tensors(x) for x in batch.contrast))
+
+
+def grads(module: torch.nn.Module) -> dict[str, torch.Tensor | None]:
+    return {n: p.grad for n, p in module.named_parameters()}
+
+
+def zero_grads(*modules: torch.nn.Module) -> None:
+    for m in modules:
+        for p in m.parameters():
+            p.grad = None
+
+
+def is_zero(g: torch.Tensor | None) -> bool:
+    return g is None or bool(torch.all(g == 0))
+
+
+def snapshot(module: torch.nn.Module) -> dict[str, np.ndarray]:
+    return {n: t.detach().clone().numpy() for n, t in module.state_dict().items()}
