@@ -103,11 +103,12 @@ def to_tensors(batch: SequenceBatch) -> SequenceBatch:
 
 
 def last_step_mask(mask: torch.Tensor) -> torch.Tensor:
-    """[B, W] valid mask -> a mask with only each row's last valid step."""
-    last = mask.long().sum(1) - 1
-    out = torch.zeros_like(mask, dtype=torch.bool)
-    out[torch.arange(mask.shape[0]), last.clamp(min=0)] = True
-    return out & mask.bool()
+    """[B, W] valid mask -> a mask with only each row's last valid step (idempotent)."""
+    mask = mask.bool()
+    last = mask.shape[1] - 1 - mask.flip(1).long().argmax(1)
+    out = torch.zeros_like(mask)
+    out[torch.arange(mask.shape[0]), last] = True
+    return out & mask
 
 
 class ContrastiveTrainer:
