@@ -1,1 +1,1 @@
-"""Zero-shot evaluation over task sets (no Ray)."""
+"""Zero-shot evaluation over task sets and synthetic skill data for estimator studies (no Ray)."""
