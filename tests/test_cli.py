@@ -23,9 +23,15 @@ def test_dry_run_prints_the_resolved_config_and_starts_nothing(tmp_path):
 
 
 def test_every_shipped_config_validates():
-    for path in sorted((ROOT / "configs").glob("*.yaml")):
-        out = sami("train", "--config", str(path), "--dry-run", cwd=ROOT)
-        assert out.returncode == 0, f"{path.name}: {out.stderr}"
+    from sami_ray.config import load_config
+
+    top = sorted((ROOT / "configs").glob("*.yaml"))
+    suite = sorted((ROOT / "configs" / "suite").glob("*.yaml"))
+    assert len(suite) >= 11 * 12  # every family: reference + cpu bases, and 5 methods at both scales
+    for path in top + suite:
+        load_config(path)
+    out = sami("train", "--config", str(top[0]), "--dry-run", cwd=ROOT)
+    assert out.returncode == 0, out.stderr
 
 
 def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):

@@ -69,3 +69,14 @@ def test_config_is_frozen():
     cfg = Config()
     with pytest.raises(Exception):
         cfg.sac.gamma = 0.5  # type: ignore[misc]
+
+
+def test_base_files_are_overlaid_and_loops_are_refused(tmp_path):
+    (tmp_path / "base.yaml").write_text("algo:\n  method: tesac\n  seed: 3\nsac:\n  hidden: [64]\n")
+    (tmp_path / "child.yaml").write_text("base: base.yaml\nalgo:\n  method: satesac\n")
+    cfg = load_config(tmp_path / "child.yaml")
+    assert cfg.algo.method == "satesac" and cfg.algo.seed == 3 and cfg.sac.hidden == (64,)
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(ConfigError, match="loops back"):
+        load_config(tmp_path / "a.yaml")

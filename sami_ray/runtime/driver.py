@@ -127,7 +127,8 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict
     summary = {"run_dir": str(run_dir.path), "status": status, "interrupted": status == "interrupted",
                "checkpoint": str(trainer.checkpoint()), "counters": asdict(counters),
                "rates": trainer.log_rates(), "steady": trainer.steady_rates(),
-               "replay": ray.get(actors.replay.stats.remote()), "delivery": trainer.delivery_report()}
+               "replay": ray.get(actors.replay.stats.remote()), "delivery": trainer.delivery_report(),
+               "learner": trainer.last_learner_metrics}
     if status == "completed" and eval_episodes > 0:
         summary["eval"] = _evaluate(cfg, actors, env, trainer, eval_episodes)
     trainer.tb.close()

@@ -96,6 +96,7 @@ class Trainer:
         self.t0, self.steps0, self.updates0 = time.monotonic(), counters.env_steps, counters.updates
         self.learning_t0: tuple[float, int, int] | None = None  # (time, env steps, updates) at the first round
         self.replay_stats: ray.ObjectRef | None = None
+        self.last_learner_metrics: dict = {}
 
     # ---- scheduling ------------------------------------------------------------------------------
     def _lag_limit(self) -> int:
@@ -164,6 +165,7 @@ class Trainer:
         self.weights_ref = self.actors.learner.weights.remote()  # queued before the next train call
         self.weights_version = self.c.version
         self.tb.learner_metrics(result, self.c.env_steps)
+        self.last_learner_metrics = result
         if result["consecutive_skips"] >= self.cfg.runtime.max_consecutive_skips:
             raise TrainingStopped(f"{result['consecutive_skips']} updates in a row had NaN/Inf losses or "
                                   f"batches (runtime.max_consecutive_skips); the weights are the last good ones")

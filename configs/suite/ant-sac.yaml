@@ -1,0 +1,5 @@
+# Ant, sac, reference scale
+# Written by tools/make_suite_configs.py.
+base: ant.yaml
+algo:
+  method: sac

@@ -1,0 +1,5 @@
+# CrippledAnt, sac, reference scale
+# Written by tools/make_suite_configs.py.
+base: crippledant.yaml
+algo:
+  method: sac

@@ -1,0 +1,5 @@
+# CrippledHalfCheetah, ccm, reference scale
+# Written by tools/make_suite_configs.py.
+base: crippledhalfcheetah.yaml
+algo:
+  method: ccm

@@ -1,0 +1,5 @@
+# CrippledHopper, tesac, reference scale
+# Written by tools/make_suite_configs.py.
+base: crippledhopper.yaml
+algo:
+  method: tesac

@@ -1,0 +1,5 @@
+# Fetch, saccm, reference scale
+# Written by tools/make_suite_configs.py.
+base: fetch.yaml
+algo:
+  method: saccm

@@ -1,0 +1,5 @@
+# Fetch, tesac, reference scale
+# Written by tools/make_suite_configs.py.
+base: fetch.yaml
+algo:
+  method: tesac

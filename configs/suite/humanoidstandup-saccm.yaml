@@ -1,0 +1,5 @@
+# HumanoidStandup, saccm, reference scale
+# Written by tools/make_suite_configs.py.
+base: humanoidstandup.yaml
+algo:
+  method: saccm

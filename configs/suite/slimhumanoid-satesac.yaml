@@ -1,0 +1,5 @@
+# SlimHumanoid, satesac, reference scale
+# Written by tools/make_suite_configs.py.
+base: slimhumanoid.yaml
+algo:
+  method: satesac

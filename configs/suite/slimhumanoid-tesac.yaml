@@ -1,0 +1,5 @@
+# SlimHumanoid, tesac, reference scale
+# Written by tools/make_suite_configs.py.
+base: slimhumanoid.yaml
+algo:
+  method: tesac

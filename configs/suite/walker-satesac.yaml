@@ -1,0 +1,5 @@
+# Walker, satesac, reference scale
+# Written by tools/make_suite_configs.py.
+base: walker.yaml
+algo:
+  method: satesac
