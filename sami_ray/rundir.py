@@ -33,14 +33,20 @@ class RunDir:
         (path / "config.yaml").write_text(to_yaml(cfg))
         return cls(path)
 
-    @classmethod
-    def resume(cls, path: Path) -> "RunDir":
+    @staticmethod
+    def _check(path: Path) -> None:
         if not (Path(path) / "config.yaml").is_file():
             raise ConfigError(f"--resume {path}: not a run directory (no config.yaml)")
+
+    @classmethod
+    def resume(cls, path: Path) -> "RunDir":
+        cls._check(path)
         return cls(path)
 
-    @staticmethod
-    def load_config(path: Path, overrides: list[str] | None = None) -> Config:
+    @classmethod
+    def load_config(cls, path: Path, overrides: list[str] | None = None) -> Config:
+        """The run's saved config (the one it was started with), plus overrides."""
+        cls._check(path)
         return load_config(Path(path) / "config.yaml", overrides)
 
     def _attach_log(self) -> None:

@@ -220,7 +220,7 @@ def main() -> None:
     if needs_ray:
         import ray
 
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+        ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
         for method in methods:
             if "learner-actor" in systems:
                 emit(bench_learner_actor(method, 10 if q else 200, args.threads))

@@ -34,8 +34,8 @@ def init_ray(cfg: Config) -> None:
         return
     if cfg.runtime.address:
         ray.init(address=cfg.runtime.address, log_to_driver=True)
-    else:  # local mode: no dashboard, nothing listening beyond loopback
-        ray.init(num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
+    else:  # local mode: a new in-process Ray (never a cluster found on this machine), loopback only
+        ray.init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
                  dashboard_host="127.0.0.1", log_to_driver=True)
 
 
@@ -115,6 +115,7 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict
     log.info("run directory %s", run_dir.path)
     try:
         _loop(cfg, trainer, bar)
+        trainer.drain()  # the last inserts' acknowledgements
     except KeyboardInterrupt:
         status = "interrupted"
         log.warning("interrupted: writing a checkpoint and shutting down")

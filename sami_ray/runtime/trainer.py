@@ -91,7 +91,8 @@ class Trainer:
         n = len(actors.workers)
         self.sent_version, self.failures, self.alive = [-1] * n, [0] * n, [True] * n
         counters.worker_versions = [0] * n
-        self.acked_uids: set[int] = set()
+        self.acked_uids: set[int] = set()          # this session's; earlier sessions' are in the count
+        self.acked_before = counters.acknowledged
         self.tb = M.ScalarLog(run.path)
         self.t0, self.steps0, self.updates0 = time.monotonic(), counters.env_steps, counters.updates
         self.learning_t0: tuple[float, int, int] | None = None  # (time, env steps, updates) at the first round
@@ -145,7 +146,7 @@ class Trainer:
 
     def _on_acked(self, uids: list[int]) -> None:
         self.acked_uids.update(uids)
-        self.c.acknowledged = len(self.acked_uids)
+        self.c.acknowledged = self.acked_before + len(self.acked_uids)
 
     def _on_worker_failure(self, i: int, chunk: int, err: Exception) -> None:
         self.submitted_steps -= chunk   # the chunk's steps were never booked: they will be re-sampled
@@ -266,7 +267,7 @@ class Trainer:
         stats = ray.get(self.actors.replay.stats.remote())
         stored = set(ray.get(self.actors.replay.uids.remote()))
         evicted = stats["inserted_total"] - stats["trajectories"]
-        return {"produced": self.c.episodes, "acknowledged": len(self.acked_uids),
+        return {"produced": self.c.episodes, "acknowledged": self.c.acknowledged,
                 "stored": stats["trajectories"], "recovered_on_restart": stats["recovered"],
                 "evicted": evicted,
                 "lost_acknowledged": len(self.acked_uids - stored) if evicted == 0 else None}

@@ -1,0 +1,43 @@
+"""Stop + resume continues from the last checkpoint and the replay log and reproduces the counters of an
+uninterrupted run exactly (on a config whose checkpoints fall on episode boundaries)."""
+import subprocess
+import sys
+
+import pytest
+
+from sami_ray.config import load_config
+
+DETERMINISTIC = [
+    "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.learning_starts=400",
+    "algo.train_every=100", "algo.gradient_steps=8", "sac.hidden=[16,16]", "encoder.hidden=8",
+    "contrast.k=4", "contrast.window=16", "replay.batch_trajectories=4", "replay.window=16",
+    "replay.burn_in=16", "runtime.num_workers=1", "runtime.envs_per_worker=2",
+    "runtime.chunk_steps=400",  # one whole 200-step episode per env per chunk
+    "log.progress=false",
+]
+KEYS = ("env_steps", "episodes", "updates", "version", "acknowledged")
+
+
+@pytest.mark.timeout(400)
+def test_stop_and_resume_reproduces_the_uninterrupted_counters(ray_session, tmp_path):
+    from sami_ray.runtime.driver import run
+    from sami_ray.rundir import RunDir
+
+    full = run(load_config(None, DETERMINISTIC + ["algo.total_env_steps=2400", f"log.root={tmp_path}",
+                                                  "log.name=full"]), eval_episodes=0)
+    half = run(load_config(None, DETERMINISTIC + ["algo.total_env_steps=1200", f"log.root={tmp_path}",
+                                                  "log.name=split"]), eval_episodes=0)
+    assert half["counters"]["env_steps"] == 1200
+    cfg = RunDir.load_config(tmp_path / "split", ["algo.total_env_steps=2400"])
+    resumed = run(cfg, resume=tmp_path / "split", eval_episodes=0)
+    for key in KEYS:
+        assert resumed["counters"][key] == full["counters"][key], key
+    assert resumed["replay"]["trajectories"] == full["replay"]["trajectories"] == 2400 // 200
+    assert resumed["replay"]["recovered"] == 1200 // 200      # the first half came back from the Arrow log
+    assert resumed["delivery"]["lost_acknowledged"] == 0
+
+
+def test_resume_of_a_missing_run_is_a_clear_error(tmp_path):
+    out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(tmp_path / "nope")],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2 and "not a run directory" in out.stderr
