@@ -24,8 +24,12 @@ from typing import Any
 import gymnasium as gym
 import mujoco
 import numpy as np
-from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv
-from gymnasium_robotics.envs.fetch.pick_and_place import MODEL_XML_PATH
+
+from sami_ray.tasks.compat import quiet_robotics_import
+
+quiet_robotics_import()
+from gymnasium_robotics.envs.fetch.fetch_env import MujocoFetchEnv  # noqa: E402
+from gymnasium_robotics.envs.fetch.pick_and_place import MODEL_XML_PATH  # noqa: E402
 
 LIFT_MARGIN = 0.005  # m above the resting height of the cube centre
 LABEL_SUBSTEPS = 5  # the labeller looks at the cube every 5 physics substeps (100 Hz), not only per step
