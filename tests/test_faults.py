@@ -86,11 +86,15 @@ def test_killed_rollout_worker_restarts_and_the_run_goes_on(ray_session, tmp_pat
 @pytest.mark.timeout(300)
 def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     killer = kill_when("sami-ray/rkill/replay", replay_inserted("rkill"))
-    summary = run_cfg(tiny(tmp_path, "rkill"))
+    # snapshots every 7 inserts: recovery goes through a snapshot plus the log after it
+    summary = run_cfg(tiny(tmp_path, "rkill", extra=["replay.snapshot_every=7"]))
     killer.join(1)
     _, d = assert_complete_and_lossless(summary, 3000)
     assert d["recovered_on_restart"] >= 10   # the restarted replay read its Arrow log back
     assert summary["replay"]["inserted_total"] == d["stored"]
+    files = sorted(p.name for p in (tmp_path / "rkill" / "replay").iterdir())
+    assert sum(f.startswith("snapshot-") for f in files) == 1   # compaction keeps one snapshot...
+    assert sum(f.startswith("log-") for f in files) <= 2        # ...and the log after it
 
 
 @pytest.mark.timeout(300)

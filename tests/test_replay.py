@@ -78,3 +78,17 @@ def test_replay_copies_incoming_arrays():
     slot = replay.add(traj)
     traj.obs[:] = -99.0
     assert replay.storage.obs[slot, 0, 0] == 0.0
+
+
+def test_capacity_is_bounded_in_bytes_too():
+    from dataclasses import replace
+
+    from sami_ray.replay.buffer import TrajectoryReplay, effective_capacity
+
+    spec = make_replay(max_len=1000, capacity=100).spec
+    per_traj_bytes = 4 * (1001 * 3 + 1000 * 3 + (1000 // 4 + 1) * 2 * 4)   # obs, actions+rewards, states
+    small = replace(spec, capacity_bytes=per_traj_bytes * 3 * 10)   # room for 10 per task, 3 tasks
+    assert effective_capacity(small) == 10
+    assert TrajectoryReplay(small).storage.capacity == 10
+    with pytest.raises(ValueError, match="replay.capacity_bytes"):
+        effective_capacity(replace(spec, capacity_bytes=per_traj_bytes))
