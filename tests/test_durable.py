@@ -70,4 +70,4 @@ def test_compaction_snapshots_the_ring_and_deletes_covered_segments(tmp_path):
     reopened = TrajectoryLog(tmp_path)
     back = list(reopened.recover())
     assert [t.uid for t in back] == [t.uid for t in ring] + [1010]
-    assert reopened.inserted_before == 10
+    assert reopened.inserted_before == 10 and reopened.recovered_from_log == 1  # 11 inserts in all

@@ -65,6 +65,7 @@ class TrajectoryLog:
         # appends always go to a fresh segment: never after a possibly torn tail
         self.segment = max([n for _, n in self._files()], default=-1) + 1
         self.inserted_before = 0  # acknowledged inserts that the newest snapshot accounts for
+        self.recovered_from_log = 0  # records read back from log segments (after the snapshot)
         self._sink: pa.OSFile | None = None
         self._writer: ipc.RecordBatchStreamWriter | None = None
         self.appended = 0  # records in the current segment
@@ -96,7 +97,9 @@ class TrajectoryLog:
                     yield from from_record_batch(reader.get_batch(i))
         for kind, n in files:
             if kind == "log" and n >= first_log:
-                yield from self._read_stream(self._path("log", n))
+                for traj in self._read_stream(self._path("log", n)):
+                    self.recovered_from_log += 1
+                    yield traj
 
     @staticmethod
     def _read_stream(path: Path) -> Iterator[Trajectory]:

@@ -53,7 +53,7 @@ class ReplayActor:
             for traj in self.log.recover():
                 self.replay.storage.add(traj)
                 self.recovered += 1
-            self.inserted_total = self.log.inserted_before + self.recovered
+            self.inserted_total = self.log.inserted_before + self.log.recovered_from_log
 
     def add(self, traj: Trajectory) -> bool:
         """Acknowledges (True) once the trajectory is stored and logged; False if it was rejected."""
