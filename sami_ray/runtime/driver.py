@@ -91,8 +91,8 @@ def _loop(cfg: Config, trainer: Trainer, bar: tqdm) -> None:
             continue
         bar.update(c.env_steps - before)
         rates = trainer.log_rates()
-        bar.set_postfix(sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret=f"{c.last_return:.1f}", upd=c.updates,
-                        refresh=False)
+        bar.set_postfix(sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret20=f"{trainer.recent_return():.1f}",
+                        upd=c.updates, refresh=False)
         if next_ckpt and c.env_steps >= next_ckpt:
             trainer.drain()
             trainer.checkpoint()

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -98,6 +99,7 @@ class Trainer:
         self.learning_t0: tuple[float, int, int] | None = None  # (time, env steps, updates) at the first round
         self.replay_stats: ray.ObjectRef | None = None
         self.last_learner_metrics: dict = {}
+        self.recent_returns: deque = deque(maxlen=20)  # for the progress bar: tasks differ a lot
 
     # ---- scheduling ------------------------------------------------------------------------------
     def _lag_limit(self) -> int:
@@ -139,6 +141,7 @@ class Trainer:
         for task_id, ret, length, version in result["episodes"]:
             self.c.episodes += 1
             self.c.last_return = ret
+            self.recent_returns.append(ret)
             self.c.returns_by_task[str(task_id)] = ret
             self.tb.scalars({M.RETURN_TASK.format(task=task_id): ret, M.RETURN_MEAN: ret,
                              M.EPISODE_LENGTH: length,
@@ -225,6 +228,9 @@ class Trainer:
                     pass  # its unacknowledged inserts are its in-flight episodes: lost by design
 
     # ---- reporting -------------------------------------------------------------------------------
+    def recent_return(self) -> float:
+        return sum(self.recent_returns) / len(self.recent_returns) if self.recent_returns else float("nan")
+
     def log_rates(self) -> dict:
         dt = max(time.monotonic() - self.t0, 1e-9)
         rates = {M.ENV_STEPS_PER_S: (self.c.env_steps - self.steps0) / dt,
