@@ -18,7 +18,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import ray
-from ray.exceptions import ActorUnavailableError, RayActorError
+from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostError, RayActorError,
+                            WorkerCrashedError)
 
 from sami_ray import metrics as M
 from sami_ray.checkpoint import save_checkpoint
@@ -27,7 +28,10 @@ from sami_ray.rundir import RunDir
 
 log = logging.getLogger("sami_ray")
 MAX_UPDATES_PER_CALL = 64   # the learner reports back (metrics, new weights) at least this often
-MAX_WORKER_FAILURES = 5     # consecutive failed calls after which a worker is given up
+MAX_WORKER_FAILURES = 5     # consecutive failed calls after which a worker is given up ...
+WORKER_GIVE_UP_S = 60.0     # ... once it has been failing this long (a restart on another node takes s)
+# a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
+WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
 RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
 
 
@@ -90,6 +94,7 @@ class Trainer:
         self.weights_version = counters.version
         n = len(actors.workers)
         self.sent_version, self.failures, self.alive = [-1] * n, [0] * n, [True] * n
+        self.failing_since: list[float | None] = [None] * n
         counters.worker_versions = [0] * n
         self.acked_uids: set[int] = set()
         self.tb = M.ScalarLog(run.path)
@@ -129,7 +134,7 @@ class Trainer:
 
     # ---- results ---------------------------------------------------------------------------------
     def _on_sample(self, i: int, result: dict) -> None:
-        self.failures[i] = 0
+        self.failures[i], self.failing_since[i] = 0, None
         self.c.env_steps += result["env_steps"]
         self.c.env_crashes += result["env_crashes"]
         self.c.worker_versions[i] = result["version"]
@@ -150,9 +155,13 @@ class Trainer:
         self.submitted_steps -= chunk   # the chunk's steps were never booked: they will be re-sampled
         self.failures[i] += 1
         self.c.worker_failures += 1
+        now = time.monotonic()
+        self.failing_since[i] = self.failing_since[i] or now
         self.sent_version[i] = -1       # a restarted worker needs the newest weights again
         log.warning("rollout worker %d failed (%s); its in-flight episodes are lost", i, type(err).__name__)
-        if self.failures[i] >= MAX_WORKER_FAILURES:
+        # A worker whose node died fails fast (ActorUnavailableError) while Ray restarts it elsewhere:
+        # give it the time a restart takes before going on without it.
+        if self.failures[i] >= MAX_WORKER_FAILURES and now - self.failing_since[i] >= WORKER_GIVE_UP_S:
             self.alive[i] = False
             log.error("rollout worker %d failed %d times in a row: going on without it", i, self.failures[i])
             if not any(self.alive):
@@ -193,7 +202,7 @@ class Trainer:
         i, chunk = self.worker_calls.pop(ref)
         try:
             self._on_sample(i, ray.get(ref))
-        except RayActorError as err:
+        except WORKER_ERRORS as err:
             self._on_worker_failure(i, chunk, err)
 
     def step(self) -> None:
@@ -218,7 +227,7 @@ class Trainer:
             if self.alive[i]:
                 try:
                     self._on_acked(ray.get(w.flush.remote()))
-                except RayActorError:
+                except WORKER_ERRORS:
                     pass  # its unacknowledged inserts are its in-flight episodes: lost by design
 
     # ---- reporting -------------------------------------------------------------------------------
