@@ -27,17 +27,68 @@ def similarity(q: torch.Tensor, k: torch.Tensor, temperature: float) -> torch.Te
     return F.normalize(q, dim=-1) @ F.normalize(k, dim=-1).T / temperature
 
 
+# Elements of one [rows, Nk] similarity block: ~4 MB of float32, so a block stays in the L2 cache.
+BLOCK_ELEMENTS = 1 << 20
+
+
+class _PairwiseLogSigmoidMean(torch.autograd.Function):
+    """mean_{i,j} log sigma(scale * q_i . k_j) for q [Nq, D], k [Nk, D], computed in row blocks.
+
+    Neither pass ever holds more than one [rows, Nk] block: the forward sums log-sigmoids block by
+    block, the backward recomputes each block's similarities (a D-deep matmul, cheap) instead of
+    keeping the [Nq, Nk] matrix. d/ds log sigma(s) = sigma(-s).
+    """
+
+    @staticmethod
+    def forward(ctx, q: torch.Tensor, k: torch.Tensor, scale: float) -> torch.Tensor:
+        rows = max(1, BLOCK_ELEMENTS // max(k.shape[0], 1))
+        total = q.new_zeros((), dtype=torch.float64)
+        kt = k.T
+        for i in range(0, q.shape[0], rows):
+            s = torch.mm(q[i:i + rows], kt).mul_(scale)                   # [rows, Nk]
+            total += F.logsigmoid(s).sum(dtype=torch.float64)
+        ctx.save_for_backward(q, k)
+        ctx.scale, ctx.rows = scale, rows
+        return (total / (q.shape[0] * k.shape[0])).to(q.dtype)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        q, k = ctx.saved_tensors
+        scale, rows = ctx.scale, ctx.rows
+        coef = grad * (scale / (q.shape[0] * k.shape[0]))
+        dq = q.new_empty(q.shape) if ctx.needs_input_grad[0] else None
+        dk = torch.zeros_like(k) if ctx.needs_input_grad[1] else None
+        kt = k.T
+        for i in range(0, q.shape[0], rows):
+            qi = q[i:i + rows]
+            w = torch.mm(qi, kt).mul_(-scale).sigmoid_().mul_(coef)        # [rows, Nk] dL/d(q_i . k_j)
+            if dq is not None:
+                torch.mm(w, k, out=dq[i:i + rows])
+            if dk is not None:
+                dk.addmm_(w.T, qi)
+        return dq, dk, None
+
+
+def pairwise_logsigmoid_mean(q: torch.Tensor, k: torch.Tensor, scale: float) -> torch.Tensor:
+    """mean over all pairs (i, j) of log sigma(scale * q_i . k_j): q [Nq, D], k [Nk, D] -> scalar."""
+    return _PairwiseLogSigmoidMean.apply(q, k, scale)
+
+
 def nce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperature: float,
              q_mask: torch.Tensor | None = None, pos_mask: torch.Tensor | None = None,
              neg_mask: torch.Tensor | None = None) -> torch.Tensor:
     """Binary (logistic) NCE over all pairs, the reference form:
 
     L = - mean_{i,j} log sigma(q_i . k+_j / tau) - mean_{i,m} log(1 - sigma(q_i . k-_m / tau)).
+
+    The [Nq, Np] and [Nq, Nn] similarity matrices are never materialised (see
+    ``pairwise_logsigmoid_mean``): memory stays O(Nq + Nk) however many pairs there are.
     """
     q, k_pos, k_neg = _valid(q, q_mask), _valid(k_pos, pos_mask), _valid(k_neg, neg_mask)
-    s_pos = similarity(q, k_pos, temperature)  # [Nq, Np]
-    s_neg = similarity(q, k_neg, temperature)  # [Nq, Nn]
-    return -F.logsigmoid(s_pos).mean() - F.logsigmoid(-s_neg).mean()
+    qn, kp, kn = F.normalize(q, dim=-1), F.normalize(k_pos, dim=-1), F.normalize(k_neg, dim=-1)
+    # log(1 - sigma(s)) = log sigma(-s)
+    return (-pairwise_logsigmoid_mean(qn, kp, 1.0 / temperature)
+            - pairwise_logsigmoid_mean(qn, kn, -1.0 / temperature))
 
 
 def infonce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperature: float,

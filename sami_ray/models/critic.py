@@ -15,9 +15,13 @@ class TwinQ(nn.Module):
         self.hidden = nn.ModuleList(EnsembleLinear(ensemble, i, o) for i, o in zip(dims[:-1], dims[1:]))
         self.out = EnsembleLinear(ensemble, dims[-1], 1)
 
-    def forward(self, obs: torch.Tensor, action: torch.Tensor) -> torch.Tensor:
-        """obs [N, O] (already with context), action [N, A] -> Q [E, N]."""
-        x = torch.cat([obs, action], dim=-1).unsqueeze(0).expand(self.ensemble, -1, -1)
+    def forward(self, obs: torch.Tensor, action: torch.Tensor, frozen: bool = False) -> torch.Tensor:
+        """obs [N, O] (already with context), action [N, A] -> Q [E, N].
+
+        ``frozen``: the critic as a constant function (the actor's Q): gradients flow to the inputs only,
+        and no weight gradient is computed in the backward pass.
+        """
+        x = torch.cat([obs, action], dim=-1).unsqueeze(0).expand(self.ensemble, -1, -1)  # [E, N, O + A]
         for layer in self.hidden:
-            x = torch.relu(layer(x))
-        return self.out(x).squeeze(-1)
+            x = layer(x, frozen).relu_()                                                 # [E, N, H]
+        return self.out(x, frozen).squeeze(-1)
