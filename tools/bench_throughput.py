@@ -1,17 +1,29 @@
-"""Throughput of sami-ray against the limits of this machine (and, where installed, its peers).
+"""Throughput of sami-ray against the limits of this machine and against its peers, in one run.
 
-Measures in one run, on the same machine:
+Measures, on the same machine and in the same process tree:
   bare-env        gymnasium HalfCheetah-v5, random actions, one process
   rollout-worker  our environment loop: M task envs + batched policy inference (encoder + actor)
   bare-update     one learner update in a plain single-process loop on a pre-made batch of tensors
   learner-actor   the learner actor pulling batches from the replay actor (prefetch) in a real Ray run
   sami-ray-<m>    the whole system (driver, workers, replay, learner) for method m and a schedule,
                   steady state after learning starts
+  sb3-sac         stable-baselines3 SAC, same networks, batch and schedule (tools/bench_peers.py)
+  rllib-sac       RLlib SAC, same networks, batch and schedule (tools/bench_peers.py)
 
-Rows go to results/bench/throughput.json (replacing rows of the same system and schedule, keeping
-the others) and a Markdown table beside it.
+Schedules: ``utd1`` (one gradient step per env step) and ``reference`` (16 every 128 env steps), both
+HalfCheetah-v5 with MLP 256x256 and batch 256; ``reference-manipulation`` is the reference code's
+manipulation batch on our Fetch task with 4 training tasks: 256 whole trajectories (<= 50 steps) per
+RL batch, contrastive K 256, MLP 512x3, LSTM 128, 16 gradient steps every 512 env steps.
 
-    python tools/bench_throughput.py                      # the default set
+sami-ray-sac and sb3-sac are measured twice, in the order sb3, ours, ours, sb3 (ABBA), and averaged,
+so that a drifting load on this shared machine does not favour either. Every torch process runs with
+``--threads`` threads (default 1: the host is shared; 2-thread timings are unreliable under load).
+
+Rows go to results/bench/throughput.json (replacing rows of the same system, schedule and method,
+keeping the others) and a Markdown table with the ratios against the targets beside it.
+
+    python tools/bench_throughput.py                  # everything (~20 min on 2 cores)
+    python tools/bench_throughput.py --quick          # a smoke test of the tool (~4 min)
     python tools/bench_throughput.py --systems bare-env,bare-update --quick
 """
 from __future__ import annotations
@@ -21,16 +33,23 @@ import datetime
 import json
 import os
 import platform
+import shutil
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-import torch
-
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tools"))
+# Large tensors (the manipulation batch) on transparent huge pages: 2 MB pages instead of 4 kB page
+# faults on every fresh allocation. Read once by torch's CPU allocator, so set before torch loads;
+# Ray workers inherit it through ray.init's runtime_env below.
+os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+import yaml  # noqa: E402
 
 from sami_ray.algo.learner import Learner, _as_tensors  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
@@ -40,9 +59,10 @@ from sami_ray.config import Config, load_config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.types import ContrastBatch, LearnerBatch  # noqa: E402
 
-# Same network sizes and batch for every system: MLP 256x256, 256 transitions per RL batch.
+# HalfCheetah: the same network sizes and batch for every system: MLP 256x256, 256 transitions per batch.
 SCHEDULES = {"utd1": ["algo.train_every=1", "algo.gradient_steps=1"],
-             "reference": ["algo.train_every=128", "algo.gradient_steps=16"]}
+             "reference": ["algo.train_every=128", "algo.gradient_steps=16"],
+             "reference-manipulation": ["algo.train_every=512", "algo.gradient_steps=16"]}
 COMMON = ["env.family=HalfCheetah", "sac.hidden=[256,256]", "sac.gamma=0.99", "log.progress=false"]
 METHOD_PRESETS = {
     # plain SAC: 256 independent transitions
@@ -53,6 +73,34 @@ METHOD_PRESETS = {
     "satesac": ["algo.method=satesac", "encoder.hidden=64", "replay.batch_trajectories=16",
                 "replay.window=16", "replay.burn_in=16", "contrast.k=16", "contrast.window=32"],
 }
+# The reference code's manipulation batch, on our Fetch task restricted to 4 training tasks.
+MANIPULATION = ["env.family=Fetch", f"env.train_split={'train4'}", "sac.hidden=[512,512,512]",
+                "encoder.hidden=128", "replay.batch_mode=full", "replay.batch_trajectories=256",
+                "contrast.k=256", "contrast.window=0", "log.progress=false"]
+# What the reference code reached on 2 such cores (updates/s, env steps/s), and our targets.
+PAPER_MANIPULATION = {"satesac": (0.32, 10.0), "tesac": (0.78, 23.0)}
+TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
+    ("sami-ray-sac / sb3-sac, utd1", ("sami-ray-sac", "utd1"), ("sb3-sac", "utd1"), "env_steps_per_s", 1.15),
+    ("sami-ray-sac / sb3-sac, reference", ("sami-ray-sac", "reference"), ("sb3-sac", "reference"),
+     "env_steps_per_s", 1.4),
+    ("sami-ray-sac / rllib-sac, utd1", ("sami-ray-sac", "utd1"), ("rllib-sac", "utd1"), "env_steps_per_s", 3.0),
+    ("sami-ray-sac / rllib-sac, reference", ("sami-ray-sac", "reference"), ("rllib-sac", "reference"),
+     "env_steps_per_s", 3.0),
+    ("learner-actor / bare-update, sac", ("learner-actor", "-", "sac"), ("bare-update", "-", "sac"),
+     "updates_per_s", 0.9),
+    ("rollout-worker / bare-env", ("rollout-worker", "-"), ("bare-env", "-"), "env_steps_per_s", 0.5),
+]
+
+
+def manipulation_tasks_dir() -> str:
+    """A copy of configs/tasks whose Fetch file has a 4-task training split ``train4`` (configs untouched)."""
+    tmp = Path(tempfile.mkdtemp(prefix="sami-bench-tasks-"))
+    for f in (ROOT / "configs" / "tasks").glob("*.yaml"):
+        shutil.copy(f, tmp / f.name)
+    fetch = yaml.safe_load((tmp / "fetch.yaml").read_text())
+    fetch["splits"]["train4"] = {"tasks": fetch["splits"]["train"]["tasks"][:4]}
+    (tmp / "fetch.yaml").write_text(yaml.safe_dump(fetch, sort_keys=False))
+    return str(tmp)
 
 
 def machine() -> dict:
@@ -71,13 +119,21 @@ def machine() -> dict:
 def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None,
         **extra) -> dict:
     return {"system": system, "schedule": schedule,
-            "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 2),
-            "updates_per_s": None if updates_per_s is None else round(updates_per_s, 2),
-            "machine": machine(), "date": datetime.date.today().isoformat(), **extra}
+            "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 3),
+            "updates_per_s": None if updates_per_s is None else round(updates_per_s, 3),
+            "machine": machine(), "date": datetime.date.today().isoformat(),
+            "loadavg1": round(os.getloadavg()[0], 2), **extra}
 
 
 def config(method: str, schedule: str = "reference", extra: list[str] | None = None) -> Config:
+    if schedule == "reference-manipulation":
+        return load_config(None, MANIPULATION + [f"algo.method={method}"] + SCHEDULES[schedule] + (extra or []))
     return load_config(None, COMMON + METHOD_PRESETS[method] + SCHEDULES[schedule] + (extra or []))
+
+
+def shape_of(method: str) -> str:
+    """The batch shape a learner row is measured at: HalfCheetah presets ('-') or the manipulation batch."""
+    return "-" if method == "sac" else "reference-manipulation"
 
 
 # ---- the limits of this machine -------------------------------------------------------------------
@@ -114,10 +170,19 @@ def _random_trajectories(cfg: Config, steps: int) -> tuple[list, Learner]:
     return trajs, learner
 
 
-def bench_bare_update(method: str, updates: int, threads: int) -> dict:
+def _batch_note(batch: LearnerBatch) -> dict:
+    rl = batch.rl
+    out = {"rl_transitions": int(np.asarray(rl.mask).sum()), "rl_padded": int(np.asarray(rl.mask).size)}
+    if batch.contrast is not None:
+        out["contrast_steps"] = [int(np.asarray(x.mask).sum()) for x in batch.contrast]
+    return out
+
+
+def bench_bare_update(method: str, updates: int, threads: int, data_steps: int) -> dict:
     torch.set_num_threads(threads)
-    cfg = config(method)
-    trajs, learner = _random_trajectories(cfg, 8000)
+    shape = shape_of(method)
+    cfg = config(method, "reference" if shape == "-" else shape)
+    trajs, learner = _random_trajectories(cfg, data_steps)
     replay = TrajectoryReplay(replay_spec(cfg, probe_env(cfg)))
     for traj in trajs:
         replay.add(traj)
@@ -125,33 +190,36 @@ def bench_bare_update(method: str, updates: int, threads: int) -> dict:
     pre = LearnerBatch(_as_tensors(b.rl, learner.device),
                        None if b.contrast is None else ContrastBatch(*(_as_tensors(x, learner.device)
                                                                       for x in b.contrast)))
-    for _ in range(10):
+    for _ in range(min(10, updates)):
         learner.update(pre)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     for _ in range(updates):
         learner.update(pre)
-    return row("bare-update", method, None, updates / (time.perf_counter() - t), threads=threads,
+    wall, cpu = time.perf_counter() - t, time.thread_time() - c
+    return row("bare-update", shape, None, updates / wall, method=method, threads=threads,
+               cpu_ms_per_update=round(1e3 * cpu / updates, 2), **_batch_note(b),
                notes="Learner.update on one pre-made batch of tensors, no sampling")
 
 
-def bench_learner_actor(method: str, updates: int, threads: int) -> dict:
+def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int) -> dict:
     import ray
 
     from sami_ray.runtime.actors import LearnerActor, ReplayActor
 
-    cfg = config(method)
-    trajs, _ = _random_trajectories(cfg, 8000)
+    shape = shape_of(method)
+    cfg = config(method, "reference" if shape == "-" else shape)
+    trajs, _ = _random_trajectories(cfg, data_steps)
     env = probe_env(cfg)
     replay_actor = ReplayActor.options(num_cpus=0).remote(replay_spec(cfg, env))
     ray.get([replay_actor.add.remote(traj) for traj in trajs])
     actor = LearnerActor.options(num_cpus=1).remote(learner_spec(cfg, env), replay_actor, threads, "cpu")
-    ray.get(actor.train.remote(10))
+    ray.get(actor.train.remote(min(10, updates)))
     t = time.perf_counter()
     ray.get(actor.train.remote(updates))
     rate = updates / (time.perf_counter() - t)
     for a in (actor, replay_actor):
         ray.kill(a)
-    return row("learner-actor", method, None, rate, threads=threads,
+    return row("learner-actor", shape, None, rate, method=method, threads=threads,
                notes="LearnerActor.train pulling every batch from the ReplayActor, next one prefetched")
 
 
@@ -173,63 +241,173 @@ def bench_system(method: str, schedule: str, measured_steps: int, learning_start
                notes="driver + 1 rollout worker (4 envs) + replay + learner actors, after learning starts")
 
 
+def bench_peer(name: str, schedule: str, steps: int, learning_starts: int, threads: int) -> dict:
+    import bench_peers
+
+    fn = {"sb3-sac": bench_peers.bench_sb3, "rllib-sac": bench_peers.bench_rllib}[name]
+    r = fn(schedule, steps, learning_starts, threads=threads)
+    torch.set_num_threads(threads)
+    return row(name, schedule, r["env_steps_per_s"], r["updates_per_s"], env_steps=r["env_steps"],
+               updates=r["updates"], seconds=round(r["seconds"], 1), threads=threads, notes=r["notes"])
+
+
+def mean_rows(rows: list[dict]) -> dict:
+    """One row from repeated measurements: mean rates, the repeats kept."""
+    out = dict(rows[-1])
+    for k in ("env_steps_per_s", "updates_per_s"):
+        vals = [r[k] for r in rows if r[k] is not None]
+        out[k] = round(sum(vals) / len(vals), 3) if vals else None
+    out["repeats"] = [{k: r[k] for k in ("env_steps_per_s", "updates_per_s", "loadavg1")} for r in rows]
+    return out
+
+
 # ---- output ---------------------------------------------------------------------------------------
+def _key(r: dict) -> tuple:
+    return (r["system"], r["schedule"], r.get("method", ""))
+
+
+def _find(rows: list[dict], key: tuple) -> dict | None:
+    for r in rows:
+        if _key(r)[: len(key)] == key:
+            return r
+    return None
+
+
+def add_ratios(rows: list[dict]) -> None:
+    """Ratio fields vs each peer (same schedule), vs the machine limits, vs the reference code."""
+    for r in rows:
+        if r["system"].startswith("sami-ray-") and r["schedule"] in ("utd1", "reference"):
+            for peer in ("sb3-sac", "rllib-sac"):
+                p = _find(rows, (peer, r["schedule"]))
+                if p and p["env_steps_per_s"]:
+                    r[f"ratio_vs_{peer.replace('-', '_')}"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
+        if r["system"] == "learner-actor":
+            p = _find(rows, ("bare-update", r["schedule"], r.get("method", "")))
+            if p and p["updates_per_s"]:
+                r["ratio_vs_bare_update"] = round(r["updates_per_s"] / p["updates_per_s"], 3)
+        if r["system"] == "rollout-worker":
+            p = _find(rows, ("bare-env", "-"))
+            if p:
+                r["ratio_vs_bare_env"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
+        method = r.get("method") or r["system"].removeprefix("sami-ray-")
+        if r["schedule"] == "reference-manipulation" and method in PAPER_MANIPULATION:
+            upd, env = PAPER_MANIPULATION[method]
+            r["ratio_vs_paper_updates"] = round(r["updates_per_s"] / upd, 3)
+            if r["env_steps_per_s"] is not None:
+                r["ratio_vs_paper_env_steps"] = round(r["env_steps_per_s"] / env, 3)
+
+
+def target_table(rows: list[dict]) -> list[str]:
+    lines = ["| comparison | ratio | target | passed |", "|---|---:|---:|---|"]
+
+    def line(name, num, den, field, target):
+        if num is None or den is None or not num.get(field) or not den.get(field):
+            lines.append(f"| {name} | not measured | >= {target:g} | |")
+            return
+        ratio = num[field] / den[field]
+        lines.append(f"| {name} | {ratio:.2f} | >= {target:g} | {'yes' if ratio >= target else 'NO'} |")
+
+    for name, num, den, field, target in TARGETS:
+        line(name, _find(rows, num), _find(rows, den), field, target)
+    for method, (upd, env) in PAPER_MANIPULATION.items():
+        r = _find(rows, (f"sami-ray-{method}", "reference-manipulation"))
+        for field, ref in (("updates_per_s", upd), ("env_steps_per_s", env)):
+            label = "updates/s" if field == "updates_per_s" else "env steps/s"
+            line(f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation", r,
+                 {field: ref}, field, 2.0)
+        b = _find(rows, ("bare-update", "reference-manipulation", method))
+        line(f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch", b,
+             {"updates_per_s": upd}, "updates_per_s", 2.0)
+    return lines
+
+
 def write(rows: list[dict], out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     old = json.loads(out.read_text()) if out.exists() else []
-    key = lambda r: (r["system"], r["schedule"])  # noqa: E731
-    fresh = {key(r) for r in rows}
-    merged = [r for r in old if key(r) not in fresh] + rows
+    fresh = {_key(r) for r in rows}
+    merged = [r for r in old if _key(r) not in fresh] + rows
+    add_ratios(merged)
     out.write_text(json.dumps(merged, indent=1) + "\n")
-    lines = ["| system | schedule | env steps/s | updates/s | date | machine | notes |",
-             "|---|---|---:|---:|---|---|---|"]
+    m = merged[-1]["machine"]
+    mach = f"{m['cores']} cores, {m['cpu']}" + (f", {m['gpu']}" if m.get("gpu") else ", no GPU")
+    fmt = lambda v: "" if v is None else (f"{v:,.1f}" if v >= 10 else f"{v:.3g}")  # noqa: E731
+    lines = [f"# Throughput ({mach}, torch {m['torch']})", "",
+             "Generated by `tools/bench_throughput.py`; all rows of one run come from the same machine.", "",
+             "## Ratios against the targets", ""] + target_table(merged) + [
+             "", "## Rows", "",
+             "| system | schedule | method | env steps/s | updates/s | threads | load (1 min) | date |",
+             "|---|---|---|---:|---:|---:|---:|---|"]
     for r in merged:
-        m = r["machine"]
-        mach = f"{m['cores']} cores, {m['cpu']}" + (f", {m['gpu']}" if m.get("gpu") else "")
-        fmt = lambda v: "" if v is None else f"{v:,.1f}"  # noqa: E731
-        lines.append(f"| {r['system']} | {r['schedule']} | {fmt(r['env_steps_per_s'])} | "
-                     f"{fmt(r['updates_per_s'])} | {r['date']} | {mach} | {r.get('notes', '')} |")
+        threads = r.get("threads", r.get("learner_threads", ""))
+        lines.append(f"| {r['system']} | {r['schedule']} | {r.get('method', '')} | {fmt(r['env_steps_per_s'])} | "
+                     f"{fmt(r['updates_per_s'])} | {threads} | {r.get('loadavg1', '')} | {r['date']} |")
+    lines += ["", "Notes per row are in `throughput.json`."]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--systems", default="bare-env,rollout-worker,bare-update,learner-actor,sami-ray")
-    p.add_argument("--methods", default="sac,tesac,satesac")
-    p.add_argument("--schedules", default="utd1,reference")
+    p.add_argument("--systems", default="bare-env,rollout-worker,bare-update,learner-actor,sami-ray,sb3-sac,"
+                                        "rllib-sac")
+    p.add_argument("--methods", default="sac,tesac,satesac",
+                   help="sac runs at utd1 and reference (HalfCheetah); tesac and satesac at reference-manipulation")
     p.add_argument("--quick", action="store_true", help="small step counts (a smoke test of the tool)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads of the learner")
+    p.add_argument("--threads", type=int, default=1, help="torch threads of every learner (ours and peers)")
+    p.add_argument("--manipulation-threads", type=int, default=0,
+                   help="learner threads at the manipulation batch; 0 = --threads")
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
     args = p.parse_args()
     systems, methods = args.systems.split(","), args.methods.split(",")
-    q = args.quick
+    q, th = args.quick, args.threads
+    mth = args.manipulation_threads or th
+    os.environ["SAMI_TASKS_DIR"] = manipulation_tasks_dir()
     rows = []
 
-    def emit(r: dict) -> None:
-        print(json.dumps({k: v for k, v in r.items() if k != "machine"}), flush=True)
-        rows.append(r)
+    def emit(r: dict) -> dict:
+        print(json.dumps({k: v for k, v in r.items() if k not in ("machine", "notes")}), flush=True)
+        return r
 
     if "bare-env" in systems:
-        emit(bench_bare_env(2000 if q else 20000))
+        rows.append(emit(bench_bare_env(2000 if q else 20000)))
     if "rollout-worker" in systems:
-        emit(bench_rollout_worker(400 if q else 8000))
-    for method in methods:
-        if "bare-update" in systems:
-            emit(bench_bare_update(method, 10 if q else 200, args.threads))
-    needs_ray = {"learner-actor", "sami-ray"} & set(systems)
-    if needs_ray:
-        import ray
-
-        ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+        rows.append(emit(bench_rollout_worker(400 if q else 8000)))
+    if "bare-update" in systems:
         for method in methods:
-            if "learner-actor" in systems:
-                emit(bench_learner_actor(method, 10 if q else 200, args.threads))
-        if "sami-ray" in systems:
-            for schedule in args.schedules.split(","):
-                for method in methods:
-                    steps = (256 if q else 2000) if schedule == "utd1" else (512 if q else 8192)
-                    emit(bench_system(method, schedule, steps, 1000 if q else 5000, args.threads))
-        ray.shutdown()
+            manip = method != "sac"
+            n = (2 if manip else 20) if q else (6 if manip else 300)
+            rows.append(emit(bench_bare_update(method, n, mth if manip else th, 3000 if manip else 8000)))
+    import ray
+
+    ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT), "SAMI_TASKS_DIR": os.environ["SAMI_TASKS_DIR"],
+                                       "THP_MEM_ALLOC_ENABLE": os.environ["THP_MEM_ALLOC_ENABLE"]}})
+    where = ray.get(ray.remote(lambda: __import__("sami_ray").__file__).remote())
+    print(f"sami_ray inside Ray workers: {where}", flush=True)
+    assert where.startswith(str(ROOT)), f"Ray workers import sami_ray from {where}, not {ROOT}"
+    if "learner-actor" in systems:
+        for method in methods:
+            manip = method != "sac"
+            n = (2 if manip else 20) if q else (6 if manip else 300)
+            rows.append(emit(bench_learner_actor(method, n, mth if manip else th, 3000 if manip else 8000)))
+    starts = 1000
+    if "sac" in methods:
+        for schedule in ("utd1", "reference"):
+            steps = (300 if q else 2000) if schedule == "utd1" else (1024 if q else 8192)
+            ours, sb3 = [], []
+            if "sb3-sac" in systems:
+                sb3.append(emit(bench_peer("sb3-sac", schedule, steps, starts, th)))
+            if "sami-ray" in systems:
+                ours += [emit(bench_system("sac", schedule, steps, starts, th)) for _ in range(2)]
+            if "sb3-sac" in systems:
+                sb3.append(emit(bench_peer("sb3-sac", schedule, steps, starts, th)))
+            rows += [mean_rows(x) for x in (ours, sb3) if x]
+            if "rllib-sac" in systems:
+                steps = (100 if q else 400) if schedule == "utd1" else (512 if q else 2048)
+                rows.append(emit(bench_peer("rllib-sac", schedule, steps, starts, th)))
+    if "sami-ray" in systems:
+        for method in (m for m in methods if m != "sac"):
+            rows.append(emit(bench_system(method, "reference-manipulation", 1024 if q else 2048, 1000, mth)))
+    ray.shutdown()
     write(rows, args.out)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
 

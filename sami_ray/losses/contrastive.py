@@ -42,14 +42,21 @@ class _PairwiseLogSigmoidMean(torch.autograd.Function):
     @staticmethod
     def forward(ctx, q: torch.Tensor, k: torch.Tensor, scale: float) -> torch.Tensor:
         rows = max(1, BLOCK_ELEMENTS // max(k.shape[0], 1))
-        total = q.new_zeros((), dtype=torch.float64)
+        # |scale * q.k| <= |scale| |q| |k|: within exp's float range, log sigma(s) = -log1p(exp(-s)) can be
+        # computed in place (3 passes, no buffers); otherwise use the stable (allocating) logsigmoid.
+        bound = abs(scale) * float(q.norm(dim=1).max()) * float(k.norm(dim=1).max()) if q.numel() else 0.0
+        in_place = bound < 60.0
+        total = 0.0
         kt = k.T
         for i in range(0, q.shape[0], rows):
-            s = torch.mm(q[i:i + rows], kt).mul_(scale)                   # [rows, Nk]
-            total += F.logsigmoid(s).sum(dtype=torch.float64)
+            s = torch.mm(q[i:i + rows], kt)                              # [rows, Nk] q_i . k_j
+            if in_place:
+                total -= float(s.mul_(-scale).exp_().log1p_().sum(dtype=torch.float64))
+            else:
+                total += float(F.logsigmoid(s.mul_(scale)).sum(dtype=torch.float64))
         ctx.save_for_backward(q, k)
         ctx.scale, ctx.rows = scale, rows
-        return (total / (q.shape[0] * k.shape[0])).to(q.dtype)
+        return q.new_tensor(total / (q.shape[0] * k.shape[0]))
 
     @staticmethod
     def backward(ctx, grad: torch.Tensor):
