@@ -367,15 +367,23 @@ def main() -> None:
         print(json.dumps({k: v for k, v in r.items() if k not in ("machine", "notes")}), flush=True)
         return r
 
+    def guarded(fn, *a) -> list[dict]:
+        """One measurement; a failing system is reported and skipped, not fatal to the whole run."""
+        try:
+            return [emit(fn(*a))]
+        except Exception as err:  # noqa: BLE001
+            print(f"FAILED {fn.__name__}{a}: {type(err).__name__}: {str(err).splitlines()[0][:300]}", flush=True)
+            return []
+
     if "bare-env" in systems:
-        rows.append(emit(bench_bare_env(2000 if q else 20000)))
+        rows += guarded(bench_bare_env, 2000 if q else 20000)
     if "rollout-worker" in systems:
-        rows.append(emit(bench_rollout_worker(400 if q else 8000)))
+        rows += guarded(bench_rollout_worker, 400 if q else 8000)
     if "bare-update" in systems:
         for method in methods:
             manip = method != "sac"
-            n = (2 if manip else 20) if q else (6 if manip else 300)
-            rows.append(emit(bench_bare_update(method, n, mth if manip else th, 3000 if manip else 8000)))
+            n = (2 if manip else 20) if q else (3 if manip else 300)
+            rows += guarded(bench_bare_update, method, n, mth if manip else th, 3000 if manip else 8000)
     import ray
 
     ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False,
@@ -387,26 +395,32 @@ def main() -> None:
     if "learner-actor" in systems:
         for method in methods:
             manip = method != "sac"
-            n = (2 if manip else 20) if q else (6 if manip else 300)
-            rows.append(emit(bench_learner_actor(method, n, mth if manip else th, 3000 if manip else 8000)))
-    starts = 1000
+            n = (2 if manip else 20) if q else (3 if manip else 300)
+            rows += guarded(bench_learner_actor, method, n, mth if manip else th, 3000 if manip else 8000)
+        write(rows, args.out)
+    # HalfCheetah episodes are 1000 steps and our worker steps 4 envs: learning may start only once
+    # the replay holds a finished episode (4000 steps). Every system gets the same warm-up.
+    starts = 5000
     if "sac" in methods:
         for schedule in ("utd1", "reference"):
-            steps = (300 if q else 2000) if schedule == "utd1" else (1024 if q else 8192)
+            steps = (300 if q else 1000) if schedule == "utd1" else (1024 if q else 4096)
             ours, sb3 = [], []
             if "sb3-sac" in systems:
-                sb3.append(emit(bench_peer("sb3-sac", schedule, steps, starts, th)))
+                sb3 += guarded(bench_peer, "sb3-sac", schedule, steps, starts, th)
             if "sami-ray" in systems:
-                ours += [emit(bench_system("sac", schedule, steps, starts, th)) for _ in range(2)]
+                ours += guarded(bench_system, "sac", schedule, steps, starts, th)
+                ours += guarded(bench_system, "sac", schedule, steps, starts, th)
             if "sb3-sac" in systems:
-                sb3.append(emit(bench_peer("sb3-sac", schedule, steps, starts, th)))
+                sb3 += guarded(bench_peer, "sb3-sac", schedule, steps, starts, th)
             rows += [mean_rows(x) for x in (ours, sb3) if x]
             if "rllib-sac" in systems:
-                steps = (100 if q else 400) if schedule == "utd1" else (512 if q else 2048)
-                rows.append(emit(bench_peer("rllib-sac", schedule, steps, starts, th)))
+                steps = (100 if q else 200) if schedule == "utd1" else (512 if q else 1024)
+                rows += guarded(bench_peer, "rllib-sac", schedule, steps, starts, th)
+            write(rows, args.out)
     if "sami-ray" in systems:
         for method in (m for m in methods if m != "sac"):
-            rows.append(emit(bench_system(method, "reference-manipulation", 1024 if q else 2048, 1000, mth)))
+            rows += guarded(bench_system, method, "reference-manipulation", 512, 1000, mth)
+            write(rows, args.out)
     ray.shutdown()
     write(rows, args.out)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')}")

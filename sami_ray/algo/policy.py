@@ -6,6 +6,7 @@ import torch
 
 from sami_ray.algo.learner import Learner, LearnerSpec
 from sami_ray.models import ContextEncoder, TanhGaussianActor
+from sami_ray.models.actor import LOG_STD_MAX, LOG_STD_MIN
 
 
 class Policy:
@@ -40,21 +41,36 @@ class Policy:
         """[n, 2, H]: the (h, c) rows per environment."""
         return np.zeros((n, 2, self.hidden), np.float32)
 
+    def _lstm_step(self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
+        """One step of the bias-free LSTM, x [n, in], h/c [n, H]: nn.LSTM's maths (gates i, f, g, o)
+        without its per-call setup, which costs ~10x the arithmetic at n = a few environments."""
+        lstm = self.encoder.lstm
+        gates = torch.addmm(torch.mm(h, lstm.weight_hh_l0.T), x, lstm.weight_ih_l0.T)  # [n, 4H]
+        i, f, g, o = gates.chunk(4, dim=1)
+        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
+        h = torch.sigmoid(o) * torch.tanh(c)
+        return h, c
+
+    def _action(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
+        """The actor's action without its log-probability (not needed for acting)."""
+        mean, log_std = self.actor.net(x).chunk(2, dim=-1)
+        u = mean if deterministic else mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * torch.randn_like(mean)
+        return torch.tanh(u) * self.actor.action_scale + self.actor.action_bias
+
     @torch.no_grad()
     def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
             episode_start: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         if self.encoder is None:
-            action, _ = self.actor(obs_t, deterministic)
-            return action.numpy(), state
-        keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]
-        prev = torch.as_tensor(prev_action, dtype=torch.float32) * keep
-        st = torch.as_tensor(state) * keep[:, :, None]
-        h, c = st[:, 0][None].contiguous(), st[:, 1][None].contiguous()
-        ctx, (h, c) = self.encoder(torch.cat([prev, obs_t], -1)[:, None], (h, c))
-        action, _ = self.actor(torch.cat([obs_t, ctx[:, 0]], -1), deterministic)
-        return action.numpy(), torch.stack([h[0], c[0]], 1).numpy()
+            return self._action(obs_t, deterministic).numpy(), state
+        keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]       # [n, 1]
+        prev = torch.as_tensor(prev_action, dtype=torch.float32) * keep            # a_{t-1}, 0 at a reset
+        st = torch.as_tensor(state) * keep[:, :, None]                             # [n, 2, H], 0 at a reset
+        h, c = self._lstm_step(torch.cat([prev, obs_t], -1), st[:, 0], st[:, 1])
+        ctx = self.encoder.head(torch.relu(h))                                     # [n, D]
+        action = self._action(torch.cat([obs_t, ctx], -1), deterministic)
+        return action.numpy(), torch.stack([h, c], 1).numpy()
 
     @torch.no_grad()
     def context(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray) -> np.ndarray:
