@@ -22,7 +22,7 @@ so that a drifting load on this shared machine does not favour either. Every tor
 Rows go to results/bench/throughput.json (replacing rows of the same system, schedule and method,
 keeping the others) and a Markdown table with the ratios against the targets beside it.
 
-    python tools/bench_throughput.py                  # everything (~20 min on 2 cores)
+    python tools/bench_throughput.py --manipulation-threads 2   # everything (~20 min on 2 cores)
     python tools/bench_throughput.py --quick          # a smoke test of the tool (~4 min)
     python tools/bench_throughput.py --systems bare-env,bare-update --quick
 """
@@ -419,7 +419,7 @@ def main() -> None:
             write(rows, args.out)
     if "sami-ray" in systems:
         for method in (m for m in methods if m != "sac"):
-            rows += guarded(bench_system, method, "reference-manipulation", 512, 1000, mth)
+            rows += guarded(bench_system, method, "reference-manipulation", 512 if q else 1536, 1000, mth)
             write(rows, args.out)
     ray.shutdown()
     write(rows, args.out)
