@@ -130,11 +130,14 @@ class Learner:
         return online.gather(1, idx[:, :W]), momentum.gather(1, idx[:, 1:])
 
     def _sac_losses(self, b: SequenceBatch) -> dict[str, torch.Tensor]:
-        ctx, next_ctx = self._contexts(b)
         m = b.mask                                                       # [B, W] valid steps only
         obs, next_obs = b.obs[:, :-1][m], b.obs[:, 1:][m]                # [N, O]
-        x = torch.cat([obs, ctx[m]], -1)
-        x_next = torch.cat([next_obs, next_ctx[m]], -1)
+        if self.encoder is None:                                         # plain SAC: no context
+            x, x_next = obs, next_obs
+        else:
+            ctx, next_ctx = self._contexts(b)                            # [B, W, D]
+            x = torch.cat([obs, ctx[m]], -1)                             # [N, O + D]
+            x_next = torch.cat([next_obs, next_ctx[m]], -1)
         alpha = self.log_alpha.exp()
         with torch.no_grad():
             next_a, next_logp = self.actor(x_next)

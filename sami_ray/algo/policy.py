@@ -57,7 +57,7 @@ class Policy:
         u = mean if deterministic else mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * torch.randn_like(mean)
         return torch.tanh(u) * self.actor.action_scale + self.actor.action_bias
 
-    @torch.no_grad()
+    @torch.inference_mode()  # cheaper dispatch than no_grad: no autograd or version-counter bookkeeping
     def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
             episode_start: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
