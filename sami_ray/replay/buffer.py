@@ -90,7 +90,10 @@ class TrajectoryReplay:
             return None
         return ContrastBatch(*(self._contrast_sequences(slots) for slots in draw))
 
-    def sample(self) -> LearnerBatch:
+    def sample(self) -> LearnerBatch | None:
+        """An RL batch and (if the strategy can serve one yet) a contrastive batch; None while empty."""
+        if len(self.storage) == 0:
+            return None
         return LearnerBatch(self.sample_rl(), self.sample_contrast())
 
     def _contrast_sequences(self, slots: np.ndarray) -> SequenceBatch:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -157,12 +158,20 @@ class LearnerActor:
             self.learner.load_state_dict(state)
             self.restored_from = str(list_checkpoints(Path(run_dir))[-1])
 
+    def _next_batch(self):
+        """The prefetched batch, with the next one requested before this one is used."""
+        ref = self.next_batch if self.next_batch is not None else self.replay.sample.remote()
+        self.next_batch = self.replay.sample.remote()
+        batch = ray.get(ref)
+        while batch is None:  # updates fell due before the first episode reached the replay
+            time.sleep(0.05)
+            batch, self.next_batch = ray.get(self.next_batch), self.replay.sample.remote()
+        return batch
+
     def train(self, num_updates: int) -> dict:
         sums: dict[str, float] = {}
         for _ in range(num_updates):
-            ref = self.next_batch if self.next_batch is not None else self.replay.sample.remote()
-            self.next_batch = self.replay.sample.remote()
-            metrics = self.learner.update(ray.get(ref))
+            metrics = self.learner.update(self._next_batch())
             self.consecutive_skips = self.consecutive_skips + 1 if "skipped" in metrics else 0
             if self.consecutive_skips >= self.max_skips:
                 break

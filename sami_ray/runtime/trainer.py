@@ -118,8 +118,9 @@ class Trainer:
             if i in busy or not self.alive[i] or self.submitted_steps >= cfg.algo.total_env_steps:
                 continue
             chunk = min(self.chunk, cfg.algo.total_env_steps - self.submitted_steps)
-            if required_updates(cfg, self.submitted_steps + chunk) - self.c.updates > self._lag_limit():
-                continue  # learning is behind: wait instead of sampling further ahead
+            behind = required_updates(cfg, self.submitted_steps + chunk) - self.c.updates > self._lag_limit()
+            if behind and self.c.acknowledged > 0:
+                continue  # learning is behind: wait instead of sampling further ahead (once it can learn)
             weights = None
             if self.sent_version[i] < self.weights_version:
                 weights, self.sent_version[i] = self.weights_ref, self.weights_version
@@ -131,7 +132,9 @@ class Trainer:
         if self.train_call is not None:
             return
         due = required_updates(self.cfg, self.c.env_steps) - self.c.updates
-        if due > 0:
+        if due > 0 and self.c.acknowledged == 0 and not self.worker_calls:
+            self._collect_acks()  # sampling is paused or done: wait for the first inserts' acks
+        if due > 0 and self.c.acknowledged > 0:  # nothing to learn from before the first episode ends
             if self.learning_t0 is None:
                 self.learning_t0 = (time.monotonic(), self.c.env_steps, self.c.updates)
             self.train_call = self.actors.learner.train.remote(min(due, MAX_UPDATES_PER_CALL))
@@ -222,13 +225,21 @@ class Trainer:
             self._poll_replay()
 
     def finished(self) -> bool:
-        return (self.c.env_steps >= self.cfg.algo.total_env_steps and not self.worker_calls
-                and self.train_call is None and self.c.updates >= required_updates(self.cfg, self.c.env_steps))
+        if self.c.env_steps < self.cfg.algo.total_env_steps or self._pending():
+            return False
+        if self.c.acknowledged == 0:
+            log.warning("no episode finished within algo.total_env_steps: nothing to train on")
+            return True
+        return self.c.updates >= required_updates(self.cfg, self.c.env_steps)
 
     def drain(self) -> None:
         """Waits for in-flight calls so that counters and replay agree before a checkpoint."""
         while self._pending():
             self._book(ray.wait(self._pending(), num_returns=1)[0][0])
+        self._collect_acks()
+
+    def _collect_acks(self) -> None:
+        """Waits for every worker's in-flight inserts and books their acknowledgements."""
         for i, w in enumerate(self.actors.workers):
             if self.alive[i]:
                 try:
