@@ -9,6 +9,7 @@ run: the learner reloads its newest checkpoint and the replay its Arrow log.
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import asdict
 from pathlib import Path
 
@@ -35,6 +36,9 @@ def init_ray(cfg: Config) -> None:
     if cfg.runtime.address:
         ray.init(address=cfg.runtime.address, log_to_driver=True)
     else:  # local mode: a new in-process Ray (never a cluster found on this machine), loopback only
+        # torch's CPU allocator in the actors (which inherit this environment) uses huge pages for
+        # large tensors: ~20% on big learner batches (docs/performance.md)
+        os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
         ray.init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
                  dashboard_host="127.0.0.1", log_to_driver=True)
 
