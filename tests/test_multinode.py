@@ -143,9 +143,11 @@ def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkey
     # worker cannot be restarted: its calls fail until the trainer gives it up and goes on with two.
     from sami_ray.runtime import trainer
     monkeypatch.setattr(trainer, "WORKER_GIVE_UP_S", 5.0)   # the 60 s restart grace, shortened
-    summary, seen = run_losing_a_node(tmp_path, head_cpus=2, name="nodedrop")
+    # long enough that the failing worker outlives the shortened grace after its node is gone
+    summary, seen = run_losing_a_node(tmp_path, head_cpus=2, name="nodedrop", steps=16000)
     assert "restarted_on" not in seen
     assert summary["counters"]["worker_failures"] >= 5  # MAX_WORKER_FAILURES: then dropped
+    assert summary["counters"]["workers_lost"] == 1
 
 
 @pytest.mark.timeout(150)

@@ -412,7 +412,9 @@ def write(rows: list[dict], out: Path) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--systems", default="bare-env,rollout-worker,bare-update,learner-actor,sami-ray,sb3-sac,"
-                                        "rllib-sac")
+                                        "rllib-sac,sami-ray-cpu-preset",
+                   help="sami-ray-cpu-preset: TESAC and SaTESAC with the CPU preset on HalfCheetah at utd1 "
+                        "and reference")
     p.add_argument("--methods", default="sac,tesac,satesac",
                    help="sac runs at utd1 and reference (HalfCheetah); tesac and satesac at reference-manipulation")
     p.add_argument("--quick", action="store_true", help="small step counts (a smoke test of the tool)")
@@ -490,6 +492,12 @@ def main() -> None:
             if "rllib-sac" in systems:
                 steps = (100 if q else 200) if schedule == "utd1" else (512 if q else 1024)
                 rows += guarded(bench_peer, "rllib-sac", schedule, steps, starts, th)
+            write(rows, args.out)
+    if "sami-ray-cpu-preset" in systems:
+        for schedule in ("utd1", "reference"):
+            steps = (300 if q else 1000) if schedule == "utd1" else (1024 if q else 4096)
+            for method in ("tesac", "satesac"):
+                rows += guarded(bench_system, method, schedule, steps, starts, th)
             write(rows, args.out)
     if "sami-ray" in systems:
         for method in (m for m in methods if m != "sac"):

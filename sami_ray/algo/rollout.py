@@ -74,6 +74,8 @@ class EnvLoop:
     def set_weights(self, version: int, weights: dict) -> None:
         if version > max(self.policy.version, self.pending[0] if self.pending else -1):
             self.pending = (version, weights)
+        if all(not ep.actions for ep in self.eps):  # nothing acted yet (new or restarted): resync now
+            self._apply_pending()
 
     def _apply_pending(self) -> None:
         if self.pending is not None:

@@ -51,6 +51,7 @@ class Counters:
     env_crashes: int = 0
     worker_failures: int = 0
     learner_restarts: int = 0
+    workers_lost: int = 0        # workers given up after failing too long
     worker_versions: list = field(default_factory=list)  # newest weight version each worker acts with
     last_return: float = float("nan")
     returns_by_task: dict = field(default_factory=dict)
@@ -171,6 +172,7 @@ class Trainer:
         # give it the time a restart takes before going on without it.
         if self.failures[i] >= MAX_WORKER_FAILURES and now - self.failing_since[i] >= WORKER_GIVE_UP_S:
             self.alive[i] = False
+            self.c.workers_lost += 1
             log.error("rollout worker %d failed %d times in a row: going on without it", i, self.failures[i])
             if not any(self.alive):
                 raise TrainingStopped("every rollout worker is lost: the run cannot collect data")
