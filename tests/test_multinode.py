@@ -154,6 +154,7 @@ def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkey
 def test_worker_of_a_lost_node_restarts_on_another_node(tmp_path):
     # A head with a spare CPU: Ray restarts the lost worker there (max_restarts) and it samples again,
     # acting with weights newer than those of the moment its node died.
-    summary, seen = run_losing_a_node(tmp_path, head_cpus=3, name="noderestart")
+    # long enough that the restarted worker samples again before the run ends
+    summary, seen = run_losing_a_node(tmp_path, head_cpus=3, name="noderestart", steps=16000)
     assert "restarted_on" in seen
     assert summary["counters"]["worker_versions"][seen["worker"]] > seen["updates_before"]
