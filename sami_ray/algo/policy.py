@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import torch
+import torch.nn.functional as F
+from torch import nn
 
 from sami_ray.algo.learner import Learner, LearnerSpec
 from sami_ray.models import ContextEncoder, TanhGaussianActor
@@ -24,6 +26,12 @@ class Policy:
                                        spec.key_projection) if spec.encoder_hidden else None)
         self.act_dim, self.hidden = spec.act_dim, spec.encoder_hidden
         self.version = 0
+        # Direct references for the hot path; ``load_state_dict`` copies in place, so they stay valid.
+        self._actor_layers = [(m.weight, m.bias) for m in self.actor.net if isinstance(m, nn.Linear)]
+        self._action_scale, self._action_bias = self.actor.action_scale, self.actor.action_bias
+        if self.encoder is not None:
+            lstm, head = self.encoder.lstm, self.encoder.head
+            self._encoder_weights = (lstm.weight_ih_l0, lstm.weight_hh_l0, head.weight, head.bias)
 
     @classmethod
     def from_learner(cls, learner: Learner) -> "Policy":
@@ -41,22 +49,19 @@ class Policy:
         """[n, 2, H]: the (h, c) rows per environment."""
         return np.zeros((n, 2, self.hidden), np.float32)
 
-    def _lstm_step(self, x: torch.Tensor, h: torch.Tensor, c: torch.Tensor):
-        """One step of the bias-free LSTM, x [n, in], h/c [n, H]: nn.LSTM's maths (gates i, f, g, o)
-        without its per-call setup, which costs ~10x the arithmetic at n = a few environments."""
-        lstm = self.encoder.lstm
-        gates = torch.addmm(torch.mm(h, lstm.weight_hh_l0.T), x, lstm.weight_ih_l0.T)  # [n, 4H]
-        i, f, g, o = gates.chunk(4, dim=1)
-        c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-        h = torch.sigmoid(o) * torch.tanh(c)
-        return h, c
-
     def _action(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
         """The actor's action without its log-probability (not needed for acting)."""
-        mean, log_std = self.actor.net(x).chunk(2, dim=-1)
-        u = mean if deterministic else mean + log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp() * torch.randn_like(mean)
-        return torch.tanh(u) * self.actor.action_scale + self.actor.action_bias
+        *hidden, out = self._actor_layers
+        for w, b in hidden:
+            x = F.linear(x, w, b).relu_()
+        mean, log_std = F.linear(x, *out).chunk(2, dim=-1)
+        u = mean if deterministic else torch.addcmul(
+            mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp_(), torch.randn_like(mean))
+        return torch.addcmul(self._action_bias, u.tanh_(), self._action_scale)
 
+    # A policy call at a few environments is ~20 operator launches of a few microseconds each, about the
+    # cost of one env step per row; the modules' forward methods would add their Python dispatch to each,
+    # so acting calls the same maths as fused functional ops (verified equal to the modules in the tests).
     @torch.inference_mode()  # cheaper dispatch than no_grad: no autograd or version-counter bookkeeping
     def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
             episode_start: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
@@ -64,11 +69,15 @@ class Policy:
         obs_t = torch.as_tensor(obs, dtype=torch.float32)
         if self.encoder is None:
             return self._action(obs_t, deterministic).numpy(), state
-        keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]       # [n, 1]
-        prev = torch.as_tensor(prev_action, dtype=torch.float32) * keep            # a_{t-1}, 0 at a reset
-        st = torch.as_tensor(state) * keep[:, :, None]                             # [n, 2, H], 0 at a reset
-        h, c = self._lstm_step(torch.cat([prev, obs_t], -1), st[:, 0], st[:, 1])
-        ctx = self.encoder.head(torch.relu(h))                                     # [n, D]
+        prev = torch.as_tensor(prev_action, dtype=torch.float32)
+        st = torch.as_tensor(state, dtype=torch.float32)
+        if episode_start.any():  # a_{-1} = 0 and a zero state at an episode start
+            keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]   # [n, 1]
+            prev, st = prev * keep, st * keep[:, :, None]
+        w_ih, w_hh, w_head, b_head = self._encoder_weights
+        # the fused cell nn.LSTMCell runs, with nn.LSTM's bias-free weights (gates i, f, g, o)
+        h, c = torch.lstm_cell(torch.cat([prev, obs_t], -1), [st[:, 0], st[:, 1]], w_ih, w_hh)
+        ctx = F.linear(h.relu(), w_head, b_head)                                        # [n, D]
         action = self._action(torch.cat([obs_t, ctx], -1), deterministic)
         return action.numpy(), torch.stack([h, c], 1).numpy()
 

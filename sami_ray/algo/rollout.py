@@ -86,26 +86,30 @@ class EnvLoop:
                 ) -> tuple[list[Trajectory], list[EpisodeStats]]:
         """Steps every env ``ceil(num_steps / M)`` times; returns the episodes that finished."""
         trajs, stats = [], []
+        recurrent = bool(self.policy.hidden)
         for _ in range(-(-num_steps // len(self.envs))):
             state_before = self.state
             action, self.state = self.policy.act(self.obs, self.prev_action, self.state, self.episode_start)
             if random_actions:
                 action = self.rng.uniform(self.act_low, self.act_high, action.shape).astype(np.float32)
             self.episode_start[:] = False
+            self.prev_action[:] = action  # rows of envs that restart below are zeroed there
             finished = False
-            for i in range(len(self.envs)):
+            # Hot path (~15 us of Python per env step against ~80 us of simulation): each row of the
+            # fresh ``action`` array is kept as a view, and each observation is converted once.
+            for i, env in enumerate(self.envs):
                 ep = self.eps[i]
-                if len(ep.actions) % self.stride == 0 and self.policy.hidden:
-                    ep.states.append(state_before[i] if len(ep.actions) else np.zeros_like(state_before[i]))
+                if recurrent and len(ep.actions) % self.stride == 0:
+                    ep.states.append(state_before[i] if ep.actions else np.zeros_like(state_before[i]))
                 try:
-                    obs, reward, terminated, truncated, info = self.envs[i].step(action[i])
+                    obs, reward, terminated, truncated, info = env.step(action[i])
                 except Exception as err:  # noqa: BLE001 - any simulator failure costs only this episode
                     self._rebuild(i, err)
                     continue
-                ep.actions.append(action[i].astype(np.float32))
+                obs = np.asarray(obs, np.float32)
+                ep.actions.append(action[i])
                 ep.rewards.append(float(reward))
-                ep.obs.append(np.asarray(obs, np.float32))
-                self.prev_action[i] = action[i]
+                ep.obs.append(obs)
                 self.obs[i] = obs
                 if terminated or truncated:
                     trajs.append(self._finish(ep, bool(terminated)))

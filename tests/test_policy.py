@@ -1,0 +1,65 @@
+"""The acting path (fused functional ops) computes exactly what the training modules compute."""
+import numpy as np
+import pytest
+import torch
+
+from sami_ray.algo.learner import Learner
+from sami_ray.algo.policy import Policy
+from sami_ray.config import load_config
+from sami_ray.algo.specs import learner_spec, probe_env
+
+
+def _policy(method: str) -> Policy:
+    cfg = load_config(None, ["env.family=Pendulum", f"algo.method={method}", "encoder.hidden=16",
+                             "sac.hidden=[32,32]"])
+    learner = Learner(learner_spec(cfg, probe_env(cfg)))
+    for p in list(learner.actor.parameters()) + list((learner.encoder or learner.actor).parameters()):
+        p.data.normal_(0, 0.5)  # away from the init, so that a wrong gate order or layer would show
+    return Policy.from_learner(learner)
+
+
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_act_equals_encoder_and_actor_modules_over_episodes_with_resets(deterministic):
+    policy = _policy("satesac")
+    rng = np.random.default_rng(0)
+    n, T, O, A = 3, 7, 3, 1
+    obs = rng.normal(size=(T, n, O)).astype(np.float32)
+    starts = np.zeros((T, n), bool)
+    starts[0] = True
+    starts[4, 1] = True  # env 1 begins a new episode at step 4
+    state, prev = policy.initial_state(n), rng.normal(size=(n, A)).astype(np.float32)
+    got, expected = [], []
+    with torch.no_grad():
+        for t in range(T):
+            torch.manual_seed(t)
+            action, state = policy.act(obs[t], prev, state, starts[t], deterministic)
+            got.append(action)
+            prev = action
+    # The modules: the encoder over each env's episode stream (a_{t-1}, s_t) from a zero state,
+    # then the actor on (s_t, c_t) with the same noise draw.
+    with torch.no_grad():
+        ctx = np.zeros((T, n, policy.encoder.context_dim), np.float32)
+        acts = np.stack(got)
+        for i in range(n):
+            begin = [t for t in range(T) if starts[t, i]] + [T]
+            for b, e in zip(begin[:-1], begin[1:]):
+                prev_seq = np.concatenate([np.zeros((1, A), np.float32), acts[b:e - 1, i]])
+                seq = torch.as_tensor(np.concatenate([prev_seq, obs[b:e, i]], -1))[None]
+                ctx[b:e, i] = policy.encoder(seq)[0][0].numpy()
+        for t in range(T):
+            torch.manual_seed(t)
+            x = torch.as_tensor(np.concatenate([obs[t], ctx[t]], -1))
+            expected.append(policy.actor(x, deterministic)[0].numpy())
+    np.testing.assert_allclose(np.stack(got), np.stack(expected), atol=1e-5)
+
+
+def test_act_without_encoder_equals_actor_module():
+    policy = _policy("sac")
+    obs = np.random.default_rng(1).normal(size=(5, 3)).astype(np.float32)
+    torch.manual_seed(3)
+    action, state = policy.act(obs, np.zeros((5, 1), np.float32), policy.initial_state(5), np.zeros(5, bool))
+    torch.manual_seed(3)
+    with torch.no_grad():
+        expected = policy.actor(torch.as_tensor(obs))[0].numpy()
+    np.testing.assert_allclose(action, expected, atol=1e-6)
+    assert state.shape == (5, 2, 0)
