@@ -20,6 +20,7 @@ SAMPLERS = ("none", "env_diff", "one", "half")
 LOSS_FORMS = ("nce", "infonce")
 WEIGHT_RULES = ("return_gap", "constant")
 BATCH_MODES = ("window", "full")
+PRECISIONS = ("fp32", "bf16")
 
 
 class ConfigError(ValueError):
@@ -118,6 +119,9 @@ class RuntimeConfig:
     max_consecutive_skips: int = _f(100, "non-finite updates in a row that stop the run", low=1)
     learner_threads: int = _f(1, "torch threads of the learner actor", low=1)
     device: str = _f("cpu", "torch device of the learner", choices=("cpu", "cuda", "auto"))
+    learner_precision: str = _f("fp32", "learner arithmetic: fp32, or bf16 mixed precision (bf16 matmuls, "
+                                        "fp32 weights, optimisers and losses; ~2.5x on CPUs with AMX)",
+                                choices=PRECISIONS)
 
 
 @dataclass(frozen=True)

@@ -71,3 +71,26 @@ def test_state_dict_round_trip_restores_everything():
         for x, y in zip(params(getattr(a, name)), params(getattr(b, name))):
             assert torch.equal(x, y), name
     assert b.updates == a.updates and float(b.log_alpha.detach()) == float(a.log_alpha.detach())
+
+
+def test_bf16_precision_tracks_fp32_and_keeps_fp32_weights_and_optimiser_state():
+    b = batch()
+    full, mixed = Learner(spec(hidden=(64, 64))), Learner(spec(hidden=(64, 64), precision="bf16"))
+    mixed.load_state_dict(full.state_dict())
+    names = ("actor", "critic", "encoder", "critic_target", "encoder_target")
+    start = {n: torch.cat([p.detach().flatten() for p in getattr(full, n).parameters()]) for n in names}
+    for step in range(3):
+        torch.manual_seed(step)
+        m_full = full.update(b)
+        torch.manual_seed(step)  # the same policy noise for both
+        m_mixed = mixed.update(b)
+        for k in ("critic", "actor", "contrastive"):
+            assert abs(m_mixed[k] - m_full[k]) <= 0.02 * abs(m_full[k]) + 1e-3, (step, k)
+    for name in names:
+        assert all(p.dtype == torch.float32 for p in getattr(mixed, name).parameters())
+        moved = [torch.cat([p.detach().flatten() for p in getattr(learner, name).parameters()]) - start[name]
+                 for learner in (full, mixed)]
+        assert not torch.equal(*moved), name  # bf16 matmuls really ran, and moved the weights the same way:
+        assert torch.nn.functional.cosine_similarity(*moved, dim=0) > 0.95, name
+    adam = mixed.critic_opt.state[next(iter(mixed.critic.parameters()))]
+    assert adam["exp_avg"].dtype == adam["exp_avg_sq"].dtype == torch.float32

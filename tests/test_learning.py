@@ -1,4 +1,5 @@
-"""A short TESAC run on the cheap randomized-Pendulum family beats a uniformly random policy."""
+"""A short TESAC run on the cheap randomized-Pendulum family beats a uniformly random policy, with the
+learner in fp32 and in bf16 mixed precision."""
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -31,13 +32,15 @@ def random_policy_return(split: str, seed: int = 100) -> float:
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16: mixed-precision learner (fp32 weights)
+def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
     from sami_ray.runtime.driver import run
 
     baseline = random_policy_return("train")
-    cfg = load_config(None, QUICK_TESAC + [f"log.root={tmp_path}", "log.name=learn"])
+    cfg = load_config(None, QUICK_TESAC + [f"log.root={tmp_path}", "log.name=learn",
+                                           f"runtime.learner_precision={precision}"])
     summary = run(cfg, eval_episodes=2)
     trained = summary["eval"]["train"]["mean"]
-    print(f"random {baseline:.1f}  trained {trained:.1f}")
+    print(f"{precision}: random {baseline:.1f}  trained {trained:.1f}")
     assert baseline < -900          # sanity: the random baseline does not swing the pole up
     assert trained > baseline + 400  # a clear margin: the trained policy swings up and balances

@@ -55,7 +55,7 @@ from sami_ray.algo.learner import Learner, _as_tensors  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
 from sami_ray.algo.rollout import EnvLoop  # noqa: E402
 from sami_ray.algo.specs import env_factory, learner_spec, probe_env, replay_spec  # noqa: E402
-from sami_ray.config import Config, load_config  # noqa: E402
+from sami_ray.config import PRECISIONS, Config, load_config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.types import ContrastBatch, LearnerBatch  # noqa: E402
 
@@ -89,6 +89,8 @@ TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
     ("learner-actor / bare-update, sac", ("learner-actor", "-", "sac"), ("bare-update", "-", "sac"),
      "updates_per_s", 0.9),
     ("rollout-worker (4 envs) / bare-env", ("rollout-worker", "-", "satesac", 4), ("bare-env", "-"),
+     "env_steps_per_s", 0.5),
+    ("rollout-worker (8 envs) / bare-env", ("rollout-worker", "-", "satesac", 8), ("bare-env", "-"),
      "env_steps_per_s", 0.5),
     ("rollout-worker (16 envs) / bare-env", ("rollout-worker", "-", "satesac", 16), ("bare-env", "-"),
      "env_steps_per_s", 0.5),
@@ -128,7 +130,9 @@ def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s
             "loadavg1": round(os.getloadavg()[0], 2), **extra}
 
 
-def config(method: str, schedule: str = "reference", extra: list[str] | None = None) -> Config:
+def config(method: str, schedule: str = "reference", extra: list[str] | None = None,
+           precision: str = "fp32") -> Config:
+    extra = (extra or []) + [f"runtime.learner_precision={precision}"]
     if schedule == "reference-manipulation":
         return load_config(None, MANIPULATION + [f"algo.method={method}"] + SCHEDULES[schedule] + (extra or []))
     return load_config(None, COMMON + METHOD_PRESETS[method] + SCHEDULES[schedule] + (extra or []))
@@ -173,18 +177,8 @@ def _random_trajectories(cfg: Config, steps: int) -> tuple[list, Learner]:
     return trajs, learner
 
 
-def _batch_note(batch: LearnerBatch) -> dict:
-    rl = batch.rl
-    out = {"rl_transitions": int(np.asarray(rl.mask).sum()), "rl_padded": int(np.asarray(rl.mask).size)}
-    if batch.contrast is not None:
-        out["contrast_steps"] = [int(np.asarray(x.mask).sum()) for x in batch.contrast]
-    return out
-
-
-def bench_bare_update(method: str, updates: int, threads: int, data_steps: int) -> dict:
-    torch.set_num_threads(threads)
-    shape = shape_of(method)
-    cfg = config(method, "reference" if shape == "-" else shape)
+def _premade_batch(cfg: Config, data_steps: int) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
+    """A learner, random-action trajectories, one replay batch of them (numpy) and that batch as tensors."""
     trajs, learner = _random_trajectories(cfg, data_steps)
     replay = TrajectoryReplay(replay_spec(cfg, probe_env(cfg)))
     for traj in trajs:
@@ -193,24 +187,40 @@ def bench_bare_update(method: str, updates: int, threads: int, data_steps: int) 
     pre = LearnerBatch(_as_tensors(b.rl, learner.device),
                        None if b.contrast is None else ContrastBatch(*(_as_tensors(x, learner.device)
                                                                       for x in b.contrast)))
+    return learner, trajs, b, pre
+
+
+def _batch_note(batch: LearnerBatch) -> dict:
+    rl = batch.rl
+    out = {"rl_transitions": int(np.asarray(rl.mask).sum()), "rl_padded": int(np.asarray(rl.mask).size)}
+    if batch.contrast is not None:
+        out["contrast_steps"] = [int(np.asarray(x.mask).sum()) for x in batch.contrast]
+    return out
+
+
+def bench_bare_update(method: str, updates: int, threads: int, data_steps: int, precision: str = "fp32") -> dict:
+    torch.set_num_threads(threads)
+    shape = shape_of(method)
+    cfg = config(method, "reference" if shape == "-" else shape, precision=precision)
+    learner, _, b, pre = _premade_batch(cfg, data_steps)
     for _ in range(min(10, updates)):
         learner.update(pre)
     t, c = time.perf_counter(), time.thread_time()
     for _ in range(updates):
         learner.update(pre)
     wall, cpu = time.perf_counter() - t, time.thread_time() - c
-    return row("bare-update", shape, None, updates / wall, method=method, threads=threads,
+    return row("bare-update", shape, None, updates / wall, method=method, threads=threads, precision=precision,
                cpu_ms_per_update=round(1e3 * cpu / updates, 2), **_batch_note(b),
                notes="Learner.update on one pre-made batch of tensors, no sampling")
 
 
-def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int) -> dict:
+def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int, precision: str = "fp32") -> dict:
     import ray
 
     from sami_ray.runtime.actors import LearnerActor, ReplayActor
 
     shape = shape_of(method)
-    cfg = config(method, "reference" if shape == "-" else shape)
+    cfg = config(method, "reference" if shape == "-" else shape, precision=precision)
     trajs, _ = _random_trajectories(cfg, data_steps)
     env = probe_env(cfg)
     replay_actor = ReplayActor.options(num_cpus=0).remote(replay_spec(cfg, env))
@@ -222,7 +232,7 @@ def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int
     rate = updates / (time.perf_counter() - t)
     for a in (actor, replay_actor):
         ray.kill(a)
-    return row("learner-actor", shape, None, rate, method=method, threads=threads,
+    return row("learner-actor", shape, None, rate, method=method, threads=threads, precision=precision,
                notes="LearnerActor.train pulling every batch from the ReplayActor, next one prefetched")
 
 
@@ -236,15 +246,8 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
     torch.set_num_threads(threads)
     shape = shape_of(method)
     cfg = config(method, "reference" if shape == "-" else shape)
-    trajs, learner = _random_trajectories(cfg, data_steps)
+    learner, trajs, b, pre = _premade_batch(cfg, data_steps)
     env = probe_env(cfg)
-    replay = TrajectoryReplay(replay_spec(cfg, env))
-    for traj in trajs:
-        replay.add(traj)
-    b = replay.sample()
-    pre = LearnerBatch(_as_tensors(b.rl, learner.device),
-                       None if b.contrast is None else ContrastBatch(*(_as_tensors(x, learner.device)
-                                                                      for x in b.contrast)))
     replay_actor = ReplayActor.options(num_cpus=0).remote(replay_spec(cfg, env))
     ray.get([replay_actor.add.remote(traj) for traj in trajs])
     actor = LearnerActor.options(num_cpus=1).remote(learner_spec(cfg, env), replay_actor, threads, "cpu")
@@ -276,19 +279,20 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
 
 # ---- the whole system ---------------------------------------------------------------------------
 def bench_system(method: str, schedule: str, measured_steps: int, learning_starts: int,
-                 learner_threads: int) -> dict:
+                 learner_threads: int, precision: str = "fp32") -> dict:
     from sami_ray.runtime.driver import run
 
     with tempfile.TemporaryDirectory() as tmp:
         cfg = config(method, schedule, [f"algo.learning_starts={learning_starts}",
                                         f"algo.total_env_steps={learning_starts + measured_steps}",
                                         f"runtime.learner_threads={learner_threads}",
-                                        f"log.root={tmp}", "log.name=bench", "env.eval_splits=[]"])
+                                        f"log.root={tmp}", "log.name=bench", "env.eval_splits=[]"],
+                     precision)
         summary = run(cfg, eval_episodes=0)
     steady = summary["steady"]
     return row(f"sami-ray-{method}", schedule, steady["env_steps_per_s"], steady["updates_per_s"],
                env_steps=steady["env_steps"], updates=steady["updates"], seconds=round(steady["seconds"], 1),
-               learner_threads=learner_threads,
+               learner_threads=learner_threads, precision=precision,
                notes="driver + 1 rollout worker (4 envs) + replay + learner actors, after learning starts")
 
 
@@ -317,13 +321,18 @@ def _threads(r: dict):
     return r.get("threads", r.get("learner_threads", ""))
 
 
+def _precision(r: dict) -> str:
+    return r.get("precision", "fp32")
+
+
 def _key(r: dict) -> tuple:
-    return (r["system"], r["schedule"], r.get("method", ""), r.get("envs", ""), _threads(r))
+    return (r["system"], r["schedule"], r.get("method", ""), r.get("envs", ""), _threads(r), _precision(r))
 
 
-def _find(rows: list[dict], key: tuple, field: str | None = None) -> dict | None:
-    """The row matching ``key`` (a prefix of ``_key``); of several (thread counts), the fastest in ``field``."""
-    found = [r for r in rows if _key(r)[: len(key)] == key]
+def _find(rows: list[dict], key: tuple, field: str | None = None, precision: str = "fp32") -> dict | None:
+    """The row of ``precision`` matching ``key`` (a prefix of ``_key`` without the precision); of several
+    (thread counts), the fastest in ``field``."""
+    found = [r for r in rows if _key(r)[: len(key)] == key and _precision(r) == precision]
     if field is not None:
         found = [r for r in found if r.get(field)] or found
         found.sort(key=lambda r: -(r.get(field) or 0))
@@ -339,7 +348,8 @@ def add_ratios(rows: list[dict]) -> None:
                 if p and p["env_steps_per_s"]:
                     r[f"ratio_vs_{peer.replace('-', '_')}"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
         if r["system"] == "learner-actor":
-            p = _find(rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)))
+            p = _find(rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)),
+                      precision=_precision(r))
             if p and p["updates_per_s"]:
                 r["ratio_vs_bare_update"] = round(r["updates_per_s"] / p["updates_per_s"], 3)
         if r["system"] == "rollout-worker":
@@ -367,15 +377,17 @@ def target_table(rows: list[dict]) -> list[str]:
 
     for name, num, den, field, target in TARGETS:
         line(name, _find(rows, num, field), _find(rows, den, field), field, target)
-    for method, (upd, env) in PAPER_MANIPULATION.items():
-        for field, ref in (("updates_per_s", upd), ("env_steps_per_s", env)):
-            r = _find(rows, (f"sami-ray-{method}", "reference-manipulation"), field)
-            label = "updates/s" if field == "updates_per_s" else "env steps/s"
-            line(f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation", r,
-                 {field: ref}, field, 2.0)
-        b = _find(rows, ("bare-update", "reference-manipulation", method), "updates_per_s")
-        line(f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch", b,
-             {"updates_per_s": upd}, "updates_per_s", 2.0)
+    for precision in PRECISIONS:
+        tag = "" if precision == "fp32" else f", learner in {precision}"
+        for method, (upd, env) in PAPER_MANIPULATION.items():
+            for field, ref in (("updates_per_s", upd), ("env_steps_per_s", env)):
+                r = _find(rows, (f"sami-ray-{method}", "reference-manipulation"), field, precision)
+                label = "updates/s" if field == "updates_per_s" else "env steps/s"
+                line(f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation{tag}", r,
+                     {field: ref}, field, 2.0)
+            b = _find(rows, ("bare-update", "reference-manipulation", method), "updates_per_s", precision)
+            line(f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch{tag}", b,
+                 {"updates_per_s": upd}, "updates_per_s", 2.0)
     return lines
 
 
@@ -398,13 +410,15 @@ def write(rows: list[dict], out: Path) -> None:
              "faster row.", "",
              "## Ratios against the targets", ""] + target_table(merged) + [
              "", "## Rows", "",
-             "| system | schedule | method | envs | env steps/s | updates/s | threads | load (1 min) | date |",
-             "|---|---|---|---:|---:|---:|---:|---:|---|"]
+             "| system | schedule | method | envs | env steps/s | updates/s | threads | precision | load (1 min) "
+             "| date |",
+             "|---|---|---|---:|---:|---:|---:|---|---:|---|"]
     for r in merged:
         threads = r.get("threads", r.get("learner_threads", ""))
         lines.append(f"| {r['system']} | {r['schedule']} | {r.get('method', '')} | {r.get('envs', '')} | "
                      f"{fmt(r['env_steps_per_s'])} | "
-                     f"{fmt(r['updates_per_s'])} | {threads} | {r.get('loadavg1', '')} | {r['date']} |")
+                     f"{fmt(r['updates_per_s'])} | {threads} | {_precision(r)} | {r.get('loadavg1', '')} | "
+                     f"{r['date']} |")
     lines += ["", "Notes per row are in `throughput.json`."]
     out.with_suffix(".md").write_text("\n".join(lines) + "\n")
 
@@ -421,11 +435,14 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=1, help="torch threads of every learner (ours and peers)")
     p.add_argument("--manipulation-threads", type=int, default=0,
                    help="learner threads at the manipulation batch; 0 = --threads")
+    p.add_argument("--manipulation-precisions", default="fp32,bf16",
+                   help="learner precisions measured at the manipulation batch (runtime.learner_precision)")
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
     args = p.parse_args()
     systems, methods = args.systems.split(","), args.methods.split(",")
     q, th = args.quick, args.threads
     mth = args.manipulation_threads or th
+    precisions = args.manipulation_precisions.split(",")
     os.environ["SAMI_TASKS_DIR"] = manipulation_tasks_dir()
     rows = []
 
@@ -444,9 +461,9 @@ def main() -> None:
     if "bare-env" in systems:
         rows += guarded(bench_bare_env, 2000 if q else 20000)
     if "rollout-worker" in systems:
-        # the default 4 envs per worker, and 16: one policy call amortised over more physics steps
-        rows += guarded(bench_rollout_worker, 400 if q else 8000, "satesac", 4)
-        rows += guarded(bench_rollout_worker, 1600 if q else 16000, "satesac", 16)
+        # the default 4 envs per worker, then 8 and 16: one policy call amortised over more physics steps
+        for envs in (4, 8, 16):
+            rows += guarded(bench_rollout_worker, (100 if q else 2000) * envs, "satesac", envs)
     paired = {"bare-update", "learner-actor"} <= set(systems)
     if "bare-update" in systems:
         for method in methods:
@@ -454,7 +471,9 @@ def main() -> None:
                 continue  # measured below, interleaved with learner-actor
             manip = method != "sac"
             n = (2 if manip else 20) if q else (3 if manip else 300)
-            rows += guarded(bench_bare_update, method, n, mth if manip else th, 3000 if manip else 8000)
+            for precision in precisions if manip else ["fp32"]:
+                rows += guarded(bench_bare_update, method, n, mth if manip else th, 3000 if manip else 8000,
+                                precision)
     import ray
 
     ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False,
@@ -464,7 +483,7 @@ def main() -> None:
     print(f"sami_ray inside Ray workers: {where}", flush=True)
     assert where.startswith(str(ROOT)), f"Ray workers import sami_ray from {where}, not {ROOT}"
     if paired and "sac" in methods:
-        for r in bench_learner_pair("sac", 5 if q else 100, th, 8000, 2 if q else 3):
+        for r in bench_learner_pair("sac", 5 if q else 200, th, 8000, 2 if q else 5):
             rows.append(emit(r))
     if "learner-actor" in systems:
         for method in methods:
@@ -472,7 +491,9 @@ def main() -> None:
                 continue
             manip = method != "sac"
             n = (2 if manip else 20) if q else (3 if manip else 300)
-            rows += guarded(bench_learner_actor, method, n, mth if manip else th, 3000 if manip else 8000)
+            for precision in precisions if manip else ["fp32"]:
+                rows += guarded(bench_learner_actor, method, n, mth if manip else th, 3000 if manip else 8000,
+                                precision)
         write(rows, args.out)
     # HalfCheetah episodes are 1000 steps and our worker steps 4 envs: learning may start only once
     # the replay holds a finished episode (4000 steps). Every system gets the same warm-up.
@@ -501,8 +522,10 @@ def main() -> None:
             write(rows, args.out)
     if "sami-ray" in systems:
         for method in (m for m in methods if m != "sac"):
-            rows += guarded(bench_system, method, "reference-manipulation", 512 if q else 1536, 1000, mth)
-            write(rows, args.out)
+            for precision in precisions:
+                rows += guarded(bench_system, method, "reference-manipulation", 512 if q else 1536, 1000, mth,
+                                precision)
+                write(rows, args.out)
     ray.shutdown()
     write(rows, args.out)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')}")

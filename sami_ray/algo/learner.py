@@ -46,6 +46,7 @@ class LearnerSpec:
     contrast_weight_rule: str    # "return_gap" | "constant"
     contrast_weight_coef: float
     seed: int
+    precision: str = "fp32"      # "fp32" | "bf16" (autocast of the forward passes)
 
 
 def _adam(params, lr: float) -> torch.optim.Adam:
@@ -95,6 +96,12 @@ class Learner:
         self.version = 0
         self.updates = 0
         self.skipped_updates = 0
+        # bf16: forward passes under autocast (matmuls and the LSTM in bf16); the networks' outputs, the
+        # losses, gradients and optimiser states stay fp32, and backward runs outside the autocast region.
+        self.low_precision = spec.precision == "bf16"
+
+    def _autocast(self):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.low_precision)
 
     def to(self, device: torch.device) -> "Learner":
         for m in self._modules().values():
@@ -153,13 +160,15 @@ class Learner:
 
     def _contrastive_loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
         pos, neg = cb.positives, cb.negatives
-        queries, _ = self.encoder(pos.inputs, (pos.init_h, pos.init_c))  # [Kp, S, D]
-        with torch.no_grad():
-            pos_keys, _ = self.encoder_target(pos.inputs, (pos.init_h, pos.init_c))
-            neg_keys, _ = self.encoder_target(neg.inputs, (neg.init_h, neg.init_c))
+        with self._autocast():
+            queries, _ = self.encoder(pos.inputs, (pos.init_h, pos.init_c))  # [Kp, S, D]
+            with torch.no_grad():
+                pos_keys, _ = self.encoder_target(pos.inputs, (pos.init_h, pos.init_c))
+                neg_keys, _ = self.encoder_target(neg.inputs, (neg.init_h, neg.init_c))
+            pos_keys, neg_keys = self.encoder.keys(pos_keys[:, :-1]), self.encoder.keys(neg_keys[:, :-1])
+        # the similarity matrix stays fp32: its cost is small next to the networks'
         loss = LOSS_FORMS[self.spec.contrast_form](
-            queries[:, :-1], self.encoder.keys(pos_keys[:, :-1]), self.encoder.keys(neg_keys[:, :-1]),
-            self.spec.contrast_temperature, pos.mask, pos.mask, neg.mask)
+            queries[:, :-1], pos_keys, neg_keys, self.spec.contrast_temperature, pos.mask, pos.mask, neg.mask)
         w = contrastive_weight(self.spec.contrast_weight_rule, self.spec.contrast_weight_coef,
                                pos.returns, neg.returns)
         return loss, w
@@ -176,7 +185,8 @@ class Learner:
         if not _all_finite(rl.obs, rl.rewards, rl.actions, rl.inputs):
             self.skipped_updates += 1
             return {"skipped": 1.0}
-        losses = self._sac_losses(rl)
+        with self._autocast():
+            losses = self._sac_losses(rl)
         if not _all_finite(*losses.values()):
             self.skipped_updates += 1
             return {"skipped": 1.0}

@@ -67,7 +67,8 @@ def learner_spec(cfg: Config, env: EnvSpec) -> LearnerSpec:
         encoder_tau=cfg.encoder.momentum_tau, encoder_lr=cfg.encoder.lr,
         key_projection=cfg.encoder.key_projection, contrast_form=cfg.contrast.form,
         contrast_temperature=cfg.contrast.temperature, contrast_weight_rule=contrast_weight_rule(cfg),
-        contrast_weight_coef=cfg.contrast.weight_coef, seed=cfg.algo.seed)
+        contrast_weight_coef=cfg.contrast.weight_coef, seed=cfg.algo.seed,
+        precision=cfg.runtime.learner_precision)
 
 
 def replay_spec(cfg: Config, env: EnvSpec) -> ReplaySpec:

@@ -23,7 +23,8 @@ class TanhGaussianActor(nn.Module):
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """obs [N, O] -> (action [N, A] in the env's bounds, log pi(a|s) [N])."""
-        mean, log_std = self.net(obs).chunk(2, dim=-1)
+        # the distribution maths in fp32 even when the MLP ran under bf16 autocast
+        mean, log_std = self.net(obs).float().chunk(2, dim=-1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
         std = log_std.exp()
         u = mean if deterministic else mean + std * torch.randn_like(mean)

@@ -24,4 +24,4 @@ class TwinQ(nn.Module):
         x = torch.cat([obs, action], dim=-1).unsqueeze(0).expand(self.ensemble, -1, -1)  # [E, N, O + A]
         for layer in self.hidden:
             x = layer(x, frozen).relu_()                                                 # [E, N, H]
-        return self.out(x, frozen).squeeze(-1)
+        return self.out(x, frozen).squeeze(-1).float()  # fp32 for the losses, also under bf16 autocast

@@ -27,7 +27,7 @@ class ContextEncoder(nn.Module):
     def forward(self, seq: torch.Tensor, state: State | None = None) -> tuple[torch.Tensor, State]:
         """seq [B, T, in] -> (contexts [B, T, D], final state)."""
         out, state = self.lstm(seq, state)
-        return self.head(torch.relu(out)), state
+        return self.head(torch.relu(out)).float(), state  # fp32 contexts, also under bf16 autocast
 
     def keys(self, contexts: torch.Tensor) -> torch.Tensor:
-        return contexts if self.key_projection is None else self.key_projection(contexts)
+        return contexts if self.key_projection is None else self.key_projection(contexts).float()
