@@ -51,13 +51,13 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 import yaml  # noqa: E402
 
-from sami_ray.algo.learner import Learner, _as_tensors  # noqa: E402
+from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
 from sami_ray.algo.rollout import EnvLoop  # noqa: E402
 from sami_ray.algo.specs import env_factory, learner_spec, probe_env, replay_spec  # noqa: E402
 from sami_ray.config import PRECISIONS, Config, load_config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
-from sami_ray.types import ContrastBatch, LearnerBatch  # noqa: E402
+from sami_ray.types import LearnerBatch  # noqa: E402
 
 # HalfCheetah: the same network sizes and batch for every system: MLP 256x256, 256 transitions per batch.
 SCHEDULES = {"utd1": ["algo.train_every=1", "algo.gradient_steps=1"],
@@ -184,10 +184,7 @@ def _premade_batch(cfg: Config, data_steps: int) -> tuple[Learner, list, Learner
     for traj in trajs:
         replay.add(traj)
     b = replay.sample()
-    pre = LearnerBatch(_as_tensors(b.rl, learner.device),
-                       None if b.contrast is None else ContrastBatch(*(_as_tensors(x, learner.device)
-                                                                      for x in b.contrast)))
-    return learner, trajs, b, pre
+    return learner, trajs, b, learner.to_device(b)
 
 
 def _batch_note(batch: LearnerBatch) -> dict:
@@ -458,12 +455,17 @@ def main() -> None:
             print(f"FAILED {fn.__name__}{a}: {type(err).__name__}: {str(err).splitlines()[0][:300]}", flush=True)
             return []
 
-    if "bare-env" in systems:
-        rows += guarded(bench_bare_env, 2000 if q else 20000)
-    if "rollout-worker" in systems:
-        # the default 4 envs per worker, then 8 and 16: one policy call amortised over more physics steps
-        for envs in (4, 8, 16):
-            rows += guarded(bench_rollout_worker, (100 if q else 2000) * envs, "satesac", envs)
+    # bare-env and the rollout worker interleaved over rounds: the host's per-core speed drifts by tens
+    # of percent within minutes (neighbours), and the ratio must not depend on when each was measured
+    sampling: dict = {}
+    for _ in range(1 if q else 3):
+        if "bare-env" in systems:
+            sampling.setdefault("bare", []).extend(guarded(bench_bare_env, 2000 if q else 12000))
+        if "rollout-worker" in systems:
+            for envs in (4, 8, 16):  # the default 4 envs per worker; more amortise each policy call
+                sampling.setdefault(envs, []).extend(
+                    guarded(bench_rollout_worker, (100 if q else 1500) * envs, "satesac", envs))
+    rows += [mean_rows(v) for v in sampling.values() if v]
     paired = {"bare-update", "learner-actor"} <= set(systems)
     if "bare-update" in systems:
         for method in methods:

@@ -179,9 +179,16 @@ class Learner:
         loss.backward()
         opt.step()
 
+    def to_device(self, batch: LearnerBatch) -> LearnerBatch:
+        """The batch as tensors on the learner's device (copied from numpy; tensors already there pass)."""
+        contrast = None if batch.contrast is None else ContrastBatch(
+            *(_as_tensors(x, self.device) for x in batch.contrast))
+        return LearnerBatch(_as_tensors(batch.rl, self.device), contrast)
+
     def update(self, batch: LearnerBatch) -> dict[str, float]:
         """One gradient step. A non-finite loss skips the whole step, leaving every weight untouched."""
-        rl = _as_tensors(batch.rl, self.device)
+        batch = self.to_device(batch)
+        rl = batch.rl
         if not _all_finite(rl.obs, rl.rewards, rl.actions, rl.inputs):
             self.skipped_updates += 1
             return {"skipped": 1.0}
@@ -202,8 +209,7 @@ class Learner:
         if self.encoder is not None:
             metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
         if batch.contrast is not None and self.encoder is not None:
-            cb = ContrastBatch(*(_as_tensors(x, self.device) for x in batch.contrast))
-            loss, w = self._contrastive_loss(cb)
+            loss, w = self._contrastive_loss(batch.contrast)
             if torch.isfinite(loss) and w > 0:
                 self._step(self.encoder_opt, w * loss)
             metrics.update(contrastive=float(loss.detach()), contrastive_weight=w)

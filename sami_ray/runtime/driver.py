@@ -129,9 +129,10 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict
         log.error("%s", err)
     finally:
         bar.close()
+    rates, steady = trainer.log_rates(), trainer.steady_rates()  # of the training, not of the final save
     summary = {"run_dir": str(run_dir.path), "status": status, "interrupted": status == "interrupted",
                "checkpoint": str(trainer.checkpoint()), "counters": asdict(counters),
-               "rates": trainer.log_rates(), "steady": trainer.steady_rates(),
+               "rates": rates, "steady": steady,
                "replay": ray.get(actors.replay.stats.remote()), "delivery": trainer.delivery_report(),
                "learner": trainer.last_learner_metrics}
     if status == "completed" and eval_episodes > 0:
