@@ -12,6 +12,7 @@ No Ray here: the runtime wraps this class in an actor.
 from __future__ import annotations
 
 import copy
+import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,6 +23,8 @@ from sami_ray.losses.contrastive import LOSS_FORMS, contrastive_weight
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models import ContextEncoder, TanhGaussianActor, TwinQ
 from sami_ray.types import ContrastBatch, LearnerBatch, SequenceBatch
+
+log = logging.getLogger("sami_ray")
 
 
 @dataclass(frozen=True)
@@ -99,6 +102,9 @@ class Learner:
         # bf16: forward passes under autocast (matmuls and the LSTM in bf16); the networks' outputs, the
         # losses, gradients and optimiser states stay fp32, and backward runs outside the autocast region.
         self.low_precision = spec.precision == "bf16"
+        if self.low_precision and self.device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+            log.warning("learner_precision=bf16 on a CPU without native bf16 (AVX512-BF16/AMX): the updates "
+                        "will be slower than in fp32")
 
     def _autocast(self):
         return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.low_precision)
