@@ -28,6 +28,16 @@ from sami_ray.types import Trajectory
 log = logging.getLogger("sami_ray")
 
 
+ReplayRef = "str | ray.actor.ActorHandle"
+
+
+def _replay_handle(replay) -> "ray.actor.ActorHandle":
+    """The replay actor from its name (what the driver passes) or a handle. By name, a restarted actor
+    finds the (possibly restarted) replay itself, and its constructor arguments hold no object reference
+    that Ray would have to keep alive for the restart (Ray warns about those for restartable actors)."""
+    return ray.get_actor(replay) if isinstance(replay, str) else replay
+
+
 def _limit_threads(n: int) -> None:
     torch.set_num_threads(n)
     os.environ["OMP_NUM_THREADS"] = str(n)
@@ -91,10 +101,10 @@ class ReplayActor:
 class RolloutWorker:
     """Steps M task environments with one batched policy and streams finished episodes to the replay."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: "ray.actor.ActorHandle"):
+    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: ReplayRef):
         _limit_threads(1)
         torch.manual_seed(cfg.algo.seed + 7919 * (worker_id + 1))
-        self.replay, self.max_inflight = replay, cfg.runtime.max_inflight_inserts
+        self.replay, self.max_inflight = _replay_handle(replay), cfg.runtime.max_inflight_inserts
         self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id), cfg.runtime.envs_per_worker, Policy(spec),
                             cfg.replay.state_stride, seed=cfg.algo.seed + worker_id, worker_id=worker_id)
         self.inflight: dict[ray.ObjectRef, int] = {}  # insert -> trajectory uid
@@ -143,13 +153,13 @@ class LearnerActor:
     Built with the run directory, a (re)started learner loads the newest checkpoint found there.
     """
 
-    def __init__(self, spec: LearnerSpec, replay: "ray.actor.ActorHandle", threads: int, device: str,
+    def __init__(self, spec: LearnerSpec, replay: ReplayRef, threads: int, device: str,
                  run_dir: str | None = None, max_consecutive_skips: int = 100):
         _limit_threads(threads)
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.learner = Learner(spec, device)
-        self.replay = replay
+        self.replay = _replay_handle(replay)
         self.next_batch: ray.ObjectRef | None = None
         self.max_skips, self.consecutive_skips = max_consecutive_skips, 0
         self.restored_from = None

@@ -56,16 +56,17 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir) -> Actors:
     restarts = rt.max_actor_restarts
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests
     replay_log = str(run.path / "replay") if cfg.replay.durable else None
-    replay = ReplayActor.options(name=name + "replay", num_cpus=0, max_restarts=restarts,
+    replay_name = name + "replay"
+    replay = ReplayActor.options(name=replay_name, num_cpus=0, max_restarts=restarts,
                                  max_task_retries=-1, scheduling_strategy=_on_this_node()).remote(
         rspec, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
     learner = LearnerActor.options(name=name + "learner", num_cpus=learner_cpus,
                                    num_gpus=1 if rt.device == "cuda" else 0, max_restarts=restarts,
                                    scheduling_strategy=_on_this_node()).remote(
-        lspec, replay, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
+        lspec, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
     workers = [RolloutWorker.options(name=f"{name}worker-{i}", num_cpus=worker_cpus,
                                      max_restarts=restarts, scheduling_strategy="SPREAD").remote(
-        cfg, lspec, i, replay) for i in range(rt.num_workers)]
+        cfg, lspec, i, replay_name) for i in range(rt.num_workers)]
     return Actors(replay, learner, workers)
 
 
