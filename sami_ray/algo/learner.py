@@ -52,6 +52,24 @@ class LearnerSpec:
     precision: str = "fp32"      # "fp32" | "bf16" (autocast of the forward passes)
 
 
+def context_dim(spec: LearnerSpec) -> int:
+    return spec.context_dim if spec.encoder_hidden else 0
+
+
+def make_actor(spec: LearnerSpec) -> TanhGaussianActor:
+    """The policy on (s_t, c_t): built the same way by the learner and by every rollout worker."""
+    return TanhGaussianActor(spec.obs_dim + context_dim(spec), spec.act_dim, spec.hidden,
+                             torch.tensor(spec.action_low), torch.tensor(spec.action_high))
+
+
+def make_encoder(spec: LearnerSpec) -> ContextEncoder | None:
+    """The context encoder on (a_{t-1}, s_t), or None for plain SAC."""
+    if not spec.encoder_hidden:
+        return None
+    return ContextEncoder(spec.act_dim + spec.obs_dim, spec.encoder_hidden, spec.context_dim,
+                          spec.key_projection)
+
+
 def _adam(params, lr: float) -> torch.optim.Adam:
     # fused: one kernel per step over all parameters (CPU and CUDA), ~4x cheaper than foreach here
     return torch.optim.Adam(params, lr=lr, fused=True)
@@ -76,18 +94,14 @@ class Learner:
     def __init__(self, spec: LearnerSpec, device: str = "cpu"):
         torch.manual_seed(spec.seed)
         self.spec, self.device = spec, torch.device(device)
-        ctx = spec.context_dim if spec.encoder_hidden else 0
-        self.context_dim = ctx
-        self.actor = TanhGaussianActor(spec.obs_dim + ctx, spec.act_dim, spec.hidden,
-                                       torch.tensor(spec.action_low), torch.tensor(spec.action_high))
-        self.critic = TwinQ(spec.obs_dim + ctx, spec.act_dim, spec.hidden)
+        self.context_dim = context_dim(spec)
+        self.actor = make_actor(spec)
+        self.critic = TwinQ(spec.obs_dim + self.context_dim, spec.act_dim, spec.hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.encoder: ContextEncoder | None = None
+        self.encoder = make_encoder(spec)
         self.encoder_target: ContextEncoder | None = None
         critic_params = list(self.critic.parameters())
-        if spec.encoder_hidden:
-            self.encoder = ContextEncoder(spec.act_dim + spec.obs_dim, spec.encoder_hidden, ctx,
-                                          spec.key_projection)
+        if self.encoder is not None:
             self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
             critic_params += [p for n, p in self.encoder.named_parameters() if not n.startswith("key_")]
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(spec.init_alpha))))

@@ -6,8 +6,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from sami_ray.algo.learner import Learner, LearnerSpec
-from sami_ray.models import ContextEncoder, TanhGaussianActor
+from sami_ray.algo.learner import Learner, LearnerSpec, make_actor, make_encoder
 from sami_ray.models.actor import LOG_STD_MAX, LOG_STD_MIN
 
 
@@ -19,11 +18,7 @@ class Policy:
     """
 
     def __init__(self, spec: LearnerSpec):
-        ctx = spec.context_dim if spec.encoder_hidden else 0
-        self.actor = TanhGaussianActor(spec.obs_dim + ctx, spec.act_dim, spec.hidden,
-                                       torch.tensor(spec.action_low), torch.tensor(spec.action_high))
-        self.encoder = (ContextEncoder(spec.act_dim + spec.obs_dim, spec.encoder_hidden, ctx,
-                                       spec.key_projection) if spec.encoder_hidden else None)
+        self.actor, self.encoder = make_actor(spec), make_encoder(spec)
         self.act_dim, self.hidden = spec.act_dim, spec.encoder_hidden
         self.version = 0
         # Direct references for the hot path; ``load_state_dict`` copies in place, so they stay valid.
