@@ -3,11 +3,17 @@ from __future__ import annotations
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 from torch import nn
 
 from sami_ray.algo.learner import Learner, LearnerSpec, make_actor, make_encoder
 from sami_ray.models.actor import LOG_STD_MAX, LOG_STD_MIN
+
+
+def _float_tensor(x: np.ndarray) -> torch.Tensor:
+    """Zero-copy for the env loop's own float32 arrays (cheaper than ``as_tensor``'s conversion path)."""
+    if x.dtype == np.float32 and x.flags.writeable:
+        return torch.from_numpy(x)
+    return torch.as_tensor(x, dtype=torch.float32)
 
 
 class Policy:
@@ -22,11 +28,12 @@ class Policy:
         self.act_dim, self.hidden = spec.act_dim, spec.encoder_hidden
         self.version = 0
         # Direct references for the hot path; ``load_state_dict`` copies in place, so they stay valid.
-        self._actor_layers = [(m.weight, m.bias) for m in self.actor.net if isinstance(m, nn.Linear)]
+        # (bias, weight^T) per layer for ``addmm``: what ``nn.Linear`` computes, in one dispatch instead of three
+        self._actor_layers = [(m.bias, m.weight.t()) for m in self.actor.net if isinstance(m, nn.Linear)]
         self._action_scale, self._action_bias = self.actor.action_scale, self.actor.action_bias
         if self.encoder is not None:
             lstm, head = self.encoder.lstm, self.encoder.head
-            self._encoder_weights = (lstm.weight_ih_l0, lstm.weight_hh_l0, head.weight, head.bias)
+            self._encoder_weights = (lstm.weight_ih_l0, lstm.weight_hh_l0, head.bias, head.weight.t())
 
     @classmethod
     def from_learner(cls, learner: Learner) -> "Policy":
@@ -46,10 +53,10 @@ class Policy:
 
     def _action(self, x: torch.Tensor, deterministic: bool) -> torch.Tensor:
         """The actor's action without its log-probability (not needed for acting)."""
-        *hidden, out = self._actor_layers
-        for w, b in hidden:
-            x = F.linear(x, w, b).relu_()
-        mean, log_std = F.linear(x, *out).chunk(2, dim=-1)
+        *hidden, (b_out, w_out_t) = self._actor_layers
+        for b, w_t in hidden:
+            x = torch.addmm(b, x, w_t).relu_()
+        mean, log_std = torch.addmm(b_out, x, w_out_t).chunk(2, dim=-1)
         u = mean if deterministic else torch.addcmul(
             mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp_(), torch.randn_like(mean))
         return torch.addcmul(self._action_bias, u.tanh_(), self._action_scale)
@@ -61,18 +68,17 @@ class Policy:
     def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
             episode_start: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
         """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
-        obs_t = torch.as_tensor(obs, dtype=torch.float32)
+        obs_t = _float_tensor(obs)
         if self.encoder is None:
             return self._action(obs_t, deterministic).numpy(), state
-        prev = torch.as_tensor(prev_action, dtype=torch.float32)
-        st = torch.as_tensor(state, dtype=torch.float32)
+        prev, st = _float_tensor(prev_action), _float_tensor(state)
         if episode_start.any():  # a_{-1} = 0 and a zero state at an episode start
             keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]   # [n, 1]
             prev, st = prev * keep, st * keep[:, :, None]
-        w_ih, w_hh, w_head, b_head = self._encoder_weights
+        w_ih, w_hh, b_head, w_head_t = self._encoder_weights
         # the fused cell nn.LSTMCell runs, with nn.LSTM's bias-free weights (gates i, f, g, o)
-        h, c = torch.lstm_cell(torch.cat([prev, obs_t], -1), [st[:, 0], st[:, 1]], w_ih, w_hh)
-        ctx = F.linear(h.relu(), w_head, b_head)                                        # [n, D]
+        h, c = torch.lstm_cell(torch.cat([prev, obs_t], -1), st.unbind(1), w_ih, w_hh)
+        ctx = torch.addmm(b_head, h.relu(), w_head_t)                                  # [n, D]
         action = self._action(torch.cat([obs_t, ctx], -1), deterministic)
         return action.numpy(), torch.stack([h, c], 1).numpy()
 
