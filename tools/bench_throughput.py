@@ -150,12 +150,13 @@ def bench_bare_env(steps: int) -> dict:
     env = gym.make("HalfCheetah-v5")
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, env.action_space.shape[0])).astype(np.float32)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     for a in actions:
         _, _, term, trunc, _ = env.step(a)
         if term or trunc:
             env.reset()
-    return row("bare-env", "-", steps / (time.perf_counter() - t), None, steps=steps)
+    return row("bare-env", "-", steps / (time.perf_counter() - t), None, steps=steps,
+               cpu_steps_per_s=round(steps / (time.thread_time() - c), 1))
 
 
 def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> dict:
@@ -164,9 +165,10 @@ def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> 
     spec = learner_spec(cfg, probe_env(cfg))
     loop = EnvLoop(env_factory(cfg), envs, Policy(spec), cfg.replay.state_stride, seed=0)
     loop.collect(envs * 50)
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.thread_time()
     loop.collect(steps)
     return row("rollout-worker", "-", steps / (time.perf_counter() - t), None, method=method, envs=envs,
+               cpu_steps_per_s=round(steps / (time.thread_time() - c), 1),
                notes=f"{envs} HalfCheetah task envs, one batched encoder+actor call per step, 1 thread")
 
 
@@ -306,10 +308,12 @@ def bench_peer(name: str, schedule: str, steps: int, learning_starts: int, threa
 def mean_rows(rows: list[dict]) -> dict:
     """One row from repeated measurements: mean rates, the repeats kept."""
     out = dict(rows[-1])
-    for k in ("env_steps_per_s", "updates_per_s"):
-        vals = [r[k] for r in rows if r[k] is not None]
-        out[k] = round(sum(vals) / len(vals), 3) if vals else None
-    out["repeats"] = [{k: r[k] for k in ("env_steps_per_s", "updates_per_s", "loadavg1")} for r in rows]
+    for k in ("env_steps_per_s", "updates_per_s", "cpu_steps_per_s"):
+        vals = [r[k] for r in rows if r.get(k) is not None]
+        if vals or k in out:
+            out[k] = round(sum(vals) / len(vals), 3) if vals else None
+    out["repeats"] = [{k: r.get(k) for k in ("env_steps_per_s", "updates_per_s", "cpu_steps_per_s", "loadavg1")}
+                      for r in rows]
     return out
 
 
@@ -458,13 +462,13 @@ def main() -> None:
     # bare-env and the rollout worker interleaved over rounds: the host's per-core speed drifts by tens
     # of percent within minutes (neighbours), and the ratio must not depend on when each was measured
     sampling: dict = {}
-    for _ in range(1 if q else 3):
+    for _ in range(1 if q else 5):
         if "bare-env" in systems:
-            sampling.setdefault("bare", []).extend(guarded(bench_bare_env, 2000 if q else 12000))
+            sampling.setdefault("bare", []).extend(guarded(bench_bare_env, 2000 if q else 20000))
         if "rollout-worker" in systems:
             for envs in (4, 8, 16):  # the default 4 envs per worker; more amortise each policy call
                 sampling.setdefault(envs, []).extend(
-                    guarded(bench_rollout_worker, (100 if q else 1500) * envs, "satesac", envs))
+                    guarded(bench_rollout_worker, (100 if q else 3000) * envs, "satesac", envs))
     rows += [mean_rows(v) for v in sampling.values() if v]
     paired = {"bare-update", "learner-actor"} <= set(systems)
     if "bare-update" in systems:
