@@ -134,8 +134,8 @@ def config(method: str, schedule: str = "reference", extra: list[str] | None = N
            precision: str = "fp32") -> Config:
     extra = (extra or []) + [f"runtime.learner_precision={precision}"]
     if schedule == "reference-manipulation":
-        return load_config(None, MANIPULATION + [f"algo.method={method}"] + SCHEDULES[schedule] + (extra or []))
-    return load_config(None, COMMON + METHOD_PRESETS[method] + SCHEDULES[schedule] + (extra or []))
+        return load_config(None, MANIPULATION + [f"algo.method={method}"] + SCHEDULES[schedule] + extra)
+    return load_config(None, COMMON + METHOD_PRESETS[method] + SCHEDULES[schedule] + extra)
 
 
 def shape_of(method: str) -> str:

@@ -28,10 +28,10 @@ from sami_ray.types import Trajectory
 log = logging.getLogger("sami_ray")
 
 
-ReplayRef = "str | ray.actor.ActorHandle"
+ReplayRef = str | ray.actor.ActorHandle  # the replay actor's name, or a handle to it
 
 
-def _replay_handle(replay) -> "ray.actor.ActorHandle":
+def _replay_handle(replay: ReplayRef) -> ray.actor.ActorHandle:
     """The replay actor from its name (what the driver passes) or a handle. By name, a restarted actor
     finds the (possibly restarted) replay itself, and its constructor arguments hold no object reference
     that Ray would have to keep alive for the restart (Ray warns about those for restartable actors)."""
