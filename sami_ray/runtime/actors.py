@@ -9,6 +9,7 @@ from __future__ import annotations
 import logging
 import os
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -26,6 +27,8 @@ from sami_ray.replay.durable import TrajectoryLog
 from sami_ray.types import Trajectory
 
 log = logging.getLogger("sami_ray")
+# Batches per replay round trip: the fetch (submit, get) costs ~0.3 ms, ~3% of a small SAC update.
+PREFETCH_BATCHES = 4
 
 
 ReplayRef = str | ray.actor.ActorHandle  # the replay actor's name, or a handle to it
@@ -86,6 +89,10 @@ class ReplayActor:
 
     def sample(self):
         return self.replay.sample()
+
+    def sample_many(self, n: int) -> list:
+        """``n`` batches in one reply: one round trip per ``n`` learner updates."""
+        return [self.replay.sample() for _ in range(n)]
 
     def stats(self) -> dict:
         st = self.replay.stats()
@@ -160,7 +167,8 @@ class LearnerActor:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.learner = Learner(spec, device)
         self.replay = _replay_handle(replay)
-        self.next_batch: ray.ObjectRef | None = None
+        self.batches: deque = deque()                   # fetched, not yet trained on
+        self.next_batches: ray.ObjectRef | None = None  # the next PREFETCH_BATCHES, being sampled
         self.max_skips, self.consecutive_skips = max_consecutive_skips, 0
         self.restored_from = None
         if run_dir and list_checkpoints(Path(run_dir)):
@@ -168,15 +176,18 @@ class LearnerActor:
             self.learner.load_state_dict(state)
             self.restored_from = str(list_checkpoints(Path(run_dir))[-1])
 
+    def _fetch(self) -> list:
+        """The batches sampled while the last ones were trained on; the next ones requested at once."""
+        ref = self.next_batches or self.replay.sample_many.remote(PREFETCH_BATCHES)
+        self.next_batches = self.replay.sample_many.remote(PREFETCH_BATCHES)
+        return [b for b in ray.get(ref) if b is not None]  # None: the replay had no episode yet
+
     def _next_batch(self):
-        """The prefetched batch, with the next one requested before this one is used."""
-        ref = self.next_batch if self.next_batch is not None else self.replay.sample.remote()
-        self.next_batch = self.replay.sample.remote()
-        batch = ray.get(ref)
-        while batch is None:  # updates fell due before the first episode reached the replay
-            time.sleep(0.05)
-            batch, self.next_batch = ray.get(self.next_batch), self.replay.sample.remote()
-        return batch
+        while not self.batches:
+            self.batches.extend(self._fetch())
+            if not self.batches:  # updates fell due before the first episode reached the replay
+                time.sleep(0.05)
+        return self.batches.popleft()
 
     def train(self, num_updates: int) -> dict:
         sums: dict[str, float] = {}
