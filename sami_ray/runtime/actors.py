@@ -87,9 +87,6 @@ class ReplayActor:
             self.log.compact(self.replay.storage.trajectories(), self.inserted_total)
         return True
 
-    def sample(self):
-        return self.replay.sample()
-
     def sample_many(self, n: int) -> list:
         """``n`` batches in one reply: one round trip per ``n`` learner updates."""
         return [self.replay.sample() for _ in range(n)]
