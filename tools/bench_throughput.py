@@ -57,6 +57,7 @@ from sami_ray.algo.rollout import EnvLoop  # noqa: E402
 from sami_ray.algo.specs import env_factory, learner_spec, probe_env, replay_spec  # noqa: E402
 from sami_ray.config import PRECISIONS, Config, load_config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
+from sami_ray.runtime.actors import PREFETCH_BATCHES  # noqa: E402
 from sami_ray.types import LearnerBatch  # noqa: E402
 
 # HalfCheetah: the same network sizes and batch for every system: MLP 256x256, 256 transitions per batch.
@@ -143,6 +144,12 @@ def shape_of(method: str) -> str:
     return "-" if method == "sac" else "reference-manipulation"
 
 
+def learner_config(method: str, precision: str = "fp32") -> tuple[str, Config]:
+    """(batch shape, config) of a learner row: the SAC batch of the reference schedule, or the manipulation one."""
+    shape = shape_of(method)
+    return shape, config(method, "reference" if shape == "-" else shape, precision=precision)
+
+
 # ---- the limits of this machine -------------------------------------------------------------------
 def bench_bare_env(steps: int) -> dict:
     import gymnasium as gym
@@ -199,8 +206,7 @@ def _batch_note(batch: LearnerBatch) -> dict:
 
 def bench_bare_update(method: str, updates: int, threads: int, data_steps: int, precision: str = "fp32") -> dict:
     torch.set_num_threads(threads)
-    shape = shape_of(method)
-    cfg = config(method, "reference" if shape == "-" else shape, precision=precision)
+    shape, cfg = learner_config(method, precision)
     learner, _, b, pre = _premade_batch(cfg, data_steps)
     for _ in range(min(10, updates)):
         learner.update(pre)
@@ -213,26 +219,37 @@ def bench_bare_update(method: str, updates: int, threads: int, data_steps: int, 
                notes="Learner.update on one pre-made batch of tensors, no sampling")
 
 
-def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int, precision: str = "fp32") -> dict:
+def _learner_actor(cfg: Config, trajs: list, threads: int, warmup: int) -> tuple:
+    """(learner actor, replay actor holding ``trajs``), the learner warmed up by ``warmup`` updates."""
     import ray
 
     from sami_ray.runtime.actors import LearnerActor, ReplayActor
 
-    shape = shape_of(method)
-    cfg = config(method, "reference" if shape == "-" else shape, precision=precision)
-    trajs, _ = _random_trajectories(cfg, data_steps)
     env = probe_env(cfg)
     replay_actor = ReplayActor.options(num_cpus=0).remote(replay_spec(cfg, env))
     ray.get([replay_actor.add.remote(traj) for traj in trajs])
     actor = LearnerActor.options(num_cpus=1).remote(learner_spec(cfg, env), replay_actor, threads, "cpu")
-    ray.get(actor.train.remote(min(10, updates)))
+    ray.get(actor.train.remote(warmup))
+    return actor, replay_actor
+
+
+LEARNER_ACTOR_NOTE = (f"LearnerActor.train pulling every batch from the ReplayActor, "
+                      f"{PREFETCH_BATCHES} batches per round trip, the next ones requested at once")
+
+
+def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int, precision: str = "fp32") -> dict:
+    import ray
+
+    shape, cfg = learner_config(method, precision)
+    trajs, _ = _random_trajectories(cfg, data_steps)
+    actor, replay_actor = _learner_actor(cfg, trajs, threads, min(10, updates))
     t = time.perf_counter()
     ray.get(actor.train.remote(updates))
     rate = updates / (time.perf_counter() - t)
     for a in (actor, replay_actor):
         ray.kill(a)
     return row("learner-actor", shape, None, rate, method=method, threads=threads, precision=precision,
-               notes="LearnerActor.train pulling every batch from the ReplayActor, next one prefetched")
+               notes=LEARNER_ACTOR_NOTE)
 
 
 def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int, rounds: int = 3) -> list[dict]:
@@ -240,17 +257,10 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
     a change of load between the two does not decide their ratio. Means over the rounds."""
     import ray
 
-    from sami_ray.runtime.actors import LearnerActor, ReplayActor
-
     torch.set_num_threads(threads)
-    shape = shape_of(method)
-    cfg = config(method, "reference" if shape == "-" else shape)
+    shape, cfg = learner_config(method)
     learner, trajs, b, pre = _premade_batch(cfg, data_steps)
-    env = probe_env(cfg)
-    replay_actor = ReplayActor.options(num_cpus=0).remote(replay_spec(cfg, env))
-    ray.get([replay_actor.add.remote(traj) for traj in trajs])
-    actor = LearnerActor.options(num_cpus=1).remote(learner_spec(cfg, env), replay_actor, threads, "cpu")
-    ray.get(actor.train.remote(min(10, updates)))
+    actor, replay_actor = _learner_actor(cfg, trajs, threads, min(10, updates))
     for _ in range(min(10, updates)):
         learner.update(pre)
     bare, remote, cpu = [], [], []
@@ -272,8 +282,7 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
                       "learner-actor"),
             row("learner-actor", shape, None, mean(remote), method=method, threads=threads,
                 rounds=[round(x, 2) for x in remote],
-                notes="LearnerActor.train pulling every batch from the ReplayActor, next one prefetched; "
-                      "interleaved with bare-update")]
+                notes=LEARNER_ACTOR_NOTE + "; interleaved with bare-update")]
 
 
 # ---- the whole system ---------------------------------------------------------------------------
