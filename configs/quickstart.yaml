@@ -23,5 +23,7 @@ runtime:
   num_workers: 1
   envs_per_worker: 4
   chunk_steps: 200
+eval:
+  episodes: 10   # the paper's protocol is 100 per task (`sami-ray eval` later); 10 keeps this ~5 min
 log:
   name: ""

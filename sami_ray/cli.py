@@ -1,4 +1,5 @@
-"""`sami-ray`: train, list task families, describe config fields. Parsing only; no logic."""
+"""`sami-ray`: train, evaluate, report, render, list task families, describe config fields. Parsing only;
+no logic: each command's module is imported when it runs."""
 from __future__ import annotations
 
 import argparse
@@ -8,6 +9,7 @@ from pathlib import Path
 
 from sami_ray.checkpoint import CheckpointError
 from sami_ray.config import ConfigError, field_help, load_config, to_yaml
+from sami_ray.eval.runs import EvalError
 from sami_ray.tasks import FAMILIES, TaskError
 
 
@@ -21,10 +23,36 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--dry-run", action="store_true", help="validate and print the resolved config, then exit")
     t.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a run from its newest checkpoint")
     t.add_argument("--address", help="Ray address to join (same as --set runtime.address=...)")
-    t.add_argument("--eval-episodes", type=int, default=1, help="episodes per task in the final evaluation")
+    t.add_argument("--eval-episodes", type=int, default=None,
+                   help="episodes per task in the final evaluation (default: eval.episodes, 100)")
+    _eval_parsers(sub)
     sub.add_parser("envs", help="list the task families and their features")
     sub.add_parser("fields", help="list every config field with its help")
     return p
+
+
+def _eval_parsers(sub: argparse._SubParsersAction) -> None:
+    from sami_ray.eval.commands import add_render_arguments, add_report_arguments
+    from sami_ray.runtime.eval_command import add_arguments as add_eval_arguments  # imports no Ray
+
+    add_eval_arguments(sub.add_parser("eval", help="zero-shot evaluation of runs' checkpoints (Ray)"))
+    add_report_arguments(sub.add_parser("report", help="tables, statistics and figures over runs and seeds"))
+    add_render_arguments(sub.add_parser("render", help="a video of the deterministic policy on tasks"))
+
+
+def _eval(args: argparse.Namespace) -> int:
+    from sami_ray.runtime.eval_command import eval_command
+    return eval_command(args)
+
+
+def _report(args: argparse.Namespace) -> int:
+    from sami_ray.eval.commands import report_command
+    return report_command(args)
+
+
+def _render(args: argparse.Namespace) -> int:
+    from sami_ray.eval.commands import render_command
+    return render_command(args)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -61,10 +89,12 @@ def main(argv: list[str] | None = None) -> int:
             return _train(args)
         if args.command == "envs":
             return _envs()
+        if args.command in ("eval", "report", "render"):
+            return {"eval": _eval, "report": _report, "render": _render}[args.command](args)
         for name, text in field_help():
             print(f"{name:34s} {text}")
         return 0
-    except (ConfigError, TaskError, CheckpointError) as err:
+    except (ConfigError, TaskError, CheckpointError, EvalError) as err:
         print(f"sami-ray: error: {err}", file=sys.stderr)
         return 2
 

@@ -125,6 +125,13 @@ class RuntimeConfig:
 
 
 @dataclass(frozen=True)
+class EvalConfig:
+    episodes: int = _f(100, "episodes per task in the run's final zero-shot evaluation (the paper's 100); "
+                            "0 = none", low=0)
+    workers: int = _f(0, "evaluation worker actors; 0 = one per CPU of the cluster", low=0)
+
+
+@dataclass(frozen=True)
 class LogConfig:
     root: str = _f("runs", "directory under which run directories are made")
     name: str = _f("", "run directory name; empty = <family>-<method>-<timestamp>")
@@ -143,6 +150,7 @@ class Config:
     contrast: ContrastConfig = field(default_factory=ContrastConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
+    eval: EvalConfig = field(default_factory=EvalConfig)
     log: LogConfig = field(default_factory=LogConfig)
 
 

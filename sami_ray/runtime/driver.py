@@ -18,12 +18,11 @@ from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from tqdm import tqdm
 
 from sami_ray import metrics as M
-from sami_ray.algo.policy import Policy
-from sami_ray.algo.specs import EnvSpec, env_factory, learner_spec, probe_env, replay_spec
+from sami_ray.algo.specs import EnvSpec, learner_spec, probe_env, replay_spec
 from sami_ray.checkpoint import load_checkpoint
 from sami_ray.config import Config
-from sami_ray.eval.evaluate import evaluate_split
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
+from sami_ray.runtime.evaluation import evaluate_in_run
 from sami_ray.runtime.trainer import Actors, Counters, Trainer, TrainingStopped
 from sami_ray.rundir import RunDir
 
@@ -75,14 +74,9 @@ def _progress(cfg: Config, c: Counters) -> tqdm:
                 disable=not cfg.log.progress, desc=f"{cfg.env.family}/{cfg.algo.method}")
 
 
-def _evaluate(cfg: Config, actors: Actors, env: EnvSpec, trainer: Trainer, episodes: int) -> dict:
-    policy = Policy(learner_spec(cfg, env))
-    policy.load_weights(*ray.get(actors.learner.weights.remote()))
-    results = {}
-    for split in cfg.env.eval_splits:
-        per_task = evaluate_split(policy, env_factory(cfg, split), episodes, seed=100 + cfg.algo.seed)
-        results[split] = {"mean": sum(per_task.values()) / len(per_task), "per_task": per_task}
-        trainer.tb.scalars({M.EVAL_RETURN.format(split=split): results[split]["mean"]}, trainer.c.env_steps)
+def _evaluate(cfg: Config, actors: Actors, trainer: Trainer, episodes: int, checkpoint: Path) -> dict:
+    results = evaluate_in_run(cfg, checkpoint, ray.get(actors.learner.weights.remote()), episodes)
+    trainer.tb.scalars({M.EVAL_RETURN.format(split=s): r["mean"] for s, r in results.items()}, trainer.c.env_steps)
     return results
 
 
@@ -104,8 +98,10 @@ def _loop(cfg: Config, trainer: Trainer, bar: tqdm) -> None:
             next_ckpt += every
 
 
-def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict:
-    """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json)."""
+def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None) -> dict:
+    """Trains until ``total_env_steps``, then evaluates ``eval_episodes`` (default ``eval.episodes``) per
+    task. Returns the run summary (also written to summary.json)."""
+    eval_episodes = cfg.eval.episodes if eval_episodes is None else eval_episodes
     run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)
     counters = Counters()
     if resume:
@@ -137,7 +133,7 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict
                "replay": ray.get(actors.replay.stats.remote()), "delivery": trainer.delivery_report(),
                "learner": trainer.last_learner_metrics}
     if status == "completed" and eval_episodes > 0:
-        summary["eval"] = _evaluate(cfg, actors, env, trainer, eval_episodes)
+        summary["eval"] = _evaluate(cfg, actors, trainer, eval_episodes, Path(summary["checkpoint"]))
     trainer.tb.close()
     run_dir.write_summary(summary)
     for actor in [actors.learner, actors.replay, *actors.workers]:

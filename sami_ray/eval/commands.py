@@ -1,0 +1,71 @@
+"""`sami-ray report` and `sami-ray render`: argument parsing and the commands (no Ray in either).
+
+The heavy libraries (pandas, matplotlib, rliable, scikit-learn, umap-learn, imageio-ffmpeg: the
+``report`` extra) are imported only when a command runs.
+"""
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from sami_ray.eval.runs import EvalError
+
+
+def add_report_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("paths", nargs="+", type=Path, metavar="RUN_DIR_OR_SWEEP",
+                   help="run directories, sweep folders (index.parquet) or folders of runs")
+    p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default ./report)")
+    p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap replications of the CIs")
+    p.add_argument("--note", default="", help="a paragraph put under the title (e.g. the budget)")
+
+
+def report_command(args: argparse.Namespace) -> int:
+    from sami_ray.eval.report import build_report
+
+    if args.bootstrap < 100:
+        raise EvalError(f"--bootstrap={args.bootstrap} is out of range: allowed 100 <= x")
+    print(f"report -> {build_report(args.paths, args.out, args.bootstrap, args.note)}")
+    return 0
+
+
+def add_render_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dir", type=Path, metavar="RUN_DIR")
+    p.add_argument("--split", default="train", help="the split whose tasks are shown (default train)")
+    which = p.add_mutually_exclusive_group()
+    which.add_argument("--task", type=int, default=0, help="task id within the split (default 0)")
+    which.add_argument("--tasks", help="comma-separated task ids, e.g. 0,3,7 (with --grid: side by side)")
+    p.add_argument("--grid", action="store_true", help="show the --tasks side by side (default: one after another)")
+    p.add_argument("--checkpoint", default="latest", help="latest, or the env steps of a checkpoint")
+    p.add_argument("--steps", type=int, default=0, help="steps recorded per episode; 0 = the whole episode")
+    p.add_argument("--size", default="480x480", help="video frame size WIDTHxHEIGHT (default 480x480)")
+    p.add_argument("--fps", type=int, default=30)
+    p.add_argument("--out", type=Path, default=Path("video.mp4"))
+
+
+def _task_ids(args: argparse.Namespace, num_tasks: int, split: str) -> list[int]:
+    try:
+        ids = [int(t) for t in args.tasks.split(",")] if args.tasks else [args.task]
+    except ValueError:
+        raise EvalError(f"--tasks {args.tasks!r}: expected comma-separated task ids, e.g. 0,3,7") from None
+    bad = [t for t in ids if not 0 <= t < num_tasks]
+    if bad:
+        raise EvalError(f"--task {bad[0]} out of range: split {split} has tasks 0..{num_tasks - 1}")
+    return ids
+
+
+def render_command(args: argparse.Namespace) -> int:
+    from sami_ray.eval.render import parse_size
+    from sami_ray.eval.runs import open_run, resolve_checkpoint
+    from sami_ray.eval.targets import run_splits
+
+    run = open_run(args.run_dir)
+    ckpt = resolve_checkpoint(run, args.checkpoint)
+    task_set = run_splits(run.cfg, [args.split])[args.split]
+    ids, size = _task_ids(args, len(task_set), args.split), parse_size(args.size)
+    if args.steps < 0 or args.fps < 1:
+        raise EvalError("--steps must be >= 0 and --fps >= 1")
+    from sami_ray.eval.video import render_tasks
+
+    out = render_tasks(run, ckpt, task_set, ids, size, args.steps, args.fps, args.out, args.grid)
+    print(f"video -> {out}")
+    return 0

@@ -1,0 +1,129 @@
+"""Figures that read without the text: one PNG each, titled, axes labelled, legends naming methods.
+
+Learning curves with seed bands, generalisation curves along one feature (training range shaded),
+feature-grid heatmaps (Fetch's mass x friction), and rliable's interval plots. Needs the ``report``
+extra (matplotlib, rliable).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from sami_ray.eval.stats import label, method_key
+
+DPI = 100
+
+
+def _pyplot():
+    import matplotlib
+    matplotlib.use("Agg")  # headless: files only
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _save(fig, out: Path) -> Path:
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=DPI, bbox_inches="tight")
+    _pyplot().close(fig)
+    return out
+
+
+def _band(ax, x, ys: np.ndarray, name: str) -> None:
+    """Mean line with a ±1 sample-std band over the rows of ``ys`` (seeds)."""
+    mean = ys.mean(0)
+    line, = ax.plot(x, mean, label=f"{name} (n={len(ys)})")
+    if len(ys) > 1:
+        std = ys.std(0, ddof=1)
+        ax.fill_between(x, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+
+
+def learning_curves(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], out: Path, title: str,
+                    smooth: int = 10, points: int = 60) -> Path:
+    """method -> [(env steps, episode returns) per seed]: running mean over ``smooth`` episodes,
+    resampled on a common step grid, mean ± std over seeds."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for method in sorted(curves, key=method_key):
+        runs = [(s, np.convolve(v, np.ones(min(smooth, len(v))) / min(smooth, len(v)), "valid"), min(smooth, len(v)))
+                for s, v in curves[method] if len(v)]
+        if not runs:
+            continue
+        lo, hi = max(s[k - 1] for s, _, k in runs), min(s[-1] for s, _, _ in runs)
+        grid = np.linspace(lo, hi, points) if hi > lo else np.array([hi])
+        _band(ax, grid, np.stack([np.interp(grid, s[k - 1:], v) for s, v, k in runs]), label(method))
+    ax.set(xlabel="environment steps", ylabel=f"episode return (running mean of {smooth})", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, out)
+
+
+def generalisation_curve(rows: list[dict], feature: str, train_range: tuple[float, float], out: Path,
+                         metric: str = "return") -> Path:
+    """Score against one feature's value, one line per method (mean ± std over its runs)."""
+    plt = _pyplot()
+    col = "feature." + feature
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    ax.axvspan(*train_range, color="0.85", label="training range")
+    by_method: dict[str, dict[int, dict[float, list[float]]]] = {}
+    for r in rows:
+        runs = by_method.setdefault(r["method"], {})
+        runs.setdefault(r["run_seed"], {}).setdefault(float(r[col]), []).append(float(r[metric]))
+    for method in sorted(by_method, key=method_key):
+        runs = by_method[method]
+        x = np.array(sorted(next(iter(runs.values()))))
+        ys = np.stack([[np.mean(per_value[v]) for v in x] for per_value in runs.values()])
+        _band(ax, x, ys, label(method))
+    ax.set(xlabel=feature, ylabel=f"mean {metric} per episode", title=f"Zero-shot {metric} along {feature}")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    return _save(fig, out)
+
+
+def heatmaps(grid: dict[str, np.ndarray], xs: list, ys: list, x_name: str, y_name: str, out: Path,
+             title: str) -> Path:
+    """One panel per metric (name -> [len(ys), len(xs)] array, NaN where no task), values annotated."""
+    plt = _pyplot()
+    fig, axes = plt.subplots(1, len(grid), figsize=(3.6 * len(grid) + 0.6, 3.4), squeeze=False)
+    for ax, (name, values) in zip(axes[0], grid.items()):
+        im = ax.imshow(values, origin="lower", cmap="viridis", aspect="auto")
+        for (i, j), v in np.ndenumerate(values):
+            if np.isfinite(v):
+                ax.text(j, i, f"{v:.0f}" if abs(v) >= 10 else f"{v:.2f}", ha="center", va="center", color="w",
+                        fontsize=8)
+        ax.set_xticks(range(len(xs)), [f"{x:g}" for x in xs])
+        ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
+        ax.set(xlabel=x_name, ylabel=y_name, title=name)
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle(title, y=1.04)
+    return _save(fig, out)
+
+
+def interval_plot(estimates: dict[str, dict[str, tuple[float, float, float]]], out: Path, xlabel: str) -> Path:
+    """split -> method -> (IQM, low, high): rliable's interval plot, one panel per split."""
+    from rliable import plot_utils
+
+    _pyplot()
+    splits = list(estimates)
+    methods = sorted({m for e in estimates.values() for m in e}, key=method_key)
+    methods = [m for m in methods if all(m in estimates[s] for s in splits)]
+    point = {label(m): np.array([estimates[s][m][0] for s in splits]) for m in methods}
+    interval = {label(m): np.array([[estimates[s][m][1] for s in splits], [estimates[s][m][2] for s in splits]])
+                for m in methods}
+    fig, _ = plot_utils.plot_interval_estimates(point, interval, metric_names=[f"IQM {s}" for s in splits],
+                                                algorithms=[label(m) for m in methods], xlabel=xlabel)
+    return _save(fig, out)
+
+
+def improvement_plot(probabilities: dict[str, tuple[float, float, float]], out: Path) -> Path:
+    """'X,Y' -> (P(X > Y), low, high): rliable's probability-of-improvement plot."""
+    from rliable import plot_utils
+
+    plt = _pyplot()
+    point = {k: np.array([v[0]]) for k, v in probabilities.items()}
+    interval = {k: np.array([[v[1]], [v[2]]]) for k, v in probabilities.items()}
+    fig, ax = plt.subplots(figsize=(5.5, 0.8 + 0.5 * len(point)))
+    plot_utils.plot_probability_of_improvement(point, interval, ax=ax)
+    ax.set_title("Probability of improvement (per split)")
+    return _save(fig, out)

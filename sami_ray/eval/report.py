@@ -1,0 +1,146 @@
+"""`sami-ray report`: the paper's tables, tests and figures from evaluated runs, as one Markdown file.
+
+Per family: a table of mean ± sample std over seeds per method and split, Welch's t-test of each
+Sa-method against its base, rliable's IQM with stratified-bootstrap CIs and probability of
+improvement, and the figures (learning curves, feature-grid heatmaps, context embeddings,
+generalisation curves of feature sweeps). ``results.json`` holds every number of the report.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from sami_ray.eval import collect, figures, stats
+from sami_ray.eval.runs import Run
+from sami_ray.eval.stats import PAIRS, label, method_key
+
+
+def score_column(df) -> str:
+    """Success rate where the family reports success (Fetch), the return otherwise."""
+    return "success" if df["success"].notna().any() else "return"
+
+
+def per_task_scores(df, score: str):
+    """(method, run, split, task) -> mean score over that task's episodes."""
+    d = df.assign(score=df[score].astype(float))
+    return d.groupby(["method", "run", "split", "task_id"])["score"].mean()
+
+
+def split_table(per_task, splits: list[str]) -> dict[str, dict[str, stats.MeanStd]]:
+    """method -> split -> mean ± std over runs of the run's mean over the split's tasks."""
+    per_run = per_task.groupby(["method", "run", "split"]).mean()
+    out: dict[str, dict[str, stats.MeanStd]] = {}
+    for method in sorted(per_run.index.get_level_values("method").unique(), key=method_key):
+        for split in splits:
+            vals = per_run.xs((method, split), level=("method", "split"), drop_level=True)
+            if len(vals):
+                out.setdefault(method, {})[split] = stats.mean_std(vals.values)
+    return out
+
+
+def welch_tests(per_task, splits: list[str]) -> list[dict]:
+    per_run = per_task.groupby(["method", "run", "split"]).mean()
+    methods = set(per_run.index.get_level_values("method"))
+    rows = []
+    for sa, base in PAIRS:
+        if sa in methods and base in methods:
+            for split in splits:
+                a = per_run.xs((sa, split), level=("method", "split")).values
+                b = per_run.xs((base, split), level=("method", "split")).values
+                w = stats.welch(a, b)
+                rows.append({"pair": f"{label(sa)} vs {label(base)}", "split": split, "t": w.t, "p": w.p,
+                             "n": [w.n_a, w.n_b], "text": str(w)})
+    return rows
+
+
+def run_task_matrix(per_task, method: str, split: str) -> np.ndarray:
+    """(runs x tasks) scores of one method on one split: rliable's input."""
+    m = per_task.xs((method, split), level=("method", "split")).unstack("task_id")
+    return m.dropna(axis=1).to_numpy(float)
+
+
+def rliable_estimates(per_task, splits: list[str], reps: int) -> tuple[dict, dict]:
+    """(split -> method -> IQM interval, 'X,Y' of split -> probability of improvement interval)."""
+    methods = sorted(set(per_task.index.get_level_values("method")), key=method_key)
+    iqm, improvement = {}, {}
+    for split in splits:
+        scores = {m: run_task_matrix(per_task, m, split) for m in methods}
+        scores = {m: s for m, s in scores.items() if s.size}
+        if scores:
+            iqm[split] = stats.iqm_intervals(scores, reps)
+        for sa, base in PAIRS:
+            if sa in scores and base in scores and scores[sa].shape[1] == scores[base].shape[1]:
+                key = f"{label(sa)} ({split}),{label(base)} ({split})"
+                improvement[key] = stats.improvement_probability(scores[sa], scores[base], reps)
+    return iqm, improvement
+
+
+def _table_md(table: dict, splits: list[str], score: str) -> list[str]:
+    lines = [f"| method | " + " | ".join(splits) + " |", "|---|" + "---|" * len(splits)]
+    for method, cells in table.items():
+        seeds = max(c.n for c in cells.values())
+        lines.append(f"| {label(method)} ({seeds} seeds) | "
+                     + " | ".join(str(cells.get(s, "")) for s in splits) + " |")
+    return [f"Zero-shot {score} (per run: the mean over a split's tasks of the per-task mean; then mean ± "
+            f"sample std over seeds):", "", *lines, ""]
+
+
+def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]:
+    lines = []
+    if welch_rows:
+        lines += ["Welch's t-test (scipy.stats.ttest_ind, equal_var=False) over seeds:", "",
+                  "| pair | split | t | p | seeds |", "|---|---|---|---|---|"]
+        lines += [f"| {r['pair']} | {r['split']} | {r['t']:.2f} | {r['p']:.3f} | {r['n'][0]} vs {r['n'][1]} |"
+                  for r in welch_rows]
+        lines.append("")
+    if iqm:
+        lines += ["Interquartile mean over runs x tasks, 95% stratified-bootstrap CI (rliable):", "",
+                  "| split | " + " | ".join(label(m) for m in next(iter(iqm.values()))) + " |",
+                  "|---|" + "---|" * len(next(iter(iqm.values())))]
+        for split, est in iqm.items():
+            lines.append(f"| {split} | " + " | ".join(f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]" for v in est.values()) + " |")
+        lines.append("")
+    if improvement:
+        lines += ["Probability of improvement P(X > Y) with 95% CI (rliable):", ""]
+        lines += [f"- {k.replace(',', ' over ')}: {v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]" for k, v in improvement.items()]
+        lines.append("")
+    return lines
+
+
+def family_section(df, runs: list[Run], out: Path, reps: int) -> tuple[list[str], dict]:
+    family = df["family"].iloc[0]
+    score = score_column(df)
+    splits = collect.split_order(df["split"])
+    per_task = per_task_scores(df[df["split"].isin(splits)], score)
+    table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits)
+    iqm, improvement = rliable_estimates(per_task, splits, reps)
+    lines = [f"## {family}", "", *_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
+    figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement)
+    lines += [f"### {title}\n\n![{title}]({path.name})\n" for title, path in figs.items()]
+    numbers = {"score": score, "splits": splits, "welch": welch_rows, "iqm": iqm, "improvement": improvement,
+               "table": {m: {s: vars(c) for s, c in cells.items()} for m, cells in table.items()},
+               "figures": {t: p.name for t, p in figs.items()}}
+    return lines, numbers
+
+
+def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "") -> Path:
+    runs = collect.find_runs(paths)
+    df, missing = collect.episodes_frame(runs)
+    out.mkdir(parents=True, exist_ok=True)
+    lines = ["# Zero-shot evaluation report", ""]
+    if note:
+        lines += [note, ""]
+    eps = df.groupby(["run", "split", "task_id"]).size()
+    lines += [f"{df['run'].nunique()} evaluated runs; {int(eps.min())}-{int(eps.max())} deterministic episodes "
+              f"per task (checkpoint {', '.join(sorted(df['checkpoint'].unique()))})."]
+    lines += [f"Not evaluated (no eval/ yet): {', '.join(str(r.path) for r in missing)}." if missing else "", ""]
+    numbers = {}
+    for family, fdf in df.groupby("family"):
+        section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps)
+        lines += section
+    (out / "results.json").write_text(json.dumps(numbers, indent=1, default=float))
+    path = out / "report.md"
+    path.write_text("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,96 @@
+"""Statistics over seeds, as the paper reports them, computed by the libraries that define them.
+
+- mean ± sample std (ddof 1) over seeds of each run's split score (the mean over the split's tasks of
+  the per-task mean return, or success rate where the family reports success);
+- Welch's two-sample t-test between each Sa-method and its base (``scipy.stats.ttest_ind``,
+  ``equal_var=False``);
+- the interquartile mean over runs x tasks with stratified-bootstrap confidence intervals, and the
+  probability of improvement, both from ``rliable``.
+"""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+# Each Sa-method against the method it adds SaNCE to.
+PAIRS = (("satesac", "tesac"), ("saccm", "ccm"))
+LABELS = {"sac": "SAC", "tesac": "TESAC", "ccm": "CCM", "satesac": "SaTESAC", "saccm": "SaCCM"}
+METHOD_ORDER = ("sac", "tesac", "ccm", "satesac", "saccm")
+
+
+def label(method: str) -> str:
+    return LABELS.get(method, method)
+
+
+def method_key(method: str) -> tuple:
+    return (METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER), method)
+
+
+@dataclass(frozen=True)
+class MeanStd:
+    mean: float
+    std: float
+    n: int
+
+    def __str__(self) -> str:
+        return f"{self.mean:.2f} ± {self.std:.2f}" if self.n > 1 else f"{self.mean:.2f}"
+
+
+def mean_std(values) -> MeanStd:
+    v = np.asarray(list(values), float)
+    return MeanStd(float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else float("nan"), len(v))
+
+
+@dataclass(frozen=True)
+class Welch:
+    t: float
+    p: float
+    n_a: int
+    n_b: int
+
+    def __str__(self) -> str:
+        if math.isnan(self.t):
+            return "n/a (needs 2 seeds each)"
+        return f"t = {self.t:.2f}, p = {self.p:.3f}"
+
+
+def welch(a, b) -> Welch:
+    """Welch's t-test of a against b; NaN when either side has fewer than 2 values."""
+    from scipy.stats import ttest_ind
+
+    a, b = np.asarray(list(a), float), np.asarray(list(b), float)
+    if len(a) < 2 or len(b) < 2:
+        return Welch(float("nan"), float("nan"), len(a), len(b))
+    res = ttest_ind(a, b, equal_var=False)
+    return Welch(float(res.statistic), float(res.pvalue), len(a), len(b))
+
+
+def _bootstrap(score_dict: dict, func, reps: int, seed: int) -> tuple[dict, dict]:
+    """rliable's stratified bootstrap, seeded; arch's notice about its future RNG default is silenced."""
+    from rliable import library
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)
+        return library.get_interval_estimates(score_dict, func, reps=reps, random_state=np.random.RandomState(seed))
+
+
+def iqm_intervals(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
+                  ) -> dict[str, tuple[float, float, float]]:
+    """method -> (IQM, CI low, CI high) over a (runs x tasks) score matrix, stratified bootstrap."""
+    from rliable import metrics
+
+    point, interval = _bootstrap(scores, lambda x: np.array([metrics.aggregate_iqm(x)]), reps, seed)
+    return {k: (float(point[k][0]), float(interval[k][0, 0]), float(interval[k][1, 0])) for k in scores}
+
+
+def improvement_probability(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
+                            ) -> tuple[float, float, float]:
+    """P(X > Y) (rliable's probability of improvement) with its bootstrap CI; x, y are (runs x tasks)."""
+    from rliable import metrics
+
+    point, interval = _bootstrap({"x,y": (x, y)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+                                 reps, seed)
+    return float(point["x,y"][0]), float(interval["x,y"][0, 0]), float(interval["x,y"][1, 0])

@@ -1,0 +1,82 @@
+"""`sami-ray eval RUN_DIR...`: checks every input first (one-line errors, nothing written), then
+evaluates each run's checkpoint on Ray and, for a feature sweep, plots the generalisation curves."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+from pathlib import Path
+
+from sami_ray.eval.runs import Run, open_run, resolve_checkpoint
+from sami_ray.eval.targets import (SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target,
+                                   task_file_target)
+from sami_ray.tasks.features import TaskError
+from sami_ray.tasks.tasksets import TaskSet
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("run_dirs", nargs="+", type=Path, metavar="RUN_DIR", help="run directories to evaluate")
+    p.add_argument("--split", help="comma-separated splits (default: the run's env.eval_splits)")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per task (default 100, the paper's)")
+    p.add_argument("--checkpoint", default="latest", help="latest, or the env steps of a checkpoint")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--features", help="off-grid feature values, e.g. 'mass=0.37,damping=1.9'")
+    where.add_argument("--task-file", type=Path, help="a task-set YAML (configs/tasks format)")
+    where.add_argument("--sweep-feature", metavar="NAME=LOW:HIGH:COUNT",
+                       help="evaluate along one feature axis and plot return against it, e.g. mass=0.1:4:25")
+    p.add_argument("--plot", type=Path, help="the sweep's figure (default: <run>/eval/<ckpt>/sweep-<feature>.png "
+                                             "for one run, sweep-<feature>.png here for several)")
+    p.add_argument("--workers", type=int, default=0, help="evaluation actors; 0 = one per CPU")
+    p.add_argument("--address", default="", help="Ray address to join; empty = start Ray in-process")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def _targets(run: Run, args: argparse.Namespace) -> dict[str, TaskSet]:
+    if args.features is not None:
+        return feature_target(run.family, args.features)
+    if args.task_file is not None:
+        return task_file_target(run.family, args.task_file)
+    if args.sweep_feature is not None:
+        return sweep_target(run.family, args.sweep_feature)
+    names = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
+    return run_splits(run.cfg, names)
+
+
+def _init_ray(run: Run, address: str) -> None:
+    from sami_ray.runtime.driver import init_ray
+
+    init_ray(dataclasses.replace(run.cfg, runtime=dataclasses.replace(run.cfg.runtime, address=address,
+                                                                       num_cpus=0)))
+
+
+def eval_command(args: argparse.Namespace) -> int:
+    if args.episodes < 1:
+        raise TaskError(f"--episodes={args.episodes} is out of range: allowed 1 <= x")
+    runs = [open_run(p) for p in args.run_dirs]
+    plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
+    from sami_ray.runtime.evaluation import evaluate_checkpoint
+
+    _init_ray(runs[0], args.address)
+    for run, ckpt, targets in plan:
+        results = evaluate_checkpoint(run, ckpt, targets, args.episodes, args.workers,
+                                      progress=not args.no_progress)
+        for split, r in results.items():
+            print(f"{run.path}  {ckpt.name}  {split}: mean return {r['mean']:.2f} over {r['tasks']} tasks "
+                  f"x {args.episodes} episodes" + (f", success {r['success_rate']:.2f}" if "success_rate" in r else ""))
+        print(f"  -> {run.path / 'eval' / ckpt.name}")
+    if args.sweep_feature is not None:
+        _plot_sweep(plan, args)
+    return 0
+
+
+def _plot_sweep(plan: list, args: argparse.Namespace) -> None:
+    from sami_ray.eval import plots, store
+    from sami_ray.eval.targets import train_range
+
+    run0, ckpt0, _ = plan[0]
+    feature, _ = parse_sweep(run0.family, args.sweep_feature)
+    rows = [r for run, ckpt, _ in plan for r in store.read_episodes(run.path / "eval" / ckpt.name)
+            if r["split"] == SWEEP_PREFIX + feature]
+    default = (run0.path / "eval" / ckpt0.name if len(plan) == 1 else Path(".")) / f"sweep-{feature}.png"
+    out = args.plot or default
+    plots.generalisation_curve(rows, feature, train_range(run0.cfg, feature), out)
+    print(f"generalisation curve -> {out}")
