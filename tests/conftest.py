@@ -13,3 +13,25 @@ def ray_session():
     ray.init(address="local", num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+# A tiny trained checkpoint of the cheap family, shared by the evaluation, report and render tests.
+TINY_PENDULUM = [
+    "env.family=Pendulum", "env.eval_splits=[train,extreme]", "algo.method=satesac", "algo.seed=3",
+    "algo.total_env_steps=1200", "algo.learning_starts=400", "algo.train_every=100", "algo.gradient_steps=4",
+    "sac.hidden=[16,16]", "encoder.hidden=8", "encoder.context_dim=4", "contrast.k=4",
+    "replay.batch_trajectories=4", "replay.window=16", "replay.burn_in=16", "runtime.envs_per_worker=4",
+    "eval.episodes=1", "log.progress=false",
+]
+
+
+@pytest.fixture(scope="session")
+def pendulum_run(ray_session, tmp_path_factory):
+    """(run directory, training summary) of a 1200-step SaTESAC run whose final evaluation ran 1 episode per task."""
+    from sami_ray.config import load_config
+    from sami_ray.runtime.driver import run
+
+    root = tmp_path_factory.mktemp("eval-runs")
+    summary = run(load_config(None, TINY_PENDULUM + [f"log.root={root}", "log.name=pendulum-satesac-s3"]))
+    assert summary["status"] == "completed"
+    return root / "pendulum-satesac-s3", summary

@@ -43,7 +43,8 @@ def embedding_figure(contexts: np.ndarray, colourings: dict[str, np.ndarray], ou
     silhouette score of every (colouring, projection)."""
     plt = _pyplot()
     projections = project(contexts, seed)
-    fig, axes = plt.subplots(len(colourings), 3, figsize=(12, 3.8 * len(colourings)), squeeze=False)
+    fig, axes = plt.subplots(len(colourings), 3, figsize=(12, 3.8 * len(colourings)), squeeze=False,
+                             layout="constrained")
     scores: dict[str, dict[str, float]] = {}
     for row, (by, labels) in enumerate(colourings.items()):
         labels = np.asarray(labels)

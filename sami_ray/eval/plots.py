@@ -13,6 +13,7 @@ import numpy as np
 from sami_ray.eval.stats import label, method_key
 
 DPI = 100
+CURVE_SIZE = (6.4, 4.2)  # inches: learning and generalisation curves are 640 x 420 pixels
 
 
 def _pyplot():
@@ -22,10 +23,11 @@ def _pyplot():
     return plt
 
 
-def _save(fig, out: Path) -> Path:
+def _save(fig, out: Path, tight: bool = False) -> Path:
+    """PNG at ``DPI``: figsize x DPI pixels, except ``tight`` (rliable's own figures) crops to the content."""
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=DPI, bbox_inches="tight")
+    fig.savefig(out, dpi=DPI, bbox_inches="tight" if tight else None)
     _pyplot().close(fig)
     return out
 
@@ -44,7 +46,7 @@ def learning_curves(curves: dict[str, list[tuple[np.ndarray, np.ndarray]]], out:
     """method -> [(env steps, episode returns) per seed]: running mean over ``smooth`` episodes,
     resampled on a common step grid, mean ± std over seeds."""
     plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=CURVE_SIZE, layout="constrained")
     for method in sorted(curves, key=method_key):
         runs = [(s, np.convolve(v, np.ones(min(smooth, len(v))) / min(smooth, len(v)), "valid"), min(smooth, len(v)))
                 for s, v in curves[method] if len(v)]
@@ -64,7 +66,7 @@ def generalisation_curve(rows: list[dict], feature: str, train_range: tuple[floa
     """Score against one feature's value, one line per method (mean ± std over its runs)."""
     plt = _pyplot()
     col = "feature." + feature
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, ax = plt.subplots(figsize=CURVE_SIZE, layout="constrained")
     ax.axvspan(*train_range, color="0.85", label="training range")
     by_method: dict[str, dict[int, dict[float, list[float]]]] = {}
     for r in rows:
@@ -85,7 +87,8 @@ def heatmaps(grid: dict[str, np.ndarray], xs: list, ys: list, x_name: str, y_nam
              title: str) -> Path:
     """One panel per metric (name -> [len(ys), len(xs)] array, NaN where no task), values annotated."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(grid), figsize=(3.6 * len(grid) + 0.6, 3.4), squeeze=False)
+    fig, axes = plt.subplots(1, len(grid), figsize=(3.6 * len(grid) + 0.6, 3.4), squeeze=False,
+                             layout="constrained")
     for ax, (name, values) in zip(axes[0], grid.items()):
         im = ax.imshow(values, origin="lower", cmap="viridis", aspect="auto")
         for (i, j), v in np.ndenumerate(values):
@@ -96,7 +99,7 @@ def heatmaps(grid: dict[str, np.ndarray], xs: list, ys: list, x_name: str, y_nam
         ax.set_yticks(range(len(ys)), [f"{y:g}" for y in ys])
         ax.set(xlabel=x_name, ylabel=y_name, title=name)
         fig.colorbar(im, ax=ax, fraction=0.046)
-    fig.suptitle(title, y=1.04)
+    fig.suptitle(title)
     return _save(fig, out)
 
 
@@ -113,7 +116,7 @@ def interval_plot(estimates: dict[str, dict[str, tuple[float, float, float]]], o
                 for m in methods}
     fig, _ = plot_utils.plot_interval_estimates(point, interval, metric_names=[f"IQM {s}" for s in splits],
                                                 algorithms=[label(m) for m in methods], xlabel=xlabel)
-    return _save(fig, out)
+    return _save(fig, out, tight=True)
 
 
 def improvement_plot(probabilities: dict[str, tuple[float, float, float]], out: Path) -> Path:
@@ -126,4 +129,4 @@ def improvement_plot(probabilities: dict[str, tuple[float, float, float]], out: 
     fig, ax = plt.subplots(figsize=(5.5, 0.8 + 0.5 * len(point)))
     plot_utils.plot_probability_of_improvement(point, interval, ax=ax)
     ax.set_title("Probability of improvement (per split)")
-    return _save(fig, out)
+    return _save(fig, out, tight=True)

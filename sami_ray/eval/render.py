@@ -26,7 +26,7 @@ def choose_gl() -> str:
     else OSMesa. A ``MUJOCO_GL`` the user set is kept."""
     if "MUJOCO_GL" in os.environ:
         return os.environ["MUJOCO_GL"]
-    probe = "import mujoco; mujoco.GLContext(16, 16).make_current()"
+    probe = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
     ok = subprocess.run([sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"},
                         capture_output=True, timeout=60).returncode == 0
     os.environ["MUJOCO_GL"] = "egl" if ok else "osmesa"

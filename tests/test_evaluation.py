@@ -1,0 +1,141 @@
+"""Zero-shot evaluation of a real checkpoint on real Ray workers: files, rows, off-grid features, sweeps,
+videos, and one-line errors for bad input."""
+import json
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from sami_ray.cli import main
+
+PENDULUM_MIN_STEP_REWARD = -(np.pi ** 2 + 0.1 * 8 ** 2 + 0.001 * 2 ** 2)  # Pendulum-v1's worst step
+CKPT = "ckpt-000000001200"
+
+
+def test_the_training_runs_final_evaluation_writes_the_same_files(pendulum_run):
+    run_dir, summary = pendulum_run
+    assert set(summary["eval"]) == {"train", "extreme"}
+    assert len(summary["eval"]["train"]["per_task"]) == 9 and len(summary["eval"]["extreme"]["per_task"]) == 4
+    assert summary["eval"]["train"]["episodes"] == 9  # eval.episodes=1
+    rows = pq.read_table(run_dir / "eval" / CKPT / "episodes.parquet")
+    assert rows.num_rows == 9 + 4
+
+
+def test_eval_writes_episodes_and_summaries(pendulum_run):
+    run_dir, _ = pendulum_run
+    assert main(["eval", str(run_dir), "--split", "train,extreme", "--episodes", "2", "--no-progress"]) == 0
+    out = run_dir / "eval" / CKPT
+    df = pq.read_table(out / "episodes.parquet").to_pandas()
+    assert len(df) == (9 + 4) * 2
+    assert set(df.groupby(["split", "task_id"]).size()) == {2}
+    assert (df["length"] == 200).all() and df["success"].isna().all() and df["skill"].isna().all()
+    assert df["return"].between(200 * PENDULUM_MIN_STEP_REWARD, 0).all()
+    assert (df["context"].map(len) == 4).all() and df["method"].eq("satesac").all()
+    assert df.loc[df.split == "extreme", "feature.mass"].isin([0.5, 1.5]).all()
+    per_split = json.loads((out / "per_split.json").read_text())
+    per_task = json.loads((out / "per_task.json").read_text())
+    task_means = df[df.split == "extreme"].groupby("task_id")["return"].mean()
+    assert per_split["extreme"]["mean"] == pytest.approx(task_means.mean())
+    assert per_task["extreme"]["3"]["return_mean"] == pytest.approx(task_means[3])
+    assert per_split["train"]["tasks"] == 9 and per_split["train"]["episodes"] == 18
+
+
+def test_results_do_not_depend_on_the_number_of_workers(pendulum_run):
+    from sami_ray.eval.runs import open_run, resolve_checkpoint
+    from sami_ray.eval.targets import run_splits
+    from sami_ray.runtime.evaluation import evaluate_checkpoint
+
+    run = open_run(pendulum_run[0])
+    ckpt, splits = resolve_checkpoint(run), run_splits(run.cfg, ["extreme"])
+    one = evaluate_checkpoint(run, ckpt, splits, 2, workers=1, progress=False)
+    two = evaluate_checkpoint(run, ckpt, splits, 2, workers=2, progress=False)
+    assert one["extreme"]["per_task"] == two["extreme"]["per_task"]
+
+
+def test_off_grid_features_change_the_simulator_and_are_recorded(pendulum_run):
+    from sami_ray.eval.runs import open_run
+    from sami_ray.eval.targets import feature_target, make_target_env
+
+    run_dir, _ = pendulum_run
+    (split, task_set), = feature_target("Pendulum", "mass=0.37,length=1.9").items()
+    env = make_target_env(open_run(run_dir).cfg, task_set)
+    pristine_m, pristine_l = env.unwrapped.m, env.unwrapped.l
+    env.reset(seed=0, options={"task_id": 0})
+    assert env.unwrapped.m == pytest.approx(0.37 * pristine_m) and env.unwrapped.l == pytest.approx(1.9 * pristine_l)
+    assert main(["eval", str(run_dir), "--features", "mass=0.37,length=1.9", "--episodes", "2", "--no-progress"]) == 0
+    df = pq.read_table(run_dir / "eval" / CKPT / "episodes.parquet").to_pandas()
+    custom = df[df.split == split]
+    assert len(custom) == 2 and (custom["feature.mass"] == 0.37).all() and (custom["feature.length"] == 1.9).all()
+    assert (df.split == "extreme").sum() >= 4  # the earlier splits' rows are kept
+
+
+def test_sweep_feature_evaluates_along_one_axis_and_plots_it(pendulum_run, tmp_path):
+    from PIL import Image
+
+    run_dir, _ = pendulum_run
+    png = tmp_path / "sweep.png"
+    assert main(["eval", str(run_dir), "--sweep-feature", "mass=0.5:2:4", "--episodes", "1", "--no-progress",
+                 "--plot", str(png)]) == 0
+    df = pq.read_table(run_dir / "eval" / CKPT / "episodes.parquet").to_pandas()
+    sweep = df[df.split == "sweep:mass"]
+    assert sorted(sweep["feature.mass"]) == pytest.approx([0.5, 1.0, 1.5, 2.0])
+    assert (sweep["feature.length"] == 1.0).all()
+    img = Image.open(png)
+    assert img.format == "PNG" and img.size == (640, 420)
+    assert np.asarray(img.convert("L")).std() > 10
+
+
+def _frames(path):
+    import imageio_ffmpeg
+
+    reader = imageio_ffmpeg.read_frames(str(path))
+    meta = next(reader)
+    frames = list(reader)
+    return meta["size"], len(frames), np.frombuffer(frames[-1], np.uint8)
+
+
+def test_render_writes_the_requested_frames_at_the_requested_size(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    grid = tmp_path / "grid.mp4"
+    assert main(["render", str(run_dir), "--split", "extreme", "--tasks", "0,1,3", "--grid", "--steps", "6",
+                 "--size", "160x96", "--out", str(grid)]) == 0
+    size, count, last = _frames(grid)
+    assert size == (160, 96) and count == 7  # the reset state and 6 steps
+    assert last.std() > 10  # drawn tiles, not a blank canvas
+    single = tmp_path / "one.mp4"
+    assert main(["render", str(run_dir), "--task", "2", "--steps", "4", "--size", "64x48", "--out", str(single)]) == 0
+    assert _frames(single)[:2] == ((64, 48), 5)
+
+
+def _sami(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    bare = tmp_path / "no-ckpt"
+    bare.mkdir()
+    shutil.copy(run_dir / "config.yaml", bare / "config.yaml")
+    cases = {
+        ("eval", str(bare)): "no checkpoints",
+        ("eval", str(run_dir), "--split", "hard"): "unknown split 'hard'",
+        ("eval", str(run_dir), "--features", "damping=2"): "unknown feature 'damping'",
+        ("eval", str(run_dir), "--features", "mass=20"): "out of range",
+        ("eval", str(run_dir), "--sweep-feature", "length=0:3:5"): "out of range",
+        ("eval", str(run_dir), "--checkpoint", "77"): "has checkpoints at env steps 1200",
+        ("render", str(bare), "--out", str(tmp_path / "v.mp4")): "no checkpoints",
+        ("render", str(run_dir), "--split", "extreme", "--task", "4", "--out", str(tmp_path / "v.mp4")): "tasks 0..3",
+        ("report", str(bare), "--out", str(tmp_path / "rep")): "has an evaluation yet",
+    }
+    before = sorted(p.relative_to(run_dir) for p in run_dir.rglob("*"))
+    for args, message in cases.items():
+        out = _sami(*args, cwd=tmp_path)
+        lines = out.stderr.strip().splitlines()
+        assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith("sami-ray: error: "), (args, out.stderr)
+        assert message in lines[0], (args, lines[0])
+    assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["no-ckpt"] and list(bare.iterdir()) == [bare / "config.yaml"]

@@ -1,0 +1,129 @@
+"""`sami-ray report`: statistics checked against scipy and rliable on fixed numbers, figures that are real
+PNGs of the expected size with something drawn on them, and the Markdown report over real runs."""
+import shutil
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import yaml
+from PIL import Image
+
+from sami_ray.eval import plots, report, stats
+from sami_ray.eval.embeddings import embedding_figure
+from sami_ray.eval.figures import heatmap_grid
+
+
+def fixed_episodes() -> pd.DataFrame:
+    """2 methods x 3 seeds x 4 tasks x 2 episodes of fixed returns (SaTESAC better by a task-dependent gap)."""
+    rows = []
+    for m, method in enumerate(("tesac", "satesac")):
+        for seed in range(3):
+            for task in range(4):
+                for ep in range(2):
+                    ret = -100.0 * (task + 1) + 40.0 * m * (task % 3) + 7.0 * seed * (ep - 0.5) + 3.0 * seed
+                    rows.append({"method": method, "run": f"{method}-{seed}", "split": "train", "task_id": task,
+                                 "return": ret, "success": None})
+    return pd.DataFrame(rows)
+
+
+def png(path) -> Image.Image:
+    img = Image.open(path)
+    assert img.format == "PNG"
+    assert np.asarray(img.convert("L")).std() > 10, f"{path} looks blank"
+    return img
+
+
+def test_table_and_welch_match_numpy_and_scipy_on_fixed_numbers():
+    from scipy.stats import ttest_ind
+
+    df = fixed_episodes()
+    per_task = report.per_task_scores(df, "return")
+    seed_scores = {m: [df[(df.method == m) & (df.run == f"{m}-{s}")].groupby("task_id")["return"].mean().mean()
+                       for s in range(3)] for m in ("tesac", "satesac")}
+    table = report.split_table(per_task, ["train"])
+    for m in ("tesac", "satesac"):
+        assert table[m]["train"].mean == pytest.approx(np.mean(seed_scores[m]))
+        assert table[m]["train"].std == pytest.approx(np.std(seed_scores[m], ddof=1))
+    (row,) = report.welch_tests(per_task, ["train"])
+    expected = ttest_ind(seed_scores["satesac"], seed_scores["tesac"], equal_var=False)
+    assert row["pair"] == "SaTESAC vs TESAC" and row["n"] == [3, 3]
+    assert row["t"] == pytest.approx(expected.statistic) and row["p"] == pytest.approx(expected.pvalue)
+    assert str(stats.mean_std([1.0, 2.0, 3.0, 4.0])) == "2.50 ± 1.29"
+    assert np.isnan(stats.welch([1.0], [2.0, 3.0]).t)
+
+
+def test_iqm_and_improvement_match_rliable_on_fixed_numbers():
+    from rliable import metrics
+
+    df = fixed_episodes()
+    per_task = report.per_task_scores(df, "return")
+    iqm, improvement = report.rliable_estimates(per_task, ["train"], reps=500)
+    x, y = report.run_task_matrix(per_task, "satesac", "train"), report.run_task_matrix(per_task, "tesac", "train")
+    assert x.shape == (3, 4)
+    point, low, high = iqm["train"]["satesac"]
+    assert point == pytest.approx(metrics.aggregate_iqm(x)) and low <= point <= high
+    (p, p_low, p_high), = improvement.values()
+    assert p == pytest.approx(metrics.probability_of_improvement(x, y)) and p_low <= p <= p_high
+
+
+def test_fetch_heatmap_counts_success_and_skills_per_cell(tmp_path):
+    cells = [(0.1, 1.0, True, "push"), (0.1, 1.0, False, "push"), (0.1, 1.0, True, "pick&place"),
+             (30.0, 30.0, False, "roll"), (1.0, 30.0, True, "pick&place")]
+    df = pd.DataFrame([{"feature.friction": f, "feature.mass": m, "success": s, "skill": k, "return": -float(i)}
+                       for i, (f, m, s, k) in enumerate(cells)])
+    grid, xs, ys = heatmap_grid(df, "feature.friction", "feature.mass", "success")
+    assert xs == [0.1, 1.0, 30.0] and ys == [1.0, 30.0]
+    assert set(grid) == {"return", "success rate", "pick&place rate", "push rate", "roll rate"}
+    assert grid["success rate"][0, 0] == pytest.approx(2 / 3) and grid["push rate"][0, 0] == pytest.approx(2 / 3)
+    assert grid["roll rate"][1, 2] == 1.0 and np.isnan(grid["return"][0, 2])  # (30, 1): no task there
+    img = png(plots.heatmaps(grid, xs, ys, "friction", "mass", tmp_path / "h.png", "Fetch"))
+    assert img.size == (int((3.6 * 5 + 0.6) * plots.DPI), int(3.4 * plots.DPI))
+
+
+def test_embedding_panels_score_separated_clusters(tmp_path):
+    rng = np.random.default_rng(0)
+    centres = rng.normal(scale=10.0, size=(3, 6))
+    contexts = np.concatenate([c + rng.normal(scale=0.3, size=(12, 6)) for c in centres])
+    tasks = np.repeat(["a", "b", "c"], 12)
+    path, scores = embedding_figure(contexts, {"task": tasks, "skill": np.tile(["x", "y"], 18)}, tmp_path / "e.png",
+                                    "clusters")
+    assert set(scores["task"]) == {"UMAP", "t-SNE", "PCA"}
+    assert min(scores["task"].values()) > 0.5      # the three clusters separate in every projection
+    assert max(scores["skill"].values()) < 0.2     # a label unrelated to the clusters does not
+    assert png(path).size == (1200, 760)
+
+
+def _copy_run(src, dst, method: str, seed: int, shift: float):
+    shutil.copytree(src, dst, ignore=shutil.ignore_patterns("replay"))
+    cfg = yaml.safe_load((dst / "config.yaml").read_text())
+    cfg["algo"].update(method=method, seed=seed)
+    (dst / "config.yaml").write_text(yaml.safe_dump(cfg))
+    for parquet in dst.glob("eval/*/episodes.parquet"):
+        t = pq.read_table(parquet).to_pandas()
+        t["return"] += shift
+        pq.write_table(pa.Table.from_pandas(t, preserve_index=False), parquet)
+
+
+def test_report_over_a_sweep_index_writes_markdown_and_figures(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    sweep = tmp_path / "sweep"
+    trials = [("tesac", 0, 0.0), ("tesac", 1, -20.0), ("satesac", 0, 30.0), ("satesac", 1, 45.0)]
+    for i, (method, seed, shift) in enumerate(trials):
+        _copy_run(run_dir, sweep / "trials" / f"t{i}", method, seed, shift)
+    pq.write_table(pa.Table.from_pylist([{"trial_id": i, "method": m, "family": "Pendulum", "seed": s,
+                                          "run_dir": f"trials/t{i}"} for i, (m, s, _) in enumerate(trials)]),
+                   sweep / "index.parquet")
+    out = report.build_report([sweep], tmp_path / "report", reps=200, note="Budget: tiny test runs.")
+    text = out.read_text()
+    assert "| TESAC (2 seeds) |" in text and "| SaTESAC (2 seeds) |" in text and "Budget: tiny test runs." in text
+    assert "SaTESAC vs TESAC" in text and "Probability of improvement" in text
+    figures = sorted((tmp_path / "report").glob("*.png"))
+    names = {p.name for p in figures}
+    assert {"learning_Pendulum.png", "iqm_Pendulum.png", "poi_Pendulum.png", "heatmap_Pendulum_satesac.png",
+            "embeddings_Pendulum_tesac.png"} <= names
+    for p in figures:
+        png(p)
+        assert f"]({p.name})" in text  # every figure is embedded in the Markdown
+    assert png(tmp_path / "report" / "learning_Pendulum.png").size == (640, 420)
