@@ -6,6 +6,9 @@ from pathlib import Path
 PURE = ["sami_ray.config", "sami_ray.tasks", "sami_ray.models", "sami_ray.losses.sac",
         "sami_ray.losses.contrastive", "sami_ray.algo.learner", "sami_ray.algo.policy",
         "sami_ray.algo.rollout", "sami_ray.algo.specs", "sami_ray.replay", "sami_ray.eval.evaluate",
+        "sami_ray.eval.targets", "sami_ray.eval.runs", "sami_ray.eval.store", "sami_ray.eval.stats",
+        "sami_ray.eval.collect", "sami_ray.eval.report", "sami_ray.eval.figures", "sami_ray.eval.plots",
+        "sami_ray.eval.render", "sami_ray.eval.commands",
         "sami_ray.checkpoint", "sami_ray.rundir"]
 
 

@@ -11,7 +11,6 @@ import yaml
 from PIL import Image
 
 from sami_ray.eval import plots, report, stats
-from sami_ray.eval.embeddings import embedding_figure
 from sami_ray.eval.figures import heatmap_grid
 
 
@@ -87,8 +86,8 @@ def test_embedding_panels_score_separated_clusters(tmp_path):
     centres = rng.normal(scale=10.0, size=(3, 6))
     contexts = np.concatenate([c + rng.normal(scale=0.3, size=(12, 6)) for c in centres])
     tasks = np.repeat(["a", "b", "c"], 12)
-    path, scores = embedding_figure(contexts, {"task": tasks, "skill": np.tile(["x", "y"], 18)}, tmp_path / "e.png",
-                                    "clusters")
+    colourings = {"task": tasks, "skill": np.tile(["x", "y"], 18)}
+    path, scores = plots.embedding_figure(contexts, colourings, tmp_path / "e.png", "clusters")
     assert set(scores["task"]) == {"UMAP", "t-SNE", "PCA"}
     assert min(scores["task"].values()) > 0.5      # the three clusters separate in every projection
     assert max(scores["skill"].values()) < 0.2     # a label unrelated to the clusters does not

@@ -54,7 +54,7 @@ def _task_ids(args: argparse.Namespace, num_tasks: int, split: str) -> list[int]
 
 
 def render_command(args: argparse.Namespace) -> int:
-    from sami_ray.eval.render import parse_size
+    from sami_ray.eval.render import parse_size, render_tasks
     from sami_ray.eval.runs import open_run, resolve_checkpoint
     from sami_ray.eval.targets import run_splits
 
@@ -64,8 +64,6 @@ def render_command(args: argparse.Namespace) -> int:
     ids, size = _task_ids(args, len(task_set), args.split), parse_size(args.size)
     if args.steps < 0 or args.fps < 1:
         raise EvalError("--steps must be >= 0 and --fps >= 1")
-    from sami_ray.eval.video import render_tasks
-
     out = render_tasks(run, ckpt, task_set, ids, size, args.steps, args.fps, args.out, args.grid)
     print(f"video -> {out}")
     return 0

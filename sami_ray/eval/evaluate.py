@@ -39,6 +39,11 @@ class EpisodeResult:
     context: list[float] = field(default_factory=list)  # the encoder's context after the whole episode
 
 
+def eval_seed(run_seed: int) -> int:
+    """The evaluation's base seed: apart from the run's training seeds (``algo.seed`` + worker id)."""
+    return 100 + run_seed
+
+
 def episode_seed(base: int, split: str, task_id: int, episode: int) -> int:
     """A reset seed unique to (base, split, task, episode), stable across processes and runs."""
     return int(np.random.SeedSequence([base, zlib.crc32(split.encode()), task_id, episode]).generate_state(1)[0])
@@ -73,30 +78,18 @@ def run_episode(policy: Policy, env: gym.Env, job: EpisodeJob,
                          [float(x) for x in context])
 
 
-def run_episodes(policy: Policy, make_env: Callable[[str], gym.Env], jobs: Iterable[EpisodeJob]
-                 ) -> list[EpisodeResult]:
-    """The jobs in order, one environment per split (built by ``make_env(split)``) reused across them."""
-    envs: dict[str, gym.Env] = {}
-    try:
+class EpisodeRunner:
+    """A policy and one environment per split (built on first use by ``make_env(split)``), reused for
+    every episode it runs: what an evaluation worker holds."""
+
+    def __init__(self, policy: Policy, make_env: Callable[[str], gym.Env]):
+        self.policy, self.make_env = policy, make_env
+        self.envs: dict[str, gym.Env] = {}
+
+    def run(self, jobs: Iterable[EpisodeJob]) -> list[EpisodeResult]:
         out = []
         for job in jobs:
-            if job.split not in envs:
-                envs[job.split] = make_env(job.split)
-            out.append(run_episode(policy, envs[job.split], job))
+            if job.split not in self.envs:
+                self.envs[job.split] = self.make_env(job.split)
+            out.append(run_episode(self.policy, self.envs[job.split], job))
         return out
-    finally:
-        for env in envs.values():
-            env.close()
-
-
-def evaluate_split(policy: Policy, make_env: Callable[[], gym.Env], episodes_per_task: int,
-                   seed: int = 100) -> dict[int, float]:
-    """Mean return per task id over ``episodes_per_task`` episodes with the deterministic policy."""
-    probe = make_env()
-    num_tasks = int(probe.get_wrapper_attr("num_tasks"))
-    probe.close()
-    results = run_episodes(policy, lambda _: make_env(), episode_jobs({"split": num_tasks}, episodes_per_task, seed))
-    by_task: dict[int, list[float]] = {}
-    for r in results:
-        by_task.setdefault(r.task_id, []).append(r.episode_return)
-    return {t: float(np.mean(v)) for t, v in by_task.items()}

@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 
 from sami_ray.eval import collect, plots
-from sami_ray.eval.embeddings import embedding_figure
 from sami_ray.eval.runs import Run
 from sami_ray.eval.stats import label, method_key
 from sami_ray.eval.store import FEATURE_PREFIX
@@ -51,9 +50,9 @@ def _embedding(df, method: str, out: Path, family: str) -> tuple[str, Path] | No
     colourings = {"task": (first["split"] + "/" + first["task_id"].astype(str)).to_numpy()}
     if first["skill"].notna().any():
         colourings["skill"] = first["skill"].fillna("none").to_numpy()
-    path, _ = embedding_figure(np.stack(first["context"].map(np.asarray)), colourings,
-                               out / f"embeddings_{family}_{method}.png",
-                               f"{family} {label(method)} (seed {first['run_seed'].iloc[0]}): final-step contexts")
+    title = f"{family} {label(method)} (seed {first['run_seed'].iloc[0]}): final-step contexts"
+    path, _ = plots.embedding_figure(np.stack(first["context"].map(np.asarray)), colourings,
+                                     out / f"embeddings_{family}_{method}.png", title)
     return f"Context embeddings, {label(method)}", path
 
 

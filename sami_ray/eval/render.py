@@ -15,8 +15,13 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
-from sami_ray.eval.runs import EvalError
+from sami_ray.algo.policy import Policy
+from sami_ray.eval.evaluate import EpisodeJob, episode_seed, eval_seed, run_episode
+from sami_ray.eval.runs import EvalError, Run, acting_weights, run_spec
+from sami_ray.eval.targets import make_target_env
+from sami_ray.tasks.tasksets import TaskSet
 
 FONT_FRACTION = 24  # text height = frame height / 24
 
@@ -103,3 +108,39 @@ def write_mp4(frames: list[np.ndarray], out: Path, fps: int) -> Path:
     writer.close()
     tmp.replace(out)
     return out
+
+
+def record(policy: Policy, env, job: EpisodeJob, tile_size: tuple[int, int], max_steps: int) -> list[np.ndarray]:
+    """Frames of one episode: the reset state and each step's (at most ``max_steps`` steps; 0 = all)."""
+    frames: list[np.ndarray] = []
+
+    def on_step(env, info: dict) -> None:
+        if not max_steps or len(frames) <= max_steps:
+            text = caption(info.get("features", {}), info.get("skill"), job.task_id)
+            frames.append(annotate(env.render(), text, tile_size))
+
+    run_episode(policy, env, job, on_step)
+    return frames
+
+
+def render_tasks(run: Run, ckpt: Path, task_set: TaskSet, task_ids: list[int], size: tuple[int, int],
+                 max_steps: int, fps: int, out: Path, grid: bool) -> Path:
+    """Episode 0 of each task (the evaluation's seed), side by side (``grid``) or one after another."""
+    choose_gl()
+    quiet_pygame()
+    policy = Policy(run_spec(run))
+    policy.load_weights(*acting_weights(ckpt))
+    tile_size = grid_tile_size(len(task_ids), size) if grid else size
+    env = make_target_env(run.cfg, task_set, render_mode="rgb_array")
+    episodes = []
+    try:
+        for task_id in tqdm(task_ids, desc="render", unit="task"):
+            job = EpisodeJob(task_set.split, task_id, 0, episode_seed(eval_seed(run.seed), task_set.split, task_id, 0))
+            episodes.append(record(policy, env, job, tile_size, max_steps))
+    finally:
+        env.close()
+    if not grid:
+        return write_mp4([f for ep in episodes for f in ep], out, fps)
+    length = max(len(ep) for ep in episodes)
+    frames = [tile([ep[min(i, len(ep) - 1)] for ep in episodes], size) for i in range(length)]
+    return write_mp4(frames, out, fps)

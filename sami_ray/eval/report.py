@@ -100,7 +100,8 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
                   "| split | " + " | ".join(label(m) for m in next(iter(iqm.values()))) + " |",
                   "|---|" + "---|" * len(next(iter(iqm.values())))]
         for split, est in iqm.items():
-            lines.append(f"| {split} | " + " | ".join(f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]" for v in est.values()) + " |")
+            cells = (f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]" for v in est.values())
+            lines.append(f"| {split} | " + " | ".join(cells) + " |")
         lines.append("")
     if improvement:
         lines += ["Probability of improvement P(X > Y) with 95% CI (rliable):", ""]

@@ -16,7 +16,7 @@ from sami_ray.algo.learner import LearnerSpec
 from sami_ray.algo.policy import Policy
 from sami_ray.config import Config
 from sami_ray.eval import store
-from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, episode_jobs, run_episode
+from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner, episode_jobs, eval_seed
 from sami_ray.eval.runs import Run, Weights, acting_weights, checkpoint_steps, run_spec
 from sami_ray.eval.targets import make_target_env
 from sami_ray.runtime.actors import _limit_threads
@@ -28,21 +28,16 @@ AHEAD = 2               # chunks in flight per worker: the next is queued while 
 
 @ray.remote
 class EvalWorker:
-    """One policy and one environment per split, reused for every episode this worker runs."""
+    """A thin shell around :class:`~sami_ray.eval.evaluate.EpisodeRunner`."""
 
     def __init__(self, cfg: Config, spec: LearnerSpec, task_sets: dict[str, TaskSet], weights: tuple):
         _limit_threads(1)
-        self.cfg, self.task_sets, self.envs = cfg, task_sets, {}
-        self.policy = Policy(spec)
-        self.policy.load_weights(*weights)
+        policy = Policy(spec)
+        policy.load_weights(*weights)
+        self.runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]))
 
     def run(self, jobs: list[EpisodeJob]) -> list[EpisodeResult]:
-        out = []
-        for job in jobs:
-            if job.split not in self.envs:
-                self.envs[job.split] = make_target_env(self.cfg, self.task_sets[job.split])
-            out.append(run_episode(self.policy, self.envs[job.split], job))
-        return out
+        return self.runner.run(jobs)
 
 
 def default_workers() -> int:
@@ -90,7 +85,7 @@ def evaluate_checkpoint(run: Run, ckpt: Path, task_sets: dict[str, TaskSet], epi
                         progress: bool = True) -> dict:
     """Evaluates ``ckpt`` of ``run`` on ``task_sets``; writes ``<run>/eval/<ckpt>/``; returns per split
     ``{"mean", "per_task" (task id -> mean return), ...}`` of the splits evaluated now."""
-    jobs = episode_jobs({s: len(ts) for s, ts in task_sets.items()}, episodes, base_seed=100 + run.seed)
+    jobs = episode_jobs({s: len(ts) for s, ts in task_sets.items()}, episodes, eval_seed(run.seed))
     if not jobs:
         return {}
     results = run_parallel(run.cfg, run_spec(run), weights or acting_weights(ckpt), task_sets, jobs,
