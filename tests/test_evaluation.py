@@ -72,6 +72,16 @@ def test_off_grid_features_change_the_simulator_and_are_recorded(pendulum_run):
     assert (df.split == "extreme").sum() >= 4  # the earlier splits' rows are kept
 
 
+def test_a_task_file_names_its_splits_after_the_file(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    task_file = tmp_path / "far.yaml"
+    task_file.write_text("family: Pendulum\nsplits:\n  heavy:\n    tasks:\n      - {mass: 3.0, length: 0.7}\n")
+    assert main(["eval", str(run_dir), "--task-file", str(task_file), "--episodes", "1", "--no-progress"]) == 0
+    df = pq.read_table(run_dir / "eval" / CKPT / "episodes.parquet").to_pandas()
+    heavy = df[df.split == "far:heavy"]
+    assert len(heavy) == 1 and heavy["feature.mass"].item() == 3.0 and heavy["feature.length"].item() == 0.7
+
+
 def test_sweep_feature_evaluates_along_one_axis_and_plots_it(pendulum_run, tmp_path):
     from PIL import Image
 

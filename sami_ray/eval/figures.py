@@ -88,7 +88,7 @@ def family_figures(df, runs: list[Run], out: Path, family: str, score: str, spli
     if improvement:
         figs["Probability of improvement (rliable)"] = plots.improvement_plot(improvement, out / f"poi_{family}.png")
     features = _numeric_features(std)
-    if len(features) >= 2:
+    if len(features) >= 2 and len(std):
         x_col, y_col = features[:2]
         for method in sorted(std["method"].unique(), key=method_key):
             grid, xs, ys = heatmap_grid(std[std["method"] == method], x_col, y_col, score)

@@ -95,7 +95,9 @@ def heatmaps(grid: dict[str, np.ndarray], xs: list, ys: list, x_name: str, y_nam
     fig, axes = plt.subplots(1, len(grid), figsize=(3.6 * len(grid) + 0.6, 3.4), squeeze=False,
                              layout="constrained")
     for ax, (name, values) in zip(axes[0], grid.items()):
-        im = ax.imshow(values, origin="lower", cmap="viridis", aspect="auto")
+        rate = name.endswith("rate")  # rates share one 0..1 scale across panels and figures
+        im = ax.imshow(values, origin="lower", cmap="viridis", aspect="auto", vmin=0 if rate else None,
+                       vmax=1 if rate else None)
         for (i, j), v in np.ndenumerate(values):
             if np.isfinite(v):
                 ax.text(j, i, f"{v:.0f}" if abs(v) >= 10 else f"{v:.2f}", ha="center", va="center", color="w",

@@ -81,10 +81,14 @@ def _table_md(table: dict, splits: list[str], score: str) -> list[str]:
     lines = [f"| method | " + " | ".join(splits) + " |", "|---|" + "---|" * len(splits)]
     for method, cells in table.items():
         seeds = max(c.n for c in cells.values())
-        lines.append(f"| {label(method)} ({seeds} seeds) | "
+        lines.append(f"| {label(method)} ({seeds} seed{'s' if seeds > 1 else ''}) | "
                      + " | ".join(str(cells.get(s, "")) for s in splits) + " |")
     return [f"Zero-shot {score} (per run: the mean over a split's tasks of the per-task mean; then mean ± "
             f"sample std over seeds):", "", *lines, ""]
+
+
+def _num(x: float, digits: int) -> str:
+    return "n/a" if np.isnan(x) else f"{x:.{digits}f}"
 
 
 def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]:
@@ -92,7 +96,7 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
     if welch_rows:
         lines += ["Welch's t-test (scipy.stats.ttest_ind, equal_var=False) over seeds:", "",
                   "| pair | split | t | p | seeds |", "|---|---|---|---|---|"]
-        lines += [f"| {r['pair']} | {r['split']} | {r['t']:.2f} | {r['p']:.3f} | {r['n'][0]} vs {r['n'][1]} |"
+        lines += [f"| {r['pair']} | {r['split']} | {_num(r['t'], 2)} | {_num(r['p'], 3)} | {r['n'][0]} vs {r['n'][1]} |"
                   for r in welch_rows]
         lines.append("")
     if iqm:
@@ -114,10 +118,13 @@ def family_section(df, runs: list[Run], out: Path, reps: int) -> tuple[list[str]
     family = df["family"].iloc[0]
     score = score_column(df)
     splits = collect.split_order(df["split"])
-    per_task = per_task_scores(df[df["split"].isin(splits)], score)
-    table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits)
-    iqm, improvement = rliable_estimates(per_task, splits, reps)
-    lines = [f"## {family}", "", *_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
+    table, welch_rows, iqm, improvement = {}, [], {}, {}
+    lines = [f"## {family}", ""]
+    if splits:  # evaluations of whole splits, not only of custom values or sweeps
+        per_task = per_task_scores(df[df["split"].isin(splits)], score)
+        table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits)
+        iqm, improvement = rliable_estimates(per_task, splits, reps)
+        lines += [*_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
     figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement)
     lines += [f"### {title}\n\n![{title}]({path.name})\n" for title, path in figs.items()]
     numbers = {"score": score, "splits": splits, "welch": welch_rows, "iqm": iqm, "improvement": improvement,
@@ -134,8 +141,9 @@ def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "")
     if note:
         lines += [note, ""]
     eps = df.groupby(["run", "split", "task_id"]).size()
-    lines += [f"{df['run'].nunique()} evaluated runs; {int(eps.min())}-{int(eps.max())} deterministic episodes "
-              f"per task (checkpoint {', '.join(sorted(df['checkpoint'].unique()))})."]
+    per_task = f"{eps.min()}" if eps.min() == eps.max() else f"{eps.min()}-{eps.max()}"
+    lines += [f"{df['run'].nunique()} evaluated runs; {per_task} deterministic episodes per task, the context "
+              f"encoder updated online (checkpoints {', '.join(sorted(df['checkpoint'].unique()))})."]
     lines += [f"Not evaluated (no eval/ yet): {', '.join(str(r.path) for r in missing)}." if missing else "", ""]
     numbers = {}
     for family, fdf in df.groupby("family"):
