@@ -72,6 +72,20 @@ def test_off_grid_features_change_the_simulator_and_are_recorded(pendulum_run):
     assert (df.split == "extreme").sum() >= 4  # the earlier splits' rows are kept
 
 
+def test_off_grid_features_rescale_the_mujoco_model_from_its_pristine_values():
+    from sami_ray.config import load_config
+    from sami_ray.eval.targets import feature_target, make_target_env
+
+    (_, task_set), = feature_target("HalfCheetah", "mass=0.37,damping=1.9").items()
+    env = make_target_env(load_config(None, ["env.family=HalfCheetah"]), task_set)
+    model = env.unwrapped.model
+    mass, damping = model.body_mass.copy(), model.dof_damping.copy()
+    for _ in range(2):  # re-applied from the pristine values at every reset: never compounded
+        env.reset(seed=0, options={"task_id": 0})
+        assert np.allclose(model.body_mass, 0.37 * mass) and np.allclose(model.dof_damping, 1.9 * damping)
+    env.close()
+
+
 def test_a_task_file_names_its_splits_after_the_file(pendulum_run, tmp_path):
     run_dir, _ = pendulum_run
     task_file = tmp_path / "far.yaml"

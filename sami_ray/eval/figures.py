@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from sami_ray.eval import collect, plots
 from sami_ray.eval.runs import Run
@@ -96,7 +97,7 @@ def family_figures(df, runs: list[Run], out: Path, family: str, score: str, spli
             figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX):]} x {y_col[len(FEATURE_PREFIX):]} grid"] = \
                 plots.heatmaps(grid, xs, ys, x_col[len(FEATURE_PREFIX):], y_col[len(FEATURE_PREFIX):], out / name,
                                f"{family} {label(method)}: all splits' tasks, mean over seeds and episodes")
-    for method in sorted(std["method"].unique(), key=method_key):
+    for method in tqdm(sorted(std["method"].unique(), key=method_key), desc=f"{family} embeddings", unit="method"):
         emb = _embedding(std, method, out, family)
         if emb:
             figs[emb[0]] = emb[1]
