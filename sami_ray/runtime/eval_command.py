@@ -6,10 +6,9 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from sami_ray.eval.runs import Run, open_run, resolve_checkpoint
+from sami_ray.eval.runs import EvalError, Run, open_run, resolve_checkpoint
 from sami_ray.eval.targets import (SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target,
                                    task_file_target)
-from sami_ray.tasks.features import TaskError
 from sami_ray.tasks.tasksets import TaskSet
 
 
@@ -49,8 +48,8 @@ def _init_ray(run: Run, address: str) -> None:
 
 
 def eval_command(args: argparse.Namespace) -> int:
-    if args.episodes < 1:
-        raise TaskError(f"--episodes={args.episodes} is out of range: allowed 1 <= x")
+    if args.episodes < 1 or args.workers < 0:
+        raise EvalError(f"--episodes={args.episodes} --workers={args.workers}: allowed episodes >= 1, workers >= 0")
     runs = [open_run(p) for p in args.run_dirs]
     plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
     from sami_ray.runtime.evaluation import evaluate_checkpoint
