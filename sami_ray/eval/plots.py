@@ -122,7 +122,8 @@ def interval_plot(estimates: dict[str, dict[str, tuple[float, float, float]]], o
     interval = {label(m): np.array([[estimates[s][m][1] for s in splits], [estimates[s][m][2] for s in splits]])
                 for m in methods}
     fig, _ = plot_utils.plot_interval_estimates(point, interval, metric_names=[f"IQM {s}" for s in splits],
-                                                algorithms=[label(m) for m in methods], xlabel=xlabel)
+                                                algorithms=[label(m) for m in methods], xlabel=xlabel,
+                                                xlabel_y_coordinate=-0.3)
     return _save(fig, out, tight=True)
 
 

@@ -133,6 +133,15 @@ def family_section(df, runs: list[Run], out: Path, reps: int) -> tuple[list[str]
     return lines, numbers
 
 
+def _protocol_line(df) -> str:
+    """How many runs and deterministic episodes per task of the splits (not of sweeps or custom values)."""
+    splits = df[df["split"].isin(collect.split_order(df["split"]))]
+    eps = (splits if len(splits) else df).groupby(["run", "split", "task_id"]).size()
+    per_task = f"{eps.min()}" if eps.min() == eps.max() else f"{eps.min()}-{eps.max()}"
+    return (f"{df['run'].nunique()} evaluated runs; {per_task} deterministic episodes per task of each split, the "
+            f"context encoder updated online (checkpoints {', '.join(sorted(df['checkpoint'].unique()))}).")
+
+
 def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "") -> Path:
     runs = collect.find_runs(paths)
     df, missing = collect.episodes_frame(runs)
@@ -140,10 +149,7 @@ def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "")
     lines = ["# Zero-shot evaluation report", ""]
     if note:
         lines += [note, ""]
-    eps = df.groupby(["run", "split", "task_id"]).size()
-    per_task = f"{eps.min()}" if eps.min() == eps.max() else f"{eps.min()}-{eps.max()}"
-    lines += [f"{df['run'].nunique()} evaluated runs; {per_task} deterministic episodes per task, the context "
-              f"encoder updated online (checkpoints {', '.join(sorted(df['checkpoint'].unique()))})."]
+    lines += [_protocol_line(df)]
     lines += [f"Not evaluated (no eval/ yet): {', '.join(str(r.path) for r in missing)}." if missing else "", ""]
     numbers = {}
     for family, fdf in df.groupby("family"):
