@@ -92,7 +92,7 @@ def heatmaps(grid: dict[str, np.ndarray], xs: list, ys: list, x_name: str, y_nam
              title: str) -> Path:
     """One panel per metric (name -> [len(ys), len(xs)] array, NaN where no task), values annotated."""
     plt = _pyplot()
-    fig, axes = plt.subplots(1, len(grid), figsize=(3.6 * len(grid) + 0.6, 3.4), squeeze=False,
+    fig, axes = plt.subplots(1, len(grid), figsize=(max(3.6 * len(grid) + 0.6, 5.0), 3.4), squeeze=False,
                              layout="constrained")
     for ax, (name, values) in zip(axes[0], grid.items()):
         rate = name.endswith("rate")  # rates share one 0..1 scale across panels and figures
@@ -121,9 +121,9 @@ def interval_plot(estimates: dict[str, dict[str, tuple[float, float, float]]], o
     point = {label(m): np.array([estimates[s][m][0] for s in splits]) for m in methods}
     interval = {label(m): np.array([[estimates[s][m][1] for s in splits], [estimates[s][m][2] for s in splits]])
                 for m in methods}
-    fig, _ = plot_utils.plot_interval_estimates(point, interval, metric_names=[f"IQM {s}" for s in splits],
-                                                algorithms=[label(m) for m in methods], xlabel=xlabel,
-                                                xlabel_y_coordinate=-0.3)
+    # the unit goes into each panel's title: rliable's shared x label collides with the tick labels
+    fig, _ = plot_utils.plot_interval_estimates(point, interval, metric_names=[f"IQM {xlabel}, {s}" for s in splits],
+                                                algorithms=[label(m) for m in methods], xlabel="")
     return _save(fig, out, tight=True)
 
 
