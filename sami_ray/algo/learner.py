@@ -1,12 +1,9 @@
 """The learner: SAC with an LSTM context encoder, its momentum copy, and an optional contrastive term.
 
-One ``update`` is one gradient step, in paper order:
-  1. encoder (online) -> contexts c_t; momentum encoder -> c'_{t+1} for the TD target;
-  2. critic + encoder step on the TD loss (TESAC: the critic trains the encoder), and in the same
-     backward pass the actor and entropy-coefficient steps on a detached context (the actor's Q is
-     the critic as it was before this step's update);
-  4. contrastive step on the encoder (SaNCE / InfoNCE), weighted by the return gap;
-  5. Polyak updates of the target critics (tau) and the momentum encoder (tau_e).
+One ``update`` is one gradient step in the reference order (see ``Learner.update``): the weighted
+contrastive step on the encoder, alpha, the TD step of the critic and the encoder, the actor on the
+updated critic, then Polyak. The encoder has one Adam for both of its gradients. The contexts c_t come
+from the online encoder, c'_{t+1} for the TD target from its momentum copy.
 No Ray here: the runtime wraps this class in an actor.
 """
 from __future__ import annotations
@@ -85,6 +82,10 @@ def _as_tensors(batch: SequenceBatch, device: torch.device) -> SequenceBatch:
     return SequenceBatch(*(_as_tensor(x, device) for x in batch))
 
 
+def _contrast_inputs(contrast: ContrastBatch | None) -> list[torch.Tensor]:
+    return [] if contrast is None else [contrast.positives.inputs, contrast.negatives.inputs]
+
+
 def _all_finite(*tensors: torch.Tensor) -> bool:
     """One host sync for all the checks."""
     return bool(torch.stack([torch.isfinite(t).all() for t in tensors]).all())
@@ -100,13 +101,13 @@ class Learner:
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.encoder = make_encoder(spec)
         self.encoder_target: ContextEncoder | None = None
-        critic_params = list(self.critic.parameters())
         if self.encoder is not None:
             self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
-            critic_params += [p for n, p in self.encoder.named_parameters() if not n.startswith("key_")]
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(spec.init_alpha))))
         self.to(self.device)
-        self.critic_opt = _adam(critic_params, spec.lr)
+        # One Adam per network: the encoder's holds its moments for both of its gradients (TD and
+        # contrastive), so the contrastive weight is not divided away by a second Adam's running RMS.
+        self.critic_opt = _adam(self.critic.parameters(), spec.lr)
         self.actor_opt = _adam(self.actor.parameters(), spec.lr)
         self.alpha_opt = _adam([self.log_alpha], spec.lr)
         self.encoder_opt = _adam(self.encoder.parameters(), spec.encoder_lr) if self.encoder else None
@@ -145,9 +146,6 @@ class Learner:
     def _contexts(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(c_t online [B, W, D], c'_{t+1} momentum [B, W, D]) gathered from the encoder sequences."""
         W = b.actions.shape[1]
-        if self.encoder is None:
-            empty = b.obs.new_zeros(b.obs.shape[0], W, 0)
-            return empty, empty
         state = (b.init_h, b.init_c)
         online, _ = self.encoder(b.inputs, state)                       # [B, S, D]
         with torch.no_grad():
@@ -156,27 +154,24 @@ class Learner:
         idx = idx.expand(-1, -1, self.context_dim)
         return online.gather(1, idx[:, :W]), momentum.gather(1, idx[:, 1:])
 
-    def _sac_losses(self, b: SequenceBatch) -> dict[str, torch.Tensor]:
+    def _sac_inputs(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(s_t, c_t) and (s_{t+1}, c'_{t+1}) of the valid transitions: [N, O + D] each."""
         m = b.mask                                                       # [B, W] valid steps only
         obs, next_obs = b.obs[:, :-1][m], b.obs[:, 1:][m]                # [N, O]
         if self.encoder is None:                                         # plain SAC: no context
-            x, x_next = obs, next_obs
-        else:
-            ctx, next_ctx = self._contexts(b)                            # [B, W, D]
-            x = torch.cat([obs, ctx[m]], -1)                             # [N, O + D]
-            x_next = torch.cat([next_obs, next_ctx[m]], -1)
-        alpha = self.log_alpha.exp()
+            return obs, next_obs
+        ctx, next_ctx = self._contexts(b)                                # [B, W, D]
+        return torch.cat([obs, ctx[m]], -1), torch.cat([next_obs, next_ctx[m]], -1)
+
+    def _critic_loss(self, b: SequenceBatch, x: torch.Tensor, x_next: torch.Tensor,
+                     alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """The TD loss (through the encoder: TESAC trains it this way) and Q [E, N]."""
         with torch.no_grad():
             next_a, next_logp = self.actor(x_next)
-            y = td_target(b.rewards[m], b.terminated[m], self.critic_target(x_next, next_a), next_logp,
-                          alpha, self.spec.gamma)
-        q = self.critic(x, b.actions[m])
-        x_det = x.detach()  # the actor and entropy losses never reach the encoder
-        a_pi, logp = self.actor(x_det)
-        q_pi = self.critic(x_det, a_pi, frozen=True)                     # [E, N], no weight gradients
-        return {"critic": critic_loss(q, y), "actor": actor_loss(q_pi, logp, alpha),
-                "alpha": alpha_loss(self.log_alpha, logp, self.spec.target_entropy),
-                "q": q.mean().detach(), "entropy": -logp.mean().detach()}
+            y = td_target(b.rewards[b.mask], b.terminated[b.mask], self.critic_target(x_next, next_a),
+                          next_logp, alpha, self.spec.gamma)
+        q = self.critic(x, b.actions[b.mask])
+        return critic_loss(q, y), q
 
     def _contrastive_loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
         pos, neg = cb.positives, cb.negatives
@@ -194,10 +189,13 @@ class Learner:
         return loss, w
 
     @staticmethod
-    def _step(opt: torch.optim.Optimizer, loss: torch.Tensor) -> None:
-        opt.zero_grad(set_to_none=True)
+    def _step(loss: torch.Tensor, *opts: torch.optim.Optimizer) -> None:
+        """One backward pass of ``loss`` and a step of each optimiser (each owns disjoint parameters)."""
+        for opt in opts:
+            opt.zero_grad(set_to_none=True)
         loss.backward()
-        opt.step()
+        for opt in opts:
+            opt.step()
 
     def to_device(self, batch: LearnerBatch) -> LearnerBatch:
         """The batch as tensors on the learner's device (copied from numpy; tensors already there pass)."""
@@ -205,39 +203,63 @@ class Learner:
             *(_as_tensors(x, self.device) for x in batch.contrast))
         return LearnerBatch(_as_tensors(batch.rl, self.device), contrast)
 
+    def _skip(self) -> dict[str, float]:
+        self.skipped_updates += 1
+        return {"skipped": 1.0}
+
     def update(self, batch: LearnerBatch) -> dict[str, float]:
-        """One gradient step. A non-finite loss skips the whole step, leaving every weight untouched."""
+        """One gradient step in the reference order (spec section 2):
+
+        1. the weighted contrastive loss steps the encoder's Adam;
+        2. alpha steps towards the target entropy;
+        3. the TD loss steps the critic's Adam and, through c_t, the encoder's (the same Adam state as 1);
+        4. the actor steps on the *updated* critic, with a detached context;
+        5. Polyak updates of the target critics (tau) and the momentum encoder (tau_e).
+        alpha in the TD target and the actor loss is this step's value before its own update (as SB3).
+        A non-finite batch or loss skips the rest of the step: no optimiser ever steps on a non-finite
+        loss, so every weight stays finite (a skip after step 1 keeps that finite encoder step).
+        """
         batch = self.to_device(batch)
         rl = batch.rl
-        if not _all_finite(rl.obs, rl.rewards, rl.actions, rl.inputs):
-            self.skipped_updates += 1
-            return {"skipped": 1.0}
-        with self._autocast():
-            losses = self._sac_losses(rl)
-        if not _all_finite(*losses.values()):
-            self.skipped_updates += 1
-            return {"skipped": 1.0}
-        # Critic(+encoder), actor and alpha own disjoint parameters and every cross-term is detached,
-        # so one backward pass of the sum gives each optimiser exactly its own loss's gradient.
-        sac_opts = (self.critic_opt, self.actor_opt, self.alpha_opt)
-        for opt in sac_opts:
-            opt.zero_grad(set_to_none=True)
-        (losses["critic"] + losses["actor"] + losses["alpha"]).backward()
-        for opt in sac_opts:
-            opt.step()
-        metrics = {k: float(v.detach()) for k, v in losses.items()}
-        if self.encoder is not None:
-            metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
+        if not _all_finite(rl.inputs, rl.obs, rl.rewards, rl.actions, *_contrast_inputs(batch.contrast)):
+            return self._skip()
+        metrics: dict[str, float] = {}
         if batch.contrast is not None and self.encoder is not None:
             loss, w = self._contrastive_loss(batch.contrast)
-            if torch.isfinite(loss) and w > 0:
-                self._step(self.encoder_opt, w * loss)
+            if not torch.isfinite(loss):
+                return self._skip()
+            if w > 0:
+                self._step(w * loss, self.encoder_opt)                               # 1.
             metrics.update(contrastive=float(loss.detach()), contrastive_weight=w)
-        self._polyak()
+        with self._autocast():
+            x, x_next = self._sac_inputs(rl)
+            a_pi, logp = self.actor(x.detach())  # the actor and entropy losses never reach the encoder
+        alpha = self.log_alpha.detach().exp()
+        loss_alpha = alpha_loss(self.log_alpha, logp, self.spec.target_entropy)
+        with self._autocast():
+            loss_critic, q = self._critic_loss(rl, x, x_next, alpha)
+        if not _all_finite(loss_alpha, loss_critic):
+            return self._skip()
+        self._step(loss_alpha, self.alpha_opt)                                       # 2.
+        self._step(loss_critic, self.critic_opt, *self._encoder_opt())               # 3.
+        with self._autocast():
+            q_pi = self.critic(x.detach(), a_pi, frozen=True)  # [E, N] updated critic, no weight grads
+        loss_actor = actor_loss(q_pi, logp, alpha)
+        if not torch.isfinite(loss_actor):
+            return self._skip()
+        self._step(loss_actor, self.actor_opt)                                       # 4.
+        self._polyak()                                                               # 5.
         self.updates += 1
         self.version += 1
-        metrics["alpha_value"] = float(self.log_alpha.detach().exp())
+        metrics.update(critic=float(loss_critic.detach()), actor=float(loss_actor.detach()),
+                       alpha=float(loss_alpha.detach()), q=float(q.detach().mean()),
+                       entropy=float(-logp.detach().mean()), alpha_value=float(self.log_alpha.detach().exp()))
+        if self.encoder is not None:
+            metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
         return metrics
+
+    def _encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
+        return () if self.encoder_opt is None else (self.encoder_opt,)
 
     @torch.no_grad()
     def _polyak(self) -> None:

@@ -22,7 +22,7 @@ class TanhGaussianActor(nn.Module):
         self.register_buffer("action_bias", (high + low) / 2)
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs [N, O] -> (action [N, A] in the env's bounds, log pi(a|s) [N])."""
+        """obs [N, O] -> (action [N, A] in the env's bounds, log pi [N] of the tanh output in [-1, 1])."""
         # the distribution maths in fp32 even when the MLP ran under bf16 autocast
         mean, log_std = self.net(obs).float().chunk(2, dim=-1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
@@ -32,5 +32,7 @@ class TanhGaussianActor(nn.Module):
         # log N(u; mean, std) minus the tanh Jacobian, in the numerically stable softplus form.
         gauss = -0.5 * ((u - mean) / std).pow(2) - log_std - 0.5 * math.log(2 * math.pi)
         log_det = 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
-        log_prob = (gauss - log_det - torch.log(self.action_scale)).sum(-1)
+        # log pi of the tanh output in [-1, 1] (as SB3 and the reference): no action-scale term, so the
+        # -dim(A) entropy target means the same on every family whatever its action bounds
+        log_prob = (gauss - log_det).sum(-1)
         return a * self.action_scale + self.action_bias, log_prob

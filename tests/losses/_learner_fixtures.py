@@ -6,6 +6,7 @@ import torch
 
 from sami_ray.algo.learner import Learner, LearnerSpec
 from sami_ray.eval.synthetic import SkillDataSpec, make_replay, make_skill_data, to_tensors
+from sami_ray.losses.sac import actor_loss, alpha_loss
 from sami_ray.types import ContrastBatch, LearnerBatch
 
 DATA = SkillDataSpec(num_tasks=2, per_behaviour=4, length=6)
@@ -30,6 +31,18 @@ def learner_and_batch(key_projection: bool = True, form: str = "nce"):
 
 def tensors(batch: LearnerBatch):
     return to_tensors(batch.rl), ContrastBatch(*(to_tensors(x) for x in batch.contrast))
+
+
+def sac_losses(learner: Learner, rl) -> dict[str, torch.Tensor]:
+    """The learner's critic, actor and alpha losses before any step, drawing the policy noise in the order
+    ``Learner.update`` does (the actor on s_t, then on s_{t+1} inside the TD target)."""
+    x, x_next = learner._sac_inputs(rl)
+    a_pi, logp = learner.actor(x.detach())
+    alpha = learner.log_alpha.detach().exp()
+    critic, _ = learner._critic_loss(rl, x, x_next, alpha)
+    q_pi = learner.critic(x.detach(), a_pi, frozen=True)
+    return {"critic": critic, "actor": actor_loss(q_pi, logp, alpha),
+            "alpha": alpha_loss(learner.log_alpha, logp, learner.spec.target_entropy)}
 
 
 def grads(module: torch.nn.Module) -> dict[str, torch.Tensor | None]:

@@ -11,7 +11,7 @@ from sami_ray.losses.contrastive import (LOSS_FORMS, contrastive_weight, infonce
                                          nce_loss, similarity)
 from sami_ray.models.encoder import ContextEncoder
 
-from _learner_fixtures import grads, is_zero, learner_and_batch, snapshot, tensors, zero_grads
+from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
 
 
 # ---- independent numpy references (float64, explicit loops where cheap) --------------------------
@@ -198,7 +198,7 @@ def test_contrastive_loss_never_touches_the_critic(form):
     assert not is_zero(enc_grads["lstm.weight_ih_l0"]) and not is_zero(enc_grads["key_projection.weight"])
     # the contrastive step itself: only the encoder moves
     enc0 = snapshot(learner.encoder)
-    learner._step(learner.encoder_opt, w * learner._contrastive_loss(cb)[0])
+    learner._step(w * learner._contrastive_loss(cb)[0], learner.encoder_opt)
     for name, before in {**critic0}.items():
         np.testing.assert_array_equal(learner.critic.state_dict()[name].numpy(), before)
     for name, before in target0.items():
@@ -216,6 +216,6 @@ def test_key_projection_is_trained_only_by_the_contrastive_loss():
     kp_ids = {id(learner.encoder.key_projection.weight)}
     assert not any(id(p) in kp_ids for g in learner.critic_opt.param_groups for p in g["params"])
     zero_grads(learner.encoder)
-    learner._sac_losses(rl)["critic"].backward()
+    sac_losses(learner, rl)["critic"].backward()
     assert is_zero(learner.encoder.key_projection.weight.grad)
     assert not is_zero(learner.encoder.lstm.weight_ih_l0.grad)           # TESAC: the critic trains psi

@@ -7,7 +7,7 @@ import torch
 
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 
-from _learner_fixtures import grads, is_zero, learner_and_batch, snapshot, tensors, zero_grads
+from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
 
 
 def t(x):
@@ -75,7 +75,7 @@ def test_alpha_loss_matches_numpy_and_only_moves_log_alpha(sample):
 def test_actor_and_alpha_losses_never_reach_the_encoder_or_critic():
     learner, batch = learner_and_batch()
     rl, _ = tensors(batch)
-    losses = learner._sac_losses(rl)
+    losses = sac_losses(learner, rl)
     zero_grads(learner.encoder, learner.critic, learner.actor)
     (losses["actor"] + losses["alpha"]).backward(retain_graph=True)
     assert all(is_zero(g) for g in grads(learner.encoder).values())
@@ -100,10 +100,8 @@ def test_update_without_contrast_moves_the_encoder_only_through_the_critic():
     torch.manual_seed(1)
     a.update(batch)
     torch.manual_seed(1)
-    losses = b._sac_losses(rl)
-    b.critic_opt.zero_grad(set_to_none=True)
-    losses["critic"].backward()
-    b.critic_opt.step()
+    losses = sac_losses(b, rl)
+    b._step(losses["critic"], b.critic_opt, b.encoder_opt)
     for name, val in snapshot(a.encoder).items():
         np.testing.assert_allclose(val, b.encoder.state_dict()[name].numpy(), rtol=1e-6, atol=1e-7)
 
@@ -117,13 +115,13 @@ def test_sac_losses_exclude_padding_from_the_means():
     padded = rl._replace(mask=m, rewards=torch.where(m, rl.rewards, torch.full_like(rl.rewards, 1e3)),
                          terminated=torch.where(m, rl.terminated, torch.ones_like(rl.terminated)))
     torch.manual_seed(2)
-    base = learner._sac_losses(rl._replace(mask=m))
+    base = sac_losses(learner, rl._replace(mask=m))
     torch.manual_seed(2)
-    garbage = learner._sac_losses(padded)
+    garbage = sac_losses(learner, padded)
     for k in ("critic", "actor", "alpha"):
-        assert float(base[k]) == pytest.approx(float(garbage[k]), rel=1e-6)
+        assert float(base[k].detach()) == pytest.approx(float(garbage[k].detach()), rel=1e-6)
     n_valid = int(m.sum())
     assert n_valid < m.numel()
     torch.manual_seed(2)
-    full = learner._sac_losses(rl)
+    full = sac_losses(learner, rl)
     assert float(full["critic"]) != pytest.approx(float(base["critic"]), rel=1e-3)
