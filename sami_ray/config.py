@@ -42,6 +42,10 @@ class EnvConfig:
     eval_splits: tuple[str, ...] = _f(("train", "moderate", "extreme"), "splits evaluated zero-shot")
     max_episode_steps: int = _f(0, "episode length; 0 = the family's default", low=0)
     expose_context: bool = _f(False, "append the true feature values to observations (oracle baseline)")
+    early_termination: str = _f("reference", "end episodes when a Hopper/Walker/Humanoid/Ant falls: "
+                                    "reference = as the reference (never for Hopper, Walker, SlimHumanoid; "
+                                    "gymnasium's for Ant), enabled, disabled",
+                                choices=("reference", "enabled", "disabled"))
     crash_probability: float = _f(0.0, "fault injection: probability that an env step raises", low=0.0,
                                   high=1.0)
     crash_workers: tuple[int, ...] = _f((), "fault injection: worker ids whose envs crash; empty = all")
@@ -164,6 +168,11 @@ def contrast_weight_rule(cfg: Config) -> str:
     return "constant" if contrast_sampler(cfg) == "env_diff" else "return_gap"
 
 
+def terminate_when_unhealthy(cfg: Config) -> bool | None:
+    """The env's ``terminate_when_unhealthy`` override; None = the family's reference choice."""
+    return {"reference": None, "enabled": True, "disabled": False}[cfg.env.early_termination]
+
+
 # ---- loading and validation -------------------------------------------------------------------------
 def _describe(tp: Any) -> str:
     origin = typing.get_origin(tp)
@@ -255,6 +264,9 @@ def _validate_cross_fields(cfg: Config) -> None:
     if cfg.env.family not in FAMILIES:
         raise ConfigError(f"env.family={cfg.env.family!r} is not allowed: choose one of "
                           f"{', '.join(sorted(FAMILIES))}")
+    if cfg.env.early_termination != "reference" and FAMILIES[cfg.env.family].terminate_when_unhealthy is None:
+        raise ConfigError(f"env.early_termination={cfg.env.early_termination}: env.family="
+                          f"{cfg.env.family} has no health check; use reference")
     if cfg.replay.batch_mode == "window" and cfg.replay.burn_in % cfg.replay.state_stride:
         raise ConfigError(f"replay.burn_in={cfg.replay.burn_in} must be a multiple of replay.state_stride="
                           f"{cfg.replay.state_stride} (windows start where an LSTM state is stored)")

@@ -7,7 +7,8 @@ from functools import partial
 import gymnasium as gym
 
 from sami_ray.algo.learner import LearnerSpec
-from sami_ray.config import Config, contrast_sampler, contrast_weight_rule, uses_encoder
+from sami_ray.config import (Config, contrast_sampler, contrast_weight_rule, terminate_when_unhealthy,
+                             uses_encoder)
 from sami_ray.replay.buffer import ReplaySpec
 from sami_ray.tasks import make_task_env
 from sami_ray.tasks.faults import CrashingEnv
@@ -27,7 +28,8 @@ def make_env(cfg: Config, split: str | None = None, worker_id: int | None = None
     """The task env of a split; every env of a split is built alike (seeds differ at reset)."""
     env = make_task_env(cfg.env.family, split or cfg.env.train_split,
                         max_episode_steps=cfg.env.max_episode_steps or None,
-                        expose_context=cfg.env.expose_context)
+                        expose_context=cfg.env.expose_context,
+                        terminate_when_unhealthy=terminate_when_unhealthy(cfg))
     crashes = cfg.env.crash_probability > 0 and worker_id is not None and (
         not cfg.env.crash_workers or worker_id in cfg.env.crash_workers)
     return CrashingEnv(env, cfg.env.crash_probability) if crashes else env

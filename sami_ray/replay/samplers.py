@@ -10,7 +10,8 @@ the contrastive term for that step rather than failing:
 - ``one`` (SaNCE): K from one task sorted by return, top part positive, bottom part negative; needs
   two trajectories in some task, and draws with replacement while a task has fewer than K;
 - ``half`` (Sa+InfoNCE): negatives are the lowest-return part of a draw over all tasks; positives are
-  trajectories of one task whose return exceeds every negative.
+  trajectories of one task, chosen uniformly among the tasks that have any, whose return exceeds every
+  negative (drawn without replacement when there are enough).
 """
 from __future__ import annotations
 
@@ -62,8 +63,9 @@ def sample_half(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_
     above = filled[storage.return_tag[filled] > best_negative]
     if len(above) == 0:
         return None
-    tasks, counts = np.unique(storage.task[above], return_counts=True)
-    pos_task = tasks[rng.choice(np.flatnonzero(counts == counts.max()))]
+    # the reference shuffles the tasks and takes the first with any trajectory above the best negative:
+    # a uniform choice among the eligible tasks
+    pos_task = rng.choice(np.unique(storage.task[above]))
     return _choose(rng, above[storage.task[above] == pos_task], k - n_neg), negatives
 
 

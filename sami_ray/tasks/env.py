@@ -101,11 +101,15 @@ class TaskEnv(gym.Wrapper):
 
 def make_task_env(family: str, split: str = "train", *, task_file: str | None = None,
                   max_episode_steps: int | None = None, expose_context: bool = False,
-                  render_mode: str | None = None) -> gym.Env:
-    """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0."""
+                  render_mode: str | None = None, terminate_when_unhealthy: bool | None = None) -> gym.Env:
+    """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0.
+
+    ``terminate_when_unhealthy`` (None: the family's reference choice) for families with a health check.
+    """
     fam = get_family(family)
     sets = load_task_sets(fam.name, fam.features(), task_file)
     if split not in sets:
         raise TaskError(f"unknown split {split!r} for {fam.name}: choose one of {', '.join(sets)}")
-    env = TaskEnv(fam.make_base(render_mode=render_mode), fam, sets[split], expose_context)
+    base = fam.make_base(render_mode=render_mode, terminate_when_unhealthy=terminate_when_unhealthy)
+    env = TaskEnv(base, fam, sets[split], expose_context)
     return gym.wrappers.TimeLimit(env, max_episode_steps or fam.max_episode_steps)

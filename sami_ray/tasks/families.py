@@ -1,6 +1,15 @@
 """Task families: a base gymnasium environment plus the context features it randomizes.
 
 Adding a family is one ``TaskFamily`` entry here and one YAML file of task sets in ``configs/tasks/``.
+
+Against the reference environments (spec section 6): episode lengths are the reference's; Hopper,
+Walker and SlimHumanoid (and the crippled Hopper and Walker) never end early, as in the reference
+(``terminate_when_unhealthy=False``; ``env.early_termination`` switches it); Hopper's control
+cost is the reference's 0.1 (gymnasium: 0.001). Every other reward term is gymnasium v5's default,
+which the reference's descriptions do not contradict: forward reward weight 1, control costs 0.1
+(HalfCheetah, Humanoid, HumanoidStandup), 0.001 (Walker), 0.5 (Ant), healthy rewards 1 (Hopper,
+Walker, Ant) and 5 (Humanoid), contact costs as gymnasium. Ant keeps gymnasium's early termination
+(the reference gives no other rule for it).
 """
 from __future__ import annotations
 
@@ -25,16 +34,27 @@ class TaskFamily:
     # Builds the base env itself (render_mode=..., **env_kwargs) instead of gym.make(base_env_id);
     # base_env_id then names the bare gymnasium env it derives from (for benchmarks and docs).
     base_factory: Callable[..., gym.Env] | None = None
+    # The reference's choice for base envs with a health check (``terminate_when_unhealthy``); None: the
+    # base env has none.
+    terminate_when_unhealthy: bool | None = None
 
     def features(self) -> dict[str, ContextFeature]:
         return self.make_features()
 
-    def make_base(self, render_mode: str | None = None) -> gym.Env:
+    def make_base(self, render_mode: str | None = None, terminate_when_unhealthy: bool | None = None
+                  ) -> gym.Env:
+        """The bare simulator; ``terminate_when_unhealthy`` overrides the family's reference choice."""
+        kwargs = dict(self.env_kwargs)
+        if self.terminate_when_unhealthy is not None:
+            kwargs["terminate_when_unhealthy"] = (self.terminate_when_unhealthy if terminate_when_unhealthy
+                                                  is None else terminate_when_unhealthy)
+        elif terminate_when_unhealthy is not None:
+            raise TaskError(f"{self.name} has no health check: unhealthy termination cannot be switched")
         if self.base_factory is not None:
-            return self.base_factory(render_mode=render_mode, **self.env_kwargs)
+            return self.base_factory(render_mode=render_mode, **kwargs)
         # max_episode_steps is enforced by our own TimeLimit so the family controls it.
         return gym.make(self.base_env_id, render_mode=render_mode, max_episode_steps=None,
-                        disable_env_checker=True, **self.env_kwargs).unwrapped
+                        disable_env_checker=True, **kwargs).unwrapped
 
 
 def _mass_damping() -> dict[str, ContextFeature]:
@@ -85,11 +105,14 @@ def register_family(family: TaskFamily) -> TaskFamily:
 
 register_family(TaskFamily("HalfCheetah", "HalfCheetah-v5", 1000, _mass_damping,
                            description="HalfCheetah-v5 with body mass and joint damping scaled"))
-register_family(TaskFamily("Ant", "Ant-v5", 2000, _ant,
+HOPPER_REFERENCE = dict(ctrl_cost_weight=0.1)  # the reference Hopper's control cost
+
+register_family(TaskFamily("Ant", "Ant-v5", 2000, _ant, terminate_when_unhealthy=True,
                            description="Ant-v5; legs 1-2 mass/damping x s, legs 3-4 x 1/s"))
-register_family(TaskFamily("Hopper", "Hopper-v5", 2000, _mass_damping,
+register_family(TaskFamily("Hopper", "Hopper-v5", 2000, _mass_damping, env_kwargs=HOPPER_REFERENCE,
+                           terminate_when_unhealthy=False,
                            description="Hopper-v5 with body mass and joint damping scaled"))
-register_family(TaskFamily("Walker", "Walker2d-v5", 2000, _mass_damping,
+register_family(TaskFamily("Walker", "Walker2d-v5", 2000, _mass_damping, terminate_when_unhealthy=False,
                            description="Walker2d-v5 with body mass and joint damping scaled"))
 # SlimHumanoid (as in CaDM): Humanoid without cinert/cvel/qfrc_actuator/cfrc_ext in the observation (45-d).
 register_family(TaskFamily("SlimHumanoid", "Humanoid-v5", 1000, _mass_damping,
@@ -97,6 +120,7 @@ register_family(TaskFamily("SlimHumanoid", "Humanoid-v5", 1000, _mass_damping,
                                            include_cvel_in_observation=False,
                                            include_qfrc_actuator_in_observation=False,
                                            include_cfrc_ext_in_observation=False),
+                           terminate_when_unhealthy=False,
                            description="Humanoid-v5 with the slim 45-d observation, mass and damping scaled"))
 register_family(TaskFamily("HumanoidStandup", "HumanoidStandup-v5", 2000, _mass_damping,
                            description="HumanoidStandup-v5 with body mass and joint damping scaled"))
@@ -104,10 +128,13 @@ register_family(TaskFamily("CrippledHalfCheetah", "HalfCheetah-v5", 1000, _cripp
                            description="HalfCheetah-v5 with crippled joints (and mass/damping scales)"))
 register_family(TaskFamily("CrippledAnt", "Ant-v5", 2000,
                            _crippled(8, _ant, groups=ANT_LEGS, unit="leg", shrink=0.5),
+                           terminate_when_unhealthy=True,
                            description="Ant-v5 with crippled (masked, red, shrunk) legs"))
 register_family(TaskFamily("CrippledHopper", "Hopper-v5", 1000, _crippled(3, _mass_damping),
+                           env_kwargs=HOPPER_REFERENCE, terminate_when_unhealthy=False,
                            description="Hopper-v5 with crippled joints"))
 register_family(TaskFamily("CrippledWalker", "Walker2d-v5", 2000, _crippled(6, _mass_damping, shrink=0.5),
+                           terminate_when_unhealthy=False,
                            description="Walker2d-v5 with crippled (masked, red, shrunk) joints"))
 register_family(TaskFamily("Fetch", "FetchPickAndPlace-v4", 50, _fetch, base_factory=_fetch_base,
                            description="Fetch pick-and-place, goal on the table: cube mass (kg) and "
