@@ -1,16 +1,10 @@
-# SaTESAC on randomized HalfCheetah at the reference scale (spec defaults: MLP 512x3, LSTM 128,
-# 16 whole episodes per RL batch, 16 gradient steps every 128 env steps). A GPU learner is advised.
-env:
-  family: HalfCheetah
+# SaTESAC on randomized HalfCheetah at the reference scale and schedule (configs/suite/halfcheetah.yaml:
+# MLP 512x3, LSTM 128, 16 whole episodes per RL batch, 16 gradient steps every 128 env steps per task =
+# every 3200 env steps over the 25 training tasks, learning after 2000 steps per task, contrastive pairs
+# over every step of the trajectories). The budget here is the paper's 1.6M env steps; the reference
+# code runs 500k per task (12.5M, the suite config's total). A GPU learner is advised.
+base: suite/halfcheetah-satesac.yaml
 algo:
-  method: satesac
   total_env_steps: 1600000
-  learning_starts: 50000    # 2000 steps per task x 25 tasks
-replay:
-  batch_mode: full
-runtime:
-  num_workers: 4
-  envs_per_worker: 4
-  device: auto
 log:
   checkpoint_every: 50000

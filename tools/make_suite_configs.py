@@ -12,6 +12,7 @@ task. Run `python tools/make_suite_configs.py` after changing a task set.
 from __future__ import annotations
 
 import sys
+import textwrap
 from pathlib import Path
 
 import yaml
@@ -66,7 +67,21 @@ def cpu(family: str) -> dict:
     }
 
 
+def budget_note(family: str, n_tasks: int, data: dict, base: dict | None = None) -> str:
+    """How this config's total_env_steps relates to the reference code's and the paper's budgets."""
+    algo = {**(base or {}).get("algo", {}), **data.get("algo", {})}
+    total, every = algo["total_env_steps"], algo["train_every"]
+    per_task = total // n_tasks
+    ref = "" if family in MANIPULATION else (
+        f" The reference code trains 500k steps per task (x {n_tasks} = {500_000 * n_tasks:,}).")
+    return (f"total_env_steps {total:,} over all {n_tasks} training tasks = {per_task:,} per task.{ref}"
+            f" The paper reports 1.6M steps per environment (algo.total_env_steps=1600000)."
+            f" Updates: {algo['gradient_steps']} every {every:,} env steps"
+            f" (= every {every / n_tasks:.4g} steps per task).")
+
+
 def dump(path: Path, header: str, data: dict) -> None:
+    header = "\n# ".join(textwrap.wrap(header.replace("\n# ", " "), 100))
     path.write_text(f"# {header}\n# Written by tools/make_suite_configs.py.\n" + yaml.safe_dump(data, sort_keys=False))
 
 
@@ -77,8 +92,11 @@ def main() -> None:
             continue  # the cheap test family has configs/quickstart.yaml
         n_tasks = len(load_task_sets(family, fam.features())["train"])
         stem = family.lower()
-        dump(OUT / f"{stem}.yaml", f"{family}: reference scale ({n_tasks} training tasks)", reference(family, n_tasks))
-        dump(OUT / f"{stem}-cpu.yaml", f"{family}: sized for a 2-core machine", cpu(family))
+        ref, small = reference(family, n_tasks), cpu(family)
+        dump(OUT / f"{stem}.yaml", f"{family}: reference scale ({n_tasks} training tasks).\n# "
+             + budget_note(family, n_tasks, ref), ref)
+        dump(OUT / f"{stem}-cpu.yaml", f"{family}: sized for a 2-core machine.\n# "
+             + budget_note(family, n_tasks, small, ref), small)
         for method in METHODS:
             dump(OUT / f"{stem}-{method}.yaml", f"{family}, {method}, reference scale",
                  {"base": f"{stem}.yaml", "algo": {"method": method}})

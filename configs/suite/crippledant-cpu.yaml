@@ -1,4 +1,7 @@
-# CrippledAnt: sized for a 2-core machine
+# CrippledAnt: sized for a 2-core machine. total_env_steps 200,000 over all 3 training tasks = 66,666
+# per task. The reference code trains 500k steps per task (x 3 = 1,500,000). The paper reports 1.6M
+# steps per environment (algo.total_env_steps=1600000). Updates: 16 every 128 env steps (= every 42.67
+# steps per task).
 # Written by tools/make_suite_configs.py.
 base: crippledant.yaml
 algo:

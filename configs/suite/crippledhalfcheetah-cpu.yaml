@@ -1,4 +1,7 @@
-# CrippledHalfCheetah: sized for a 2-core machine
+# CrippledHalfCheetah: sized for a 2-core machine. total_env_steps 200,000 over all 15 training tasks
+# = 13,333 per task. The reference code trains 500k steps per task (x 15 = 7,500,000). The paper
+# reports 1.6M steps per environment (algo.total_env_steps=1600000). Updates: 16 every 128 env steps
+# (= every 8.533 steps per task).
 # Written by tools/make_suite_configs.py.
 base: crippledhalfcheetah.yaml
 algo:

@@ -1,4 +1,7 @@
-# CrippledHalfCheetah: reference scale (15 training tasks)
+# CrippledHalfCheetah: reference scale (15 training tasks). total_env_steps 7,500,000 over all 15
+# training tasks = 500,000 per task. The reference code trains 500k steps per task (x 15 = 7,500,000).
+# The paper reports 1.6M steps per environment (algo.total_env_steps=1600000). Updates: 16 every 1,920
+# env steps (= every 128 steps per task).
 # Written by tools/make_suite_configs.py.
 env:
   family: CrippledHalfCheetah

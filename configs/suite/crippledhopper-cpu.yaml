@@ -1,4 +1,7 @@
-# CrippledHopper: sized for a 2-core machine
+# CrippledHopper: sized for a 2-core machine. total_env_steps 200,000 over all 1 training tasks =
+# 200,000 per task. The reference code trains 500k steps per task (x 1 = 500,000). The paper reports
+# 1.6M steps per environment (algo.total_env_steps=1600000). Updates: 16 every 128 env steps (= every
+# 128 steps per task).
 # Written by tools/make_suite_configs.py.
 base: crippledhopper.yaml
 algo:

@@ -1,4 +1,6 @@
-# Fetch: sized for a 2-core machine
+# Fetch: sized for a 2-core machine. total_env_steps 100,000 over all 6 training tasks = 16,666 per
+# task. The paper reports 1.6M steps per environment (algo.total_env_steps=1600000). Updates: 16 every
+# 64 env steps (= every 10.67 steps per task).
 # Written by tools/make_suite_configs.py.
 base: fetch.yaml
 algo:

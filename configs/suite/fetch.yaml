@@ -1,4 +1,6 @@
-# Fetch: reference scale (6 training tasks)
+# Fetch: reference scale (6 training tasks). total_env_steps 4,000,000 over all 6 training tasks =
+# 666,666 per task. The paper reports 1.6M steps per environment (algo.total_env_steps=1600000).
+# Updates: 16 every 512 env steps (= every 85.33 steps per task).
 # Written by tools/make_suite_configs.py.
 env:
   family: Fetch

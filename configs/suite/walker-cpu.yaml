@@ -1,4 +1,7 @@
-# Walker: sized for a 2-core machine
+# Walker: sized for a 2-core machine. total_env_steps 200,000 over all 25 training tasks = 8,000 per
+# task. The reference code trains 500k steps per task (x 25 = 12,500,000). The paper reports 1.6M
+# steps per environment (algo.total_env_steps=1600000). Updates: 16 every 128 env steps (= every 5.12
+# steps per task).
 # Written by tools/make_suite_configs.py.
 base: walker.yaml
 algo:
