@@ -23,5 +23,6 @@ def test_reference_configs_use_the_reference_schedule(path):
     assert cfg.contrast.window == 0                    # every step of the trajectories is contrasted
     assert cfg.replay.batch_mode == "full" and cfg.replay.batch_trajectories == 16
     assert cfg.sac.hidden == (512, 512, 512) and cfg.encoder.hidden == 128 and cfg.sac.gamma == 0.95
-    header = path.read_text().split("\n# Written")[0] if "suite" in str(path) else path.read_text()
-    assert "1.6M" in header and ("per task" in header)  # the budget is stated against both references
+    if "-" not in path.stem or path.parent.name == "configs":  # the files that set total_env_steps
+        header = path.read_text().split("\n# Written")[0]
+        assert "1.6M" in header and "per task" in header  # the budget is stated against both references
