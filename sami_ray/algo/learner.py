@@ -16,7 +16,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from sami_ray.losses.contrastive import LOSS_FORMS, contrastive_weight
+from sami_ray.algo.optim import adam, optimiser_step, polyak_
+from sami_ray.losses.contrastive import contrastive_weight, encoder_contrastive_loss
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models import ContextEncoder, TanhGaussianActor, TwinQ
 from sami_ray.types import ContrastBatch, LearnerBatch, SequenceBatch
@@ -67,11 +68,6 @@ def make_encoder(spec: LearnerSpec) -> ContextEncoder | None:
                           spec.key_projection)
 
 
-def _adam(params, lr: float) -> torch.optim.Adam:
-    # fused: one kernel per step over all parameters (CPU and CUDA), ~4x cheaper than foreach here
-    return torch.optim.Adam(params, lr=lr, fused=True)
-
-
 def _as_tensor(x, device: torch.device) -> torch.Tensor:
     if isinstance(x, torch.Tensor):
         return x.to(device)
@@ -107,10 +103,10 @@ class Learner:
         self.to(self.device)
         # One Adam per network: the encoder's holds its moments for both of its gradients (TD and
         # contrastive), so the contrastive weight is not divided away by a second Adam's running RMS.
-        self.critic_opt = _adam(self.critic.parameters(), spec.lr)
-        self.actor_opt = _adam(self.actor.parameters(), spec.lr)
-        self.alpha_opt = _adam([self.log_alpha], spec.lr)
-        self.encoder_opt = _adam(self.encoder.parameters(), spec.encoder_lr) if self.encoder else None
+        self.critic_opt = adam(self.critic.parameters(), spec.lr)
+        self.actor_opt = adam(self.actor.parameters(), spec.lr)
+        self.alpha_opt = adam([self.log_alpha], spec.lr)
+        self.encoder_opt = adam(self.encoder.parameters(), spec.encoder_lr) if self.encoder else None
         self.version = 0
         self.updates = 0
         self.skipped_updates = 0
@@ -174,28 +170,12 @@ class Learner:
         return critic_loss(q, y), q
 
     def _contrastive_loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
-        pos, neg = cb.positives, cb.negatives
         with self._autocast():
-            queries, _ = self.encoder(pos.inputs, (pos.init_h, pos.init_c))  # [Kp, S, D]
-            with torch.no_grad():
-                pos_keys, _ = self.encoder_target(pos.inputs, (pos.init_h, pos.init_c))
-                neg_keys, _ = self.encoder_target(neg.inputs, (neg.init_h, neg.init_c))
-            pos_keys, neg_keys = self.encoder.keys(pos_keys[:, :-1]), self.encoder.keys(neg_keys[:, :-1])
-        # the similarity matrix stays fp32: its cost is small next to the networks'
-        loss = LOSS_FORMS[self.spec.contrast_form](
-            queries[:, :-1], pos_keys, neg_keys, self.spec.contrast_temperature, pos.mask, pos.mask, neg.mask)
+            loss = encoder_contrastive_loss(self.encoder, self.encoder_target, cb, self.spec.contrast_form,
+                                            self.spec.contrast_temperature)
         w = contrastive_weight(self.spec.contrast_weight_rule, self.spec.contrast_weight_coef,
-                               pos.returns, neg.returns)
+                               cb.positives.returns, cb.negatives.returns)
         return loss, w
-
-    @staticmethod
-    def _step(loss: torch.Tensor, *opts: torch.optim.Optimizer) -> None:
-        """One backward pass of ``loss`` and a step of each optimiser (each owns disjoint parameters)."""
-        for opt in opts:
-            opt.zero_grad(set_to_none=True)
-        loss.backward()
-        for opt in opts:
-            opt.step()
 
     def to_device(self, batch: LearnerBatch) -> LearnerBatch:
         """The batch as tensors on the learner's device (copied from numpy; tensors already there pass)."""
@@ -229,7 +209,7 @@ class Learner:
             if not torch.isfinite(loss):
                 return self._skip()
             if w > 0:
-                self._step(w * loss, self.encoder_opt)                               # 1.
+                optimiser_step(w * loss, self.encoder_opt)                                            # 1.
             metrics.update(contrastive=float(loss.detach()), contrastive_weight=w)
         with self._autocast():
             x, x_next = self._sac_inputs(rl)
@@ -240,15 +220,15 @@ class Learner:
             loss_critic, q = self._critic_loss(rl, x, x_next, alpha)
         if not _all_finite(loss_alpha, loss_critic):
             return self._skip()
-        self._step(loss_alpha, self.alpha_opt)                                       # 2.
-        self._step(loss_critic, self.critic_opt, *self._encoder_opt())               # 3.
+        optimiser_step(loss_alpha, self.alpha_opt)                                                    # 2.
+        optimiser_step(loss_critic, self.critic_opt, *self._encoder_opt())                            # 3.
         with self._autocast():
             q_pi = self.critic(x.detach(), a_pi, frozen=True)  # [E, N] updated critic, no weight grads
         loss_actor = actor_loss(q_pi, logp, alpha)
         if not torch.isfinite(loss_actor):
             return self._skip()
-        self._step(loss_actor, self.actor_opt)                                       # 4.
-        self._polyak()                                                               # 5.
+        optimiser_step(loss_actor, self.actor_opt)                                                    # 4.
+        self._polyak()                                                                                # 5.
         self.updates += 1
         self.version += 1
         metrics.update(critic=float(loss_critic.detach()), actor=float(loss_actor.detach()),
@@ -261,14 +241,10 @@ class Learner:
     def _encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
         return () if self.encoder_opt is None else (self.encoder_opt,)
 
-    @torch.no_grad()
     def _polyak(self) -> None:
-        pairs = [(self.critic_target, self.critic, self.spec.tau)]
+        polyak_(self.critic_target, self.critic, self.spec.tau)
         if self.encoder is not None:
-            pairs.append((self.encoder_target, self.encoder, self.spec.encoder_tau))
-        for target, online, tau in pairs:
-            t, o = list(target.parameters()), list(online.parameters())
-            torch._foreach_lerp_(t, o, tau)
+            polyak_(self.encoder_target, self.encoder, self.spec.encoder_tau)
 
     # ---- weights and state -----------------------------------------------------------------------
     def acting_weights(self) -> dict[str, dict[str, np.ndarray]]:

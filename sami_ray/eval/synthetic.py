@@ -10,9 +10,10 @@ The encoder reads the same (a_{t-1}, s_t) stream as the RL path (a_{-1} = 0). Tr
 real ``TrajectoryReplay`` and contrastive batches come from its real samplers (``one`` = SaNCE,
 ``env_diff`` = CCM), so the training below differs from ``Learner`` only in having no SAC term.
 
-Trainer. ``ContrastiveTrainer`` mirrors ``Learner._contrastive_loss``: queries from the online encoder on
-the positives, keys (through ``encoder.keys``) from a momentum copy, Polyak-averaged every step with
-``encoder_tau``; the step is scaled by ``contrastive_weight``. ``final_step_only`` keeps just the last
+Trainer. ``ContrastiveTrainer`` is the learner's contrastive step alone, through the same functions
+(``encoder_contrastive_loss``, ``optimiser_step``, ``polyak_``): queries from the online encoder on the
+positives, keys from a momentum copy Polyak-averaged every step with ``encoder_tau``, the step scaled
+by ``contrastive_weight``. ``final_step_only`` keeps just the last
 valid step of each trajectory, so an InfoNCE row has exactly K = 1 + (negative trajectories) samples.
 
 Scores. ``silhouette`` (Euclidean on L2-normalised embeddings, i.e. the geometry the cosine loss sees)
@@ -26,7 +27,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from sami_ray.losses.contrastive import LOSS_FORMS, contrastive_weight, infonce_loss
+from sami_ray.algo.optim import adam, optimiser_step, polyak_
+from sami_ray.losses.contrastive import (contrastive_embeddings, contrastive_weight, encoder_contrastive_loss,
+                                         infonce_loss)
 from sami_ray.models.encoder import ContextEncoder
 from sami_ray.replay.buffer import ReplaySpec, TrajectoryReplay
 from sami_ray.types import ContrastBatch, SequenceBatch, Trajectory
@@ -112,6 +115,8 @@ def last_step_mask(mask: torch.Tensor) -> torch.Tensor:
 
 
 class ContrastiveTrainer:
+    """The learner's contrastive step alone: the same loss function, optimiser step and Polyak update."""
+
     def __init__(self, in_dim: int, hidden: int = 32, context_dim: int = 6, form: str = "nce",
                  temperature: float = 0.1, weight_rule: str = "return_gap", weight_coef: float = 1.0,
                  lr: float = 1e-3, encoder_tau: float = 0.05, key_projection: bool = False,
@@ -119,45 +124,30 @@ class ContrastiveTrainer:
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(in_dim, hidden, context_dim, key_projection)
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
-        self.opt = torch.optim.Adam(self.encoder.parameters(), lr=lr)
+        self.opt = adam(self.encoder.parameters(), lr)
         self.form, self.temperature = form, temperature
         self.weight_rule, self.weight_coef = weight_rule, weight_coef
-        self.encoder_tau, self.final_step_only = encoder_tau, final_step_only
-
-    def _masks(self, b: SequenceBatch) -> torch.Tensor:
-        return last_step_mask(b.mask) if self.final_step_only else b.mask
-
-    def queries_and_keys(self, cb: ContrastBatch):
-        pos, neg = cb.positives, cb.negatives
-        q, _ = self.encoder(pos.inputs, (pos.init_h, pos.init_c))
-        with torch.no_grad():
-            kp, _ = self.encoder_target(pos.inputs, (pos.init_h, pos.init_c))
-            kn, _ = self.encoder_target(neg.inputs, (neg.init_h, neg.init_c))
-        return (q[:, :-1], self.encoder.keys(kp[:, :-1]), self.encoder.keys(kn[:, :-1]),
-                self._masks(pos), self._masks(neg))
+        self.encoder_tau = encoder_tau
+        self.step_mask = last_step_mask if final_step_only else None
 
     def loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
-        q, kp, kn, pm, nm = self.queries_and_keys(cb)
-        loss = LOSS_FORMS[self.form](q, kp, kn, self.temperature, pm, pm, nm)
+        loss = encoder_contrastive_loss(self.encoder, self.encoder_target, cb, self.form, self.temperature,
+                                        self.step_mask)
         w = contrastive_weight(self.weight_rule, self.weight_coef, cb.positives.returns, cb.negatives.returns)
         return loss, w
 
     def step(self, cb: ContrastBatch) -> dict[str, float]:
         loss, w = self.loss(cb)
         if torch.isfinite(loss) and w > 0:
-            self.opt.zero_grad(set_to_none=True)
-            (w * loss).backward()
-            self.opt.step()
-        with torch.no_grad():
-            torch._foreach_lerp_(list(self.encoder_target.parameters()), list(self.encoder.parameters()),
-                                 self.encoder_tau)
+            optimiser_step(w * loss, self.opt)
+        polyak_(self.encoder_target, self.encoder, self.encoder_tau)
         return {"loss": float(loss.detach()), "weight": w}
 
     @torch.no_grad()
     def infonce_estimate(self, cb: ContrastBatch) -> tuple[float, int]:
         """log K - InfoNCE loss on this draw with final-step embeddings (K = 1 + negative trajectories)."""
-        q, kp, kn, pm, nm = self.queries_and_keys(cb)
-        pm, nm = last_step_mask(pm), last_step_mask(nm)
+        q, kp, kn = contrastive_embeddings(self.encoder, self.encoder_target, cb)
+        pm, nm = last_step_mask(cb.positives.mask), last_step_mask(cb.negatives.mask)
         k = 1 + int(nm.sum())
         return float(np.log(k) - float(infonce_loss(q, kp, kn, self.temperature, pm, pm, nm))), k
 

@@ -11,9 +11,13 @@ SaNCE, CCM's InfoNCE and Sa+InfoNCE are these same losses over different positiv
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import torch
 import torch.nn.functional as F
+from torch import nn
+
+from sami_ray.types import ContrastBatch
 
 
 def _valid(x: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
@@ -118,6 +122,33 @@ def infonce_estimate(loss: torch.Tensor | float, num_negatives: int) -> float:
 
 
 LOSS_FORMS = {"nce": nce_loss, "infonce": infonce_loss}
+
+
+def contrastive_embeddings(encoder: nn.Module, momentum_encoder: nn.Module, batch: ContrastBatch
+                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Queries [Kp, W, D] from the online encoder on the positives; positive and negative keys from the
+    momentum encoder (no gradient), through ``encoder.keys``. Step t reads (a_{t-1}, s_t)."""
+    pos, neg = batch.positives, batch.negatives
+    queries, _ = encoder(pos.inputs, (pos.init_h, pos.init_c))
+    with torch.no_grad():
+        pos_keys, _ = momentum_encoder(pos.inputs, (pos.init_h, pos.init_c))
+        neg_keys, _ = momentum_encoder(neg.inputs, (neg.init_h, neg.init_c))
+    return queries[:, :-1], encoder.keys(pos_keys[:, :-1]), encoder.keys(neg_keys[:, :-1])
+
+
+def encoder_contrastive_loss(encoder: nn.Module, momentum_encoder: nn.Module, batch: ContrastBatch,
+                             form: str, temperature: float,
+                             step_mask: Callable[[torch.Tensor], torch.Tensor] | None = None) -> torch.Tensor:
+    """The encoder's contrastive loss (``form`` = nce | infonce) over every valid step of the draw, or
+    over the steps ``step_mask`` keeps of each side's valid mask. The similarities are computed in fp32
+    even inside a bf16 autocast region (their cost is small next to the encoder passes)."""
+    q, k_pos, k_neg = contrastive_embeddings(encoder, momentum_encoder, batch)
+    pos_mask, neg_mask = batch.positives.mask, batch.negatives.mask
+    if step_mask is not None:
+        pos_mask, neg_mask = step_mask(pos_mask), step_mask(neg_mask)
+    with torch.autocast(q.device.type, enabled=False):
+        return LOSS_FORMS[form](q.float(), k_pos.float(), k_neg.float(), temperature, pos_mask, pos_mask,
+                                neg_mask)
 
 
 def contrastive_weight(rule: str, coef: float, pos_return: torch.Tensor, neg_return: torch.Tensor) -> float:

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from sami_ray.algo.optim import optimiser_step
 from sami_ray.losses.contrastive import (LOSS_FORMS, contrastive_weight, infonce_estimate, infonce_loss,
                                          nce_loss, similarity)
 from sami_ray.models.encoder import ContextEncoder
@@ -198,7 +199,7 @@ def test_contrastive_loss_never_touches_the_critic(form):
     assert not is_zero(enc_grads["lstm.weight_ih_l0"]) and not is_zero(enc_grads["key_projection.weight"])
     # the contrastive step itself: only the encoder moves
     enc0 = snapshot(learner.encoder)
-    learner._step(w * learner._contrastive_loss(cb)[0], learner.encoder_opt)
+    optimiser_step(w * learner._contrastive_loss(cb)[0], learner.encoder_opt)
     for name, before in {**critic0}.items():
         np.testing.assert_array_equal(learner.critic.state_dict()[name].numpy(), before)
     for name, before in target0.items():

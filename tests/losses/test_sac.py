@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import torch
 
+from sami_ray.algo.optim import optimiser_step
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 
 from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
@@ -101,7 +102,7 @@ def test_update_without_contrast_moves_the_encoder_only_through_the_critic():
     a.update(batch)
     torch.manual_seed(1)
     losses = sac_losses(b, rl)
-    b._step(losses["critic"], b.critic_opt, b.encoder_opt)
+    optimiser_step(losses["critic"], b.critic_opt, b.encoder_opt)
     for name, val in snapshot(a.encoder).items():
         np.testing.assert_allclose(val, b.encoder.state_dict()[name].numpy(), rtol=1e-6, atol=1e-7)
 
@@ -124,4 +125,4 @@ def test_sac_losses_exclude_padding_from_the_means():
     assert n_valid < m.numel()
     torch.manual_seed(2)
     full = sac_losses(learner, rl)
-    assert float(full["critic"]) != pytest.approx(float(base["critic"]), rel=1e-3)
+    assert float(full["critic"].detach()) != pytest.approx(float(base["critic"].detach()), rel=1e-3)
