@@ -1,5 +1,8 @@
 # SaTESAC on randomized HalfCheetah (25 training tasks), sized for a 2-core machine:
-# 256x256 MLPs, LSTM 64, sequence windows instead of whole 1000-step episodes.
+# 256x256 MLPs, LSTM 64, sequence windows instead of whole 1000-step episodes. Not the reference schedule:
+# 200k env steps over all tasks (8k per task; the reference code runs 500k per task, the paper 1.6M per
+# environment) with 16 updates every 64 env steps (50x the reference's update-to-data ratio), so that a
+# short CPU run learns something; configs/halfcheetah-satesac.yaml is the reference scale.
 env:
   family: HalfCheetah
 algo:
