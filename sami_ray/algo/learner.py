@@ -203,14 +203,29 @@ class Learner:
         rl = batch.rl
         if not _all_finite(rl.inputs, rl.obs, rl.rewards, rl.actions, *_contrast_inputs(batch.contrast)):
             return self._skip()
-        metrics: dict[str, float] = {}
+        metrics: dict[str, float] | None = {}
         if batch.contrast is not None and self.encoder is not None:
-            loss, w = self._contrastive_loss(batch.contrast)
-            if not torch.isfinite(loss):
-                return self._skip()
-            if w > 0:
-                optimiser_step(w * loss, self.encoder_opt)                                            # 1.
-            metrics.update(contrastive=float(loss.detach()), contrastive_weight=w)
+            metrics = self._contrastive_step(batch.contrast)                                          # 1.
+        sac = None if metrics is None else self._sac_step(rl)                                         # 2.-4.
+        if sac is None:
+            return self._skip()
+        self._polyak()                                                                                # 5.
+        self.updates += 1
+        self.version += 1
+        return {**metrics, **sac}
+
+    def _contrastive_step(self, cb: ContrastBatch) -> dict[str, float] | None:
+        """The weighted contrastive step on the encoder's Adam; None if the loss is not finite."""
+        loss, w = self._contrastive_loss(cb)
+        if not torch.isfinite(loss):
+            return None
+        if w > 0:
+            optimiser_step(w * loss, self.encoder_opt)
+        return {"contrastive": float(loss.detach()), "contrastive_weight": w}
+
+    def _sac_step(self, rl: SequenceBatch) -> dict[str, float] | None:
+        """alpha, then critic + encoder on the TD loss, then the actor on the updated critic; None (and no
+        further step) at the first non-finite loss."""
         with self._autocast():
             x, x_next = self._sac_inputs(rl)
             a_pi, logp = self.actor(x.detach())  # the actor and entropy losses never reach the encoder
@@ -219,21 +234,18 @@ class Learner:
         with self._autocast():
             loss_critic, q = self._critic_loss(rl, x, x_next, alpha)
         if not _all_finite(loss_alpha, loss_critic):
-            return self._skip()
-        optimiser_step(loss_alpha, self.alpha_opt)                                                    # 2.
-        optimiser_step(loss_critic, self.critic_opt, *self._encoder_opt())                            # 3.
+            return None
+        optimiser_step(loss_alpha, self.alpha_opt)
+        optimiser_step(loss_critic, self.critic_opt, *self._encoder_opt())
         with self._autocast():
             q_pi = self.critic(x.detach(), a_pi, frozen=True)  # [E, N] updated critic, no weight grads
         loss_actor = actor_loss(q_pi, logp, alpha)
         if not torch.isfinite(loss_actor):
-            return self._skip()
-        optimiser_step(loss_actor, self.actor_opt)                                                    # 4.
-        self._polyak()                                                                                # 5.
-        self.updates += 1
-        self.version += 1
-        metrics.update(critic=float(loss_critic.detach()), actor=float(loss_actor.detach()),
-                       alpha=float(loss_alpha.detach()), q=float(q.detach().mean()),
-                       entropy=float(-logp.detach().mean()), alpha_value=float(self.log_alpha.detach().exp()))
+            return None
+        optimiser_step(loss_actor, self.actor_opt)
+        metrics = {"critic": float(loss_critic.detach()), "actor": float(loss_actor.detach()),
+                   "alpha": float(loss_alpha.detach()), "q": float(q.detach().mean()),
+                   "entropy": float(-logp.detach().mean()), "alpha_value": float(self.log_alpha.detach().exp())}
         if self.encoder is not None:
             metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
         return metrics
