@@ -7,7 +7,8 @@ import sys
 from pathlib import Path
 
 from sami_ray.checkpoint import CheckpointError
-from sami_ray.config import ConfigError, field_help, load_config, to_yaml
+from sami_ray.config import ConfigError, field_help, load_config, to_yaml, validate_runnable
+from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.tasks import FAMILIES, TaskError
 
 
@@ -28,17 +29,20 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _train(args: argparse.Namespace) -> int:
+    """Everything that can be checked is checked here, before Ray starts (so --dry-run checks it too)."""
     overrides = list(args.overrides) + ([f"runtime.address={args.address}"] if args.address else [])
-    if args.resume:
-        from sami_ray.rundir import RunDir
-        cfg = RunDir.load_config(args.resume, overrides)
-    else:
-        cfg = load_config(args.config, overrides)
+    run_path = resolve_run_path(args.resume) if args.resume else None
+    cfg = RunDir.load_config(run_path, overrides) if run_path else load_config(args.config, overrides)
+    validate_runnable(cfg, resume=run_path)
     if args.dry_run:
         print(to_yaml(cfg), end="")
         return 0
+    return _start_run(cfg, run_path, args.eval_episodes)
+
+
+def _start_run(cfg, run_path: Path | None, eval_episodes: int) -> int:
     from sami_ray.runtime.driver import run  # imports Ray only when training
-    summary = run(cfg, resume=args.resume, eval_episodes=args.eval_episodes)
+    summary = run(cfg, resume=run_path, eval_episodes=eval_episodes)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "checkpoint", "counters", "steady", "eval")
                       if k in summary}, indent=1, default=str))
     if summary["status"].startswith("stopped"):

@@ -2,12 +2,18 @@
 
 A YAML file in ``configs/`` gives any subset of the fields below; ``--set a.b=value`` overrides single
 fields. Every field carries its help text and its allowed range in ``metadata``; ``load_config`` rejects
-an unknown key, a wrong type or an out-of-range value with a one-line :class:`ConfigError` naming the
-field and what is allowed. The resolved config is saved with every run and checkpoint.
+an unknown key, a wrong type, NaN or +-inf, or an out-of-range value with a one-line :class:`ConfigError`
+naming the field and what is allowed. :func:`validate_runnable` adds the checks that need the task sets,
+the environment's shapes or this machine. The resolved config is saved with every run and checkpoint.
+
+The allowed choices come from the code that implements them (samplers from ``ContrastSampler``, loss
+forms from ``LOSS_FORMS``, families from ``FAMILIES``, methods from ``METHOD_SAMPLER``), so a new one
+is one edit where it is implemented.
 """
 from __future__ import annotations
 
 import dataclasses
+import re
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,36 +21,32 @@ from typing import Any
 
 import yaml
 
-METHODS = ("sac", "tesac", "ccm", "satesac", "saccm")
-SAMPLERS = ("none", "env_diff", "one", "half")
-LOSS_FORMS = ("nce", "infonce")
+from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
+from sami_ray.losses.contrastive import LOSS_FORMS as _LOSS_FUNCTIONS
+from sami_ray.replay.samplers import ContrastSampler
+
+# What a method is made of: its contrastive sampler (and an encoder unless it is plain SAC).
+METHOD_SAMPLER = {"sac": ContrastSampler.NONE, "tesac": ContrastSampler.NONE, "ccm": ContrastSampler.ENV_DIFF,
+                  "satesac": ContrastSampler.ONE, "saccm": ContrastSampler.HALF}
+METHODS = tuple(METHOD_SAMPLER)
+SAMPLERS = tuple(s.value for s in ContrastSampler)
+LOSS_FORMS = tuple(_LOSS_FUNCTIONS)
 WEIGHT_RULES = ("return_gap", "constant")
 BATCH_MODES = ("window", "full")
 PRECISIONS = ("fp32", "bf16")
 
 
-class ConfigError(ValueError):
-    """A config value is unknown, mistyped or out of range. The message is one line."""
-
-
-def _f(default: Any, help: str, *, low: float | None = None, high: float | None = None,
-       low_open: bool = False, choices: tuple | None = None, factory: bool = False):
-    meta = {"help": help, "low": low, "high": high, "low_open": low_open, "choices": choices}
-    if factory:
-        return field(default_factory=default, metadata=meta)
-    return field(default=default, metadata=meta)
-
-
 @dataclass(frozen=True)
 class EnvConfig:
     family: str = _f("HalfCheetah", "task family registered as sami/<family>-v0 (see `sami-ray envs`)")
-    train_split: str = _f("train", "task split the agent trains on")
+    train_split: str = _f("train", "task split the agent trains on", nonempty=True)
     eval_splits: tuple[str, ...] = _f(("train", "moderate", "extreme"), "splits evaluated zero-shot")
     max_episode_steps: int = _f(0, "episode length; 0 = the family's default", low=0)
     expose_context: bool = _f(False, "append the true feature values to observations (oracle baseline)")
     crash_probability: float = _f(0.0, "fault injection: probability that an env step raises", low=0.0,
                                   high=1.0)
-    crash_workers: tuple[int, ...] = _f((), "fault injection: worker ids whose envs crash; empty = all")
+    crash_workers: tuple[int, ...] = _f((), "fault injection: worker ids whose envs crash; empty = all",
+                                       items={"low": 0})
 
 
 @dataclass(frozen=True)
@@ -62,15 +64,16 @@ class SACConfig:
     gamma: float = _f(0.95, "discount", low=0.0, high=1.0, low_open=True)
     tau: float = _f(0.05, "Polyak rate of the target critics per gradient step", low=0.0, high=1.0, low_open=True)
     lr: float = _f(1e-3, "Adam learning rate of actor, critics and alpha", low=0.0, high=1.0, low_open=True)
-    hidden: tuple[int, ...] = _f((512, 512, 512), "MLP hidden sizes of the actor and each critic")
-    init_alpha: float = _f(1.0, "initial entropy coefficient", low=0.0, low_open=True)
-    target_entropy_scale: float = _f(1.0, "target entropy = -scale * dim(A)", low=0.0)
+    hidden: tuple[int, ...] = _f((512, 512, 512), "MLP hidden sizes of the actor and each critic",
+                                 items={"low": 1, "high": SIZE_MAX}, nonempty=True)
+    init_alpha: float = _f(1.0, "initial entropy coefficient", low=0.0, high=1e3, low_open=True)
+    target_entropy_scale: float = _f(1.0, "target entropy = -scale * dim(A)", low=0.0, high=100.0)
 
 
 @dataclass(frozen=True)
 class EncoderConfig:
-    hidden: int = _f(128, "LSTM hidden size", low=1)
-    context_dim: int = _f(6, "context embedding size", low=1)
+    hidden: int = _f(128, "LSTM hidden size", low=1, high=SIZE_MAX)
+    context_dim: int = _f(6, "context embedding size", low=1, high=SIZE_MAX)
     momentum_tau: float = _f(0.05, "Polyak rate of the momentum (key) encoder", low=0.0, high=1.0, low_open=True)
     lr: float = _f(1e-3, "Adam learning rate of the encoder", low=0.0, high=1.0, low_open=True)
     key_projection: bool = _f(False, "bias-free Linear(D, D) on the contrastive keys")
@@ -80,11 +83,12 @@ class EncoderConfig:
 class ContrastConfig:
     sampler: str = _f("auto", "contrastive sampler; auto = the method's own", choices=("auto",) + SAMPLERS)
     form: str = _f("nce", "estimator: binary NCE (reference) or K-sample softmax InfoNCE", choices=LOSS_FORMS)
-    k: int = _f(16, "contrastive batch size in trajectories", low=2)
+    k: int = _f(16, "contrastive batch size in trajectories", low=2, high=SIZE_MAX)
     negative_ratio: float = _f(0.5, "fraction of the K trajectories used as negatives", low=0.0, high=1.0,
                                low_open=True)
-    temperature: float = _f(0.1, "cosine-similarity temperature", low=0.0, low_open=True)
-    weight_coef: float = _f(0.1, "loss weight: clip(coef * return gap, 0, 1), or coef for CCM", low=0.0)
+    temperature: float = _f(0.1, "cosine-similarity temperature", low=0.0, high=100.0, low_open=True)
+    weight_coef: float = _f(0.1, "loss weight: clip(coef * return gap, 0, 1), or coef for CCM", low=0.0,
+                            high=1e3)
     weight_rule: str = _f("auto", "auto = constant for ccm, return_gap otherwise",
                           choices=("auto",) + WEIGHT_RULES)
     window: int = _f(64, "time steps per contrastive trajectory (0 = whole trajectory)", low=0)
@@ -96,7 +100,7 @@ class ReplayConfig:
     capacity_bytes: int = _f(4 << 30, "upper bound of stored trajectory bytes over all tasks", low=1 << 20)
     batch_mode: str = _f("window", "RL batch: sequence windows (+burn-in) or whole trajectories",
                          choices=BATCH_MODES)
-    batch_trajectories: int = _f(16, "trajectories (windows) per RL batch", low=1)
+    batch_trajectories: int = _f(16, "trajectories (windows) per RL batch", low=1, high=SIZE_MAX)
     window: int = _f(32, "time steps per RL window (batch_mode=window)", low=1)
     burn_in: int = _f(16, "LSTM burn-in steps before each window, from the stored state", low=0)
     state_stride: int = _f(16, "acting-time LSTM state stored every N steps", low=1)
@@ -111,13 +115,14 @@ class ReplayConfig:
 class RuntimeConfig:
     address: str = _f("", "Ray address to join; empty = start Ray in-process")
     num_cpus: int = _f(0, "CPUs for the in-process Ray; 0 = all of this machine's", low=0)
-    num_workers: int = _f(1, "rollout worker actors", low=1)
-    envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1)
+    num_workers: int = _f(1, "rollout worker actors", low=1, high=SIZE_MAX)
+    envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1,
+                              high=SIZE_MAX)
     chunk_steps: int = _f(200, "env steps per worker call between weight pick-ups", low=1)
     max_inflight_inserts: int = _f(4, "trajectory inserts a worker may have unacknowledged", low=1)
     max_actor_restarts: int = _f(-1, "restarts Ray may make of a crashed actor; -1 = unlimited", low=-1)
     max_consecutive_skips: int = _f(100, "non-finite updates in a row that stop the run", low=1)
-    learner_threads: int = _f(1, "torch threads of the learner actor", low=1)
+    learner_threads: int = _f(1, "torch threads of the learner actor", low=1, high=SIZE_MAX)
     device: str = _f("cpu", "torch device of the learner", choices=("cpu", "cuda", "auto"))
     learner_precision: str = _f("fp32", "learner arithmetic: fp32, or bf16 mixed precision (bf16 matmuls, "
                                         "fp32 weights, optimisers and losses; ~2.5x on CPUs with AMX)",
@@ -126,9 +131,10 @@ class RuntimeConfig:
 
 @dataclass(frozen=True)
 class LogConfig:
-    root: str = _f("runs", "directory under which run directories are made")
-    name: str = _f("", "run directory name; empty = <family>-<method>-<timestamp>")
-    log_every_s: float = _f(10.0, "seconds between TensorBoard flushes of scalars", low=0.0, low_open=True)
+    root: str = _f("runs", "directory under which run directories are made", nonempty=True)
+    name: str = _f("", "run directory name, relative to log.root; empty = <family>-<method>-<time>-<random>")
+    log_every_s: float = _f(10.0, "seconds between TensorBoard flushes of scalars", low=0.0, high=86400.0,
+                            low_open=True)
     checkpoint_every: int = _f(0, "env steps between checkpoints; 0 = only at the end", low=0)
     keep_checkpoints: int = _f(3, "newest checkpoints kept", low=1)
     progress: bool = _f(True, "show a progress bar")
@@ -147,15 +153,12 @@ class Config:
 
 
 # ---- what a method is made of ---------------------------------------------------------------------
-_METHOD_SAMPLER = {"sac": "none", "tesac": "none", "ccm": "env_diff", "satesac": "one", "saccm": "half"}
-
-
 def uses_encoder(cfg: Config) -> bool:
     return cfg.algo.method != "sac"
 
 
 def contrast_sampler(cfg: Config) -> str:
-    return _METHOD_SAMPLER[cfg.algo.method] if cfg.contrast.sampler == "auto" else cfg.contrast.sampler
+    return METHOD_SAMPLER[cfg.algo.method].value if cfg.contrast.sampler == "auto" else cfg.contrast.sampler
 
 
 def contrast_weight_rule(cfg: Config) -> str:
@@ -165,49 +168,6 @@ def contrast_weight_rule(cfg: Config) -> str:
 
 
 # ---- loading and validation -------------------------------------------------------------------------
-def _describe(tp: Any) -> str:
-    origin = typing.get_origin(tp)
-    if origin is tuple:
-        return f"a list of {_describe(typing.get_args(tp)[0])}"
-    return getattr(tp, "__name__", str(tp))
-
-
-def _coerce(path: str, tp: Any, value: Any, meta: dict) -> Any:
-    origin = typing.get_origin(tp)
-    if origin is tuple:
-        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
-            raise ConfigError(f"{path}: expected {_describe(tp)}, got {value!r}")
-        item_tp = typing.get_args(tp)[0]
-        return tuple(_coerce(f"{path}[{i}]", item_tp, v, {}) for i, v in enumerate(value))
-    if tp is bool:
-        if not isinstance(value, bool):
-            raise ConfigError(f"{path}: expected true or false, got {value!r}")
-    elif tp is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ConfigError(f"{path}: expected an integer, got {value!r}")
-    elif tp is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{path}: expected a number, got {value!r}")
-        value = float(value)
-    elif tp is str:
-        if not isinstance(value, str):
-            raise ConfigError(f"{path}: expected a string, got {value!r}")
-    _check_range(path, value, meta)
-    return value
-
-
-def _check_range(path: str, value: Any, meta: dict) -> None:
-    choices, low, high = meta.get("choices"), meta.get("low"), meta.get("high")
-    if choices is not None and value not in choices:
-        raise ConfigError(f"{path}={value!r} is not allowed: choose one of {', '.join(map(str, choices))}")
-    if low is not None:
-        bad_low = value <= low if meta.get("low_open") else value < low
-        if bad_low or (high is not None and value > high):
-            lo = f"{low} < x" if meta.get("low_open") else f"{low} <= x"
-            allowed = f"{lo} <= {high}" if high is not None else lo
-            raise ConfigError(f"{path}={value!r} is out of range: allowed {allowed}")
-
-
 def _build(cls: type, data: dict, prefix: str) -> Any:
     if not isinstance(data, dict):
         raise ConfigError(f"{prefix or 'config'}: expected a mapping of fields, got {data!r}")
@@ -224,7 +184,7 @@ def _build(cls: type, data: dict, prefix: str) -> Any:
         if dataclasses.is_dataclass(tp):
             kwargs[name] = _build(tp, value, path)
         else:
-            kwargs[name] = _coerce(path, tp, value, dict(fields[name].metadata))
+            kwargs[name] = coerce(path, tp, value, dict(fields[name].metadata))
     return cls(**kwargs)
 
 
@@ -232,7 +192,11 @@ def _parse_override(item: str) -> tuple[list[str], Any]:
     if "=" not in item:
         raise ConfigError(f"--set {item!r}: expected section.field=value, e.g. algo.seed=3")
     key, raw = item.split("=", 1)
-    return key.strip().split("."), yaml.safe_load(raw) if raw.strip() else ""
+    try:
+        return key.strip().split("."), yaml.safe_load(raw) if raw.strip() else ""
+    except yaml.YAMLError as err:
+        problem = str(err).splitlines()[0]
+        raise ConfigError(f"--set {key.strip()}={short(raw)[1:-1]}: the value is not valid YAML ({problem})") from None
 
 
 def merge_overrides(data: dict, overrides: list[str]) -> dict:
@@ -261,14 +225,32 @@ def _validate_cross_fields(cfg: Config) -> None:
     if cfg.replay.batch_mode == "window" and cfg.replay.window % cfg.replay.state_stride and cfg.replay.window > 1:
         raise ConfigError(f"replay.window={cfg.replay.window} must be 1 or a multiple of replay.state_stride="
                           f"{cfg.replay.state_stride}")
-    if any(h < 1 for h in cfg.sac.hidden) or not cfg.sac.hidden:
-        raise ConfigError(f"sac.hidden={list(cfg.sac.hidden)}: expected a non-empty list of positive sizes")
     n_neg = round(cfg.contrast.k * cfg.contrast.negative_ratio)
     if contrast_sampler(cfg) != "none" and not 1 <= n_neg <= cfg.contrast.k - 1:
         raise ConfigError(f"contrast.k={cfg.contrast.k} with contrast.negative_ratio="
                           f"{cfg.contrast.negative_ratio} leaves no positives or no negatives")
     if contrast_sampler(cfg) != "none" and not uses_encoder(cfg):
         raise ConfigError("contrast.sampler needs an encoder: algo.method=sac has none (use tesac or none)")
+    _check_log_paths(cfg.log)
+    _check_address(cfg.runtime.address)
+
+
+def _check_log_paths(log: LogConfig) -> None:
+    """A run directory stays inside log.root: log.name is relative, without '..', each part a file name."""
+    name = Path(log.name)
+    if name.is_absolute() or ".." in name.parts:
+        raise ConfigError(f"log.name={log.name!r} must be relative to log.root and contain no '..'")
+    if any(len(part.encode()) > 255 for part in Path(log.root, log.name).parts):
+        raise ConfigError(f"log.root/log.name: a path component is over 255 bytes ({short(log.name)})")
+
+
+_ADDRESS = re.compile(r"(auto|local|(ray://)?[A-Za-z0-9_.\-]{1,253}:[0-9]{1,5})")
+
+
+def _check_address(address: str) -> None:
+    if address and not _ADDRESS.fullmatch(address):
+        raise ConfigError(f"runtime.address={short(address)} is not allowed: expected empty, auto, local, "
+                          f"host:port or ray://host:port")
 
 
 def config_from_dict(data: dict) -> Config:
@@ -311,6 +293,22 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     return config_from_dict(merge_overrides(data, overrides or []))
 
 
+def validate_runnable(cfg: Config, resume: str | Path | None = None) -> None:
+    """The checks a loaded config must still pass before a run (or a sweep's trial) starts.
+
+    ``load_config`` checks each field and the fields against each other; this adds what needs more
+    than the config: ``env.train_split`` and every ``env.eval_splits`` entry exist in the family's task
+    sets; the environment builds with a flat Box space; ``replay.capacity_bytes`` holds at least two
+    trajectories of ``max_episode_steps`` per task; ``runtime.device=cuda`` has a GPU on a local run;
+    ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), the
+    newest readable checkpoint's network shapes match this config. Raises a one-line ConfigError (or
+    TaskError for a broken task file); writes nothing and starts no Ray, so ``--dry-run`` runs it too.
+    """
+    from sami_ray.preflight import check_runnable  # builds an env and a learner: not needed to load
+
+    check_runnable(cfg, Path(resume) if resume is not None else None)
+
+
 def to_dict(cfg: Config) -> dict:
     def plain(v: Any) -> Any:
         if isinstance(v, tuple):
@@ -325,7 +323,7 @@ def to_yaml(cfg: Config) -> str:
 
 
 def field_help(cfg_cls: type = Config) -> list[tuple[str, str]]:
-    """(dotted name, help) for every field, for `sami-ray config --help-fields`."""
+    """(dotted name, help) for every field, for `sami-ray fields`."""
     rows = []
     for sec in dataclasses.fields(cfg_cls):
         for f in dataclasses.fields(typing.get_type_hints(cfg_cls)[sec.name]):

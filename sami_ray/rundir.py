@@ -1,53 +1,115 @@
 """Run directories: one per run, the same layout for local runs, cluster jobs and Tune trials.
 
     <root>/<name>/
+        .lock           # flock-ed by the one process running it, for the run's whole lifetime
         config.yaml     # the resolved config, written before anything else
         train.log       # the run's log
         tb/             # TensorBoard scalars
         checkpoints/    # see sami_ray.checkpoint
         summary.json    # counters, rates and evaluation at the end of the run
+
+A run directory belongs to one process at a time: a second run (or resume) of it is refused with a
+one-line error while the first holds the lock, and a default name never repeats (time plus a random
+suffix). A new run never reuses a directory that already holds a run's files.
 """
 from __future__ import annotations
 
+import fcntl
 import json
 import logging
+import os
+import secrets
 import time
 from pathlib import Path
 
-from sami_ray.config import Config, ConfigError, load_config, to_yaml
+from sami_ray.checkpoint import PREFIX, clean_leftovers, set_aside_unreadable
+from sami_ray.config import Config, ConfigError, load_config, to_yaml, validate_runnable
+
+LOCK = ".lock"
+
+
+def default_name(cfg: Config) -> str:
+    return f"{cfg.env.family.lower()}-{cfg.algo.method}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
+
+
+def resolve_run_path(path: Path) -> Path:
+    """A ``--resume`` argument as a run directory; a checkpoint directory is refused with its run named."""
+    path = Path(path)
+    if path.name.startswith(PREFIX) and path.parent.name == "checkpoints":
+        raise ConfigError(f"--resume {path}: this is a checkpoint, not a run directory; resume the run with "
+                          f"--resume {path.parent.parent} (it continues from its newest readable checkpoint)")
+    if not (path / "config.yaml").is_file():
+        raise ConfigError(f"--resume {path}: not a run directory (no config.yaml)")
+    return path
 
 
 class RunDir:
-    def __init__(self, path: Path):
+    def __init__(self, path: Path, lock_fd: int | None = None):
         self.path = Path(path)
+        self._lock_fd = lock_fd
         self._attach_log()
+
+    @staticmethod
+    def _lock(path: Path, what: str) -> int:
+        fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
+            os.close(fd)
+            raise ConfigError(f"{what}: {path} is in use by another run (pid {holder}); wait for it to end "
+                              f"or choose another log.name") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        return fd
 
     @classmethod
     def create(cls, cfg: Config) -> "RunDir":
-        name = cfg.log.name or f"{cfg.env.family.lower()}-{cfg.algo.method}-{time.strftime('%Y%m%d-%H%M%S')}"
+        """Validates ``cfg`` (:func:`~sami_ray.config.validate_runnable`) before anything is written, then
+        makes and locks a new run directory and writes its config."""
+        validate_runnable(cfg)
+        name = cfg.log.name or default_name(cfg)
         path = Path(cfg.log.root) / name
-        if (path / "checkpoints").exists():
-            raise ConfigError(f"log.name={name}: {path} already holds a run; resume it with --resume {path} "
-                              f"or choose another log.name")
+        cls._refuse_used(path, name)
         path.mkdir(parents=True, exist_ok=True)
+        fd = cls._lock(path, f"log.name={name}")
+        try:
+            cls._refuse_used(path, name)  # another process may have started it meanwhile
+        except ConfigError:
+            os.close(fd)
+            raise
         (path / "config.yaml").write_text(to_yaml(cfg))
-        return cls(path)
+        return cls(path, fd)
 
     @staticmethod
-    def _check(path: Path) -> None:
-        if not (Path(path) / "config.yaml").is_file():
-            raise ConfigError(f"--resume {path}: not a run directory (no config.yaml)")
+    def _refuse_used(path: Path, name: str) -> None:
+        if path.is_dir() and any(p.name != LOCK for p in path.iterdir()):
+            raise ConfigError(f"log.name={name}: {path} already holds a run; resume it with --resume {path} "
+                              f"or choose another log.name")
 
     @classmethod
-    def resume(cls, path: Path) -> "RunDir":
-        cls._check(path)
-        return cls(path)
+    def resume(cls, path: Path, cfg: Config | None = None) -> "RunDir":
+        """Takes over a stopped or crashed run: its lock, then crash leftovers cleaned and unreadable newest
+        checkpoints set aside. With ``cfg``, first checks that it can run on this directory."""
+        path = resolve_run_path(path)
+        if cfg is not None:
+            validate_runnable(cfg, resume=path)
+        fd = cls._lock(path, f"--resume {path}")
+        clean_leftovers(path)
+        set_aside_unreadable(path)
+        (path / ".summary.json.tmp").unlink(missing_ok=True)
+        return cls(path, fd)
 
     @classmethod
     def load_config(cls, path: Path, overrides: list[str] | None = None) -> Config:
         """The run's saved config (the one it was started with), plus overrides."""
-        cls._check(path)
-        return load_config(Path(path) / "config.yaml", overrides)
+        return load_config(resolve_run_path(path) / "config.yaml", overrides)
+
+    def close(self) -> None:
+        """Releases the run's lock (also released when the process ends, however it ends)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
 
     def _attach_log(self) -> None:
         logger = logging.getLogger("sami_ray")

@@ -106,7 +106,7 @@ def _loop(cfg: Config, trainer: Trainer, bar: tqdm) -> None:
 
 def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict:
     """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json)."""
-    run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)
+    run_dir = RunDir.resume(resume, cfg) if resume else RunDir.create(cfg)  # validates cfg, locks the dir
     counters = Counters()
     if resume:
         saved = load_checkpoint(run_dir.path)[1]
@@ -142,4 +142,5 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict
     run_dir.write_summary(summary)
     for actor in [actors.learner, actors.replay, *actors.workers]:
         ray.kill(actor, no_restart=True)
+    run_dir.close()
     return summary

@@ -7,11 +7,12 @@ untouched).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
+
+from sami_ray.ranges import range_violation
 
 
 class TaskError(ValueError):
@@ -52,13 +53,9 @@ class ContextFeature:
             return
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise TaskError(f"feature {self.name}: expected a number, got {value!r}")
-        if not math.isfinite(value):
-            raise TaskError(f"feature {self.name}={value!r} is not a finite number")
-        too_low = value <= self.low if self.low_open else value < self.low
-        if too_low or (self.high is not None and value > self.high):
-            lo = f"{self.low} < x" if self.low_open else f"{self.low} <= x"
-            allowed = f"{lo} <= {self.high}" if self.high is not None else lo
-            raise TaskError(f"feature {self.name}={value!r} is out of range: allowed {allowed}")
+        problem = range_violation(value, self.low, self.high, self.low_open)
+        if problem:
+            raise TaskError(f"feature {self.name}={value!r} {problem}")
 
 
 # ---- MuJoCo model fields --------------------------------------------------------------------------

@@ -1,0 +1,130 @@
+"""Checks a valid config must still pass before a run starts: they need the task sets, the environment's
+shapes, the file system, this machine or a checkpoint. Every failure is one :class:`ConfigError` line.
+
+Nothing here writes a file or starts Ray, so ``sami-ray train --dry-run`` runs all of it. The entry point
+is :func:`sami_ray.config.validate_runnable`.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import yaml
+
+from sami_ray.config import Config, ConfigError, to_dict
+
+# Config fields that decide a network's shape: what a resume may not change.
+SHAPE_FIELDS = (("env", "family"), ("env", "expose_context"), ("algo", "method"), ("sac", "hidden"),
+                ("encoder", "hidden"), ("encoder", "context_dim"), ("encoder", "key_projection"))
+
+
+def check_runnable(cfg: Config, resume: Path | None = None) -> None:
+    _check_splits(cfg)
+    env = _probe(cfg)
+    _check_replay_fits(cfg, env)
+    _check_device(cfg)
+    if resume is None:
+        _check_log_root(cfg)
+    else:
+        _check_resume_shapes(cfg, env, Path(resume))
+
+
+def _check_splits(cfg: Config) -> None:
+    from sami_ray.tasks import get_family, load_task_sets
+
+    family = get_family(cfg.env.family)
+    splits = load_task_sets(family.name, family.features())
+    allowed = ", ".join(splits)
+    if cfg.env.train_split not in splits:
+        raise ConfigError(f"env.train_split={cfg.env.train_split!r} is not a split of {family.name}: "
+                          f"choose one of {allowed}")
+    for split in cfg.env.eval_splits:
+        if split not in splits:
+            raise ConfigError(f"env.eval_splits: {split!r} is not a split of {family.name}: "
+                              f"choose from {allowed}")
+
+
+def _probe(cfg: Config):
+    from sami_ray.algo.specs import probe_env
+
+    try:
+        return probe_env(cfg)
+    except ValueError as err:
+        raise ConfigError(str(err).splitlines()[0]) from None
+
+
+def _check_replay_fits(cfg: Config, env) -> None:
+    from sami_ray.algo.specs import replay_spec
+    from sami_ray.replay.buffer import effective_capacity
+
+    try:
+        effective_capacity(replay_spec(cfg, env))
+    except ValueError as err:
+        raise ConfigError(f"{str(err).splitlines()[0]} (one trajectory is up to {env.max_episode_steps} "
+                          f"steps)") from None
+
+
+def _check_device(cfg: Config) -> None:
+    """A local run's learner can only be scheduled on a GPU this machine has (a cluster's may be elsewhere)."""
+    if cfg.runtime.device != "cuda" or cfg.runtime.address:
+        return
+    import torch
+
+    if not torch.cuda.is_available():
+        raise ConfigError("runtime.device=cuda but this machine has no usable CUDA GPU: use cpu or auto")
+
+
+def _check_log_root(cfg: Config) -> None:
+    """The run directory can be made: log.root is (or can become) a writable directory, and the named
+    run directory is not a file."""
+    root = Path(cfg.log.root)
+    existing = next(p for p in [root, *root.absolute().parents] if p.exists())
+    if not existing.is_dir():
+        raise ConfigError(f"log.root={cfg.log.root}: {existing} is not a directory")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise ConfigError(f"log.root={cfg.log.root}: {existing} is not writable")
+    target = root / cfg.log.name if cfg.log.name else None
+    if target is not None and target.exists() and not target.is_dir():
+        raise ConfigError(f"log.name={cfg.log.name}: {target} exists and is not a directory")
+
+
+def _check_resume_shapes(cfg: Config, env, run_dir: Path) -> None:
+    """The checkpoint's network shapes are the ones this config builds, else a one-line error naming the
+    changed fields (the learner could not load its weights)."""
+    from sami_ray.checkpoint import newest_readable, network_shapes
+
+    found = newest_readable(run_dir)
+    if found is None:
+        return  # a run that stopped before its first checkpoint starts from fresh weights
+    path, (state, _, config_yaml) = found
+    expected = network_shapes(_fresh_learner_state(cfg, env))
+    if network_shapes(state) == expected:
+        return
+    saved = to_dict_or_empty(config_yaml)
+    now = to_dict(cfg)
+    changed = [f"{s}.{f}: {saved.get(s, {}).get(f)!r} -> {now[s][f]!r}" for s, f in SHAPE_FIELDS
+               if saved.get(s, {}).get(f) != now[s][f]]
+    detail = "; ".join(changed) or "the environment's observation or action size changed"
+    raise ConfigError(f"--resume {run_dir}: checkpoint {path.name} has other network shapes than this "
+                      f"config ({detail}); a resume keeps the run's network sizes")
+
+
+def _fresh_learner_state(cfg: Config, env) -> dict:
+    import torch
+
+    from sami_ray.algo.learner import Learner
+    from sami_ray.algo.specs import learner_spec
+
+    rng = torch.get_rng_state()
+    try:
+        return Learner(learner_spec(cfg, env), "cpu").state_dict()
+    finally:
+        torch.set_rng_state(rng)  # building it seeds torch; the caller's random stream stays as it was
+
+
+def to_dict_or_empty(config_yaml: str) -> dict:
+    try:
+        data = yaml.safe_load(config_yaml)
+    except yaml.YAMLError:
+        return {}
+    return data if isinstance(data, dict) else {}
