@@ -121,7 +121,8 @@ def _read(path: Path) -> tuple[dict, dict, str]:
         counters = json.loads((path / "counters.json").read_text())
         config_yaml = (path / "config.yaml").read_text()
     except (OSError, ValueError, RuntimeError, EOFError, KeyError) as err:
-        raise CheckpointError(f"checkpoint {path} is unreadable: {str(err).splitlines()[0]}") from None
+        first_line = (str(err).splitlines() or [type(err).__name__])[0]
+        raise CheckpointError(f"checkpoint {path} is unreadable: {first_line}") from None
     if not isinstance(state, dict) or not isinstance(counters, dict):
         raise CheckpointError(f"checkpoint {path} is unreadable: not a learner state and counters")
     return state, counters, config_yaml

@@ -7,6 +7,7 @@ is :func:`sami_ray.config.validate_runnable`.
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -81,11 +82,22 @@ def _check_log_root(cfg: Config) -> None:
     existing = next(p for p in [root, *root.absolute().parents] if p.exists())
     if not existing.is_dir():
         raise ConfigError(f"log.root={cfg.log.root}: {existing} is not a directory")
-    if not os.access(existing, os.W_OK | os.X_OK):
-        raise ConfigError(f"log.root={cfg.log.root}: {existing} is not writable")
+    if not _can_make_dirs_in(existing):
+        raise ConfigError(f"log.root={cfg.log.root}: cannot make directories in {existing}")
     target = root / cfg.log.name if cfg.log.name else None
     if target is not None and target.exists() and not target.is_dir():
         raise ConfigError(f"log.name={cfg.log.name}: {target} exists and is not a directory")
+
+
+def _can_make_dirs_in(directory: Path) -> bool:
+    """os.access says yes to root everywhere (even /proc): try it, leaving nothing behind."""
+    if not os.access(directory, os.W_OK | os.X_OK):
+        return False
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".sami-ray-probe-", dir=directory))
+    except OSError:
+        return False
+    return True
 
 
 def _check_resume_shapes(cfg: Config, env, run_dir: Path) -> None:

@@ -1,0 +1,143 @@
+"""Run directories and checkpoints on real files, without Ray: one process per run directory, unique
+names, a resume that cannot load its weights refused up front, crashes that never leave no checkpoint."""
+import json
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from sami_ray import checkpoint as ck
+from sami_ray import cli
+from sami_ray.config import ConfigError, load_config, to_yaml
+from sami_ray.rundir import RunDir, default_name
+
+SMALL = ["env.family=Pendulum", "algo.method=tesac", "sac.hidden=[16,16]", "encoder.hidden=8",
+         "env.eval_splits=[]"]
+
+
+def _cfg(tmp_path, *extra):
+    return load_config(None, SMALL + [f"log.root={tmp_path}", "log.name=r", *extra])
+
+
+def _learner_state(cfg) -> dict:
+    from sami_ray.preflight import _fresh_learner_state, _probe
+    return _fresh_learner_state(cfg, _probe(cfg))
+
+
+def _run_with_checkpoints(tmp_path, steps=(100, 200), keep=3) -> Path:
+    cfg = _cfg(tmp_path)
+    run = RunDir.create(cfg)
+    state = _learner_state(cfg)
+    for s in steps:
+        ck.save_checkpoint(run.path, s, state, {"env_steps": s}, to_yaml(cfg), keep)
+    run.close()
+    return run.path
+
+
+def test_resume_with_other_network_shapes_is_refused_before_anything_starts(tmp_path, capsys):
+    path = _run_with_checkpoints(tmp_path)
+    assert cli.main(["train", "--resume", str(path), "--dry-run"]) == 0
+    capsys.readouterr()
+    assert cli.main(["train", "--resume", str(path), "--set", "sac.hidden=[8]", "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "sac.hidden: [16, 16] -> [8]" in err[0] and "ckpt-000000000200" in err[0]
+    with pytest.raises(ConfigError, match="encoder.hidden: 8 -> 4"):
+        RunDir.resume(path, load_config(path / "config.yaml", ["encoder.hidden=4"]))
+
+
+@pytest.mark.parametrize("damage", ["empty", "corrupt"])
+def test_unreadable_newest_checkpoint_falls_back_to_the_older_one_with_a_warning(tmp_path, damage, caplog):
+    path = _run_with_checkpoints(tmp_path)
+    newest = ck.list_checkpoints(path)[-1] / "learner.pt"
+    newest.write_bytes(b"" if damage == "empty" else newest.read_bytes()[:1000])
+    with caplog.at_level(logging.WARNING, logger="sami_ray"):
+        assert ck.load_checkpoint(path)[1] == {"env_steps": 100}
+        run = RunDir.resume(path, load_config(path / "config.yaml"))
+    run.close()
+    assert "ckpt-000000000200" in caplog.text and "unreadable" in caplog.text
+    assert [p.name for p in ck.list_checkpoints(path)] == ["ckpt-000000000100"]  # every reader agrees
+    assert (path / "checkpoints" / "unreadable-ckpt-000000000200").is_dir()     # kept for inspection
+
+
+def test_resume_of_a_checkpoint_directory_is_refused_and_names_the_run(tmp_path, capsys):
+    path = _run_with_checkpoints(tmp_path)
+    ckpt = ck.list_checkpoints(path)[-1]
+    before = sorted(p.name for p in ckpt.iterdir())
+    assert cli.main(["train", "--resume", str(ckpt)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"--resume {path} " in err[0]
+    assert sorted(p.name for p in ckpt.iterdir()) == before
+
+
+def test_a_second_process_on_a_running_directory_is_refused(tmp_path):
+    cfg = _cfg(tmp_path)
+    run = RunDir.create(cfg)
+    try:
+        out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(run.path)],
+                             capture_output=True, text=True, timeout=180)
+        assert out.returncode == 2, out.stderr
+        lines = out.stderr.strip().splitlines()
+        assert len(lines) == 1 and f"in use by another run (pid {os.getpid()})" in lines[0], out.stderr
+        with pytest.raises(ConfigError, match="in use by another run"):
+            RunDir.resume(run.path)
+    finally:
+        run.close()
+    RunDir.resume(run.path).close()  # free again once the first run let go
+
+
+def test_a_new_run_never_reuses_a_directory_with_a_run_in_it(tmp_path):
+    (tmp_path / "r" / "replay").mkdir(parents=True)  # a crashed run's log, no checkpoint yet
+    with pytest.raises(ConfigError, match="already holds a run; resume it with --resume"):
+        RunDir.create(_cfg(tmp_path))
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["replay"]
+
+
+def test_default_names_are_unique_within_one_second(tmp_path):
+    cfg = load_config(None, SMALL + [f"log.root={tmp_path}"])
+    assert len({default_name(cfg) for _ in range(200)}) == 200
+    runs = [RunDir.create(cfg) for _ in range(3)]
+    assert len({r.path for r in runs}) == 3
+    for r in runs:
+        r.close()
+
+
+def test_keep_one_never_leaves_no_checkpoint_when_the_new_one_fails(tmp_path, monkeypatch):
+    path = _run_with_checkpoints(tmp_path, steps=(100,), keep=1)
+    cfg, state = _cfg(tmp_path), _learner_state(_cfg(tmp_path))
+    real_replace = os.replace
+
+    def crash_on_rename_into_place(src, dst):
+        if Path(src).name.startswith(ck.TMP_PREFIX):
+            raise OSError(28, "No space left on device")
+        real_replace(src, dst)
+    monkeypatch.setattr(ck.os, "replace", crash_on_rename_into_place)
+    for step in (200, 100):  # a new step, and the same step saved again (moved aside first)
+        with pytest.raises(OSError):
+            ck.save_checkpoint(path, step, state, {"env_steps": step}, to_yaml(cfg), keep=1)
+    monkeypatch.setattr(ck.os, "replace", real_replace)
+    (path / "checkpoints" / ".tmp-leftover").mkdir()
+    RunDir.resume(path).close()  # restores the moved-aside one, removes tmp leftovers
+    assert [p.name for p in (path / "checkpoints").iterdir()] == ["ckpt-000000000100"]
+    assert ck.load_checkpoint(path)[1] == {"env_steps": 100}
+
+
+def test_the_directory_is_fsynced_after_the_rename_and_before_old_ones_go(tmp_path, monkeypatch):
+    path = _run_with_checkpoints(tmp_path, steps=(100,), keep=1)
+    cfg = _cfg(tmp_path)
+    events = []
+    real_replace, real_fsync_dir, real_rmtree = os.replace, ck._fsync_dir, ck.shutil.rmtree
+    monkeypatch.setattr(ck.os, "replace", lambda s, d: (events.append(("rename", Path(d).name)),
+                                                        real_replace(s, d)))
+    monkeypatch.setattr(ck, "_fsync_dir", lambda p: (events.append(("fsync", Path(p).name)), real_fsync_dir(p)))
+    monkeypatch.setattr(ck.shutil, "rmtree", lambda p, **kw: (events.append(("delete", Path(p).name)),
+                                                              real_rmtree(p, **kw)))
+    state = _learner_state(cfg)
+    ck.save_checkpoint(path, 200, state, {"env_steps": 200}, to_yaml(cfg), keep=1)
+    renamed = events.index(("rename", "ckpt-000000000200"))
+    assert events[renamed + 1] == ("fsync", "checkpoints")
+    assert events.index(("delete", "ckpt-000000000100")) > renamed + 1
+    meta = json.loads((path / "checkpoints" / "ckpt-000000000200" / "metadata.json").read_text())
+    assert meta["shapes"] == ck.network_shapes(state) and meta["shapes"]["encoder"]  # recorded shapes
