@@ -23,9 +23,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
-import os
-import platform
+import tempfile
 import time
 from pathlib import Path
 
@@ -33,19 +31,8 @@ import gymnasium as gym
 import numpy as np
 
 import sami_ray.tasks as T
+from benchlib import RESULTS, machine, machine_line, markdown_table, write_results
 from sami_ray.tasks.registry import env_id
-
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def bare_env(fam) -> gym.Env:
@@ -107,46 +94,44 @@ def bench_family(name: str, steps: int, chunks: int, seed: int, default_file: Pa
             "train_mean_steps_per_s": round(mean["train"], 1)}
 
 
+def report(rows: list[dict], args: argparse.Namespace) -> list[str]:
+    m, date = rows[0]["machine"], rows[0]["date"]
+    table = markdown_table(
+        ["env", "bare env", "bare steps/s", "task steps/s", "overhead %", "train split steps/s"], "llllll",
+        [[r["env"], r["bare_env"], f"{r['bare_steps_per_s']:.0f} ({r['bare_mean_steps_per_s']:.0f})",
+          f"{r['task_steps_per_s']:.0f} ({r['task_mean_steps_per_s']:.0f})", f"{r['overhead_pct']:.1f}",
+          f"{r['train_steps_per_s']:.0f} ({r['train_mean_steps_per_s']:.0f})"] for r in rows])
+    return [f"# Task env step rate vs bare gymnasium env ({date})", "",
+            f"Machine: {machine_line(m)}; Python {m['python']}, gymnasium {m['gymnasium']}, "
+            f"mujoco {m['mujoco']}.",
+            f"{args.steps} random-action steps per env and system (seed {args.seed}), timed in "
+            f"{args.chunks} alternating chunks of process CPU time; rates are the best chunk, means in "
+            f"brackets; overhead = 1 - median of the paired per-chunk time ratios.",
+            "task = the task env at default feature values (same physics as bare: overhead is the "
+            "wrapper's cost); train = the task env on its train split (physics differ: not an overhead).",
+            ""] + table
+
+
 def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--chunks", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--families", default=",".join(T.FAMILIES))
-    ap.add_argument("--out", default=str(ROOT / "results" / "bench"))
+    ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
     import mujoco
-    machine = {"cores": os.cpu_count(), "cpu_model": cpu_model(), "gpu": "none",
-               "python": platform.python_version(), "gymnasium": gym.__version__,
-               "mujoco": mujoco.__version__}
+    info = {**machine(), "gymnasium": gym.__version__, "mujoco": mujoco.__version__}
     date = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
     rows = []
-    import tempfile
     tmp = Path(tempfile.mkdtemp()) / "default.yaml"
     for name in args.families.split(","):
         row = bench_family(name, args.steps, args.chunks, args.seed, tmp)
-        row.update(machine=machine, date=date)
+        row.update(machine=info, date=date)
         rows.append(row)
         print(f"{row['env']:32s} bare {row['bare_steps_per_s']:9.1f}/s  task {row['task_steps_per_s']:9.1f}/s"
               f"  overhead {row['overhead_pct']:6.2f}%  train split {row['train_steps_per_s']:9.1f}/s", flush=True)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "envs.json").write_text(json.dumps(rows, indent=1) + "\n")
-    lines = [f"# Task env step rate vs bare gymnasium env ({date})", "",
-             f"Machine: {machine['cores']} cores, {machine['cpu_model']}, GPU: none; Python "
-             f"{machine['python']}, gymnasium {machine['gymnasium']}, mujoco {machine['mujoco']}.",
-             f"{args.steps} random-action steps per env and system (seed {args.seed}), timed in "
-             f"{args.chunks} alternating chunks of process CPU time; rates are the best chunk, means in brackets; overhead = 1 - median of the paired per-chunk time ratios.",
-             "task = the task env at default feature values (same physics as bare: overhead is the "
-             "wrapper's cost); train = the task env on its train split (physics differ: not an overhead).",
-             "", "| env | bare env | bare steps/s | task steps/s | overhead % | train split steps/s |",
-             "|---|---|---|---|---|---|"]
-    for r in rows:
-        lines.append(f"| {r['env']} | {r['bare_env']} | {r['bare_steps_per_s']:.0f} "
-                     f"({r['bare_mean_steps_per_s']:.0f}) | {r['task_steps_per_s']:.0f} "
-                     f"({r['task_mean_steps_per_s']:.0f}) | {r['overhead_pct']:.1f} | "
-                     f"{r['train_steps_per_s']:.0f} ({r['train_mean_steps_per_s']:.0f}) |")
-    (out / "envs.md").write_text("\n".join(lines) + "\n")
+    write_results(Path(args.out) / "envs.json", rows, report(rows, args))
     return rows
 
 

@@ -16,7 +16,7 @@ policy sampling without updates) runs first and is excluded.
 Usage::
 
     python tools/bench_peers.py            # quick check, prints JSON rows
-    python -c "import sys; sys.path.insert(0, 'tools'); import bench_peers as b; \
+    PYTHONPATH=.:tools python -c "import bench_peers as b; \
 print(b.bench_sb3('utd1', 2000, 1000))"
 
 Stable-Baselines3 is an optional benchmark dependency (``pip install
@@ -355,17 +355,6 @@ def bench_rllib(schedule: str = "utd1", steps: int | None = None,
 # -------------------------------------------------------------------------- main
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return "unknown"
-
-
 def main() -> None:
     import argparse
 
@@ -380,7 +369,9 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=_DEFAULT_THREADS)
     args = p.parse_args()
 
-    print(json.dumps({"cpu": _cpu_model(), "cpus": os.cpu_count()}), flush=True)
+    from benchlib import cpu_model
+
+    print(json.dumps({"cpu": cpu_model(), "cpus": os.cpu_count()}), flush=True)
     for system in args.systems.split(","):
         for schedule in args.schedules.split(","):
             i = 0 if schedule == "utd1" else 1

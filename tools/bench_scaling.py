@@ -23,26 +23,21 @@ cores, so the curve shows the runtime's overhead per worker, not the speed-up of
 from __future__ import annotations
 
 import argparse
-import datetime
 import json
 import os
 import re
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools"))
-os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH")) if p)
+import ray
+
+from bench_configs import COMMON, METHOD_PRESETS
+from benchlib import RESULTS, machine, machine_line, markdown_table, start_ray, today, write_results
+from sami_ray.config import load_config
+
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
-
-import ray  # noqa: E402
-
-from bench_throughput import COMMON, METHOD_PRESETS, machine  # noqa: E402
-from sami_ray.config import load_config  # noqa: E402
 
 # The CPU preset of SaTESAC (MLP 256x256, LSTM 64, 16 windows x 16 steps), 200-step episodes.
 BASE = COMMON + METHOD_PRESETS["satesac"] + ["env.max_episode_steps=200", "env.eval_splits=[]",
@@ -113,7 +108,7 @@ def bench_workers(workers: int, steps: int, train_every: int) -> dict:
         for _ in range(workers):
             cluster.add_node(num_cpus=1, object_store_memory=store)
         cluster.wait_for_nodes()
-        ray.init(address=cluster.address, log_to_driver=False)
+        start_ray(address=cluster.address)
         with tempfile.TemporaryDirectory() as tmp:
             name = f"scale-w{workers}"
             # learning starts once every env has finished two 200-step episodes: a replay with no
@@ -133,7 +128,7 @@ def bench_workers(workers: int, steps: int, train_every: int) -> dict:
                 "object_store_bytes_median": sorted(used)[len(used) // 2] if used else None,
                 "steady_env_steps": steady["env_steps"], "steady_seconds": round(steady["seconds"], 1),
                 "worker_failures": summary["counters"]["worker_failures"],
-                "machine": machine(), "date": datetime.date.today().isoformat()}
+                "machine": machine(), "date": today()}
     finally:
         ray.shutdown()
         cluster.shutdown()
@@ -144,7 +139,7 @@ def bench_workers(workers: int, steps: int, train_every: int) -> dict:
 
 def bench_series(seconds: float, every: float) -> dict:
     """A longer local run (reference schedule, 2 workers) sampled every ``every`` s."""
-    ray.init(num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False)
+    start_ray()
     try:
         with tempfile.TemporaryDirectory() as tmp:
             # the run's length is a step budget: ~220 env steps/s is this preset's rate on the reference
@@ -167,7 +162,7 @@ def bench_series(seconds: float, every: float) -> dict:
                 "object_store_needed_bytes_max": max(needed) if needed else None,
                 "replay_trajectories_end": summary["replay"]["trajectories"],
                 "every_s": every, "samples": polls,
-                "machine": machine(), "date": datetime.date.today().isoformat()}
+                "machine": machine(), "date": today()}
     finally:
         ray.shutdown()
 
@@ -177,21 +172,17 @@ def mib(b) -> str:
 
 
 def write(rows: list[dict], series: dict | None, out: Path) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"scaling": rows, "object_store_series": series}, indent=1) + "\n")
-    m = (rows or [series])[0]["machine"]
-    lines = [f"# Sampling throughput vs rollout workers ({m['cores']} cores, {m['cpu']}, "
-             f"{(rows or [series])[0]['date']})", "",
+    first = (rows or [series])[0]
+    lines = [f"# Sampling throughput vs rollout workers ({machine_line(first['machine'])}, {first['date']})", "",
              "Simulated multi-node cluster: every node is a raylet on this one machine. Head node: driver, "
              "replay and learner (1 CPU); one worker node (1 CPU) per rollout worker. SaTESAC CPU preset "
              "(MLP 256x256, LSTM 64), 4 envs per worker, learning light (1 update per 2000 env steps). "
              "With 2 physical cores, rows beyond 2 workers share the same cores: they measure the "
-             "runtime's overhead per worker, not the speed-up real extra machines would give.", "",
-             "| workers | nodes | env steps/s | updates/s | object store peak (MiB) | steady s |",
-             "|---:|---:|---:|---:|---:|---:|"]
-    for r in rows:
-        lines.append(f"| {r['workers']} | {r['nodes']} | {r['env_steps_per_s']:,.0f} | {r['updates_per_s']:.2f} "
-                     f"| {mib(r['object_store_bytes'])} | {r['steady_seconds']} |")
+             "runtime's overhead per worker, not the speed-up real extra machines would give.", ""]
+    lines += markdown_table(["workers", "nodes", "env steps/s", "updates/s", "object store peak (MiB)", "steady s"],
+                            "rrrrrr", [[r["workers"], r["nodes"], f"{r['env_steps_per_s']:,.0f}",
+                                        f"{r['updates_per_s']:.2f}", mib(r["object_store_bytes"]),
+                                        r["steady_seconds"]] for r in rows])
     if series:
         lines += ["", f"## Object store over a {series['seconds']} s local run (2 workers, "
                   f"{series['schedule']})", "",
@@ -199,13 +190,11 @@ def write(rows: list[dict], series: dict | None, out: Path) -> None:
                   f"{series['replay_trajectories_end']} trajectories; object store max "
                   f"{mib(series['object_store_bytes_max'])} MiB, median of the second half "
                   f"{mib(series['object_store_bytes_median_second_half'])} MiB; needed (objects still "
-                  f"referenced) max {mib(series.get('object_store_needed_bytes_max'))} MiB.", "",
-                  "| t (s) | object store used (MiB) | needed (MiB) | replay trajectories |",
-                  "|---:|---:|---:|---:|"]
-        for p in series["samples"]:
-            lines.append(f"| {p['t_s']} | {mib(p['object_store_bytes'])} | "
-                         f"{mib(p.get('object_store_needed_bytes'))} | {p.get('replay_trajectories', '')} |")
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+                  f"referenced) max {mib(series.get('object_store_needed_bytes_max'))} MiB.", ""]
+        lines += markdown_table(["t (s)", "object store used (MiB)", "needed (MiB)", "replay trajectories"], "rrrr",
+                                [[p["t_s"], mib(p["object_store_bytes"]), mib(p.get("object_store_needed_bytes")),
+                                  p.get("replay_trajectories", "")] for p in series["samples"]])
+    write_results(out, {"scaling": rows, "object_store_series": series}, lines)
 
 
 def main() -> None:
@@ -216,7 +205,7 @@ def main() -> None:
     p.add_argument("--series-seconds", type=float, default=120.0)
     p.add_argument("--every", type=float, default=2.0)
     p.add_argument("--quick", action="store_true")
-    p.add_argument("--out", type=Path, default=ROOT / "results/bench/scaling.json")
+    p.add_argument("--out", type=Path, default=RESULTS / "scaling.json")
     args = p.parse_args()
     steps = 4000 if args.quick else args.steps
     rows = []

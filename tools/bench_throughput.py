@@ -20,7 +20,11 @@ so that a drifting load on this shared machine does not favour either. Every tor
 ``--threads`` threads (default 1: the host is shared; 2-thread timings are unreliable under load).
 
 Rows go to results/bench/throughput.json (replacing rows of the same system, schedule and method,
-keeping the others) and a Markdown table with the ratios against the targets beside it.
+keeping the others) and a Markdown table with the ratios against the targets beside it
+(tools/throughput_report.py). ``main`` runs the ``PHASES`` table in order: sampling (bare-env and
+rollout-worker interleaved), bare-update, Ray start (the project's own ``init_ray``), the interleaved
+learner pair, learner-actor, sami-ray-sac against its peers, the CPU presets, the manipulation batch.
+Run it from an installed checkout (``pip install -e .``) or with ``PYTHONPATH=.``.
 
     python tools/bench_throughput.py --manipulation-threads 2   # everything (~20 min on 2 cores)
     python tools/bench_throughput.py --quick          # a smoke test of the tool (~4 min)
@@ -29,125 +33,30 @@ keeping the others) and a Markdown table with the ratios against the targets bes
 from __future__ import annotations
 
 import argparse
-import datetime
-import json
 import os
-import platform
-import shutil
-import sys
 import tempfile
-import time
+from dataclasses import dataclass, field
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-sys.path.insert(0, str(ROOT / "tools"))
 # Large tensors (the manipulation batch) on transparent huge pages: 2 MB pages instead of 4 kB page
 # faults on every fresh allocation. Read once by torch's CPU allocator, so set before torch loads;
-# Ray workers inherit it through ray.init's runtime_env below.
+# Ray workers inherit it (and SAMI_TASKS_DIR) from this process's environment.
 os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
-import yaml  # noqa: E402
 
+from bench_configs import config, learner_config, manipulation_tasks_dir  # noqa: E402
+from benchlib import ROOT, Timer, emit, guarded, machine, start_ray, today  # noqa: E402
 from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
 from sami_ray.algo.rollout import EnvLoop  # noqa: E402
 from sami_ray.algo.specs import env_factory, learner_spec, probe_env, replay_spec  # noqa: E402
-from sami_ray.config import PRECISIONS, Config, load_config  # noqa: E402
+from sami_ray.config import Config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.runtime.actors import PREFETCH_BATCHES  # noqa: E402
 from sami_ray.types import LearnerBatch  # noqa: E402
-
-# HalfCheetah: the same network sizes and batch for every system: MLP 256x256, 256 transitions per batch.
-SCHEDULES = {"utd1": ["algo.train_every=1", "algo.gradient_steps=1"],
-             "reference": ["algo.train_every=128", "algo.gradient_steps=16"],
-             "reference-manipulation": ["algo.train_every=512", "algo.gradient_steps=16"]}
-COMMON = ["env.family=HalfCheetah", "sac.hidden=[256,256]", "sac.gamma=0.99", "log.progress=false"]
-METHOD_PRESETS = {
-    # plain SAC: 256 independent transitions
-    "sac": ["algo.method=sac", "replay.batch_trajectories=256", "replay.window=1", "replay.burn_in=0"],
-    # CPU preset of the encoder methods: 16 windows x 16 steps = 256 transitions, LSTM 64
-    "tesac": ["algo.method=tesac", "encoder.hidden=64", "replay.batch_trajectories=16", "replay.window=16",
-              "replay.burn_in=16"],
-    "satesac": ["algo.method=satesac", "encoder.hidden=64", "replay.batch_trajectories=16",
-                "replay.window=16", "replay.burn_in=16", "contrast.k=16", "contrast.window=32"],
-}
-# The reference code's manipulation batch, on our Fetch task restricted to 4 training tasks.
-MANIPULATION = ["env.family=Fetch", f"env.train_split={'train4'}", "sac.hidden=[512,512,512]",
-                "encoder.hidden=128", "replay.batch_mode=full", "replay.batch_trajectories=256",
-                "contrast.k=256", "contrast.window=0", "log.progress=false"]
-# What the reference code reached on 2 such cores (updates/s, env steps/s), and our targets.
-PAPER_MANIPULATION = {"satesac": (0.32, 10.0), "tesac": (0.78, 23.0)}
-TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
-    ("sami-ray-sac / sb3-sac, utd1", ("sami-ray-sac", "utd1"), ("sb3-sac", "utd1"), "env_steps_per_s", 1.15),
-    ("sami-ray-sac / sb3-sac, reference", ("sami-ray-sac", "reference"), ("sb3-sac", "reference"),
-     "env_steps_per_s", 1.4),
-    ("sami-ray-sac / rllib-sac, utd1", ("sami-ray-sac", "utd1"), ("rllib-sac", "utd1"), "env_steps_per_s", 3.0),
-    ("sami-ray-sac / rllib-sac, reference", ("sami-ray-sac", "reference"), ("rllib-sac", "reference"),
-     "env_steps_per_s", 3.0),
-    ("learner-actor / bare-update, sac", ("learner-actor", "-", "sac"), ("bare-update", "-", "sac"),
-     "updates_per_s", 0.9),
-    ("rollout-worker (4 envs) / bare-env", ("rollout-worker", "-", "satesac", 4), ("bare-env", "-"),
-     "env_steps_per_s", 0.5),
-    ("rollout-worker (8 envs) / bare-env", ("rollout-worker", "-", "satesac", 8), ("bare-env", "-"),
-     "env_steps_per_s", 0.5),
-    ("rollout-worker (16 envs) / bare-env", ("rollout-worker", "-", "satesac", 16), ("bare-env", "-"),
-     "env_steps_per_s", 0.5),
-]
-
-
-def manipulation_tasks_dir() -> str:
-    """A copy of configs/tasks whose Fetch file has a 4-task training split ``train4`` (configs untouched)."""
-    tmp = Path(tempfile.mkdtemp(prefix="sami-bench-tasks-"))
-    for f in (ROOT / "configs" / "tasks").glob("*.yaml"):
-        shutil.copy(f, tmp / f.name)
-    fetch = yaml.safe_load((tmp / "fetch.yaml").read_text())
-    fetch["splits"]["train4"] = {"tasks": fetch["splits"]["train"]["tasks"][:4]}
-    (tmp / "fetch.yaml").write_text(yaml.safe_dump(fetch, sort_keys=False))
-    return str(tmp)
-
-
-def machine() -> dict:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"cores": os.cpu_count(), "cpu": cpu, "gpu": gpu, "torch": torch.__version__}
-
-
-def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None,
-        **extra) -> dict:
-    return {"system": system, "schedule": schedule,
-            "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 3),
-            "updates_per_s": None if updates_per_s is None else round(updates_per_s, 3),
-            "machine": machine(), "date": datetime.date.today().isoformat(),
-            "loadavg1": round(os.getloadavg()[0], 2), **extra}
-
-
-def config(method: str, schedule: str = "reference", extra: list[str] | None = None,
-           precision: str = "fp32") -> Config:
-    extra = (extra or []) + [f"runtime.learner_precision={precision}"]
-    if schedule == "reference-manipulation":
-        return load_config(None, MANIPULATION + [f"algo.method={method}"] + SCHEDULES[schedule] + extra)
-    return load_config(None, COMMON + METHOD_PRESETS[method] + SCHEDULES[schedule] + extra)
-
-
-def shape_of(method: str) -> str:
-    """The batch shape a learner row is measured at: HalfCheetah presets ('-') or the manipulation batch."""
-    return "-" if method == "sac" else "reference-manipulation"
-
-
-def learner_config(method: str, precision: str = "fp32") -> tuple[str, Config]:
-    """(batch shape, config) of a learner row: the SAC batch of the reference schedule, or the manipulation one."""
-    shape = shape_of(method)
-    return shape, config(method, "reference" if shape == "-" else shape, precision=precision)
+from throughput_report import write  # noqa: E402
 
 
 # ---- the limits of this machine -------------------------------------------------------------------
@@ -157,13 +66,12 @@ def bench_bare_env(steps: int) -> dict:
     env = gym.make("HalfCheetah-v5")
     env.reset(seed=0)
     actions = np.random.default_rng(0).uniform(-1, 1, (steps, env.action_space.shape[0])).astype(np.float32)
-    t, c = time.perf_counter(), time.thread_time()
-    for a in actions:
-        _, _, term, trunc, _ = env.step(a)
-        if term or trunc:
-            env.reset()
-    return row("bare-env", "-", steps / (time.perf_counter() - t), None, steps=steps,
-               cpu_steps_per_s=round(steps / (time.thread_time() - c), 1))
+    with Timer() as t:
+        for a in actions:
+            _, _, term, trunc, _ = env.step(a)
+            if term or trunc:
+                env.reset()
+    return row("bare-env", "-", steps / t.wall, None, steps=steps, cpu_steps_per_s=round(steps / t.cpu, 1))
 
 
 def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> dict:
@@ -172,10 +80,10 @@ def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> 
     spec = learner_spec(cfg, probe_env(cfg))
     loop = EnvLoop(env_factory(cfg), envs, Policy(spec), cfg.replay.state_stride, seed=0)
     loop.collect(envs * 50)
-    t, c = time.perf_counter(), time.thread_time()
-    loop.collect(steps)
-    return row("rollout-worker", "-", steps / (time.perf_counter() - t), None, method=method, envs=envs,
-               cpu_steps_per_s=round(steps / (time.thread_time() - c), 1),
+    with Timer() as t:
+        loop.collect(steps)
+    return row("rollout-worker", "-", steps / t.wall, None, method=method, envs=envs,
+               cpu_steps_per_s=round(steps / t.cpu, 1),
                notes=f"{envs} HalfCheetah task envs, one batched encoder+actor call per step, 1 thread")
 
 
@@ -210,12 +118,11 @@ def bench_bare_update(method: str, updates: int, threads: int, data_steps: int, 
     learner, _, b, pre = _premade_batch(cfg, data_steps)
     for _ in range(min(10, updates)):
         learner.update(pre)
-    t, c = time.perf_counter(), time.thread_time()
-    for _ in range(updates):
-        learner.update(pre)
-    wall, cpu = time.perf_counter() - t, time.thread_time() - c
-    return row("bare-update", shape, None, updates / wall, method=method, threads=threads, precision=precision,
-               cpu_ms_per_update=round(1e3 * cpu / updates, 2), **_batch_note(b),
+    with Timer() as t:
+        for _ in range(updates):
+            learner.update(pre)
+    return row("bare-update", shape, None, updates / t.wall, method=method, threads=threads, precision=precision,
+               cpu_ms_per_update=round(1e3 * t.cpu / updates, 2), **_batch_note(b),
                notes="Learner.update on one pre-made batch of tensors, no sampling")
 
 
@@ -243,12 +150,11 @@ def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int
     shape, cfg = learner_config(method, precision)
     trajs, _ = _random_trajectories(cfg, data_steps)
     actor, replay_actor = _learner_actor(cfg, trajs, threads, min(10, updates))
-    t = time.perf_counter()
-    ray.get(actor.train.remote(updates))
-    rate = updates / (time.perf_counter() - t)
+    with Timer() as t:
+        ray.get(actor.train.remote(updates))
     for a in (actor, replay_actor):
         ray.kill(a)
-    return row("learner-actor", shape, None, rate, method=method, threads=threads, precision=precision,
+    return row("learner-actor", shape, None, updates / t.wall, method=method, threads=threads, precision=precision,
                notes=LEARNER_ACTOR_NOTE)
 
 
@@ -265,14 +171,14 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
         learner.update(pre)
     bare, remote, cpu = [], [], []
     for _ in range(rounds):
-        t, c = time.perf_counter(), time.thread_time()
-        for _ in range(updates):
-            learner.update(pre)
-        bare.append(updates / (time.perf_counter() - t))
-        cpu.append(1e3 * (time.thread_time() - c) / updates)
-        t = time.perf_counter()
-        ray.get(actor.train.remote(updates))
-        remote.append(updates / (time.perf_counter() - t))
+        with Timer() as t:
+            for _ in range(updates):
+                learner.update(pre)
+        bare.append(updates / t.wall)
+        cpu.append(1e3 * t.cpu / updates)
+        with Timer() as t:
+            ray.get(actor.train.remote(updates))
+        remote.append(updates / t.wall)
     for a in (actor, replay_actor):
         ray.kill(a)
     mean = lambda v: sum(v) / len(v)  # noqa: E731
@@ -326,114 +232,124 @@ def mean_rows(rows: list[dict]) -> dict:
     return out
 
 
-# ---- output ---------------------------------------------------------------------------------------
-def _threads(r: dict):
-    return r.get("threads", r.get("learner_threads", ""))
+# ---- the run: a table of phases -------------------------------------------------------------------
+@dataclass
+class Bench:
+    """What every phase reads (the command line) and the rows it adds."""
+
+    systems: list[str]
+    methods: list[str]
+    quick: bool
+    threads: int
+    manipulation_threads: int
+    precisions: list[str]
+    out: Path
+    rows: list[dict] = field(default_factory=list)
+
+    def wants(self, *systems: str) -> bool:
+        return all(s in self.systems for s in systems)
+
+    def learner_runs(self, method: str) -> list[tuple]:
+        """(updates, threads, data steps, precision) of the learner rows of ``method``."""
+        manip = method != "sac"
+        n = (2 if manip else 20) if self.quick else (3 if manip else 300)
+        threads = self.manipulation_threads if manip else self.threads
+        return [(n, threads, 3000 if manip else 8000, p) for p in (self.precisions if manip else ["fp32"])]
+
+    def system_steps(self, schedule: str) -> int:
+        """Measured env steps of a whole-system row on a HalfCheetah schedule."""
+        if schedule == "utd1":
+            return 300 if self.quick else 1000
+        return 1024 if self.quick else 4096
 
 
-def _precision(r: dict) -> str:
-    return r.get("precision", "fp32")
+# HalfCheetah episodes are 1000 steps and our worker steps 4 envs: learning may start only once the
+# replay holds a finished episode (4000 steps). Every system gets the same warm-up.
+STARTS = 5000
 
 
-def _key(r: dict) -> tuple:
-    return (r["system"], r["schedule"], r.get("method", ""), r.get("envs", ""), _threads(r), _precision(r))
+def phase_sampling(b: Bench) -> None:
+    """bare-env and the rollout worker interleaved over rounds: the host's per-core speed drifts by tens
+    of percent within minutes (neighbours), and the ratio must not depend on when each was measured."""
+    sampling: dict = {}
+    for _ in range(1 if b.quick else 5):
+        if b.wants("bare-env"):
+            sampling.setdefault("bare", []).extend(guarded(bench_bare_env, 2000 if b.quick else 20000))
+        if b.wants("rollout-worker"):
+            for envs in (4, 8, 16):  # the default 4 envs per worker; more amortise each policy call
+                sampling.setdefault(envs, []).extend(
+                    guarded(bench_rollout_worker, (100 if b.quick else 3000) * envs, "satesac", envs))
+    b.rows += [mean_rows(v) for v in sampling.values() if v]
 
 
-def _find(rows: list[dict], key: tuple, field: str | None = None, precision: str = "fp32") -> dict | None:
-    """The row of ``precision`` matching ``key`` (a prefix of ``_key`` without the precision); of several
-    (thread counts), the fastest in ``field``."""
-    found = [r for r in rows if _key(r)[: len(key)] == key and _precision(r) == precision]
-    if field is not None:
-        found = [r for r in found if r.get(field)] or found
-        found.sort(key=lambda r: -(r.get(field) or 0))
-    return found[0] if found else None
+def _paired(b: Bench, method: str) -> bool:
+    """sac's bare-update and learner-actor rows are measured interleaved (phase_learner_pair)."""
+    return method == "sac" and b.wants("bare-update", "learner-actor")
 
 
-def add_ratios(rows: list[dict]) -> None:
-    """Ratio fields vs each peer (same schedule), vs the machine limits, vs the reference code."""
-    for r in rows:
-        if r["system"].startswith("sami-ray-") and r["schedule"] in ("utd1", "reference"):
-            for peer in ("sb3-sac", "rllib-sac"):
-                p = _find(rows, (peer, r["schedule"]), "env_steps_per_s")
-                if p and p["env_steps_per_s"]:
-                    r[f"ratio_vs_{peer.replace('-', '_')}"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
-        if r["system"] == "learner-actor":
-            p = _find(rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)),
-                      precision=_precision(r))
-            if p and p["updates_per_s"]:
-                r["ratio_vs_bare_update"] = round(r["updates_per_s"] / p["updates_per_s"], 3)
-        if r["system"] == "rollout-worker":
-            p = _find(rows, ("bare-env", "-"))
-            if p:
-                r["ratio_vs_bare_env"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
-        method = r.get("method") or r["system"].removeprefix("sami-ray-")
-        if r["schedule"] == "reference-manipulation" and method in PAPER_MANIPULATION:
-            upd, env = PAPER_MANIPULATION[method]
-            r["ratio_vs_paper_updates"] = round(r["updates_per_s"] / upd, 3)
-            if r["env_steps_per_s"] is not None:
-                r["ratio_vs_paper_env_steps"] = round(r["env_steps_per_s"] / env, 3)
+def phase_bare_update(b: Bench) -> None:
+    for method in b.methods if b.wants("bare-update") else []:
+        for run in [] if _paired(b, method) else b.learner_runs(method):
+            b.rows += guarded(bench_bare_update, method, *run)
 
 
-def target_table(rows: list[dict]) -> list[str]:
-    lines = ["| comparison | ratio | target | passed |", "|---|---:|---:|---|"]
-
-    def line(name, num, den, field, target):
-        if num is None or den is None or not num.get(field) or not den.get(field):
-            lines.append(f"| {name} | not measured | >= {target:g} | |")
-            return
-        ratio = num[field] / den[field]
-        th = f" ({_threads(num)} thread{'s' if _threads(num) != 1 else ''})" if _threads(num) != "" else ""
-        lines.append(f"| {name}{th} | {ratio:.2f} | >= {target:g} | {'yes' if ratio >= target else 'NO'} |")
-
-    for name, num, den, field, target in TARGETS:
-        line(name, _find(rows, num, field), _find(rows, den, field), field, target)
-    for precision in PRECISIONS:
-        tag = "" if precision == "fp32" else f", learner in {precision}"
-        for method, (upd, env) in PAPER_MANIPULATION.items():
-            for field, ref in (("updates_per_s", upd), ("env_steps_per_s", env)):
-                r = _find(rows, (f"sami-ray-{method}", "reference-manipulation"), field, precision)
-                label = "updates/s" if field == "updates_per_s" else "env steps/s"
-                line(f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation{tag}", r,
-                     {field: ref}, field, 2.0)
-            b = _find(rows, ("bare-update", "reference-manipulation", method), "updates_per_s", precision)
-            line(f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch{tag}", b,
-                 {"updates_per_s": upd}, "updates_per_s", 2.0)
-    return lines
+def phase_learner_pair(b: Bench) -> None:
+    if _paired(b, "sac") and "sac" in b.methods:
+        for r in bench_learner_pair("sac", 5 if b.quick else 200, b.threads, 8000, 2 if b.quick else 5):
+            b.rows.append(emit(r))
 
 
-def write(rows: list[dict], out: Path) -> None:
-    out.parent.mkdir(parents=True, exist_ok=True)
-    old = json.loads(out.read_text()) if out.exists() else []
-    fresh = {_key(r) for r in rows}
-    merged = [r for r in old if _key(r) not in fresh] + rows
-    add_ratios(merged)
-    out.write_text(json.dumps(merged, indent=1) + "\n")
-    m = merged[-1]["machine"]
-    mach = f"{m['cores']} cores, {m['cpu']}" + (f", {m['gpu']}" if m.get("gpu") else ", no GPU")
-    fmt = lambda v: "" if v is None else (f"{v:,.1f}" if v >= 10 else f"{v:.3g}")  # noqa: E731
-    lines = [f"# Throughput ({mach}, torch {m['torch']})", "",
-             "Generated by `tools/bench_throughput.py` on one machine. Rows can come from several invocations "
-             "(the file keeps rows it did not re-measure); every ratio below is between rows measured side by "
-             "side in one invocation (sb3-sac and sami-ray-sac interleaved sb3, ours, ours, sb3; bare-update and "
-             "learner-actor interleaved), or against the reference code's published rates. Thread counts are "
-             "those of the learners (ours and the peers'); where several were measured the table takes the "
-             "faster row.", "",
-             "## Ratios against the targets", ""] + target_table(merged) + [
-             "", "## Rows", "",
-             "| system | schedule | method | envs | env steps/s | updates/s | threads | precision | load (1 min) "
-             "| date |",
-             "|---|---|---|---:|---:|---:|---:|---|---:|---|"]
-    for r in merged:
-        threads = r.get("threads", r.get("learner_threads", ""))
-        lines.append(f"| {r['system']} | {r['schedule']} | {r.get('method', '')} | {r.get('envs', '')} | "
-                     f"{fmt(r['env_steps_per_s'])} | "
-                     f"{fmt(r['updates_per_s'])} | {threads} | {_precision(r)} | {r.get('loadavg1', '')} | "
-                     f"{r['date']} |")
-    lines += ["", "Notes per row are in `throughput.json`."]
-    out.with_suffix(".md").write_text("\n".join(lines) + "\n")
+def phase_learner_actor(b: Bench) -> None:
+    if not b.wants("learner-actor"):
+        return
+    for method in b.methods:
+        for run in [] if _paired(b, method) else b.learner_runs(method):
+            b.rows += guarded(bench_learner_actor, method, *run)
+    write(b.rows, b.out)
 
 
-def main() -> None:
+def phase_sac_against_peers(b: Bench) -> None:
+    """sami-ray-sac and sb3-sac in the order sb3, ours, ours, sb3 (ABBA), then rllib-sac."""
+    if "sac" not in b.methods:
+        return
+    for schedule in ("utd1", "reference"):
+        steps, ours, sb3 = b.system_steps(schedule), [], []
+        measure = {"sb3-sac": (sb3, lambda: guarded(bench_peer, "sb3-sac", schedule, steps, STARTS, b.threads)),
+                   "sami-ray": (ours, lambda: guarded(bench_system, "sac", schedule, steps, STARTS, b.threads))}
+        for system in ("sb3-sac", "sami-ray", "sami-ray", "sb3-sac"):
+            if b.wants(system):
+                rows, measured = measure[system]
+                rows += measured()
+        b.rows += [mean_rows(x) for x in (ours, sb3) if x]
+        if b.wants("rllib-sac"):
+            steps = (100 if b.quick else 200) if schedule == "utd1" else (512 if b.quick else 1024)
+            b.rows += guarded(bench_peer, "rllib-sac", schedule, steps, STARTS, b.threads)
+        write(b.rows, b.out)
+
+
+def phase_cpu_preset(b: Bench) -> None:
+    if not b.wants("sami-ray-cpu-preset"):
+        return
+    for schedule in ("utd1", "reference"):
+        for method in ("tesac", "satesac"):
+            b.rows += guarded(bench_system, method, schedule, b.system_steps(schedule), STARTS, b.threads)
+        write(b.rows, b.out)
+
+
+def phase_manipulation(b: Bench) -> None:
+    for method in (m for m in b.methods if m != "sac") if b.wants("sami-ray") else []:
+        for precision in b.precisions:
+            b.rows += guarded(bench_system, method, "reference-manipulation", 512 if b.quick else 1536, 1000,
+                              b.manipulation_threads, precision)
+            write(b.rows, b.out)
+
+
+# In order: what needs no Ray, then Ray started once for everything that does.
+PHASES = [phase_sampling, phase_bare_update, lambda b: start_ray(), phase_learner_pair, phase_learner_actor,
+          phase_sac_against_peers, phase_cpu_preset, phase_manipulation]
+
+
+def parse_args(argv: list[str] | None = None) -> Bench:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--systems", default="bare-env,rollout-worker,bare-update,learner-actor,sami-ray,sb3-sac,"
                                         "rllib-sac,sami-ray-cpu-preset",
@@ -448,102 +364,21 @@ def main() -> None:
     p.add_argument("--manipulation-precisions", default="fp32,bf16",
                    help="learner precisions measured at the manipulation batch (runtime.learner_precision)")
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
-    args = p.parse_args()
-    systems, methods = args.systems.split(","), args.methods.split(",")
-    q, th = args.quick, args.threads
-    mth = args.manipulation_threads or th
-    precisions = args.manipulation_precisions.split(",")
+    a = p.parse_args(argv)
+    return Bench(a.systems.split(","), a.methods.split(","), a.quick, a.threads,
+                 a.manipulation_threads or a.threads, a.manipulation_precisions.split(","), a.out)
+
+
+def main(argv: list[str] | None = None) -> None:
+    bench = parse_args(argv)
     os.environ["SAMI_TASKS_DIR"] = manipulation_tasks_dir()
-    rows = []
-
-    def emit(r: dict) -> dict:
-        print(json.dumps({k: v for k, v in r.items() if k not in ("machine", "notes")}), flush=True)
-        return r
-
-    def guarded(fn, *a) -> list[dict]:
-        """One measurement; a failing system is reported and skipped, not fatal to the whole run."""
-        try:
-            return [emit(fn(*a))]
-        except Exception as err:  # noqa: BLE001
-            print(f"FAILED {fn.__name__}{a}: {type(err).__name__}: {str(err).splitlines()[0][:300]}", flush=True)
-            return []
-
-    # bare-env and the rollout worker interleaved over rounds: the host's per-core speed drifts by tens
-    # of percent within minutes (neighbours), and the ratio must not depend on when each was measured
-    sampling: dict = {}
-    for _ in range(1 if q else 5):
-        if "bare-env" in systems:
-            sampling.setdefault("bare", []).extend(guarded(bench_bare_env, 2000 if q else 20000))
-        if "rollout-worker" in systems:
-            for envs in (4, 8, 16):  # the default 4 envs per worker; more amortise each policy call
-                sampling.setdefault(envs, []).extend(
-                    guarded(bench_rollout_worker, (100 if q else 3000) * envs, "satesac", envs))
-    rows += [mean_rows(v) for v in sampling.values() if v]
-    paired = {"bare-update", "learner-actor"} <= set(systems)
-    if "bare-update" in systems:
-        for method in methods:
-            if paired and method == "sac":
-                continue  # measured below, interleaved with learner-actor
-            manip = method != "sac"
-            n = (2 if manip else 20) if q else (3 if manip else 300)
-            for precision in precisions if manip else ["fp32"]:
-                rows += guarded(bench_bare_update, method, n, mth if manip else th, 3000 if manip else 8000,
-                                precision)
+    for phase in PHASES:
+        phase(bench)
     import ray
 
-    ray.init(address="local", num_cpus=os.cpu_count(), include_dashboard=False, log_to_driver=False,
-             runtime_env={"env_vars": {"PYTHONPATH": str(ROOT), "SAMI_TASKS_DIR": os.environ["SAMI_TASKS_DIR"],
-                                       "THP_MEM_ALLOC_ENABLE": os.environ["THP_MEM_ALLOC_ENABLE"]}})
-    where = ray.get(ray.remote(lambda: __import__("sami_ray").__file__).remote())
-    print(f"sami_ray inside Ray workers: {where}", flush=True)
-    assert where.startswith(str(ROOT)), f"Ray workers import sami_ray from {where}, not {ROOT}"
-    if paired and "sac" in methods:
-        for r in bench_learner_pair("sac", 5 if q else 200, th, 8000, 2 if q else 5):
-            rows.append(emit(r))
-    if "learner-actor" in systems:
-        for method in methods:
-            if paired and method == "sac":
-                continue
-            manip = method != "sac"
-            n = (2 if manip else 20) if q else (3 if manip else 300)
-            for precision in precisions if manip else ["fp32"]:
-                rows += guarded(bench_learner_actor, method, n, mth if manip else th, 3000 if manip else 8000,
-                                precision)
-        write(rows, args.out)
-    # HalfCheetah episodes are 1000 steps and our worker steps 4 envs: learning may start only once
-    # the replay holds a finished episode (4000 steps). Every system gets the same warm-up.
-    starts = 5000
-    if "sac" in methods:
-        for schedule in ("utd1", "reference"):
-            steps = (300 if q else 1000) if schedule == "utd1" else (1024 if q else 4096)
-            ours, sb3 = [], []
-            if "sb3-sac" in systems:
-                sb3 += guarded(bench_peer, "sb3-sac", schedule, steps, starts, th)
-            if "sami-ray" in systems:
-                ours += guarded(bench_system, "sac", schedule, steps, starts, th)
-                ours += guarded(bench_system, "sac", schedule, steps, starts, th)
-            if "sb3-sac" in systems:
-                sb3 += guarded(bench_peer, "sb3-sac", schedule, steps, starts, th)
-            rows += [mean_rows(x) for x in (ours, sb3) if x]
-            if "rllib-sac" in systems:
-                steps = (100 if q else 200) if schedule == "utd1" else (512 if q else 1024)
-                rows += guarded(bench_peer, "rllib-sac", schedule, steps, starts, th)
-            write(rows, args.out)
-    if "sami-ray-cpu-preset" in systems:
-        for schedule in ("utd1", "reference"):
-            steps = (300 if q else 1000) if schedule == "utd1" else (1024 if q else 4096)
-            for method in ("tesac", "satesac"):
-                rows += guarded(bench_system, method, schedule, steps, starts, th)
-            write(rows, args.out)
-    if "sami-ray" in systems:
-        for method in (m for m in methods if m != "sac"):
-            for precision in precisions:
-                rows += guarded(bench_system, method, "reference-manipulation", 512 if q else 1536, 1000, mth,
-                                precision)
-                write(rows, args.out)
     ray.shutdown()
-    write(rows, args.out)
-    print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
+    write(bench.rows, bench.out)
+    print(f"wrote {bench.out} and {bench.out.with_suffix('.md')}")
 
 
 if __name__ == "__main__":

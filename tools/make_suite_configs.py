@@ -11,16 +11,14 @@ task. Run `python tools/make_suite_configs.py` after changing a task set.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
+from sami_ray.config import METHODS
+from sami_ray.tasks import FAMILIES, load_task_sets
 
-from sami_ray.config import METHODS  # noqa: E402
-from sami_ray.tasks import FAMILIES, load_task_sets  # noqa: E402
+ROOT = Path(__file__).resolve().parents[1]
 
 OUT = ROOT / "configs" / "suite"
 MANIPULATION = {"Fetch"}

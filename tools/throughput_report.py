@@ -1,0 +1,137 @@
+"""The ratios and tables of tools/bench_throughput.py: rows against each other and against the targets.
+
+Rows are merged into ``results/bench/throughput.json`` (a re-measured row replaces the row of the same
+system, schedule, method, envs, threads and precision; the others stay), then every ratio is recomputed
+and ``throughput.md`` rewritten.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from benchlib import machine_line, markdown_table, write_results
+from sami_ray.config import PRECISIONS
+
+# What the reference code reached on 2 such cores (updates/s, env steps/s), and our targets.
+PAPER_MANIPULATION = {"satesac": (0.32, 10.0), "tesac": (0.78, 23.0)}
+TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
+    ("sami-ray-sac / sb3-sac, utd1", ("sami-ray-sac", "utd1"), ("sb3-sac", "utd1"), "env_steps_per_s", 1.15),
+    ("sami-ray-sac / sb3-sac, reference", ("sami-ray-sac", "reference"), ("sb3-sac", "reference"),
+     "env_steps_per_s", 1.4),
+    ("sami-ray-sac / rllib-sac, utd1", ("sami-ray-sac", "utd1"), ("rllib-sac", "utd1"), "env_steps_per_s", 3.0),
+    ("sami-ray-sac / rllib-sac, reference", ("sami-ray-sac", "reference"), ("rllib-sac", "reference"),
+     "env_steps_per_s", 3.0),
+    ("learner-actor / bare-update, sac", ("learner-actor", "-", "sac"), ("bare-update", "-", "sac"),
+     "updates_per_s", 0.9),
+    ("rollout-worker (4 envs) / bare-env", ("rollout-worker", "-", "satesac", 4), ("bare-env", "-"),
+     "env_steps_per_s", 0.5),
+    ("rollout-worker (8 envs) / bare-env", ("rollout-worker", "-", "satesac", 8), ("bare-env", "-"),
+     "env_steps_per_s", 0.5),
+    ("rollout-worker (16 envs) / bare-env", ("rollout-worker", "-", "satesac", 16), ("bare-env", "-"),
+     "env_steps_per_s", 0.5),
+]
+
+
+
+def _threads(r: dict):
+    return r.get("threads", r.get("learner_threads", ""))
+
+
+def _precision(r: dict) -> str:
+    return r.get("precision", "fp32")
+
+
+def _key(r: dict) -> tuple:
+    return (r["system"], r["schedule"], r.get("method", ""), r.get("envs", ""), _threads(r), _precision(r))
+
+
+def _find(rows: list[dict], key: tuple, field: str | None = None, precision: str = "fp32") -> dict | None:
+    """The row of ``precision`` matching ``key`` (a prefix of ``_key`` without the precision); of several
+    (thread counts), the fastest in ``field``."""
+    found = [r for r in rows if _key(r)[: len(key)] == key and _precision(r) == precision]
+    if field is not None:
+        found = [r for r in found if r.get(field)] or found
+        found.sort(key=lambda r: -(r.get(field) or 0))
+    return found[0] if found else None
+
+
+def add_ratios(rows: list[dict]) -> None:
+    """Ratio fields vs each peer (same schedule), vs the machine limits, vs the reference code."""
+    for r in rows:
+        if r["system"].startswith("sami-ray-") and r["schedule"] in ("utd1", "reference"):
+            for peer in ("sb3-sac", "rllib-sac"):
+                p = _find(rows, (peer, r["schedule"]), "env_steps_per_s")
+                if p and p["env_steps_per_s"]:
+                    r[f"ratio_vs_{peer.replace('-', '_')}"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
+        if r["system"] == "learner-actor":
+            p = _find(rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)),
+                      precision=_precision(r))
+            if p and p["updates_per_s"]:
+                r["ratio_vs_bare_update"] = round(r["updates_per_s"] / p["updates_per_s"], 3)
+        if r["system"] == "rollout-worker":
+            p = _find(rows, ("bare-env", "-"))
+            if p:
+                r["ratio_vs_bare_env"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
+        method = r.get("method") or r["system"].removeprefix("sami-ray-")
+        if r["schedule"] == "reference-manipulation" and method in PAPER_MANIPULATION:
+            upd, env = PAPER_MANIPULATION[method]
+            r["ratio_vs_paper_updates"] = round(r["updates_per_s"] / upd, 3)
+            if r["env_steps_per_s"] is not None:
+                r["ratio_vs_paper_env_steps"] = round(r["env_steps_per_s"] / env, 3)
+
+
+def target_table(rows: list[dict]) -> list[str]:
+    lines = ["| comparison | ratio | target | passed |", "|---|---:|---:|---|"]
+
+    def line(name, num, den, field, target):
+        if num is None or den is None or not num.get(field) or not den.get(field):
+            lines.append(f"| {name} | not measured | >= {target:g} | |")
+            return
+        ratio = num[field] / den[field]
+        th = f" ({_threads(num)} thread{'s' if _threads(num) != 1 else ''})" if _threads(num) != "" else ""
+        lines.append(f"| {name}{th} | {ratio:.2f} | >= {target:g} | {'yes' if ratio >= target else 'NO'} |")
+
+    for name, num, den, field, target in TARGETS:
+        line(name, _find(rows, num, field), _find(rows, den, field), field, target)
+    for precision in PRECISIONS:
+        tag = "" if precision == "fp32" else f", learner in {precision}"
+        for method, (upd, env) in PAPER_MANIPULATION.items():
+            for field, ref in (("updates_per_s", upd), ("env_steps_per_s", env)):
+                r = _find(rows, (f"sami-ray-{method}", "reference-manipulation"), field, precision)
+                label = "updates/s" if field == "updates_per_s" else "env steps/s"
+                line(f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation{tag}", r,
+                     {field: ref}, field, 2.0)
+            b = _find(rows, ("bare-update", "reference-manipulation", method), "updates_per_s", precision)
+            line(f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch{tag}", b,
+                 {"updates_per_s": upd}, "updates_per_s", 2.0)
+    return lines
+
+
+INTRO = ("Generated by `tools/bench_throughput.py` on one machine. Rows can come from several invocations "
+         "(the file keeps rows it did not re-measure); every ratio below is between rows measured side by "
+         "side in one invocation (sb3-sac and sami-ray-sac interleaved sb3, ours, ours, sb3; bare-update and "
+         "learner-actor interleaved), or against the reference code's published rates. Thread counts are "
+         "those of the learners (ours and the peers'); where several were measured the table takes the "
+         "faster row.")
+
+
+def _fmt(v) -> str:
+    return "" if v is None else (f"{v:,.1f}" if v >= 10 else f"{v:.3g}")
+
+
+def write(rows: list[dict], out: Path) -> None:
+    old = json.loads(out.read_text()) if out.exists() else []
+    fresh = {_key(r) for r in rows}
+    merged = [r for r in old if _key(r) not in fresh] + rows
+    add_ratios(merged)
+    m = merged[-1]["machine"]
+    table = markdown_table(
+        ["system", "schedule", "method", "envs", "env steps/s", "updates/s", "threads", "precision",
+         "load (1 min)", "date"], "lllrrrrlrl",
+        [[r["system"], r["schedule"], r.get("method", ""), r.get("envs", ""), _fmt(r["env_steps_per_s"]),
+          _fmt(r["updates_per_s"]), _threads(r), _precision(r), r.get("loadavg1", ""), r["date"]]
+         for r in merged])
+    lines = [f"# Throughput ({machine_line(m)}, torch {m['torch']})", "", INTRO, "",
+             "## Ratios against the targets", ""] + target_table(merged) + [
+             "", "## Rows", ""] + table + ["", "Notes per row are in `throughput.json`."]
+    write_results(out, merged, lines)
