@@ -300,8 +300,8 @@ def validate_runnable(cfg: Config, resume: str | Path | None = None) -> None:
     than the config: ``env.train_split`` and every ``env.eval_splits`` entry exist in the family's task
     sets; the environment builds with a flat Box space; ``replay.capacity_bytes`` holds at least two
     trajectories of ``max_episode_steps`` per task; ``runtime.device=cuda`` has a GPU on a local run;
-    ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), the
-    newest readable checkpoint's network shapes match this config. Raises a one-line ConfigError (or
+    ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), it has
+    a readable checkpoint whose network shapes match this config. Raises a one-line ConfigError (or
     TaskError for a broken task file); writes nothing and starts no Ray, so ``--dry-run`` runs it too.
     """
     from sami_ray.preflight import check_runnable  # builds an env and a learner: not needed to load

@@ -27,6 +27,8 @@ def check_runnable(cfg: Config, resume: Path | None = None) -> None:
     if resume is None:
         _check_log_root(cfg)
     else:
+        from sami_ray.rundir import refuse_if_in_use
+        refuse_if_in_use(Path(resume), f"--resume {resume}")
         _check_resume_shapes(cfg, env, Path(resume))
 
 
@@ -101,13 +103,16 @@ def _can_make_dirs_in(directory: Path) -> bool:
 
 
 def _check_resume_shapes(cfg: Config, env, run_dir: Path) -> None:
-    """The checkpoint's network shapes are the ones this config builds, else a one-line error naming the
-    changed fields (the learner could not load its weights)."""
-    from sami_ray.checkpoint import newest_readable, network_shapes
+    """There is a readable checkpoint, and its network shapes are the ones this config builds, else a
+    one-line error naming the changed fields (the learner could not load its weights)."""
+    from sami_ray.checkpoint import list_checkpoints, newest_readable, network_shapes
 
     found = newest_readable(run_dir)
     if found is None:
-        return  # a run that stopped before its first checkpoint starts from fresh weights
+        count = len(list_checkpoints(run_dir))
+        raise ConfigError(f"--resume {run_dir}: no readable checkpoint to resume from "
+                          f"({count} unreadable)" if count else f"--resume {run_dir}: no checkpoint yet: the "
+                          f"run stopped before its first one; start a new run instead")
     path, (state, _, config_yaml) = found
     expected = network_shapes(_fresh_learner_state(cfg, env))
     if network_shapes(state) == expected:

@@ -43,6 +43,12 @@ def resolve_run_path(path: Path) -> Path:
     return path
 
 
+def refuse_if_in_use(path: Path, what: str) -> None:
+    """The one-line error of a run directory another process holds; writes nothing (probe and let go)."""
+    if (Path(path) / LOCK).is_file():
+        os.close(RunDir._lock(Path(path), what, create=False))
+
+
 class RunDir:
     def __init__(self, path: Path, lock_fd: int | None = None):
         self.path = Path(path)
@@ -50,8 +56,8 @@ class RunDir:
         self._attach_log()
 
     @staticmethod
-    def _lock(path: Path, what: str) -> int:
-        fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644)
+    def _lock(path: Path, what: str, create: bool = True) -> int:
+        fd = os.open(path / LOCK, os.O_RDWR | os.O_CREAT, 0o644) if create else os.open(path / LOCK, os.O_RDONLY)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -59,8 +65,9 @@ class RunDir:
             os.close(fd)
             raise ConfigError(f"{what}: {path} is in use by another run (pid {holder}); wait for it to end "
                               f"or choose another log.name") from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        if create:
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, str(os.getpid()).encode(), 0)
         return fd
 
     @classmethod

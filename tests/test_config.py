@@ -80,3 +80,30 @@ def test_base_files_are_overlaid_and_loops_are_refused(tmp_path):
     (tmp_path / "b.yaml").write_text("base: a.yaml\n")
     with pytest.raises(ConfigError, match="loops back"):
         load_config(tmp_path / "a.yaml")
+
+
+def test_choices_come_from_the_code_that_implements_them():
+    from sami_ray import config
+    from sami_ray.losses.contrastive import LOSS_FORMS
+    from sami_ray.replay.samplers import ContrastSampler
+    from sami_ray.tasks import FAMILIES
+
+    assert config.SAMPLERS == tuple(s.value for s in ContrastSampler)
+    assert config.LOSS_FORMS == tuple(LOSS_FORMS)
+    assert config.METHODS == tuple(config.METHOD_SAMPLER)
+    for form in LOSS_FORMS:
+        assert load_config(None, [f"contrast.form={form}"]).contrast.form == form
+    for family in FAMILIES:
+        assert load_config(None, [f"env.family={family}"]).env.family == family
+
+
+def test_config_fields_and_task_features_share_one_range_check():
+    from sami_ray.tasks.features import TaskError, mass_scale
+
+    for value, words in ((float("nan"), "is not a finite number"), (0.0, "is out of range: allowed 0.0 < x <= 10.0")):
+        with pytest.raises(TaskError, match=words):
+            mass_scale().check_value(value)
+    with pytest.raises(ConfigError, match="is not a finite number"):
+        load_config(None, ["sac.gamma=.nan"])
+    with pytest.raises(ConfigError, match=r"is out of range: allowed 0.0 < x <= 1.0"):
+        load_config(None, ["sac.gamma=0.0"])

@@ -62,6 +62,15 @@ def test_unreadable_newest_checkpoint_falls_back_to_the_older_one_with_a_warning
     assert (path / "checkpoints" / "unreadable-ckpt-000000000200").is_dir()     # kept for inspection
 
 
+def test_resume_with_no_readable_checkpoint_is_refused_and_renames_nothing(tmp_path, capsys):
+    path = _run_with_checkpoints(tmp_path, steps=(100,))
+    (ck.list_checkpoints(path)[0] / "learner.pt").write_bytes(b"")
+    assert cli.main(["train", "--resume", str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "no readable checkpoint to resume from (1 unreadable)" in err[0]
+    assert [p.name for p in ck.list_checkpoints(path)] == ["ckpt-000000000100"]
+
+
 def test_resume_of_a_checkpoint_directory_is_refused_and_names_the_run(tmp_path, capsys):
     path = _run_with_checkpoints(tmp_path)
     ckpt = ck.list_checkpoints(path)[-1]
@@ -73,8 +82,7 @@ def test_resume_of_a_checkpoint_directory_is_refused_and_names_the_run(tmp_path,
 
 
 def test_a_second_process_on_a_running_directory_is_refused(tmp_path):
-    cfg = _cfg(tmp_path)
-    run = RunDir.create(cfg)
+    run = RunDir.resume(_run_with_checkpoints(tmp_path))
     try:
         out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(run.path)],
                              capture_output=True, text=True, timeout=180)

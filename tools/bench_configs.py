@@ -39,15 +39,6 @@ def manipulation_tasks_dir() -> str:
     return str(tmp)
 
 
-def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None,
-        **extra) -> dict:
-    return {"system": system, "schedule": schedule,
-            "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 3),
-            "updates_per_s": None if updates_per_s is None else round(updates_per_s, 3),
-            "machine": machine(), "date": today(),
-            "loadavg1": round(os.getloadavg()[0], 2), **extra}
-
-
 def config(method: str, schedule: str = "reference", extra: list[str] | None = None,
            precision: str = "fp32") -> Config:
     extra = (extra or []) + [f"runtime.learner_precision={precision}"]

@@ -59,6 +59,15 @@ from sami_ray.types import LearnerBatch  # noqa: E402
 from throughput_report import write  # noqa: E402
 
 
+def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None,
+        **extra) -> dict:
+    return {"system": system, "schedule": schedule,
+            "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 3),
+            "updates_per_s": None if updates_per_s is None else round(updates_per_s, 3),
+            "machine": machine(), "date": today(),
+            "loadavg1": round(os.getloadavg()[0], 2), **extra}
+
+
 # ---- the limits of this machine -------------------------------------------------------------------
 def bench_bare_env(steps: int) -> dict:
     import gymnasium as gym
