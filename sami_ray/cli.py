@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from sami_ray.checkpoint import CheckpointError
-from sami_ray.config import ConfigError, field_help, load_config, to_yaml, validate_runnable
+from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml, validate_runnable
 from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.tasks import FAMILIES, TaskError
 
@@ -40,7 +40,7 @@ def _train(args: argparse.Namespace) -> int:
     return _start_run(cfg, run_path, args.eval_episodes)
 
 
-def _start_run(cfg, run_path: Path | None, eval_episodes: int) -> int:
+def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int) -> int:
     from sami_ray.runtime.driver import run  # imports Ray only when training
     summary = run(cfg, resume=run_path, eval_episodes=eval_episodes)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "checkpoint", "counters", "steady", "eval")
