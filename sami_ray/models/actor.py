@@ -20,6 +20,7 @@ class TanhGaussianActor(nn.Module):
         high = torch.full((act_dim,), 1.0) if action_high is None else torch.as_tensor(action_high).float()
         self.register_buffer("action_scale", (high - low) / 2)
         self.register_buffer("action_bias", (high + low) / 2)
+        self._linears = [m for m in self.net if isinstance(m, nn.Linear)]
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
         """obs [N, O] -> (action [N, A] in the env's bounds, log pi [N] of the tanh output in [-1, 1])."""
@@ -36,3 +37,16 @@ class TanhGaussianActor(nn.Module):
         # -dim(A) entropy target means the same on every family whatever its action bounds
         log_prob = (gauss - log_det).sum(-1)
         return a * self.action_scale + self.action_bias, log_prob
+
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """The action of ``forward`` without its log-probability, as fused ops (``addmm`` per layer, in-place
+        activations): acting calls it once per env step, where each operator's dispatch costs as much as
+        its maths. Verified equal to ``forward`` in the tests."""
+        *hidden, out = self._linears
+        x = obs
+        for layer in hidden:
+            x = torch.addmm(layer.bias, x, layer.weight.t()).relu_()
+        mean, log_std = torch.addmm(out.bias, x, out.weight.t()).chunk(2, dim=-1)
+        u = mean if deterministic else torch.addcmul(
+            mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp_(), torch.randn_like(mean))
+        return torch.addcmul(self.action_bias, u.tanh_(), self.action_scale)
