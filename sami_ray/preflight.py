@@ -86,9 +86,13 @@ def _check_log_root(cfg: Config) -> None:
         raise ConfigError(f"log.root={cfg.log.root}: {existing} is not a directory")
     if not _can_make_dirs_in(existing):
         raise ConfigError(f"log.root={cfg.log.root}: cannot make directories in {existing}")
-    target = root / cfg.log.name if cfg.log.name else None
-    if target is not None and target.exists() and not target.is_dir():
+    if not cfg.log.name:
+        return  # a default name is new
+    target = root / cfg.log.name
+    if target.exists() and not target.is_dir():
         raise ConfigError(f"log.name={cfg.log.name}: {target} exists and is not a directory")
+    from sami_ray.rundir import refuse_if_used
+    refuse_if_used(target, cfg.log.name)
 
 
 def _can_make_dirs_in(directory: Path) -> bool:

@@ -43,6 +43,13 @@ def resolve_run_path(path: Path) -> Path:
     return path
 
 
+def refuse_if_used(path: Path, name: str) -> None:
+    """A new run never takes a directory that holds another run's files (a crashed run's replay log)."""
+    if path.is_dir() and any(p.name != LOCK for p in path.iterdir()):
+        raise ConfigError(f"log.name={name}: {path} already holds a run; resume it with --resume {path} "
+                          f"or choose another log.name")
+
+
 def refuse_if_in_use(path: Path, what: str) -> None:
     """The one-line error of a run directory another process holds; writes nothing (probe and let go)."""
     if (Path(path) / LOCK).is_file():
@@ -77,22 +84,16 @@ class RunDir:
         validate_runnable(cfg)
         name = cfg.log.name or default_name(cfg)
         path = Path(cfg.log.root) / name
-        cls._refuse_used(path, name)
+        refuse_if_used(path, name)
         path.mkdir(parents=True, exist_ok=True)
         fd = cls._lock(path, f"log.name={name}")
         try:
-            cls._refuse_used(path, name)  # another process may have started it meanwhile
+            refuse_if_used(path, name)  # another process may have started it meanwhile
         except ConfigError:
             os.close(fd)
             raise
         (path / "config.yaml").write_text(to_yaml(cfg))
         return cls(path, fd)
-
-    @staticmethod
-    def _refuse_used(path: Path, name: str) -> None:
-        if path.is_dir() and any(p.name != LOCK for p in path.iterdir()):
-            raise ConfigError(f"log.name={name}: {path} already holds a run; resume it with --resume {path} "
-                              f"or choose another log.name")
 
     @classmethod
     def resume(cls, path: Path, cfg: Config | None = None) -> "RunDir":

@@ -100,6 +100,8 @@ def test_a_new_run_never_reuses_a_directory_with_a_run_in_it(tmp_path):
     (tmp_path / "r" / "replay").mkdir(parents=True)  # a crashed run's log, no checkpoint yet
     with pytest.raises(ConfigError, match="already holds a run; resume it with --resume"):
         RunDir.create(_cfg(tmp_path))
+    assert cli.main(["train", "--dry-run", "--set", f"log.root={tmp_path}", "--set", "log.name=r",
+                     "--set", "env.family=Pendulum"]) == 2  # --dry-run says so too
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["replay"]
 
 
