@@ -20,6 +20,7 @@ SHAPE_FIELDS = (("env", "family"), ("env", "expose_context"), ("algo", "method")
 
 
 def check_runnable(cfg: Config, resume: Path | None = None) -> None:
+    """See :func:`sami_ray.config.validate_runnable`; cheapest checks first."""
     _check_splits(cfg)
     env = _probe(cfg)
     _check_replay_fits(cfg, env)
