@@ -353,8 +353,13 @@ def phase_manipulation(b: Bench) -> None:
             write(b.rows, b.out)
 
 
+def phase_start_ray(b: Bench) -> None:
+    """One local Ray for every phase after this one (the project's own init_ray)."""
+    start_ray()
+
+
 # In order: what needs no Ray, then Ray started once for everything that does.
-PHASES = [phase_sampling, phase_bare_update, lambda b: start_ray(), phase_learner_pair, phase_learner_actor,
+PHASES = [phase_sampling, phase_bare_update, phase_start_ray, phase_learner_pair, phase_learner_actor,
           phase_sac_against_peers, phase_cpu_preset, phase_manipulation]
 
 
