@@ -31,7 +31,7 @@ class Trajectory(NamedTuple):
         return int(self.rewards.shape[0])
 
     @property
-    def return_tag(self) -> float:
+    def mean_step_reward(self) -> float:
         """Mean per-step reward over exactly this episode's rewards."""
         return float(self.rewards.mean()) if self.length else 0.0
 
@@ -53,7 +53,7 @@ class SequenceBatch(NamedTuple):
     rewards: torch.Tensor     # [B, W]
     terminated: torch.Tensor  # [B, W] 1.0 only on the last step of a terminated episode
     mask: torch.Tensor        # [B, W] bool, valid transitions
-    returns: torch.Tensor     # [B] return tag of each sequence's trajectory
+    returns: torch.Tensor     # [B] mean per-step reward of each sequence's trajectory
     task_ids: torch.Tensor    # [B] long
 
 

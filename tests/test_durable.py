@@ -1,14 +1,28 @@
-"""The replay's Arrow log: round trip, torn tails, compaction bounds the files, recovery is exact."""
+"""The replay's Arrow log and DurableReplay, without Ray: round trips, torn tails at every byte, empty
+segments, damaged snapshots, bad records, incremental snapshots, real SIGKILLs mid-append and
+mid-snapshot, and truncation to a checkpoint."""
+import shutil
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
 import numpy as np
+import pytest
 
-from helpers import make_traj
+from helpers import make_replay, make_traj
+from sami_ray.replay import durable
 from sami_ray.replay.durable import TrajectoryLog
+from sami_ray.replay.durable_replay import DurableReplay
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def trajs(n, hidden=4):
+def trajs(n, hidden=4, start=0):
     rng = np.random.default_rng(0)
     return [make_traj(i % 3, rng.normal(size=5 + i % 4), hidden=hidden, seed=i)._replace(uid=1000 + i)
-            for i in range(n)]
+            for i in range(start, start + n)]
 
 
 def same(a, b):
@@ -17,57 +31,187 @@ def same(a, b):
                                                                            "lstm_states")))
 
 
+def durable_replay(path, capacity=10, snapshot_every=0, max_len=20, fsync=False, chunk=16):
+    return DurableReplay(make_replay(capacity=capacity, max_len=max_len), TrajectoryLog(path, fsync),
+                         snapshot_every, snapshot_chunk=chunk)
+
+
+def ring(dr):
+    """The rings' contents in order: what sampling sees."""
+    return [(t.task_id, t.uid) for t in dr.replay.storage.trajectories()]
+
+
 def test_round_trip_across_reopen(tmp_path):
     log = TrajectoryLog(tmp_path)
     written = trajs(7)
-    for t in written:
-        log.append(t)
+    for i, t in enumerate(written):
+        log.append(t, i)
     log.close()
     back = list(TrajectoryLog(tmp_path).recover())
-    assert len(back) == 7 and all(same(a, b) for a, b in zip(written, back))
+    assert [s for s, _ in back] == list(range(7)) and all(same(a, b) for a, (_, b) in zip(written, back))
 
 
 def test_without_encoder_states(tmp_path):
-    log = TrajectoryLog(tmp_path)
     t = trajs(1, hidden=0)[0]
-    log.append(t)
-    (back,) = list(TrajectoryLog(tmp_path).recover())
+    TrajectoryLog(tmp_path).append(t, 0)
+    ((_, back),) = list(TrajectoryLog(tmp_path).recover())
     assert same(t, back) and back.lstm_states.shape == (0, 2, 0)
 
 
-def test_a_torn_final_record_is_dropped_and_earlier_ones_survive(tmp_path):
-    log = TrajectoryLog(tmp_path)
+def test_a_record_torn_at_every_byte_offset_drops_only_that_record(tmp_path):
+    log = TrajectoryLog(tmp_path / "src")
+    for i, t in enumerate(trajs(4)):
+        log.append(t, i)
+    size_before_last = log.path("log", 0).stat().st_size
+    log.append(trajs(5)[4], 4)
+    data = log.path("log", 0).read_bytes()
+    assert len(data) - size_before_last > 100
+    for cut in range(size_before_last, len(data)):
+        d = tmp_path / f"cut{cut}"
+        d.mkdir()
+        (d / "log-000000.arrow").write_bytes(data[:cut])
+        assert [s for s, _ in TrajectoryLog(d).recover()] == [0, 1, 2, 3], cut
+    whole = tmp_path / "whole"
+    whole.mkdir()
+    (whole / "log-000000.arrow").write_bytes(data)
+    assert len(list(TrajectoryLog(whole).recover())) == 5
+
+
+def test_an_empty_segment_and_leftover_tmp_files_are_harmless(tmp_path):
+    dr = durable_replay(tmp_path)
     for t in trajs(5):
-        log.append(t)
-    path = next(tmp_path.glob("log-*.arrow"))
-    data = path.read_bytes()
-    path.write_bytes(data[:-50])  # a crash in the middle of writing the last record
-    back = list(TrajectoryLog(tmp_path).recover())
-    assert [t.uid for t in back] == [1000, 1001, 1002, 1003]
+        assert dr.add(t)
+    (tmp_path / "log-000007.arrow").write_bytes(b"")        # created, then the crash
+    (tmp_path / "snapshot-000008.arrow.tmp").write_bytes(b"half a snapshot")
+    back = durable_replay(tmp_path)
+    assert ring(back) == ring(dr) and back.inserted_total == 5
+    assert not list(tmp_path.glob("*.tmp"))
 
 
-def test_appends_after_recovery_go_to_a_new_segment(tmp_path):
-    log = TrajectoryLog(tmp_path)
-    for t in trajs(3):
-        log.append(t)
-    log2 = TrajectoryLog(tmp_path)
-    assert len(list(log2.recover())) == 3
-    log2.append(trajs(4)[3])
-    assert len(list(tmp_path.glob("log-*.arrow"))) == 2
-    assert [t.uid for t in TrajectoryLog(tmp_path).recover()] == [1000, 1001, 1002, 1003]
+def test_incremental_snapshots_recover_the_exact_rings(tmp_path):
+    # capacity 4 per task, 3 tasks; a snapshot every 5 inserts, 2 slots written per later add: adds
+    # overwrite slots while a snapshot is being written
+    dr = durable_replay(tmp_path, capacity=4, snapshot_every=5, chunk=2)
+    for i, t in enumerate(trajs(60)):
+        assert dr.add(t)
+        if i % 7 == 3:
+            copy = tmp_path.parent / f"{tmp_path.name}-at{i}"   # as a crash would leave it
+            shutil.copytree(tmp_path, copy)
+            assert ring(durable_replay(copy, capacity=4)) == ring(dr), i
+    assert dr.snapshots >= 4
+    snaps = sorted(tmp_path.glob("snapshot-*.arrow"))
+    assert len(snaps) <= 2 and len(list(tmp_path.glob("log-*.arrow"))) <= 4   # two generations on disk
+    assert durable_replay(tmp_path, capacity=4).inserted_total == 60
 
 
-def test_compaction_snapshots_the_ring_and_deletes_covered_segments(tmp_path):
-    log = TrajectoryLog(tmp_path)
-    written = trajs(10)
-    for t in written:
-        log.append(t)
-    ring = written[4:]  # the ring evicted the first four
-    log.compact(ring, inserted=10)
-    log.append(trajs(11)[10])
-    files = sorted(p.name for p in tmp_path.iterdir())
-    assert files == ["log-000001.arrow", "snapshot-000001.arrow"]
-    reopened = TrajectoryLog(tmp_path)
-    back = list(reopened.recover())
-    assert [t.uid for t in back] == [t.uid for t in ring] + [1010]
-    assert reopened.inserted_before == 10 and reopened.recovered_from_log == 1  # 11 inserts in all
+def test_a_damaged_snapshot_falls_back_to_the_previous_one_and_the_log(tmp_path):
+    dr = durable_replay(tmp_path, capacity=4, snapshot_every=5, chunk=100)
+    for t in trajs(23):
+        dr.add(t)
+    newest = sorted(tmp_path.glob("snapshot-*.arrow"))[-1]
+    newest.write_bytes(newest.read_bytes()[:-30])            # truncated
+    back = durable_replay(tmp_path, capacity=4)
+    assert ring(back) == ring(dr)
+    assert back.stats()["recovery_warnings"] and "unreadable" in back.stats()["recovery_warnings"][0]
+    for snap in tmp_path.glob("snapshot-*.arrow"):           # no snapshot readable: the log alone
+        snap.write_bytes(b"\0" * 64)
+    alone = durable_replay(tmp_path, capacity=4)
+    assert set(ring(alone)) <= set(ring(dr)) and len(ring(alone)) > 0
+    assert any("log segments alone" in w for w in alone.stats()["recovery_warnings"])
+
+
+def test_a_bad_trajectory_is_rejected_before_the_log(tmp_path):
+    dr = durable_replay(tmp_path)
+    good = trajs(2)
+    bad_task = good[0]._replace(task_id=7, uid=5)
+    nan = good[0]._replace(rewards=np.full(5, np.nan, np.float32), uid=6)
+    too_long = make_traj(0, np.ones(21), seed=9)._replace(uid=7)
+    for t in (good[0], bad_task, nan, too_long, good[1]):
+        dr.add(t)
+    assert dr.rejected == 3
+    assert [t.uid for _, t in TrajectoryLog(tmp_path).recover()] == [1000, 1001]
+
+
+def test_records_that_no_longer_fit_are_skipped_and_counted_on_recovery(tmp_path):
+    dr = durable_replay(tmp_path, max_len=20)
+    dr.add(make_traj(0, np.ones(15), seed=1)._replace(uid=1))
+    dr.add(make_traj(1, np.ones(8), seed=2)._replace(uid=2))
+    shorter = durable_replay(tmp_path, max_len=10)           # e.g. resumed with shorter episodes
+    assert shorter.skipped_on_recovery == 1 and ring(shorter) == [(1, 2)]
+    assert shorter.stats()["skipped_on_recovery"] == 1
+
+
+def test_truncate_keeps_what_the_checkpoint_covers_durably(tmp_path):
+    dr = durable_replay(tmp_path, capacity=4, snapshot_every=5, chunk=2)
+    for t in trajs(17):
+        dr.add(t)
+    reference = durable_replay(tmp_path / "ref", capacity=4)
+    for t in trajs(12):
+        reference.add(t)
+    assert dr.truncate(12) == 5
+    assert ring(dr) == ring(reference) and dr.inserted_total == 12
+    dr.add(trajs(1, start=40)[0])                            # the resumed run goes on from seq 12
+    back = durable_replay(tmp_path, capacity=4)
+    reference.add(trajs(1, start=40)[0])
+    assert ring(back) == ring(reference) and back.inserted_total == 13
+
+
+def test_fsync_also_syncs_the_directory(tmp_path, monkeypatch):
+    synced = []
+    monkeypatch.setattr(durable, "fsync_dir", lambda p: synced.append(p))
+    dr = durable_replay(tmp_path, capacity=2, snapshot_every=3, fsync=True, chunk=100)
+    dr.add(trajs(1)[0])
+    assert len(synced) == 1                                  # the new segment's directory entry
+    for t in trajs(8, start=1):
+        dr.add(t)
+    # each snapshot: its rename and its deletions; each new segment after the first: its creation
+    # (the 9th insert committed the third snapshot; the segment after it is created by the next insert)
+    assert dr.snapshots == 3 and len(synced) == 1 + 2 * 3 + 2
+
+
+KILLER = textwrap.dedent("""
+    import os, signal, sys
+    sys.path[:0] = [{tests!r}, {root!r}]
+    from test_durable import durable_replay, trajs
+    from sami_ray.replay import durable, durable_replay as dr_mod
+    where, after = sys.argv[1], int(sys.argv[2])
+    dr = durable_replay({path!r}, capacity=4, snapshot_every=5, chunk=2)
+    calls = [0]
+    def kill_on(cls, name):
+        original = getattr(cls, name)
+        def wrapper(self, *a):
+            calls[0] += 1
+            if calls[0] == after:
+                if name == "_write":                       # half the record reaches the file
+                    self._file.write(a[0][: len(a[0]) // 2]); self._file.flush()
+                os.kill(os.getpid(), signal.SIGKILL)
+            return original(self, *a)
+        setattr(cls, name, wrapper)
+    if where == "append":
+        kill_on(durable.TrajectoryLog, "_write")
+    else:
+        kill_on(durable.SnapshotWriter, "write" if where == "snapshot" else "commit")
+    for t in trajs(40):
+        assert dr.add(t)
+        print(t.uid, flush=True)                            # acknowledged
+""")
+
+
+@pytest.mark.parametrize("where,after", [("append", 9), ("append", 23), ("snapshot", 2), ("snapshot", 9),
+                                         ("commit", 3)])
+def test_a_sigkill_mid_append_or_mid_snapshot_loses_nothing_acknowledged(tmp_path, where, after):
+    script = KILLER.format(tests=str(ROOT / "tests"), root=str(ROOT), path=str(tmp_path / "replay"))
+    out = subprocess.run([sys.executable, "-c", script, where, str(after)], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == -signal.SIGKILL, out.stderr
+    acked = [int(x) for x in out.stdout.split()]
+    assert 0 < len(acked) < 40
+    # a kill inside the snapshot step comes after the record was logged (not yet acknowledged: the
+    # worker re-sends it, and the replay drops the duplicate by its uid); mid-append it is torn
+    logged = len(acked) + (where != "append")
+    back = durable_replay(tmp_path / "replay", capacity=4)
+    expected = durable_replay(tmp_path / "expected", capacity=4)
+    for t in trajs(logged):
+        expected.add(t)
+    assert ring(back) == ring(expected) and back.inserted_total == logged
+    assert not list((tmp_path / "replay").glob("*.tmp"))

@@ -4,7 +4,7 @@ import pytest
 from helpers import make_replay, make_traj
 
 
-def test_return_tag_is_the_mean_of_exactly_the_episode_rewards():
+def test_mean_step_reward_is_the_mean_of_exactly_the_episode_rewards():
     replay = make_replay(max_len=20)
     short = make_traj(0, [1.0, 2.0, 3.0])
     slot = replay.add(make_traj(0, np.full(20, 100.0)))      # fill the ring slot with a long episode first
@@ -12,9 +12,9 @@ def test_return_tag_is_the_mean_of_exactly_the_episode_rewards():
         replay.add(make_traj(0, [0.0]))
     slot2 = replay.add(short)                                # overwrites the long one in the same slot
     assert slot2 == slot
-    assert replay.storage.return_tag[slot] == pytest.approx(2.0)
+    assert replay.storage.mean_step_reward[slot] == pytest.approx(2.0)
     assert replay.storage.length[slot] == 3
-    assert short.return_tag == pytest.approx(2.0)
+    assert short.mean_step_reward == pytest.approx(2.0)
 
 
 def test_one_sampler_splits_a_single_task_by_return():

@@ -65,7 +65,7 @@ def learned_rows(data, k: int) -> list[dict]:
             pool = slots if sampler == "env_diff" else slots[data.task == t]
             if sampler == "one":   # positives: the top-return half of a same-task draw, as in training
                 draw = rng.choice(slots[data.task == t], 2 * (k - 1))
-                pos = draw[np.argsort(replay.storage.return_tag[draw])][k - 1:]
+                pos = draw[np.argsort(replay.storage.mean_step_reward[draw])][k - 1:]
             marg.append(tr.infonce_estimate(_batch(replay, pos, rng.choice(pool, k - 1)))[0])
         x = tr.embed(replay, slots)
         sep = (silhouette(x, data.task) if sampler == "env_diff"

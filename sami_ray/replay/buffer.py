@@ -132,7 +132,7 @@ class TrajectoryReplay:
             inputs=inputs, init_h=init_h, init_c=init_c, offset=offset, obs=s.obs[rows, obs_t],
             actions=s.actions[rows, tc], rewards=s.rewards[rows, tc] * mask,
             terminated=terminated.astype(np.float32), mask=mask,
-            returns=s.return_tag[slots].astype(np.float32), task_ids=s.task[slots])
+            returns=s.mean_step_reward[slots].astype(np.float32), task_ids=s.task[slots])
 
     def stats(self) -> dict:
         s = self.storage

@@ -1,21 +1,25 @@
-"""Durable replay: an append-only Arrow IPC log of trajectories plus periodic Arrow snapshots.
+"""The replay's files: an append-only Arrow IPC log of trajectories plus periodic Arrow snapshots.
 
     <run>/replay/
         snapshot-000003.arrow   # every stored trajectory when segment 3 was started (IPC file)
         log-000003.arrow        # trajectories acknowledged since (IPC stream, one record batch each)
 
-A trajectory is appended (and flushed to the OS; fsync'd if asked) *before* the replay acknowledges
-it. ``compact`` writes a new snapshot atomically (temp file + rename), starts a new log segment and
-deletes what the snapshot covers, so the files stay bounded by the ring's size. ``recover`` reads the
-newest snapshot and the log segments after it; a record torn by a crash mid-write was never
-acknowledged and is dropped. Data is Arrow, never pickle.
+Every record carries ``seq``, its insertion number over the whole run. A trajectory is appended (and
+flushed to the OS; with ``fsync`` also fsync'd, and the directory after a new file) *before* the replay
+acknowledges it. A snapshot is written to ``snapshot-N.arrow.tmp`` a few trajectories at a time and
+renamed into place when complete (:class:`SnapshotWriter`); then the files older than the *previous*
+snapshot are deleted, so two generations stay on disk and a damaged newest snapshot falls back to the
+one before it plus the log after that. ``recover`` reads the newest readable snapshot and the log
+segments from it on; a record torn by a crash mid-write was never acknowledged and is dropped.
+Leftover ``*.tmp`` files of a crash are removed at start. Data is Arrow, never pickle.
 """
 from __future__ import annotations
 
+import logging
 import os
 import re
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -23,20 +27,22 @@ import pyarrow.ipc as ipc
 
 from sami_ray.types import Trajectory
 
+log = logging.getLogger("sami_ray")
 SCHEMA = pa.schema([
-    ("task_id", pa.int32()), ("policy_version", pa.int64()), ("terminated", pa.bool_()),
+    ("seq", pa.int64()), ("task_id", pa.int32()), ("policy_version", pa.int64()), ("terminated", pa.bool_()),
     ("worker_id", pa.int32()), ("uid", pa.int64()), ("length", pa.int32()), ("obs_dim", pa.int32()),
     ("act_dim", pa.int32()), ("hidden", pa.int32()),
     ("obs", pa.binary()), ("actions", pa.binary()), ("rewards", pa.binary()), ("lstm_states", pa.binary()),
 ])
 _SEGMENT = re.compile(r"^(log|snapshot)-(\d{6})\.arrow$")
+Record = tuple[int, Trajectory]   # (seq, trajectory)
 
 
-def to_record_batch(trajs: list[Trajectory]) -> pa.RecordBatch:
+def to_record_batch(records: list[Record]) -> pa.RecordBatch:
     cols = {name: [] for name in SCHEMA.names}
-    for t in trajs:
+    for seq, t in records:
         hidden = t.lstm_states.shape[-1] if t.lstm_states.size else 0
-        for name, value in (("task_id", t.task_id), ("policy_version", t.policy_version),
+        for name, value in (("seq", seq), ("task_id", t.task_id), ("policy_version", t.policy_version),
                             ("terminated", bool(t.terminated)), ("worker_id", t.worker_id), ("uid", t.uid),
                             ("length", t.length), ("obs_dim", t.obs.shape[1]), ("act_dim", t.actions.shape[1]),
                             ("hidden", hidden)):
@@ -46,15 +52,52 @@ def to_record_batch(trajs: list[Trajectory]) -> pa.RecordBatch:
     return pa.RecordBatch.from_pydict(cols, schema=SCHEMA)
 
 
-def from_record_batch(batch: pa.RecordBatch) -> Iterator[Trajectory]:
+def from_record_batch(batch: pa.RecordBatch) -> Iterator[Record]:
+    """Records of a batch; a record whose bytes do not match its own header raises ValueError."""
     d = batch.to_pydict()
     for i in range(batch.num_rows):
         T, O, A, H = d["length"][i], d["obs_dim"][i], d["act_dim"][i], d["hidden"][i]
         arr = lambda name, shape: np.frombuffer(d[name][i], np.float32).reshape(shape).copy()  # noqa: E731
         states = arr("lstm_states", (-1, 2, H)) if H else np.zeros((0, 2, 0), np.float32)
-        yield Trajectory(arr("obs", (T + 1, O)), arr("actions", (T, A)), arr("rewards", (T,)),
-                         bool(d["terminated"][i]), int(d["task_id"][i]), int(d["policy_version"][i]), states,
-                         int(d["worker_id"][i]), int(d["uid"][i]))
+        yield int(d["seq"][i]), Trajectory(
+            arr("obs", (T + 1, O)), arr("actions", (T, A)), arr("rewards", (T,)), bool(d["terminated"][i]),
+            int(d["task_id"][i]), int(d["policy_version"][i]), states, int(d["worker_id"][i]), int(d["uid"][i]))
+
+
+def fsync_dir(path: Path) -> None:
+    """Makes a file's creation, rename or deletion in ``path`` durable."""
+    fd = os.open(path, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class SnapshotWriter:
+    """One snapshot, written a chunk at a time (off the insert path's critical cost) and then committed."""
+
+    def __init__(self, owner: "TrajectoryLog", number: int, inserted: int):
+        self.owner, self.number, self.inserted = owner, number, inserted
+        self.final = owner.path("snapshot", number)
+        self.tmp = self.final.with_suffix(".arrow.tmp")
+        self.schema = SCHEMA.with_metadata({"inserted": str(inserted)})
+        self._sink = pa.OSFile(str(self.tmp), "wb")
+        self._writer = ipc.new_file(self._sink, self.schema)
+
+    def write(self, records: list[Record]) -> None:
+        if records:
+            self._writer.write_batch(to_record_batch(records).replace_schema_metadata(self.schema.metadata))
+
+    def commit(self) -> None:
+        """Renames the complete snapshot into place and deletes the generation before the previous one."""
+        self._writer.close()
+        self._sink.close()
+        with open(self.tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        os.replace(self.tmp, self.final)
+        self.owner.sync_dir()
+        snaps = [n for kind, n in self.owner.files() if kind == "snapshot"]
+        self.owner.drop_older_than(snaps[-2] if len(snaps) >= 2 else 0)
 
 
 class TrajectoryLog:
@@ -62,15 +105,18 @@ class TrajectoryLog:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self.fsync = fsync
+        for stale in self.root.glob("*.tmp"):   # a snapshot a crash left unfinished
+            log.warning("replay: removing %s, left unfinished by a crash", stale.name)
+            stale.unlink()
         # appends always go to a fresh segment: never after a possibly torn tail
-        self.segment = max([n for _, n in self._files()], default=-1) + 1
-        self.inserted_before = 0  # acknowledged inserts that the newest snapshot accounts for
+        self.segment = max([n for _, n in self.files()], default=-1) + 1
+        self.inserted_before = 0     # acknowledged inserts that the snapshot read back accounts for
         self.recovered_from_log = 0  # records read back from log segments (after the snapshot)
-        self._sink: pa.OSFile | None = None
-        self._writer: ipc.RecordBatchStreamWriter | None = None
+        self.warnings: list[str] = []
+        self._file = None
         self.appended = 0  # records in the current segment
 
-    def _files(self) -> list[tuple[str, int]]:
+    def files(self) -> list[tuple[str, int]]:
         out = []
         for p in self.root.iterdir():
             m = _SEGMENT.match(p.name)
@@ -78,31 +124,54 @@ class TrajectoryLog:
                 out.append((m.group(1), int(m.group(2))))
         return sorted(out, key=lambda x: (x[1], x[0]))
 
-    def _path(self, kind: str, n: int) -> Path:
+    def path(self, kind: str, n: int) -> Path:
         return self.root / f"{kind}-{n:06d}.arrow"
 
+    def sync_dir(self) -> None:
+        if self.fsync:
+            fsync_dir(self.root)
+
+    def _warn(self, message: str) -> None:
+        self.warnings.append(message)
+        log.warning("replay: %s", message)
+
     # ---- recovery ---------------------------------------------------------------------------------
-    def recover(self) -> Iterator[Trajectory]:
-        """Every trajectory the log holds: the newest snapshot, then the log segments after it."""
-        files = self._files()
-        snaps = [n for kind, n in files if kind == "snapshot"]
+    def recover(self) -> Iterator[Record]:
+        """Every record the files hold: the newest readable snapshot, then the log segments from it on.
+        A snapshot that cannot be read falls back to the one before it, or to the log alone."""
+        snaps = [n for kind, n in self.files() if kind == "snapshot"]
         first_log = 0
-        if snaps:
-            first_log = snaps[-1]
-            with pa.memory_map(str(self._path("snapshot", snaps[-1]))) as src:
-                reader = ipc.open_file(src)
-                meta = reader.schema.metadata or {}
-                self.inserted_before = int(meta.get(b"inserted", b"0"))
+        for n in reversed(snaps):
+            reader = self._open_snapshot(n)
+            if reader is not None:
+                first_log = n
+                self.inserted_before = int((reader.schema.metadata or {}).get(b"inserted", b"0"))
                 for i in range(reader.num_record_batches):
                     yield from from_record_batch(reader.get_batch(i))
-        for kind, n in files:
+                break
+        else:
+            if snaps:
+                self._warn("no readable snapshot: recovering from the log segments alone")
+        for kind, n in self.files():
             if kind == "log" and n >= first_log:
-                for traj in self._read_stream(self._path("log", n)):
+                for record in self._read_stream(self.path("log", n)):
                     self.recovered_from_log += 1
-                    yield traj
+                    yield record
 
-    @staticmethod
-    def _read_stream(path: Path) -> Iterator[Trajectory]:
+    def _open_snapshot(self, n: int) -> ipc.RecordBatchFileReader | None:
+        """The snapshot's reader if every batch of it reads back, else None (with a warning)."""
+        path = self.path("snapshot", n)
+        try:
+            reader = ipc.open_file(pa.memory_map(str(path)))
+            for i in range(reader.num_record_batches):
+                reader.get_batch(i).validate(full=True)
+            return reader
+        except (pa.ArrowInvalid, OSError, ValueError) as err:
+            self._warn(f"snapshot {path.name} is unreadable ({str(err).splitlines()[0][:80]}); "
+                       f"falling back to the snapshot before it and the log after that")
+            return None
+
+    def _read_stream(self, path: Path) -> Iterator[Record]:
         try:
             with pa.OSFile(str(path), "rb") as src:
                 reader = ipc.open_stream(src)
@@ -113,46 +182,38 @@ class TrajectoryLog:
                         return
                     yield from from_record_batch(batch)
         except (pa.ArrowInvalid, OSError):
-            return  # a torn final record: written by a crash, never acknowledged
+            return  # an empty segment or a torn final record: written by a crash, never acknowledged
 
     # ---- writing ----------------------------------------------------------------------------------
-    def append(self, traj: Trajectory) -> None:
-        if self._writer is None:
-            self._sink = pa.OSFile(str(self._path("log", self.segment)), "wb")
-            self._writer = ipc.new_stream(self._sink, SCHEMA)
-        self._writer.write_batch(to_record_batch([traj]))
-        self._sink.flush()
-        if self.fsync:
-            os.fsync(self._sink.fileno())
+    def append(self, traj: Trajectory, seq: int) -> None:
+        if self._file is None:
+            self._file = open(self.path("log", self.segment), "wb")
+            self._write(SCHEMA.serialize().to_pybytes())
+            self.sync_dir()
+        self._write(to_record_batch([(seq, traj)]).serialize().to_pybytes())
         self.appended += 1
 
-    def compact(self, stored: Iterable[Trajectory], inserted: int, chunk: int = 64) -> None:
-        """Snapshots ``stored`` (the ring's contents, after ``inserted`` acknowledged inserts in all)
-        and drops the log segments it covers."""
+    def _write(self, data: bytes) -> None:
+        self._file.write(data)
+        self._file.flush()
+        if self.fsync:
+            os.fsync(self._file.fileno())
+
+    def start_snapshot(self, inserted: int) -> SnapshotWriter:
+        """Ends the current log segment and opens the snapshot of the records before the next one."""
         self.close()
         self.segment += 1
-        final = self._path("snapshot", self.segment)
-        tmp = final.with_suffix(".arrow.tmp")
-        schema = SCHEMA.with_metadata({"inserted": str(inserted)})
-        with pa.OSFile(str(tmp), "wb") as sink, ipc.new_file(sink, schema) as writer:
-            buf: list[Trajectory] = []
-            for traj in stored:
-                buf.append(traj)
-                if len(buf) == chunk:
-                    writer.write_batch(to_record_batch(buf).replace_schema_metadata(schema.metadata))
-                    buf = []
-            if buf:
-                writer.write_batch(to_record_batch(buf).replace_schema_metadata(schema.metadata))
-        with open(tmp, "rb") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, final)
-        for kind, n in self._files():
-            if n < self.segment:
-                self._path(kind, n).unlink(missing_ok=True)
+        return SnapshotWriter(self, self.segment, inserted)
+
+    def drop_older_than(self, n: int) -> None:
+        """Deletes every snapshot and log segment numbered below ``n``."""
+        for kind, k in self.files():
+            if k < n:
+                self.path(kind, k).unlink(missing_ok=True)
+        self.sync_dir()
 
     def close(self) -> None:
-        if self._writer is not None:
-            self._writer.close()
-            self._sink.close()
-        self._writer = self._sink = None
+        if self._file is not None:
+            self._file.close()
+        self._file = None
         self.appended = 0

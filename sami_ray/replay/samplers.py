@@ -39,7 +39,7 @@ def sample_one(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_n
     if len(tasks) == 0:
         return None
     slots = _choose(rng, storage.filled_slots(int(rng.choice(tasks))), k)
-    order = slots[np.argsort(storage.return_tag[slots], kind="stable")]
+    order = slots[np.argsort(storage.mean_step_reward[slots], kind="stable")]
     return order[n_neg:], order[:n_neg]
 
 
@@ -57,9 +57,9 @@ def sample_half(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_
     if len(filled) < 2:
         return None
     draw = _choose(rng, filled, k)
-    negatives = draw[np.argsort(storage.return_tag[draw], kind="stable")[:n_neg]]
-    best_negative = storage.return_tag[negatives].max()
-    above = filled[storage.return_tag[filled] > best_negative]
+    negatives = draw[np.argsort(storage.mean_step_reward[draw], kind="stable")[:n_neg]]
+    best_negative = storage.mean_step_reward[negatives].max()
+    above = filled[storage.mean_step_reward[filled] > best_negative]
     if len(above) == 0:
         return None
     tasks, counts = np.unique(storage.task[above], return_counts=True)

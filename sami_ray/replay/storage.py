@@ -28,22 +28,33 @@ class TrajectoryStorage:
         self.states = np.zeros((n, self.n_states, 2, hidden), np.float32)
         self.length = np.zeros(n, np.int64)
         self.terminated = np.zeros(n, bool)
-        self.return_tag = np.zeros(n, np.float64)
+        self.mean_step_reward = np.zeros(n, np.float64)
         self.policy_version = np.zeros(n, np.int64)
         self.worker_id = np.zeros(n, np.int64)
         self.uid = np.zeros(n, np.int64)
+        self.seq = np.zeros(n, np.int64)              # insertion number over the run (the replay log's)
         self.task = np.repeat(np.arange(num_tasks), capacity)
         self.cursor = np.zeros(num_tasks, np.int64)   # next ring entry per task
         self.count = np.zeros(num_tasks, np.int64)    # filled entries per task
         self.inserted = 0
 
-    def add(self, traj: Trajectory) -> int:
+    def check(self, traj: Trajectory) -> None:
+        """ValueError (one line) unless ``traj`` fits these rings: task id, length and every shape."""
         if not 0 <= traj.task_id < self.num_tasks:
             raise ValueError(f"trajectory task_id={traj.task_id}: expected 0..{self.num_tasks - 1}")
         T = traj.length
         if not 1 <= T <= self.max_len:
             raise ValueError(f"trajectory length {T}: expected 1..{self.max_len}")
-        t = traj.task_id
+        obs_dim, act_dim = self.obs.shape[-1], self.actions.shape[-1]
+        states = (-(-T // self.state_stride), 2, self.hidden) if self.hidden else None
+        for name, got, want in (("obs", traj.obs.shape, (T + 1, obs_dim)), ("actions", traj.actions.shape, (T, act_dim)),
+                                ("lstm_states", traj.lstm_states.shape, states)):
+            if want is not None and tuple(got) != want:
+                raise ValueError(f"trajectory {name} shape {tuple(got)}: expected {want}")
+
+    def add(self, traj: Trajectory, seq: int = 0) -> int:
+        self.check(traj)
+        T, t = traj.length, traj.task_id
         slot = t * self.capacity + int(self.cursor[t])
         self.obs[slot, : T + 1] = traj.obs
         self.obs[slot, T + 1:] = 0.0
@@ -53,10 +64,11 @@ class TrajectoryStorage:
             self.states[slot, : len(traj.lstm_states)] = traj.lstm_states
         self.length[slot] = T
         self.terminated[slot] = traj.terminated
-        self.return_tag[slot] = traj.return_tag
+        self.mean_step_reward[slot] = traj.mean_step_reward
         self.policy_version[slot] = traj.policy_version
         self.worker_id[slot] = traj.worker_id
         self.uid[slot] = traj.uid
+        self.seq[slot] = seq
         self.cursor[t] = (self.cursor[t] + 1) % self.capacity
         self.count[t] = min(self.count[t] + 1, self.capacity)
         self.inserted += 1
@@ -77,13 +89,18 @@ class TrajectoryStorage:
                           self.rewards[slot, :T].copy(), bool(self.terminated[slot]), int(self.task[slot]),
                           int(self.policy_version[slot]), states, int(self.worker_id[slot]), int(self.uid[slot]))
 
-    def trajectories(self):
-        """Every stored trajectory, oldest first within each task's ring."""
+    def ordered_slots(self) -> list[int]:
+        """Every filled slot, oldest first within each task's ring."""
+        out = []
         for t in range(self.num_tasks):
             n, cap, cur = int(self.count[t]), self.capacity, int(self.cursor[t])
-            order = range(n) if n < cap else [(cur + i) % cap for i in range(cap)]
-            for i in order:
-                yield self.get(t * cap + i)
+            out.extend(t * cap + (i if n < cap else (cur + i) % cap) for i in range(n))
+        return out
+
+    def trajectories(self):
+        """Every stored trajectory, oldest first within each task's ring."""
+        for slot in self.ordered_slots():
+            yield self.get(slot)
 
     def filled_slots(self, task: int | None = None) -> np.ndarray:
         tasks = range(self.num_tasks) if task is None else [task]
