@@ -41,9 +41,9 @@ def _train(args: argparse.Namespace) -> int:
     summary = run(cfg, resume=args.resume, eval_episodes=args.eval_episodes)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "checkpoint", "counters", "steady", "eval")
                       if k in summary}, indent=1, default=str))
-    if summary["status"].startswith("stopped"):
+    if summary["status"].startswith(("stopped", "failed")):
         print(f"sami-ray: error: {summary['status']} (checkpoint {summary['checkpoint']})", file=sys.stderr)
-        return 3
+        return 3 if summary["status"].startswith("stopped") else 4
     return 130 if summary["interrupted"] else 0
 
 

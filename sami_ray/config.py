@@ -109,6 +109,8 @@ class ReplayConfig:
 
 @dataclass(frozen=True)
 class RuntimeConfig:
+    backend: str = _f("ray", "ray = actors on Ray; inprocess = the same parts in one process, no Ray "
+                             "(debugging, fast tests; one worker at a time)", choices=("ray", "inprocess"))
     address: str = _f("", "Ray address to join; empty = start Ray in-process")
     num_cpus: int = _f(0, "CPUs for the in-process Ray; 0 = all of this machine's", low=0)
     num_workers: int = _f(1, "rollout worker actors", low=1)

@@ -140,9 +140,9 @@ def run_losing_a_node(tmp_path, head_cpus: int, name: str, steps: int = 4000, wo
 @pytest.mark.timeout(150)
 def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkeypatch):
     # 2 + 1 + 1 CPUs: learner 1, three workers 1 each. After the loss no node has a free CPU, so the
-    # worker cannot be restarted: its calls fail until the trainer gives it up and goes on with two.
-    from sami_ray.runtime import trainer
-    monkeypatch.setattr(trainer, "WORKER_GIVE_UP_S", 5.0)   # the 60 s restart grace, shortened
+    # worker cannot be restarted: its calls fail until the dispatcher gives it up and goes on with two.
+    from sami_ray.runtime import dispatch
+    monkeypatch.setattr(dispatch, "WORKER_GIVE_UP_S", 5.0)   # the 60 s restart grace, shortened
     # long enough that the failing worker outlives the shortened grace after its node is gone
     summary, seen = run_losing_a_node(tmp_path, head_cpus=2, name="nodedrop", steps=16000)
     assert "restarted_on" not in seen

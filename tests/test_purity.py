@@ -6,7 +6,9 @@ from pathlib import Path
 PURE = ["sami_ray.config", "sami_ray.tasks", "sami_ray.models", "sami_ray.losses.sac",
         "sami_ray.losses.contrastive", "sami_ray.algo.learner", "sami_ray.algo.policy",
         "sami_ray.algo.rollout", "sami_ray.algo.specs", "sami_ray.replay", "sami_ray.eval.evaluate",
-        "sami_ray.checkpoint", "sami_ray.rundir"]
+        "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.replay.durable_replay",
+        "sami_ray.runtime.schedule", "sami_ray.runtime.reporter", "sami_ray.runtime.dispatch",
+        "sami_ray.runtime.parts", "sami_ray.runtime.session", "sami_ray.runtime.local"]
 
 
 def test_pure_modules_import_without_ray():
@@ -16,6 +18,7 @@ def test_pure_modules_import_without_ray():
 
 def test_no_ray_import_outside_runtime():
     root = Path(__file__).resolve().parents[1] / "sami_ray"
-    offenders = [str(p) for p in root.rglob("*.py") if "runtime" not in p.parts
+    ray_free = {"schedule.py", "reporter.py", "dispatch.py", "parts.py", "session.py", "local.py"}
+    offenders = [str(p) for p in root.rglob("*.py") if ("runtime" not in p.parts or p.name in ray_free)
                  and any(line.strip().startswith(("import ray", "from ray")) for line in p.read_text().splitlines())]
     assert offenders == []

@@ -1,33 +1,41 @@
-"""The one place that wires every component: Ray, the actors, the run directory and the loop.
+"""The one place that wires every component on Ray: the cluster, the actors, and the backend the
+dispatcher talks to.
 
 ``run(cfg)`` starts Ray in-process (or joins ``runtime.address``), builds the replay, learner and
-rollout-worker actors, runs the :class:`~sami_ray.runtime.trainer.Trainer` loop until
-``total_env_steps``, checkpoints on schedule, and on Ctrl-C or a fatal error writes a final
-checkpoint and shuts the actors down. ``run(cfg, resume=RUN_DIR)`` continues a stopped or crashed
-run: the learner reloads its newest checkpoint and the replay its Arrow log.
+rollout-worker actors and runs a session (:mod:`sami_ray.runtime.session`) on them until
+``total_env_steps``. ``run(cfg, resume=RUN_DIR)`` continues a stopped or crashed run: the learner
+reloads its newest checkpoint and the replay its Arrow log, cut back to what that checkpoint covers.
+With ``runtime.backend=inprocess`` the same session runs without Ray (:mod:`sami_ray.runtime.local`).
 """
 from __future__ import annotations
 
-import logging
 import os
-from dataclasses import asdict
+import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import ray
+from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostError, RayActorError,
+                            WorkerCrashedError)
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-from tqdm import tqdm
 
-from sami_ray import metrics as M
-from sami_ray.algo.policy import Policy
-from sami_ray.algo.specs import EnvSpec, env_factory, learner_spec, probe_env, replay_spec
-from sami_ray.checkpoint import load_checkpoint
+from sami_ray.algo.specs import EnvSpec, learner_spec, replay_spec
 from sami_ray.config import Config
-from sami_ray.eval.evaluate import evaluate_split
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
-from sami_ray.runtime.trainer import Actors, Counters, Trainer, TrainingStopped
+from sami_ray.runtime.dispatch import TrainingStopped
+from sami_ray.runtime.session import run_session
 from sami_ray.rundir import RunDir
 
-log = logging.getLogger("sami_ray")
+# a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
+WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
+RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
+
+
+@dataclass
+class Actors:
+    replay: "ray.actor.ActorHandle"
+    learner: "ray.actor.ActorHandle"
+    workers: list
 
 
 def init_ray(cfg: Config) -> None:
@@ -70,76 +78,79 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir) -> Actors:
     return Actors(replay, learner, workers)
 
 
-def _progress(cfg: Config, c: Counters) -> tqdm:
-    return tqdm(total=cfg.algo.total_env_steps, initial=c.env_steps, unit="step", dynamic_ncols=True,
-                disable=not cfg.log.progress, desc=f"{cfg.env.family}/{cfg.algo.method}")
+def _when_available(call, timeout: float = RESTART_TIMEOUT_S):
+    """Retries ``call`` while its actor is restarting (calls to it fail fast meanwhile)."""
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return call()
+        except ActorUnavailableError:
+            if time.monotonic() > deadline:
+                raise TrainingStopped(f"an actor did not come back within {timeout:.0f} s") from None
+            time.sleep(0.5)
 
 
-def _evaluate(cfg: Config, actors: Actors, env: EnvSpec, trainer: Trainer, episodes: int) -> dict:
-    policy = Policy(learner_spec(cfg, env))
-    policy.load_weights(*ray.get(actors.learner.weights.remote()))
-    results = {}
-    for split in cfg.env.eval_splits:
-        per_task = evaluate_split(policy, env_factory(cfg, split), episodes, seed=100 + cfg.algo.seed)
-        results[split] = {"mean": sum(per_task.values()) / len(per_task), "per_task": per_task}
-        trainer.tb.scalars({M.EVAL_RETURN.format(split=split): results[split]["mean"]}, trainer.c.env_steps)
-    return results
+class RayBackend:
+    """The dispatcher's calls as actor method calls; handles are object references."""
+
+    worker_errors = WORKER_ERRORS
+    learner_errors = (RayActorError,)
+
+    def __init__(self, actors: Actors):
+        self.actors, self.num_workers = actors, len(actors.workers)
+
+    def sample(self, i: int, chunk: int, random_actions: bool, weights):
+        return self.actors.workers[i].sample.remote(chunk, random_actions, weights)
+
+    def train(self, num_updates: int):
+        return self.actors.learner.train.remote(num_updates)
+
+    def weights(self):
+        return self.actors.learner.weights.remote()
+
+    def wait(self, calls: list):
+        return ray.wait(calls, num_returns=1)[0][0]
+
+    def ready(self, call) -> bool:
+        return bool(ray.wait([call], timeout=0)[0])
+
+    def get(self, call):
+        return ray.get(call)
+
+    def flush(self, i: int) -> list[int]:
+        return ray.get(self.actors.workers[i].flush.remote())
+
+    def learner_counters(self) -> dict:
+        return _when_available(lambda: ray.get(self.actors.learner.counters.remote()))
+
+    def learner_state(self) -> dict:
+        return ray.get(self.actors.learner.state_dict.remote())
+
+    def replay_stats_call(self):
+        return self.actors.replay.stats.remote()
+
+    def replay_stats(self) -> dict:
+        return ray.get(self.actors.replay.stats.remote())
+
+    def replay_uids(self) -> list[int]:
+        return ray.get(self.actors.replay.uids.remote())
+
+    def truncate_replay(self, keep_below: int) -> int:
+        return ray.get(self.actors.replay.truncate.remote(keep_below))
+
+    def shutdown(self) -> None:
+        for actor in [self.actors.learner, self.actors.replay, *self.actors.workers]:
+            ray.kill(actor, no_restart=True)
 
 
-def _loop(cfg: Config, trainer: Trainer, bar: tqdm) -> None:
-    c, every = trainer.c, cfg.log.checkpoint_every
-    next_ckpt = (c.env_steps // every + 1) * every if every else None
-    while not trainer.finished():
-        before = c.env_steps
-        trainer.step()
-        if c.env_steps == before:
-            continue
-        bar.update(c.env_steps - before)
-        rates = trainer.log_rates()
-        bar.set_postfix(sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret20=f"{trainer.recent_return():.1f}",
-                        upd=c.updates, refresh=False)
-        if next_ckpt and c.env_steps >= next_ckpt:
-            trainer.drain()
-            trainer.checkpoint()
-            next_ckpt += every
+def _ray_backend(cfg: Config, env: EnvSpec, run_dir: RunDir) -> RayBackend:
+    init_ray(cfg)
+    return RayBackend(build_actors(cfg, env, run_dir))
 
 
 def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict:
     """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json)."""
-    run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)
-    counters = Counters()
-    if resume:
-        saved = load_checkpoint(run_dir.path)[1]
-        counters = Counters(**{k: v for k, v in saved.items() if k in Counters.__dataclass_fields__})
-    env = probe_env(cfg)
-    init_ray(cfg)
-    actors = build_actors(cfg, env, run_dir)
-    trainer = Trainer(cfg, run_dir, actors, counters)
-    bar = _progress(cfg, counters)
-    status = "completed"
-    log.info("run directory %s", run_dir.path)
-    try:
-        _loop(cfg, trainer, bar)
-        trainer.drain()  # the last inserts' acknowledgements
-    except KeyboardInterrupt:
-        status = "interrupted"
-        log.warning("interrupted: writing a checkpoint and shutting down")
-        trainer.drain()
-    except TrainingStopped as err:
-        status = f"stopped: {err}"
-        log.error("%s", err)
-    finally:
-        bar.close()
-    rates, steady = trainer.log_rates(), trainer.steady_rates()  # of the training, not of the final save
-    summary = {"run_dir": str(run_dir.path), "status": status, "interrupted": status == "interrupted",
-               "checkpoint": str(trainer.checkpoint()), "counters": asdict(counters),
-               "rates": rates, "steady": steady,
-               "replay": ray.get(actors.replay.stats.remote()), "delivery": trainer.delivery_report(),
-               "learner": trainer.last_learner_metrics}
-    if status == "completed" and eval_episodes > 0:
-        summary["eval"] = _evaluate(cfg, actors, env, trainer, eval_episodes)
-    trainer.tb.close()
-    run_dir.write_summary(summary)
-    for actor in [actors.learner, actors.replay, *actors.workers]:
-        ray.kill(actor, no_restart=True)
-    return summary
+    if cfg.runtime.backend == "inprocess":
+        from sami_ray.runtime.local import run as run_inprocess
+        return run_inprocess(cfg, resume=resume, eval_episodes=eval_episodes)
+    return run_session(cfg, resume, eval_episodes, _ray_backend)

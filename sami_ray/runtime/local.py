@@ -1,0 +1,95 @@
+"""The in-process twin of the Ray runtime: the same session, schedule and parts in one process.
+
+For a plain debugger, for fast end-to-end tests, and as the reference the Ray runtime is checked
+against (same config and seed: the same env steps, episodes and updates). Calls run at once when
+submitted, in submission order; there are no actor faults to recover from (an error ends the session
+as ``failed``). No Ray here.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from sami_ray.algo.specs import EnvSpec, learner_spec, replay_spec
+from sami_ray.config import Config
+from sami_ray.replay.buffer import TrajectoryReplay
+from sami_ray.replay.durable import TrajectoryLog
+from sami_ray.replay.durable_replay import DurableReplay
+from sami_ray.runtime.parts import LearnerPart, RolloutPart
+from sami_ray.runtime.session import run_session
+from sami_ray.rundir import RunDir
+
+
+class Done:
+    """A finished call's result."""
+
+    def __init__(self, value):
+        self.value = value
+
+
+class InProcessBackend:
+    worker_errors: tuple = ()
+    learner_errors: tuple = ()
+
+    def __init__(self, cfg: Config, env: EnvSpec, run_dir: RunDir):
+        lspec, r = learner_spec(cfg, env), cfg.replay
+        log = TrajectoryLog(run_dir.path / "replay", r.fsync) if r.durable else None
+        self.replay = DurableReplay(TrajectoryReplay(replay_spec(cfg, env)), log, r.snapshot_every)
+        self.learner = LearnerPart(lspec, cfg.runtime.device, str(run_dir.path), cfg.runtime.max_consecutive_skips)
+        self.workers = [RolloutPart(cfg, lspec, i) for i in range(cfg.runtime.num_workers)]
+        self.num_workers = len(self.workers)
+
+    def sample(self, i: int, chunk: int, random_actions: bool, weights: Done | None) -> Done:
+        trajs, report = self.workers[i].collect(chunk, random_actions, weights.value if weights else None)
+        report["acked"] = [t.uid for t in trajs if self.replay.add(t)]
+        return Done(report)
+
+    def _next_batch(self):
+        batch = self.replay.replay.sample()
+        if batch is None:
+            raise RuntimeError("the learner asked for a batch before any episode was stored")
+        return batch
+
+    def train(self, num_updates: int) -> Done:
+        return Done(self.learner.train(num_updates, self._next_batch))
+
+    def weights(self) -> Done:
+        return Done(self.learner.weights())
+
+    def wait(self, calls: list) -> Done:
+        return calls[0]
+
+    def ready(self, call: Done) -> bool:
+        return True
+
+    def get(self, call: Done):
+        return call.value
+
+    def flush(self, i: int) -> list[int]:
+        return []   # inserts were acknowledged within the sample call
+
+    def learner_counters(self) -> dict:
+        return self.learner.counters()
+
+    def learner_state(self) -> dict:
+        return self.learner.state_dict()
+
+    def replay_stats_call(self) -> Done:
+        return Done(self.replay.stats())
+
+    def replay_stats(self) -> dict:
+        return self.replay.stats()
+
+    def replay_uids(self) -> list[int]:
+        return self.replay.uids()
+
+    def truncate_replay(self, keep_below: int) -> int:
+        return self.replay.truncate(keep_below)
+
+    def shutdown(self) -> None:
+        if self.replay.log is not None:
+            self.replay.log.close()
+
+
+def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict:
+    """The same as :func:`sami_ray.runtime.driver.run`, in this process and without Ray."""
+    return run_session(cfg, resume, eval_episodes, InProcessBackend)

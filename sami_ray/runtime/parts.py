@@ -1,0 +1,80 @@
+"""The learner and rollout-worker parts the actor shells forward to (and the in-process runner uses
+directly). No Ray: how batches and trajectories travel is the caller's business."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from sami_ray.algo.learner import Learner, LearnerSpec
+from sami_ray.algo.policy import Policy
+from sami_ray.algo.rollout import EnvLoop
+from sami_ray.algo.specs import env_factory
+from sami_ray.checkpoint import list_checkpoints, load_checkpoint
+from sami_ray.config import Config
+from sami_ray.types import LearnerBatch, Trajectory
+
+
+class LearnerPart:
+    """The learner, restored from the newest checkpoint of ``run_dir`` if there is one, counting
+    consecutive skipped (non-finite) updates."""
+
+    def __init__(self, spec: LearnerSpec, device: str, run_dir: str | None = None,
+                 max_consecutive_skips: int = 100):
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        self.learner = Learner(spec, device)
+        self.max_skips, self.consecutive_skips = max_consecutive_skips, 0
+        self.restored_from = None
+        if run_dir and list_checkpoints(Path(run_dir)):
+            state, _, _ = load_checkpoint(Path(run_dir))
+            self.learner.load_state_dict(state)
+            self.restored_from = str(list_checkpoints(Path(run_dir))[-1])
+
+    def train(self, num_updates: int, next_batch: Callable[[], LearnerBatch]) -> dict:
+        """``num_updates`` updates on batches from ``next_batch``; mean metrics and the counters."""
+        sums: dict[str, float] = {}
+        for _ in range(num_updates):
+            metrics = self.learner.update(next_batch())
+            self.consecutive_skips = self.consecutive_skips + 1 if "skipped" in metrics else 0
+            if self.consecutive_skips >= self.max_skips:
+                break
+            for k, v in metrics.items():
+                sums[k] = sums.get(k, 0.0) + v
+        n = max(num_updates, 1)
+        out = {k: v / n for k, v in sums.items() if k != "skipped"}
+        out.update(self.counters(), consecutive_skips=self.consecutive_skips)
+        return out
+
+    def counters(self) -> dict:
+        return {"version": self.learner.version, "updates": self.learner.updates,
+                "skipped_updates": self.learner.skipped_updates, "restored_from": self.restored_from}
+
+    def weights(self) -> tuple[int, dict[str, dict[str, np.ndarray]]]:
+        return self.learner.version, self.learner.acting_weights()
+
+    def state_dict(self) -> dict:
+        return self.learner.state_dict()
+
+
+class RolloutPart:
+    """M task environments stepped with one batched policy; reports what one call collected."""
+
+    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int):
+        torch.manual_seed(cfg.algo.seed + 7919 * (worker_id + 1))
+        self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id), cfg.runtime.envs_per_worker, Policy(spec),
+                            cfg.replay.state_stride, seed=cfg.algo.seed + worker_id, worker_id=worker_id)
+
+    def collect(self, num_steps: int, random_actions: bool, weights: tuple[int, dict] | None
+                ) -> tuple[list[Trajectory], dict]:
+        """The finished trajectories and the report of the steps made *in this call* (no acks yet)."""
+        if weights is not None:
+            self.loop.set_weights(*weights)
+        steps0, crashes0 = self.loop.env_steps, self.loop.env_crashes
+        trajs, stats = self.loop.collect(num_steps, random_actions)
+        return trajs, {"env_steps": self.loop.env_steps - steps0, "version": self.loop.policy.version,
+                       "env_crashes": self.loop.env_crashes - crashes0,
+                       "episodes": [(s.task_id, s.episode_return, s.length, t.policy_version)
+                                    for s, t in zip(stats, trajs)]}

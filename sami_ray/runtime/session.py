@@ -1,0 +1,157 @@
+"""One training session on any backend (Ray actors or in-process parts): run directory, counters, the
+dispatch loop, checkpoints, the final summary. No Ray here.
+
+How a session ends (``status`` in summary.json; the CLI's exit code in brackets):
+``completed`` [0]; ``interrupted`` by Ctrl-C [130]; ``stopped: ...`` when the run cannot go on (NaN/Inf
+updates, every worker lost) [3]; ``failed: ...`` on any other error (a full disk, an env that cannot
+be rebuilt) [4]. Every ending writes a final checkpoint of the last good weights when the learner can
+still give them.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import asdict
+from pathlib import Path
+from typing import Callable
+
+from sami_ray.algo.policy import Policy
+from sami_ray.algo.specs import EnvSpec, env_factory, learner_spec, probe_env
+from sami_ray.checkpoint import load_checkpoint, save_checkpoint
+from sami_ray.config import Config, to_yaml
+from sami_ray.eval.evaluate import evaluate_split
+from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
+from sami_ray.runtime.reporter import Reporter
+from sami_ray.runtime.schedule import Schedule, worker_chunk
+from sami_ray.rundir import RunDir
+
+log = logging.getLogger("sami_ray")
+
+
+def one_line(err: BaseException) -> str:
+    """``Type: first line`` of an error, unwrapping a remote call's error to its cause."""
+    cause = getattr(err, "cause", None) or err
+    text = (str(cause).strip().splitlines() or [""])[0]
+    return f"{type(cause).__name__}: {text}"[:300]
+
+
+def _counters(run_dir: RunDir, resume: Path | None) -> tuple[Counters, int | None]:
+    """The checkpoint's counters and the replay position it covers (None: fresh, or an older format)."""
+    if not resume:
+        return Counters(), None
+    saved = load_checkpoint(run_dir.path)[1]
+    counters = Counters(**{k: v for k, v in saved.items() if k in Counters.__dataclass_fields__})
+    position = saved.get("replay_position", -1)
+    return counters, position if position >= 0 else None
+
+
+def run_session(cfg: Config, resume: Path | None, eval_episodes: int,
+                make_backend: Callable[[Config, EnvSpec, RunDir], object]) -> dict:
+    """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json)."""
+    run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)
+    counters, replay_position = _counters(run_dir, resume)
+    env = probe_env(cfg)
+    backend = make_backend(cfg, env, run_dir)
+    try:
+        return _train(cfg, run_dir, env, backend, counters, replay_position, eval_episodes)
+    finally:
+        backend.shutdown()
+
+
+def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counters,
+           replay_position: int | None, eval_episodes: int) -> dict:
+    log.info("run directory %s", run_dir.path)
+    # the replay keeps exactly what the checkpoint covers: what was acknowledged after it (before a
+    # hard crash) is dropped, and its env steps are collected again from the checkpoint's counters
+    dropped = backend.truncate_replay(replay_position) if replay_position is not None else 0
+    reporter = Reporter(cfg, run_dir.path, counters.env_steps, counters.updates)
+    schedule = Schedule(cfg.algo, worker_chunk(cfg.runtime.chunk_steps, cfg.runtime.envs_per_worker),
+                        cfg.runtime.num_workers)
+    d = Dispatcher(schedule, backend, counters, reporter, cfg.runtime.max_consecutive_skips,
+                   uid_limit=env.num_tasks * cfg.replay.capacity_per_task)
+    status = _drive(cfg, d, lambda: _checkpoint(cfg, run_dir, d))
+    rates = reporter.rates(counters.env_steps, counters.updates, counters.skipped_updates)
+    steady = reporter.steady()  # of the training, not of the final save
+    checkpoint = _final_checkpoint(cfg, run_dir, d)
+    summary = {"run_dir": str(run_dir.path), "status": status, "interrupted": status == "interrupted",
+               "checkpoint": checkpoint, "counters": asdict(counters), "rates": rates, "steady": steady,
+               "replay": _or_none(backend.replay_stats), "delivery": _or_none(d.delivery_report),
+               "learner": d.last_learner_metrics, "resume": {"replay_dropped_after_checkpoint": dropped}}
+    if status == "completed" and eval_episodes > 0:
+        summary["eval"] = evaluate(cfg, env, backend.get(backend.weights()), reporter, counters.env_steps,
+                                   eval_episodes)
+    reporter.close()
+    run_dir.write_summary(summary)
+    return summary
+
+
+def _drive(cfg: Config, d: Dispatcher, save: Callable[[], Path]) -> str:
+    """The loop until the schedule is done; returns how it ended."""
+    try:
+        _loop(cfg, d, save)
+        d.drain()  # the last inserts' acknowledgements
+        return "completed"
+    except KeyboardInterrupt:
+        log.warning("interrupted: writing a checkpoint and shutting down")
+        d.drain()
+        return "interrupted"
+    except TrainingStopped as err:
+        log.error("%s", err)
+        return f"stopped: {err}"
+    except Exception as err:  # noqa: BLE001 - any other fault ends the run with the last good weights
+        log.exception("unexpected error: %s", one_line(err))
+        return f"failed: {one_line(err)}"
+
+
+def _loop(cfg: Config, d: Dispatcher, save: Callable[[], Path]) -> None:
+    c, every = d.c, cfg.log.checkpoint_every
+    next_ckpt = (c.env_steps // every + 1) * every if every else None
+    while not d.finished():
+        before = c.env_steps
+        d.step()
+        if c.env_steps == before:
+            continue
+        d.report.progress(c.env_steps - before, c.env_steps, c.updates, c.skipped_updates)
+        if next_ckpt and c.env_steps >= next_ckpt:
+            d.drain()
+            save()
+            next_ckpt += every
+
+
+def _checkpoint(cfg: Config, run_dir: RunDir, d: Dispatcher) -> Path:
+    try:
+        d.c.replay_position = d.b.replay_stats()["inserted_total"]
+    except Exception as err:  # noqa: BLE001 - after a replay fault: a resume then keeps its whole log
+        log.error("replay position unknown (%s): a resume keeps the whole replay log", one_line(err))
+        d.c.replay_position = -1
+    path = save_checkpoint(run_dir.path, d.c.env_steps, d.b.learner_state(), asdict(d.c), to_yaml(cfg),
+                           cfg.log.keep_checkpoints)
+    log.info("checkpoint %s", path)
+    return path
+
+
+def _final_checkpoint(cfg: Config, run_dir: RunDir, d: Dispatcher) -> str | None:
+    try:
+        return str(_checkpoint(cfg, run_dir, d))
+    except Exception as err:  # noqa: BLE001 - e.g. the disk is full: the previous checkpoint stands
+        log.error("final checkpoint failed: %s", one_line(err))
+        return None
+
+
+def _or_none(call: Callable[[], dict]) -> dict | None:
+    try:
+        return call()
+    except Exception as err:  # noqa: BLE001 - a failed run's replay may be gone; the summary still lands
+        log.error("summary: %s", one_line(err))
+        return None
+
+
+def evaluate(cfg: Config, env: EnvSpec, weights: tuple[int, dict], reporter: Reporter, env_steps: int,
+             episodes: int) -> dict:
+    policy = Policy(learner_spec(cfg, env))
+    policy.load_weights(*weights)
+    results = {}
+    for split in cfg.env.eval_splits:
+        per_task = evaluate_split(policy, env_factory(cfg, split), episodes, seed=100 + cfg.algo.seed)
+        results[split] = {"mean": sum(per_task.values()) / len(per_task), "per_task": per_task}
+        reporter.evaluation(split, results[split]["mean"], env_steps)
+    return results

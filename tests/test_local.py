@@ -1,0 +1,94 @@
+"""The schedule as arithmetic, and the in-process runner: the same session without Ray, checked against
+the Ray runtime, and ending cleanly on a fault the driver does not expect (a full disk)."""
+import errno
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sami_ray.config import load_config
+from sami_ray.runtime.schedule import MAX_UPDATES_PER_CALL, Schedule
+
+PENDULUM = [
+    "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.learning_starts=400",
+    "algo.train_every=100", "algo.gradient_steps=8", "sac.hidden=[16,16]", "encoder.hidden=8",
+    "contrast.k=4", "contrast.window=16", "replay.batch_trajectories=4", "replay.window=16",
+    "replay.burn_in=16", "runtime.num_workers=1", "runtime.envs_per_worker=2", "runtime.chunk_steps=200",
+    "log.progress=false",
+]
+COUNTS = ("env_steps", "episodes", "updates", "version", "acknowledged")
+
+
+def pendulum(tmp_path, name, steps=2000, extra=()):
+    return load_config(None, PENDULUM + [f"algo.total_env_steps={steps}", f"log.root={tmp_path}",
+                                         f"log.name={name}", *extra])
+
+
+def test_schedule_owes_updates_per_round_and_holds_sampling_within_the_lag_limit():
+    algo = load_config(None, ["algo.learning_starts=400", "algo.train_every=100", "algo.gradient_steps=8",
+                              "algo.total_env_steps=1000"]).algo
+    s = Schedule(algo, chunk=200, num_workers=2)
+    assert [s.updates_due(n) for n in (0, 399, 400, 499, 500, 1000)] == [0, 0, 8, 8, 16, 56]
+    assert s.lag_limit == (4 + 1) * 8
+    assert s.next_chunk(0, 0, can_learn=False) == 200 and s.random_actions(0) and not s.random_actions(400)
+    assert s.next_chunk(900, 56, True) == 100 and s.next_chunk(1000, 56, True) == 0   # the last, short one
+    assert s.next_chunk(600, 0, True) == 200 and s.next_chunk(700, 0, True) == 0   # 48 owed > 40: wait
+    assert s.next_chunk(700, 0, can_learn=False) == 200       # nothing to learn from yet: go on
+    assert s.updates_to_request(1000, 0) == min(56, MAX_UPDATES_PER_CALL) and s.updates_to_request(1000, 56) == 0
+    assert not s.caught_up(1000, 0) and s.caught_up(1000, 16) and not s.caught_up(1000, 15)
+
+
+def test_in_process_run_keeps_the_schedule_and_its_steady_rates_agree(tmp_path):
+    from sami_ray.runtime.local import run
+    summary = run(pendulum(tmp_path, "local", extra=["runtime.backend=inprocess"]), eval_episodes=0)
+    c, steady = summary["counters"], summary["steady"]
+    assert summary["status"] == "completed"
+    assert c["env_steps"] == 2000 and c["episodes"] == c["acknowledged"] == 2000 // 200
+    assert c["updates"] == c["version"] == ((2000 - 400) // 100 + 1) * 8
+    assert summary["delivery"]["lost_acknowledged"] == 0
+    # one window for both rates: its updates are the schedule's share of its env steps, within the lag
+    lag = Schedule(pendulum(tmp_path, "x").algo, 200, 1).lag_limit
+    assert steady["env_steps"] > 0 and abs(steady["updates"] - steady["env_steps"] * 8 / 100) <= lag
+    ratio = steady["updates_per_s"] / steady["env_steps_per_s"]
+    assert ratio == pytest.approx(steady["updates"] / steady["env_steps"])
+
+
+@pytest.mark.timeout(300)
+def test_ray_runtime_matches_its_in_process_twin(ray_session, tmp_path):
+    from sami_ray.runtime.driver import run
+    local = run(pendulum(tmp_path, "twin-local", extra=["runtime.backend=inprocess"]), eval_episodes=0)
+    on_ray = run(pendulum(tmp_path, "twin-ray"), eval_episodes=0)
+    for key in COUNTS:
+        assert on_ray["counters"][key] == local["counters"][key], key
+    assert on_ray["replay"]["inserted_total"] == local["replay"]["inserted_total"] == 10
+
+
+def test_a_full_disk_in_the_replay_ends_the_run_with_a_checkpoint_and_one_line(tmp_path):
+    """A patched replay writer raises ENOSPC after 4 records: the run ends as failed (exit code 4) with a
+    final checkpoint, and every acknowledged trajectory is in the replay's log."""
+    script = f"""
+import errno, sys
+from sami_ray.replay import durable
+original, calls = durable.TrajectoryLog.append, [0]
+def append(self, traj, seq):
+    calls[0] += 1
+    if calls[0] > 4:
+        raise OSError(errno.ENOSPC, "No space left on device")
+    original(self, traj, seq)
+durable.TrajectoryLog.append = append
+from sami_ray.cli import main
+sys.exit(main(["train", *sum((["--set", o] for o in {PENDULUM + ["runtime.backend=inprocess",
+    "algo.total_env_steps=2000", f"log.root={tmp_path}", "log.name=full"]!r}), [])]))
+"""
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 4, out.stderr[-2000:]
+    errors = [line for line in out.stderr.splitlines() if line.startswith("sami-ray: error:")]
+    assert len(errors) == 1 and "No space left on device" in errors[0] and "Traceback" not in out.stderr
+    summary = json.loads((tmp_path / "full" / "summary.json").read_text())
+    assert summary["status"].startswith("failed: OSError") and summary["checkpoint"]
+    from sami_ray.checkpoint import load_checkpoint
+    _, counters, _ = load_checkpoint(tmp_path / "full")
+    from sami_ray.replay.durable import TrajectoryLog
+    logged = [t.uid for _, t in TrajectoryLog(tmp_path / "full" / "replay").recover()]
+    assert counters["acknowledged"] == summary["counters"]["acknowledged"] == len(logged) == 4
