@@ -3,6 +3,7 @@ trajectory. Counters come from the driver (acknowledged uids) and from the repla
 survives the replay's own restarts)."""
 import threading
 import time
+from pathlib import Path
 
 import pytest
 import ray
@@ -95,19 +96,32 @@ def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     assert d["recovered_on_restart"] >= 10   # the restarted replay read its Arrow log back
     assert summary["replay"]["inserted_total"] == d["stored"]
     files = sorted(p.name for p in (tmp_path / "rkill" / "replay").iterdir())
-    assert sum(f.startswith("snapshot-") for f in files) == 1   # compaction keeps one snapshot...
-    assert sum(f.startswith("log-") for f in files) <= 2        # ...and the log after it
+    assert 1 <= sum(f.startswith("snapshot-") for f in files) <= 2   # two generations of snapshots...
+    assert sum(f.startswith("log-") for f in files) <= 4             # ...and the logs from the older one
 
 
 @pytest.mark.timeout(300)
 def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
+    import json
+
+    import torch
+
+    from sami_ray.runtime.parts import weights_digest
+
     def checkpoint_written():
         return any((tmp_path / "lkill" / "checkpoints").glob("ckpt-*"))
     killer = kill_when("sami-ray/lkill/learner", checkpoint_written)
-    cfg = tiny(tmp_path, "lkill", steps=4000, extra=["log.checkpoint_every=1000"])
+    cfg = tiny(tmp_path, "lkill", steps=4000, extra=["log.checkpoint_every=1000", "log.keep_checkpoints=10"])
     c, _ = assert_complete_and_lossless(run_cfg(cfg), 4000)
     killer.join(1)
     assert c["learner_restarts"] >= 1
+    # the restarted learner loaded a checkpoint (not random weights): its counters and weights as loaded
+    # are that checkpoint's
+    restored = c["learner_restored"]
+    assert restored["from"] and restored["from"].startswith(str(tmp_path / "lkill" / "checkpoints"))
+    saved = torch.load(restored["from"] + "/learner.pt", weights_only=True)
+    assert restored["digest"] == weights_digest(saved["actor"])
+    assert restored["updates"] == json.loads((Path(restored["from"]) / "counters.json").read_text())["updates"] > 0
     # the restarted learner caught up with the schedule: every due update was made
     assert c["updates"] == ((c["env_steps"] - 200) // 50 + 1) * 4
 

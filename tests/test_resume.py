@@ -41,3 +41,52 @@ def test_resume_of_a_missing_run_is_a_clear_error(tmp_path):
     out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(tmp_path / "nope")],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 2 and "not a run directory" in out.stderr
+
+
+def _logged_beyond_checkpoint(run_dir) -> bool:
+    """A checkpoint exists and the replay log holds a trajectory acknowledged after it."""
+    import json
+    import shutil
+    import tempfile
+
+    from sami_ray.checkpoint import list_checkpoints
+    from sami_ray.replay.durable import TrajectoryLog
+    found = list_checkpoints(run_dir)
+    if not found or not (run_dir / "replay").is_dir():
+        return False
+    position = json.loads((found[-1] / "counters.json").read_text())["replay_position"]
+    with tempfile.TemporaryDirectory() as tmp:   # a copy: opening a log removes its unfinished snapshots
+        shutil.copytree(run_dir / "replay", f"{tmp}/replay")
+        return any(seq >= position for seq, _ in TrajectoryLog(f"{tmp}/replay").recover())
+
+
+@pytest.mark.timeout(400)
+def test_resume_after_kill_9_of_the_process_group_keeps_only_what_the_checkpoint_covers(ray_session, tmp_path):
+    """The rule: a checkpoint records the replay's log position; a resume cuts the replay back to it, so
+    the trajectories acknowledged after the checkpoint are dropped and their env steps collected again."""
+    import os
+    import signal
+    import time
+
+    from sami_ray.runtime.driver import run
+    from sami_ray.rundir import RunDir
+
+    overrides = DETERMINISTIC + ["algo.total_env_steps=4000", "log.checkpoint_every=800", f"log.root={tmp_path}",
+                                 "log.name=killed"]
+    proc = subprocess.Popen([sys.executable, "-m", "sami_ray.cli", "train", *sum((["--set", o] for o in overrides), []),
+                             "--eval-episodes", "0"], start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    run_dir = tmp_path / "killed"
+    deadline = time.monotonic() + 240
+    while not _logged_beyond_checkpoint(run_dir):
+        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before it could be killed"
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(30)
+    assert not (run_dir / "summary.json").exists()
+    resumed = run(RunDir.load_config(run_dir), resume=run_dir, eval_episodes=0)
+    c, r = resumed["counters"], resumed["replay"]
+    assert resumed["status"] == "completed" and resumed["resume"]["replay_dropped_after_checkpoint"] > 0
+    assert r["inserted_total"] == c["acknowledged"] == c["episodes"] == 4000 // 200   # nothing twice
+    assert r["trajectories"] == 4000 // 200 and c["env_steps"] == 4000
+    assert c["updates"] == ((4000 - 400) // 100 + 1) * 8

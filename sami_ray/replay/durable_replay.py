@@ -35,7 +35,8 @@ class DurableReplay:
         self.inserted_total = 0   # acknowledged inserts over the whole run, restarts included
         self.recovered = self.rejected = self.skipped_on_recovery = 0
         self.snapshots = 0
-        self.max_add_s = 0.0
+        self.first_add_s: float | None = None   # the first add also pays one-off import/open costs
+        self.max_add_s = 0.0                     # the longest add after the first
         self._snapshot: SnapshotWriter | None = None
         self._pending: list[int] = []   # slots still to be written into the open snapshot
         if self.log is not None:
@@ -84,7 +85,11 @@ class DurableReplay:
         self.inserted_total += 1
         if self.log is not None:
             self._snapshot_step()
-        self.max_add_s = max(self.max_add_s, time.perf_counter() - t0)
+        seconds = time.perf_counter() - t0
+        if self.first_add_s is None:
+            self.first_add_s = seconds
+        else:
+            self.max_add_s = max(self.max_add_s, seconds)
         return True
 
     def _snapshot_step(self) -> None:
@@ -143,7 +148,8 @@ class DurableReplay:
         st = self.replay.stats()
         st.update(inserted_total=self.inserted_total, recovered=self.recovered, rejected=self.rejected,
                   skipped_on_recovery=self.skipped_on_recovery, snapshots=self.snapshots,
-                  recovery_warnings=list(self.log.warnings) if self.log else [], max_add_s=self.max_add_s)
+                  recovery_warnings=list(self.log.warnings) if self.log else [], max_add_s=self.max_add_s,
+                  first_add_s=self.first_add_s)
         return st
 
     def uids(self) -> list[int]:

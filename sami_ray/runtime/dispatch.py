@@ -40,6 +40,7 @@ class Counters:
     worker_failures: int = 0
     learner_restarts: int = 0
     workers_lost: int = 0        # workers given up after failing too long
+    learner_restored: dict = field(default_factory=dict)  # checkpoint (and weights digest) of its last restart
     worker_versions: list = field(default_factory=list)  # newest weight version each worker acts with
     last_return: float = float("nan")
     returns_by_task: dict = field(default_factory=dict)
@@ -143,6 +144,8 @@ class Dispatcher:
         self.c.learner_restarts += 1
         counters = self.b.learner_counters()
         self.c.updates, self.c.version = counters["updates"], counters["version"]
+        self.c.learner_restored = {"from": counters["restored_from"], "digest": counters["restored_digest"],
+                                   "updates": counters["updates"]}
         self.weights_ref, self.weights_version = self.b.weights(), self.c.version
         self.sent_version = [-1] * len(self.sent_version)
 

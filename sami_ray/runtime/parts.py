@@ -17,6 +17,12 @@ from sami_ray.config import Config
 from sami_ray.types import LearnerBatch, Trajectory
 
 
+def weights_digest(state: dict[str, torch.Tensor]) -> float:
+    """A fingerprint of a module's weights (float64 sum of every entry, weighted by position)."""
+    return float(sum((t.double().flatten() * torch.arange(1, t.numel() + 1, dtype=torch.float64)).sum()
+                     for t in state.values()))
+
+
 class LearnerPart:
     """The learner, restored from the newest checkpoint of ``run_dir`` if there is one, counting
     consecutive skipped (non-finite) updates."""
@@ -28,10 +34,12 @@ class LearnerPart:
         self.learner = Learner(spec, device)
         self.max_skips, self.consecutive_skips = max_consecutive_skips, 0
         self.restored_from = None
+        self.restored_digest: float | None = None   # of the actor weights as loaded
         if run_dir and list_checkpoints(Path(run_dir)):
             state, _, _ = load_checkpoint(Path(run_dir))
             self.learner.load_state_dict(state)
             self.restored_from = str(list_checkpoints(Path(run_dir))[-1])
+            self.restored_digest = weights_digest(self.learner.actor.state_dict())
 
     def train(self, num_updates: int, next_batch: Callable[[], LearnerBatch]) -> dict:
         """``num_updates`` updates on batches from ``next_batch``; mean metrics and the counters."""
@@ -50,7 +58,8 @@ class LearnerPart:
 
     def counters(self) -> dict:
         return {"version": self.learner.version, "updates": self.learner.updates,
-                "skipped_updates": self.learner.skipped_updates, "restored_from": self.restored_from}
+                "skipped_updates": self.learner.skipped_updates, "restored_from": self.restored_from,
+                "restored_digest": self.restored_digest}
 
     def weights(self) -> tuple[int, dict[str, dict[str, np.ndarray]]]:
         return self.learner.version, self.learner.acting_weights()
