@@ -40,18 +40,56 @@ def test_schedule_owes_updates_per_round_and_holds_sampling_within_the_lag_limit
 
 
 def test_in_process_run_keeps_the_schedule_and_its_steady_rates_agree(tmp_path):
+    """Updates are due from step 100 on, but the first 200-step episodes (4 envs) end only at 800 steps:
+    the worker races ahead and the learner then catches up. The steady window starts once it has:
+    its updates are its env steps' share, within the lag limit."""
     from sami_ray.runtime.local import run
-    summary = run(pendulum(tmp_path, "local", extra=["runtime.backend=inprocess"]), eval_episodes=0)
+    race = ["runtime.backend=inprocess", "algo.learning_starts=100", "algo.train_every=10",
+            "algo.gradient_steps=2", "runtime.envs_per_worker=4"]
+    cfg = pendulum(tmp_path, "local", extra=race)
+    summary = run(cfg, eval_episodes=0)
     c, steady = summary["counters"], summary["steady"]
     assert summary["status"] == "completed"
-    assert c["env_steps"] == 2000 and c["episodes"] == c["acknowledged"] == 2000 // 200
-    assert c["updates"] == c["version"] == ((2000 - 400) // 100 + 1) * 8
+    assert c["env_steps"] == 2000 and c["episodes"] == c["acknowledged"] == 4 * (500 // 200)   # 4 envs
+    assert c["updates"] == c["version"] == ((2000 - 100) // 10 + 1) * 2
     assert summary["delivery"]["lost_acknowledged"] == 0
-    # one window for both rates: its updates are the schedule's share of its env steps, within the lag
-    lag = Schedule(pendulum(tmp_path, "x").algo, 200, 1).lag_limit
-    assert steady["env_steps"] > 0 and abs(steady["updates"] - steady["env_steps"] * 8 / 100) <= lag
+    lag = Schedule(cfg.algo, 200, 1).lag_limit
+    assert steady["from_env_steps"] >= 800 and steady["env_steps"] > 0
+    assert abs(steady["updates"] - steady["env_steps"] * 2 / 10) <= lag
     ratio = steady["updates_per_s"] / steady["env_steps_per_s"]
     assert ratio == pytest.approx(steady["updates"] / steady["env_steps"])
+
+
+def test_the_driver_keeps_at_most_a_ring_of_acknowledged_uids():
+    from sami_ray.runtime.dispatch import Counters, Dispatcher
+
+    class NoCalls:   # the dispatcher's bookkeeping alone: no call is made
+        num_workers = 1
+
+        def weights(self):
+            return None
+    d = Dispatcher(Schedule(load_config().algo, 200, 1), NoCalls(), Counters(), None, 5, uid_limit=5)
+    d._on_acked(list(range(5)))
+    assert d.acked_uids == set(range(5))
+    d._on_acked([7, 8])   # more than the replay holds: eviction makes the loss check moot; count only
+    assert d.acked_uids is None and d.c.acknowledged == 7
+
+
+def test_an_env_that_cannot_be_rebuilt_ends_the_run_as_failed_with_a_checkpoint(tmp_path, monkeypatch):
+    from sami_ray.algo import specs
+    from sami_ray.runtime.local import run
+    made, real = [], specs.make_task_env
+
+    def make_task_env(*args, **kwargs):
+        made.append(1)
+        if len(made) > 3:     # the probe and the worker's two envs; then every rebuild fails
+            raise RuntimeError("simulator would not start")
+        return real(*args, **kwargs)
+    monkeypatch.setattr(specs, "make_task_env", make_task_env)
+    cfg = pendulum(tmp_path, "rebuild", extra=["runtime.backend=inprocess", "env.crash_probability=0.05"])
+    summary = run(cfg, eval_episodes=0)
+    assert summary["status"] == "failed: RuntimeError: simulator would not start"
+    assert summary["checkpoint"] and (tmp_path / "rebuild" / "summary.json").is_file()
 
 
 @pytest.mark.timeout(300)

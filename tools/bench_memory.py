@@ -87,7 +87,9 @@ took {r['inserted_total']} inserts into {r['capacity_per_task']} x {len(r['per_t
 it evicted {r['inserted_total'] - r['trajectories']}) and wrote {r['snapshots']} snapshots. The longest
 `add` (log append + store + one snapshot step; wall time inside the actor, so it includes the other
 jobs' preemption) took **{r['max_add_s'] * 1000:.1f} ms**, not counting the actor's first `add`
-({(r['first_add_s'] or 0) * 1000:.0f} ms: opening the log and Arrow's first-use costs).
+({(r['first_add_s'] or 0) * 1000:.0f} ms: opening the log and Arrow's first-use costs); over the last
+{min(r['inserted_total'] - 1, 4096)} adds the median was {r['recent_add_s_p50_p99'][0] * 1000:.2f} ms and the
+99th percentile {r['recent_add_s_p50_p99'][1] * 1000:.2f} ms.
 Exit code {result['exit_code']} (130: stopped by Ctrl-C, as intended).
 """)
 

@@ -17,6 +17,9 @@ from __future__ import annotations
 
 import logging
 import time
+from collections import deque
+
+import numpy as np
 
 from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.replay.durable import Record, SnapshotWriter, TrajectoryLog
@@ -37,6 +40,7 @@ class DurableReplay:
         self.snapshots = 0
         self.first_add_s: float | None = None   # the first add also pays one-off import/open costs
         self.max_add_s = 0.0                     # the longest add after the first
+        self.recent_add_s: deque = deque(maxlen=4096)   # for percentiles: bounded
         self._snapshot: SnapshotWriter | None = None
         self._pending: list[int] = []   # slots still to be written into the open snapshot
         if self.log is not None:
@@ -90,6 +94,7 @@ class DurableReplay:
             self.first_add_s = seconds
         else:
             self.max_add_s = max(self.max_add_s, seconds)
+            self.recent_add_s.append(seconds)
         return True
 
     def _snapshot_step(self) -> None:
@@ -149,8 +154,13 @@ class DurableReplay:
         st.update(inserted_total=self.inserted_total, recovered=self.recovered, rejected=self.rejected,
                   skipped_on_recovery=self.skipped_on_recovery, snapshots=self.snapshots,
                   recovery_warnings=list(self.log.warnings) if self.log else [], max_add_s=self.max_add_s,
-                  first_add_s=self.first_add_s)
+                  first_add_s=self.first_add_s, recent_add_s_p50_p99=self._percentiles())
         return st
+
+    def _percentiles(self) -> list[float] | None:
+        if not self.recent_add_s:
+            return None
+        return [float(x) for x in np.percentile(np.fromiter(self.recent_add_s, float), [50, 99])]
 
     def uids(self) -> list[int]:
         s = self.replay.storage

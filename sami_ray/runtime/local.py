@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import torch
+
 from sami_ray.algo.specs import EnvSpec, learner_spec, replay_spec
 from sami_ray.config import Config
 from sami_ray.replay.buffer import TrajectoryReplay
@@ -31,6 +33,7 @@ class InProcessBackend:
     learner_errors: tuple = ()
 
     def __init__(self, cfg: Config, env: EnvSpec, run_dir: RunDir):
+        torch.set_num_threads(cfg.runtime.learner_threads)  # as the learner actor: no oversubscription
         lspec, r = learner_spec(cfg, env), cfg.replay
         log = TrajectoryLog(run_dir.path / "replay", r.fsync) if r.durable else None
         self.replay = DurableReplay(TrajectoryReplay(replay_spec(cfg, env)), log, r.snapshot_every)
