@@ -149,3 +149,31 @@ def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session,
     final = torch.load(summary["checkpoint"] + "/learner.pt", weights_only=True)
     for k, v in final["actor"].items():
         assert torch.equal(v, state["actor"][k]), k                          # the weights are untouched
+
+
+@pytest.mark.timeout(300)
+def test_a_full_disk_under_the_replay_log_ends_the_run_as_failed_and_loses_nothing(ray_session, tmp_path):
+    """The replay log on a 192 KiB tmpfs: the append that fills it raises ENOSPC inside the replay actor.
+    The run ends as failed (one line) with a final checkpoint; every acknowledged trajectory is logged."""
+    import shutil
+    import subprocess
+
+    from sami_ray.replay.durable import TrajectoryLog
+    small = tmp_path / "small"
+    small.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(small)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("mounting a tmpfs needs root")
+    try:
+        (tmp_path / "full").mkdir()
+        (tmp_path / "full" / "replay").symlink_to(small)
+        summary = run_cfg(tiny(tmp_path, "full", steps=6000, workers=1))
+        shutil.copytree(small, tmp_path / "copy")
+    finally:
+        subprocess.run(["umount", "--lazy", str(small)], check=True)   # the killed replay may still hold it
+    status = summary["status"]
+    assert status.startswith("failed: OSError") and "No space left on device" in status, status
+    assert "\n" not in status and summary["checkpoint"]
+    logged = list(TrajectoryLog(tmp_path / "copy").recover())
+    assert 0 < summary["counters"]["acknowledged"] <= len(logged)
+    assert summary["delivery"]["lost_acknowledged"] == 0
