@@ -215,3 +215,20 @@ def test_a_sigkill_mid_append_or_mid_snapshot_loses_nothing_acknowledged(tmp_pat
         expected.add(t)
     assert ring(back) == ring(expected) and back.inserted_total == logged
     assert not list((tmp_path / "replay").glob("*.tmp"))
+
+
+def test_a_record_with_damaged_bytes_is_skipped_and_counted(tmp_path):
+    dr = durable_replay(tmp_path)
+    for t in trajs(3):
+        dr.add(t)
+    path = tmp_path / "log-000000.arrow"
+    data = bytearray(path.read_bytes())
+    # the second record claims a longer episode than its bytes hold: its header's length field
+    batch = durable.to_record_batch([(1, trajs(2)[1]._replace(rewards=np.zeros(3, np.float32)))])
+    forged = bytearray(batch.serialize().to_pybytes())
+    original = durable.to_record_batch([(1, trajs(2)[1])]).serialize().to_pybytes()
+    start = bytes(data).index(original)
+    data[start:start + len(original)] = forged + b"\0" * (len(original) - len(forged))
+    path.write_bytes(bytes(data[:start + len(forged)]) + bytes(data[start + len(original):]))
+    back = durable_replay(tmp_path)
+    assert back.skipped_on_recovery == 1 and [uid for _, uid in ring(back)] == [1000, 1002]

@@ -52,16 +52,26 @@ def to_record_batch(records: list[Record]) -> pa.RecordBatch:
     return pa.RecordBatch.from_pydict(cols, schema=SCHEMA)
 
 
-def from_record_batch(batch: pa.RecordBatch) -> Iterator[Record]:
-    """Records of a batch; a record whose bytes do not match its own header raises ValueError."""
+def _record(d: dict, i: int) -> Record:
+    T, O, A, H = d["length"][i], d["obs_dim"][i], d["act_dim"][i], d["hidden"][i]
+    arr = lambda name, shape: np.frombuffer(d[name][i], np.float32).reshape(shape).copy()  # noqa: E731
+    states = arr("lstm_states", (-1, 2, H)) if H else np.zeros((0, 2, 0), np.float32)
+    return int(d["seq"][i]), Trajectory(
+        arr("obs", (T + 1, O)), arr("actions", (T, A)), arr("rewards", (T,)), bool(d["terminated"][i]),
+        int(d["task_id"][i]), int(d["policy_version"][i]), states, int(d["worker_id"][i]), int(d["uid"][i]))
+
+
+def from_record_batch(batch: pa.RecordBatch, on_bad=None) -> Iterator[Record]:
+    """Records of a batch. A record whose bytes do not match its own header raises ValueError, or, with
+    ``on_bad``, is passed to it (as the error) and skipped."""
     d = batch.to_pydict()
     for i in range(batch.num_rows):
-        T, O, A, H = d["length"][i], d["obs_dim"][i], d["act_dim"][i], d["hidden"][i]
-        arr = lambda name, shape: np.frombuffer(d[name][i], np.float32).reshape(shape).copy()  # noqa: E731
-        states = arr("lstm_states", (-1, 2, H)) if H else np.zeros((0, 2, 0), np.float32)
-        yield int(d["seq"][i]), Trajectory(
-            arr("obs", (T + 1, O)), arr("actions", (T, A)), arr("rewards", (T,)), bool(d["terminated"][i]),
-            int(d["task_id"][i]), int(d["policy_version"][i]), states, int(d["worker_id"][i]), int(d["uid"][i]))
+        try:
+            yield _record(d, i)
+        except (ValueError, TypeError) as err:
+            if on_bad is None:
+                raise
+            on_bad(err)
 
 
 def fsync_dir(path: Path) -> None:
@@ -113,6 +123,7 @@ class TrajectoryLog:
         self.inserted_before = 0     # acknowledged inserts that the snapshot read back accounts for
         self.recovered_from_log = 0  # records read back from log segments (after the snapshot)
         self.warnings: list[str] = []
+        self.undecodable = 0         # records skipped on recovery because their bytes are damaged
         self._file = None
         self.appended = 0  # records in the current segment
 
@@ -131,6 +142,10 @@ class TrajectoryLog:
         if self.fsync:
             fsync_dir(self.root)
 
+    def _undecodable(self, err: Exception) -> None:
+        self.undecodable += 1
+        self._warn(f"skipping a record whose bytes do not match its header ({err})")
+
     def _warn(self, message: str) -> None:
         self.warnings.append(message)
         log.warning("replay: %s", message)
@@ -147,7 +162,7 @@ class TrajectoryLog:
                 first_log = n
                 self.inserted_before = int((reader.schema.metadata or {}).get(b"inserted", b"0"))
                 for i in range(reader.num_record_batches):
-                    yield from from_record_batch(reader.get_batch(i))
+                    yield from from_record_batch(reader.get_batch(i), self._undecodable)
                 break
         else:
             if snaps:
@@ -180,7 +195,7 @@ class TrajectoryLog:
                         batch = reader.read_next_batch()
                     except StopIteration:
                         return
-                    yield from from_record_batch(batch)
+                    yield from from_record_batch(batch, self._undecodable)
         except (pa.ArrowInvalid, OSError):
             return  # an empty segment or a torn final record: written by a crash, never acknowledged
 

@@ -63,6 +63,7 @@ class DurableReplay:
                 self.replay.storage.add(traj, seq)
                 self.recovered += 1
             last = max(last, seq)
+        self.skipped_on_recovery += self.log.undecodable
         self.inserted_total = max(self.log.inserted_before, last + 1)
         if keep_below is not None:
             self.inserted_total = min(self.inserted_total, keep_below)

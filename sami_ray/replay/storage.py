@@ -47,8 +47,9 @@ class TrajectoryStorage:
             raise ValueError(f"trajectory length {T}: expected 1..{self.max_len}")
         obs_dim, act_dim = self.obs.shape[-1], self.actions.shape[-1]
         states = (-(-T // self.state_stride), 2, self.hidden) if self.hidden else None
-        for name, got, want in (("obs", traj.obs.shape, (T + 1, obs_dim)), ("actions", traj.actions.shape, (T, act_dim)),
-                                ("lstm_states", traj.lstm_states.shape, states)):
+        expected = (("obs", traj.obs.shape, (T + 1, obs_dim)), ("actions", traj.actions.shape, (T, act_dim)),
+                    ("lstm_states", traj.lstm_states.shape, states))
+        for name, got, want in expected:
             if want is not None and tuple(got) != want:
                 raise ValueError(f"trajectory {name} shape {tuple(got)}: expected {want}")
 
