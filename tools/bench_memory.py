@@ -54,7 +54,7 @@ def measure(minutes: float, every_s: float, root: Path) -> dict:
     proc.send_signal(signal.SIGINT)
     out, _ = proc.communicate(timeout=300)
     summary = json.loads((root / "memory" / "summary.json").read_text())
-    return {"minutes": round((time.monotonic() - t0) / 60, 1), "samples": samples,
+    return {"minutes": round((time.monotonic() - t0) / 60, 1), "every_s": every_s, "samples": samples,
             "exit_code": proc.returncode, "counters": summary["counters"], "replay": summary["replay"]}
 
 
@@ -74,8 +74,9 @@ def write(result: dict, out: Path) -> None:
 
 `python tools/bench_memory.py --minutes {result['minutes']}`: a real `sami-ray train` on Ray (Pendulum
 SaTESAC, rings of 8 trajectories per task, a snapshot every ring's worth of inserts), stopped with
-Ctrl-C after **{result['minutes']} minutes** on a shared 2-core machine (other jobs were running). Resident
-memory sampled every few seconds:
+Ctrl-C after **{result['minutes']} minutes** on a shared 2-core machine (other jobs were running; a
+longer run is `--minutes 30`). Resident memory sampled every {result['every_s']:.0f} s (the first sample
+falls in the start-up):
 
 | process | resident memory |
 |---|---|
