@@ -1,6 +1,5 @@
 """The schedule as arithmetic, and the in-process runner: the same session without Ray, checked against
 the Ray runtime, and ending cleanly on a fault the driver does not expect (a full disk)."""
-import errno
 import json
 import subprocess
 import sys

@@ -1,1 +1,2 @@
-"""The Ray layer: actor shells and the driver that wires them. The only package that imports Ray."""
+"""The runtime: a pure schedule, dispatcher, reporter and session, run on Ray actors (``actors.py``,
+``driver.py``: the only modules that import Ray) or in one process (``local.py``)."""
