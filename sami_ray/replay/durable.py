@@ -68,7 +68,7 @@ def from_record_batch(batch: pa.RecordBatch, on_bad=None) -> Iterator[Record]:
     for i in range(batch.num_rows):
         try:
             yield _record(d, i)
-        except (ValueError, TypeError) as err:
+        except (ValueError, TypeError, KeyError) as err:   # KeyError: a column an older format lacks
             if on_bad is None:
                 raise
             on_bad(err)
