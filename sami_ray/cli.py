@@ -45,9 +45,9 @@ def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int) -> int:
     summary = run(cfg, resume=run_path, eval_episodes=eval_episodes)
     print(json.dumps({k: summary[k] for k in ("run_dir", "status", "checkpoint", "counters", "steady", "eval")
                       if k in summary}, indent=1, default=str))
-    if summary["status"].startswith("stopped"):
+    if summary["status"].startswith(("stopped", "failed")):
         print(f"sami-ray: error: {summary['status']} (checkpoint {summary['checkpoint']})", file=sys.stderr)
-        return 3
+        return 3 if summary["status"].startswith("stopped") else 4
     return 130 if summary["interrupted"] else 0
 
 
