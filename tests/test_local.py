@@ -81,7 +81,7 @@ def test_an_env_that_cannot_be_rebuilt_ends_the_run_as_failed_with_a_checkpoint(
 
     def make_task_env(*args, **kwargs):
         made.append(1)
-        if len(made) > 3:     # the probe and the worker's two envs; then every rebuild fails
+        if len(made) > 4:     # pre-flight, probe and the worker's two envs; then every rebuild fails
             raise RuntimeError("simulator would not start")
         return real(*args, **kwargs)
     monkeypatch.setattr(specs, "make_task_env", make_task_env)
