@@ -32,7 +32,8 @@ def test_half_positives_are_one_task_above_every_negative():
         assert len(pos) == 4 and len(neg) == 4
         assert len(set(st.task[pos].tolist())) == 1
         assert st.mean_step_reward[pos].min() > st.mean_step_reward[neg].max()
-        if (st.mean_step_reward[st.filled_slots(int(st.task[pos[0]]))] > st.mean_step_reward[neg].max()).sum() >= 4:
+        above = st.mean_step_reward[st.filled_slots(int(st.task[pos[0]]))] > st.mean_step_reward[neg].max()
+        if above.sum() >= 4:
             assert len(set(pos.tolist())) == 4  # enough above the negatives: drawn without replacement
 
 
@@ -43,7 +44,8 @@ def test_half_positive_task_is_uniform_over_the_eligible_tasks():
     counts = np.zeros(st.num_tasks)
     for _ in range(4000):
         pos, neg = sample_half(st, rng, k=4, n_neg=2)
-        eligible = np.unique(st.task[st.filled_slots()[st.mean_step_reward[st.filled_slots()] > st.mean_step_reward[neg].max()]])
+        filled = st.filled_slots()
+        eligible = np.unique(st.task[filled[st.mean_step_reward[filled] > st.mean_step_reward[neg].max()]])
         if len(eligible) == st.num_tasks:
             counts[st.task[pos[0]]] += 1
     assert counts.sum() > 2000

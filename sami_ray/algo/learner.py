@@ -245,7 +245,8 @@ class Learner:
         optimiser_step(loss_actor, self.actor_opt)
         metrics = {"critic": float(loss_critic.detach()), "actor": float(loss_actor.detach()),
                    "alpha": float(loss_alpha.detach()), "q": float(q.detach().mean()),
-                   "entropy": float(-logp.detach().mean()), "alpha_value": float(self.log_alpha.detach().exp())}
+                   "entropy": float(-logp.detach().mean()),
+                   "alpha_value": float(self.log_alpha.detach().exp())}
         if self.encoder is not None:
             metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
         return metrics

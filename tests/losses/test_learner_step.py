@@ -90,7 +90,8 @@ def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
     _adam_update(list(critic.parameters()), grads[:n_critic], other_adam, spec.lr)
     _adam_update(enc_params, grads[n_critic:], enc_adam, spec.encoder_lr)
     # 4. the actor on the updated critic
-    _adam_step(list(actor.parameters()), actor_loss(critic(x.detach(), a_pi), logp, alpha), other_adam, spec.lr)
+    loss_pi = actor_loss(critic(x.detach(), a_pi), logp, alpha)
+    _adam_step(list(actor.parameters()), loss_pi, other_adam, spec.lr)
     # 5. Polyak
     with torch.no_grad():
         for target, online_net, tau in ((critic_t, critic, spec.tau), (enc_t, enc, spec.encoder_tau)):
