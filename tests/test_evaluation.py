@@ -43,16 +43,18 @@ def test_eval_writes_episodes_and_summaries(pendulum_run):
     assert per_split["train"]["tasks"] == 9 and per_split["train"]["episodes"] == 18
 
 
-def test_results_do_not_depend_on_the_number_of_workers(pendulum_run):
+def test_results_do_not_depend_on_where_or_on_how_many_workers_they_run(pendulum_run):
     from sami_ray.eval.runs import open_run, resolve_checkpoint
     from sami_ray.eval.targets import run_splits
-    from sami_ray.runtime.evaluation import evaluate_checkpoint
+    from sami_ray.eval.protocol import evaluate_checkpoint
+    from sami_ray.runtime.evaluation import ray_runner
 
     run = open_run(pendulum_run[0])
     ckpt, splits = resolve_checkpoint(run), run_splits(run.cfg, ["extreme"])
-    one = evaluate_checkpoint(run, ckpt, splits, 2, workers=1, progress=False)
-    two = evaluate_checkpoint(run, ckpt, splits, 2, workers=2, progress=False)
-    assert one["extreme"]["per_task"] == two["extreme"]["per_task"]
+    here = evaluate_checkpoint(run, ckpt, splits, 2, progress=False)  # in this process, no Ray
+    one = evaluate_checkpoint(run, ckpt, splits, 2, ray_runner(workers=1), progress=False)
+    two = evaluate_checkpoint(run, ckpt, splits, 2, ray_runner(workers=2), progress=False)
+    assert here["extreme"]["per_task"] == one["extreme"]["per_task"] == two["extreme"]["per_task"]
 
 
 def test_off_grid_features_change_the_simulator_and_are_recorded(pendulum_run):

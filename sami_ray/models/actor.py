@@ -20,9 +20,10 @@ class TanhGaussianActor(nn.Module):
         high = torch.full((act_dim,), 1.0) if action_high is None else torch.as_tensor(action_high).float()
         self.register_buffer("action_scale", (high - low) / 2)
         self.register_buffer("action_bias", (high + low) / 2)
+        self._linears = [m for m in self.net if isinstance(m, nn.Linear)]
 
     def forward(self, obs: torch.Tensor, deterministic: bool = False) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs [N, O] -> (action [N, A] in the env's bounds, log pi(a|s) [N])."""
+        """obs [N, O] -> (action [N, A] in the env's bounds, log pi [N] of the tanh output in [-1, 1])."""
         # the distribution maths in fp32 even when the MLP ran under bf16 autocast
         mean, log_std = self.net(obs).float().chunk(2, dim=-1)
         log_std = log_std.clamp(LOG_STD_MIN, LOG_STD_MAX)
@@ -32,5 +33,20 @@ class TanhGaussianActor(nn.Module):
         # log N(u; mean, std) minus the tanh Jacobian, in the numerically stable softplus form.
         gauss = -0.5 * ((u - mean) / std).pow(2) - log_std - 0.5 * math.log(2 * math.pi)
         log_det = 2.0 * (math.log(2.0) - u - nn.functional.softplus(-2.0 * u))
-        log_prob = (gauss - log_det - torch.log(self.action_scale)).sum(-1)
+        # log pi of the tanh output in [-1, 1] (as SB3 and the reference): no action-scale term, so the
+        # -dim(A) entropy target means the same on every family whatever its action bounds
+        log_prob = (gauss - log_det).sum(-1)
         return a * self.action_scale + self.action_bias, log_prob
+
+    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        """The action of ``forward`` without its log-probability, as fused ops (``addmm`` per layer, in-place
+        activations): acting calls it once per env step, where each operator's dispatch costs as much as
+        its maths. Verified equal to ``forward`` in the tests."""
+        *hidden, out = self._linears
+        x = obs
+        for layer in hidden:
+            x = torch.addmm(layer.bias, x, layer.weight.t()).relu_()
+        mean, log_std = torch.addmm(out.bias, x, out.weight.t()).chunk(2, dim=-1)
+        u = mean if deterministic else torch.addcmul(
+            mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp_(), torch.randn_like(mean))
+        return torch.addcmul(self.action_bias, u.tanh_(), self.action_scale)

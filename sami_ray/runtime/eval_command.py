@@ -52,11 +52,12 @@ def eval_command(args: argparse.Namespace) -> int:
         raise EvalError(f"--episodes={args.episodes} --workers={args.workers}: allowed episodes >= 1, workers >= 0")
     runs = [open_run(p) for p in args.run_dirs]
     plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
-    from sami_ray.runtime.evaluation import evaluate_checkpoint
+    from sami_ray.eval.protocol import evaluate_checkpoint
+    from sami_ray.runtime.evaluation import ray_runner
 
     _init_ray(runs[0], args.address)
     for run, ckpt, targets in plan:
-        results = evaluate_checkpoint(run, ckpt, targets, args.episodes, args.workers,
+        results = evaluate_checkpoint(run, ckpt, targets, args.episodes, ray_runner(args.workers),
                                       progress=not args.no_progress)
         for split, r in results.items():
             print(f"{run.path}  {ckpt.name}  {split}: mean return {r['mean']:.2f} over {r['tasks']} tasks "

@@ -1,13 +1,11 @@
-"""Zero-shot evaluation on Ray: episodes spread over evaluation-worker actors, results to the run dir.
+"""Zero-shot evaluation episodes on Ray: spread over evaluation-worker actors.
 
-The per-episode maths is :mod:`sami_ray.eval.evaluate`; this module only fans the episodes of every
-(split, task, episode) out to ``workers`` actors in small chunks, keeps each actor two chunks ahead,
-and gathers the results in a fixed order, so the output does not depend on the number of workers.
-``sami-ray eval`` and the training run's final evaluation both call :func:`evaluate_checkpoint`.
+The per-episode maths is :mod:`sami_ray.eval.evaluate` and the protocol (jobs, files, summaries)
+:mod:`sami_ray.eval.protocol`; this module only fans the episodes of every (split, task, episode) out
+to ``workers`` actors in small chunks and keeps each actor two chunks ahead. Each episode has its own
+seed, so the results do not depend on the number of workers.
 """
 from __future__ import annotations
-
-from pathlib import Path
 
 import ray
 from tqdm import tqdm
@@ -15,9 +13,9 @@ from tqdm import tqdm
 from sami_ray.algo.learner import LearnerSpec
 from sami_ray.algo.policy import Policy
 from sami_ray.config import Config
-from sami_ray.eval import store
-from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner, episode_jobs, eval_seed
-from sami_ray.eval.runs import Run, Weights, acting_weights, checkpoint_steps, run_spec
+from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner
+from sami_ray.eval.protocol import JobRunner
+from sami_ray.eval.runs import Weights
 from sami_ray.eval.targets import make_target_env
 from sami_ray.runtime.actors import _limit_threads
 from sami_ray.tasks.tasksets import TaskSet
@@ -80,31 +78,11 @@ def run_parallel(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], t
     return sorted(results, key=lambda r: (r.split, r.task_id, r.episode))
 
 
-def evaluate_checkpoint(run: Run, ckpt: Path, task_sets: dict[str, TaskSet], episodes: int, workers: int = 0,
-                        weights: tuple[int, Weights] | None = None, cpus_per_worker: float = 1.0,
-                        progress: bool = True) -> dict:
-    """Evaluates ``ckpt`` of ``run`` on ``task_sets``; writes ``<run>/eval/<ckpt>/``; returns per split
-    ``{"mean", "per_task" (task id -> mean return), ...}`` of the splits evaluated now."""
-    jobs = episode_jobs({s: len(ts) for s, ts in task_sets.items()}, episodes, eval_seed(run.seed))
-    if not jobs:
-        return {}
-    results = run_parallel(run.cfg, run_spec(run), weights or acting_weights(ckpt), task_sets, jobs,
-                           workers or default_workers(), cpus_per_worker, f"eval {run.path.name}", progress)
-    meta = {"method": run.method, "family": run.family, "run_seed": run.seed, "checkpoint": ckpt.name,
-            "env_steps": checkpoint_steps(ckpt)}
-    out_dir = run.path / "eval" / ckpt.name
-    table = store.write_episodes(out_dir, store.to_rows(results, meta))
-    per_split = store.write_summaries(out_dir, table)
-    per_task, _ = store.summarize(store.to_rows(results, meta))
-    return {s: {**per_split[s], "per_task": {t: v["return_mean"] for t, v in per_task[s].items()}}
-            for s in task_sets}
-
-
-def evaluate_in_run(cfg: Config, ckpt: Path, weights: tuple[int, Weights], episodes: int) -> dict:
-    """The training run's final evaluation: ``cfg.env.eval_splits`` of its last checkpoint. The training
-    actors still hold their CPUs (idle by now), so the evaluation workers reserve none."""
-    from sami_ray.eval.targets import run_splits
-
-    run = Run(ckpt.parent.parent, cfg)
-    return evaluate_checkpoint(run, ckpt, run_splits(cfg, None), episodes, cfg.eval.workers, weights,
-                               cpus_per_worker=0, progress=cfg.log.progress)
+def ray_runner(workers: int = 0, cpus_per_worker: float = 1.0) -> JobRunner:
+    """A job runner for :func:`~sami_ray.eval.protocol.evaluate_checkpoint` on ``workers`` evaluation
+    actors (0 = one per CPU of the cluster)."""
+    def run_jobs(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
+                 jobs: list[EpisodeJob], progress: bool) -> list[EpisodeResult]:
+        return run_parallel(cfg, spec, weights, task_sets, jobs, workers or default_workers(), cpus_per_worker,
+                            progress=progress)
+    return run_jobs
