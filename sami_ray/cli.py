@@ -1,4 +1,4 @@
-"""`sami-ray`: train, list task families, describe config fields. Parsing only; no logic."""
+"""`sami-ray`: train, sweep, tune, list task families, describe config fields. Parsing only; no logic."""
 from __future__ import annotations
 
 import argparse
@@ -22,6 +22,16 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a run from its newest checkpoint")
     t.add_argument("--address", help="Ray address to join (same as --set runtime.address=...)")
     t.add_argument("--eval-episodes", type=int, default=1, help="episodes per task in the final evaluation")
+    for name, flag, what in (("sweep", "--grid", "a grid of runs (configs/sweeps/*.yaml)"),
+                             ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)")):
+        e = sub.add_parser(name, help=f"{what}, scheduled by Ray Tune")
+        e.add_argument("--config", type=Path, help="base YAML config every trial starts from")
+        e.add_argument(flag, dest="experiment", type=Path, required=True, help=what)
+        e.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
+                       help="override one base config field (repeatable)")
+        e.add_argument("--name", default="", help="experiment directory under log.root; default: the file's "
+                                                  "name. The same name again continues the experiment")
+        e.add_argument("--address", help="Ray address to join, e.g. auto (same as --set runtime.address=...)")
     sub.add_parser("envs", help="list the task families and their features")
     sub.add_parser("fields", help="list every config field with its help")
     return p
@@ -47,6 +57,12 @@ def _train(args: argparse.Namespace) -> int:
     return 130 if summary["interrupted"] else 0
 
 
+def _experiment(args: argparse.Namespace) -> int:
+    from sami_ray.runtime import sweep  # imports Ray and Tune only for these commands
+    run = sweep.sweep if args.command == "sweep" else sweep.search
+    return run(args.config, args.experiment, args.overrides, args.name, args.address)
+
+
 def _envs() -> int:
     for name, fam in sorted(FAMILIES.items()):
         feats = ", ".join(f"{n} (default {f.default})" for n, f in fam.features().items())
@@ -59,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "train":
             return _train(args)
+        if args.command in ("sweep", "tune"):
+            return _experiment(args)
         if args.command == "envs":
             return _envs()
         for name, text in field_help():

@@ -23,23 +23,27 @@ class EnvSpec:
     max_episode_steps: int
 
 
-def make_env(cfg: Config, split: str | None = None, worker_id: int | None = None, index: int = 0) -> gym.Env:
-    """The task env of a split; every env of a split is built alike (seeds differ at reset)."""
+def make_env(cfg: Config, split: str | None = None, worker_id: int | None = None, index: int = 0,
+             tasks: dict | None = None) -> gym.Env:
+    """The task env of a split; every env of a split is built alike (seeds differ at reset).
+
+    ``tasks``: the run's task-set document (sent by the driver); None reads the task file here."""
     env = make_task_env(cfg.env.family, split or cfg.env.train_split,
                         max_episode_steps=cfg.env.max_episode_steps or None,
-                        expose_context=cfg.env.expose_context)
+                        expose_context=cfg.env.expose_context, task_sets=tasks)
     crashes = cfg.env.crash_probability > 0 and worker_id is not None and (
         not cfg.env.crash_workers or worker_id in cfg.env.crash_workers)
     return CrashingEnv(env, cfg.env.crash_probability) if crashes else env
 
 
-def env_factory(cfg: Config, split: str | None = None, worker_id: int | None = None):
+def env_factory(cfg: Config, split: str | None = None, worker_id: int | None = None,
+                tasks: dict | None = None):
     """index -> env; fault injection applies only to rollout workers (``worker_id`` given)."""
-    return partial(make_env, cfg, split, worker_id)
+    return partial(make_env, cfg, split, worker_id, tasks=tasks)
 
 
-def probe_env(cfg: Config) -> EnvSpec:
-    env = make_env(cfg)
+def probe_env(cfg: Config, tasks: dict | None = None) -> EnvSpec:
+    env = make_env(cfg, tasks=tasks)
     try:
         obs_space, act_space = env.observation_space, env.action_space
         if not isinstance(act_space, gym.spaces.Box) or len(obs_space.shape) != 1:

@@ -105,12 +105,14 @@ class ReplayActor:
 class RolloutWorker:
     """Steps M task environments with one batched policy and streams finished episodes to the replay."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: ReplayRef):
+    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: ReplayRef,
+                 tasks: dict | None = None):
         _limit_threads(1)
         torch.manual_seed(cfg.algo.seed + 7919 * (worker_id + 1))
         self.replay, self.max_inflight = _replay_handle(replay), cfg.runtime.max_inflight_inserts
-        self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id), cfg.runtime.envs_per_worker, Policy(spec),
-                            cfg.replay.state_stride, seed=cfg.algo.seed + worker_id, worker_id=worker_id)
+        self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id, tasks=tasks), cfg.runtime.envs_per_worker,
+                            Policy(spec), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
+                            worker_id=worker_id)
         self.inflight: dict[ray.ObjectRef, int] = {}  # insert -> trajectory uid
         self.acked: list[int] = []
 

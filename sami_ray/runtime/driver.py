@@ -12,6 +12,7 @@ import logging
 import os
 from dataclasses import asdict
 from pathlib import Path
+from typing import Callable
 
 import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
@@ -26,8 +27,13 @@ from sami_ray.eval.evaluate import evaluate_split
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.trainer import Actors, Counters, Trainer, TrainingStopped
 from sami_ray.rundir import RunDir
+from sami_ray.tasks.tasksets import freeze_task_sets
 
 log = logging.getLogger("sami_ray")
+# Hooks for a caller that runs the driver inside something else (a Tune trial): where each actor goes
+# ((role, index) -> Ray actor options, e.g. a placement-group bundle), and what to do with each checkpoint.
+Placement = Callable[[str, int], dict]
+OnCheckpoint = Callable[[Path, dict], None]
 
 
 def init_ray(cfg: Config) -> None:
@@ -48,7 +54,12 @@ def _on_this_node() -> NodeAffinitySchedulingStrategy:
     return NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
 
 
-def build_actors(cfg: Config, env: EnvSpec, run: RunDir) -> Actors:
+def _placed(placement: Placement | None, role: str, index: int, **default) -> dict:
+    return {**default, **placement(role, index)} if placement else default
+
+
+def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | None = None,
+                 tasks: dict | None = None) -> Actors:
     lspec, rspec, rt = learner_spec(cfg, env), replay_spec(cfg, env), cfg.runtime
     cpus = ray.cluster_resources().get("CPU", 2)
     learner_cpus = min(rt.learner_threads, max(cpus - 1, 1))
@@ -57,16 +68,16 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir) -> Actors:
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests
     replay_log = str(run.path / "replay") if cfg.replay.durable else None
     replay_name = name + "replay"
-    replay = ReplayActor.options(name=replay_name, num_cpus=0, max_restarts=restarts,
-                                 max_task_retries=-1, scheduling_strategy=_on_this_node()).remote(
+    replay = ReplayActor.options(name=replay_name, max_restarts=restarts, max_task_retries=-1, **_placed(
+        placement, "replay", 0, num_cpus=0, scheduling_strategy=_on_this_node())).remote(
         rspec, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
-    learner = LearnerActor.options(name=name + "learner", num_cpus=learner_cpus,
-                                   num_gpus=1 if rt.device == "cuda" else 0, max_restarts=restarts,
-                                   scheduling_strategy=_on_this_node()).remote(
+    learner = LearnerActor.options(name=name + "learner", max_restarts=restarts, **_placed(
+        placement, "learner", 0, num_cpus=learner_cpus, num_gpus=1 if rt.device == "cuda" else 0,
+        scheduling_strategy=_on_this_node())).remote(
         lspec, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
-    workers = [RolloutWorker.options(name=f"{name}worker-{i}", num_cpus=worker_cpus,
-                                     max_restarts=restarts, scheduling_strategy="SPREAD").remote(
-        cfg, lspec, i, replay_name) for i in range(rt.num_workers)]
+    workers = [RolloutWorker.options(name=f"{name}worker-{i}", max_restarts=restarts, **_placed(
+        placement, "worker", i, num_cpus=worker_cpus, scheduling_strategy="SPREAD")).remote(
+        cfg, lspec, i, replay_name, tasks) for i in range(rt.num_workers)]
     return Actors(replay, learner, workers)
 
 
@@ -75,18 +86,19 @@ def _progress(cfg: Config, c: Counters) -> tqdm:
                 disable=not cfg.log.progress, desc=f"{cfg.env.family}/{cfg.algo.method}")
 
 
-def _evaluate(cfg: Config, actors: Actors, env: EnvSpec, trainer: Trainer, episodes: int) -> dict:
+def _evaluate(cfg: Config, actors: Actors, env: EnvSpec, trainer: Trainer, episodes: int,
+              tasks: dict | None = None) -> dict:
     policy = Policy(learner_spec(cfg, env))
     policy.load_weights(*ray.get(actors.learner.weights.remote()))
     results = {}
     for split in cfg.env.eval_splits:
-        per_task = evaluate_split(policy, env_factory(cfg, split), episodes, seed=100 + cfg.algo.seed)
+        per_task = evaluate_split(policy, env_factory(cfg, split, tasks=tasks), episodes, seed=100 + cfg.algo.seed)
         results[split] = {"mean": sum(per_task.values()) / len(per_task), "per_task": per_task}
         trainer.tb.scalars({M.EVAL_RETURN.format(split=split): results[split]["mean"]}, trainer.c.env_steps)
     return results
 
 
-def _loop(cfg: Config, trainer: Trainer, bar: tqdm) -> None:
+def _loop(cfg: Config, trainer: Trainer, bar: tqdm, on_checkpoint: OnCheckpoint | None = None) -> None:
     c, every = trainer.c, cfg.log.checkpoint_every
     next_ckpt = (c.env_steps // every + 1) * every if every else None
     while not trainer.finished():
@@ -100,26 +112,32 @@ def _loop(cfg: Config, trainer: Trainer, bar: tqdm) -> None:
                         upd=c.updates, refresh=False)
         if next_ckpt and c.env_steps >= next_ckpt:
             trainer.drain()
-            trainer.checkpoint()
+            path = trainer.checkpoint()
+            if on_checkpoint:
+                on_checkpoint(path, {"counters": asdict(c), "return_recent": trainer.recent_return()})
             next_ckpt += every
 
 
-def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict:
-    """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json)."""
+def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1, placement: Placement | None = None,
+        on_checkpoint: OnCheckpoint | None = None) -> dict:
+    """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json).
+
+    ``on_checkpoint(path, info)`` is called after every checkpoint, the last time with the summary."""
     run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)
     counters = Counters()
     if resume:
         saved = load_checkpoint(run_dir.path)[1]
         counters = Counters(**{k: v for k, v in saved.items() if k in Counters.__dataclass_fields__})
-    env = probe_env(cfg)
+    tasks = freeze_task_sets(cfg.env.family, run_dir.path)
+    env = probe_env(cfg, tasks)
     init_ray(cfg)
-    actors = build_actors(cfg, env, run_dir)
+    actors = build_actors(cfg, env, run_dir, placement, tasks)
     trainer = Trainer(cfg, run_dir, actors, counters)
     bar = _progress(cfg, counters)
     status = "completed"
     log.info("run directory %s", run_dir.path)
     try:
-        _loop(cfg, trainer, bar)
+        _loop(cfg, trainer, bar, on_checkpoint)
         trainer.drain()  # the last inserts' acknowledgements
     except KeyboardInterrupt:
         status = "interrupted"
@@ -137,9 +155,11 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1) -> dict
                "replay": ray.get(actors.replay.stats.remote()), "delivery": trainer.delivery_report(),
                "learner": trainer.last_learner_metrics}
     if status == "completed" and eval_episodes > 0:
-        summary["eval"] = _evaluate(cfg, actors, env, trainer, eval_episodes)
+        summary["eval"] = _evaluate(cfg, actors, env, trainer, eval_episodes, tasks)
     trainer.tb.close()
     run_dir.write_summary(summary)
+    if on_checkpoint:
+        on_checkpoint(Path(summary["checkpoint"]), summary)
     for actor in [actors.learner, actors.replay, *actors.workers]:
         ray.kill(actor, no_restart=True)
     return summary

@@ -8,7 +8,7 @@ import numpy as np
 
 from sami_ray.tasks.families import TaskFamily, get_family
 from sami_ray.tasks.features import TaskError, feature_vector
-from sami_ray.tasks.tasksets import TaskSet, load_task_sets
+from sami_ray.tasks.tasksets import TaskSet, load_task_sets, parse_task_sets
 
 
 class TaskEnv(gym.Wrapper):
@@ -101,10 +101,17 @@ class TaskEnv(gym.Wrapper):
 
 def make_task_env(family: str, split: str = "train", *, task_file: str | None = None,
                   max_episode_steps: int | None = None, expose_context: bool = False,
-                  render_mode: str | None = None) -> gym.Env:
-    """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0."""
+                  render_mode: str | None = None, task_sets: dict | None = None) -> gym.Env:
+    """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0.
+
+    ``task_sets`` (a task-set document, see :func:`~sami_ray.tasks.tasksets.freeze_task_sets`) is used
+    instead of reading a task file.
+    """
     fam = get_family(family)
-    sets = load_task_sets(fam.name, fam.features(), task_file)
+    if task_sets is not None:
+        sets = parse_task_sets(fam.name, task_sets, fam.features(), "the run's task sets")
+    else:
+        sets = load_task_sets(fam.name, fam.features(), task_file)
     if split not in sets:
         raise TaskError(f"unknown split {split!r} for {fam.name}: choose one of {', '.join(sets)}")
     env = TaskEnv(fam.make_base(render_mode=render_mode), fam, sets[split], expose_context)

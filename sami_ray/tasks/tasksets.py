@@ -102,14 +102,37 @@ def parse_task_sets(family: str, data: Any, features: dict[str, ContextFeature],
     return out
 
 
-def load_task_sets(family: str, features: dict[str, ContextFeature],
-                   path: str | Path | None = None) -> dict[str, TaskSet]:
+def read_task_document(family: str, path: str | Path | None = None) -> dict:
+    """The task-set YAML of ``family`` as plain data (not yet validated)."""
     path = Path(path) if path else tasks_dir() / f"{family.lower()}.yaml"
     if not path.is_file():
         raise TaskError(f"no task file for family {family}: {path} does not exist "
                         f"(set SAMI_TASKS_DIR or pass task_file=)")
     try:
-        data = yaml.safe_load(path.read_text())
+        return yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise TaskError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
-    return parse_task_sets(family, data, features, str(path))
+
+
+def load_task_sets(family: str, features: dict[str, ContextFeature],
+                   path: str | Path | None = None) -> dict[str, TaskSet]:
+    return parse_task_sets(family, read_task_document(family, path), features, str(path or family))
+
+
+RUN_TASKS_FILE = "tasks.yaml"
+
+
+def freeze_task_sets(family: str, run_dir: str | Path) -> dict:
+    """The run's task sets as data: read once on the driver and saved as ``<run>/tasks.yaml``.
+
+    A resumed run reads its own saved copy. The returned document travels to every actor with the
+    run's other arguments, so no process on another node reads task files or ``SAMI_TASKS_DIR``.
+    """
+    saved = Path(run_dir) / RUN_TASKS_FILE
+    if saved.is_file():
+        return read_task_document(family, saved)
+    doc = read_task_document(family)
+    tmp = saved.with_name(f".{RUN_TASKS_FILE}.tmp")
+    tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
+    tmp.replace(saved)
+    return doc

@@ -1,0 +1,125 @@
+"""`sami-ray sweep` and `sami-ray tune`: a grid or a search of whole runs, scheduled by Ray Tune.
+
+Every trial's config is validated before Ray starts. The experiment lives in ``<log.root>/<name>/``:
+Tune's state, ``trials/<family>-<method>-s<seed>-<trial id>/`` (one run directory per trial, the same
+layout as `sami-ray train`) and ``index.parquet``. Submitting the same name again continues the
+experiment (``Tuner.restore``): finished trials are kept, unfinished and errored ones resume from their
+newest checkpoint.
+"""
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import replace
+from pathlib import Path
+
+import pandas as pd
+import ray
+from ray import tune
+
+from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
+from sami_ray.runtime.driver import init_ray
+from sami_ray.runtime.experiment import (ExperimentFile, check_all, grid_combinations, read_search_file,
+                                         read_sweep_file, search_combinations, validate_trial)
+from sami_ray.runtime.index import INDEX_FILE, IndexCallback, summary_table
+from sami_ray.runtime.trial import train_trial, trial_resources
+
+log = logging.getLogger("sami_ray")
+TRIALS_DIR = "trials"
+
+
+def load_base(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
+    data = merge_overrides(read_yaml(config) if config else {}, overrides)
+    data = merge_overrides(data, [f"runtime.address={address}"] if address else [])
+    config_from_dict(data)  # the base alone, for errors that name no trial
+    return data
+
+
+def _domain(spec: dict):
+    kind, args = next(iter(spec.items()))
+    if kind == "choice":
+        return tune.choice(list(args))
+    return {"loguniform": tune.loguniform, "uniform": tune.uniform, "randint": tune.randint}[kind](*args)
+
+
+def _scheduler(exp: ExperimentFile):
+    s = {k: v for k, v in exp.scheduler.items() if k != "type"}
+    if exp.scheduler["type"] == "asha":
+        return tune.schedulers.ASHAScheduler(time_attr="training_iteration", max_t=s.get("max_t", 100),
+                                             grace_period=s.get("grace_period", 1),
+                                             reduction_factor=s.get("reduction_factor", 2))
+    if exp.scheduler["type"] == "pbt":
+        return tune.schedulers.PopulationBasedTraining(
+            time_attr="training_iteration", perturbation_interval=s.get("perturbation_interval", 1),
+            hyperparam_mutations={k: _domain(v) for k, v in s.get("mutations", {}).items()},
+            quantile_fraction=s.get("quantile_fraction", 0.5),
+            resample_probability=s.get("resample_probability", 0.25), synch=True)
+    return None
+
+
+def _searcher(exp: ExperimentFile):
+    if exp.searcher != "optuna":
+        return None
+    try:
+        from ray.tune.search.optuna import OptunaSearch
+        import optuna  # noqa: F401
+    except ImportError:
+        raise ConfigError(f"{exp.path}: searcher=optuna needs the tune extra: pip install '.[tune]'") from None
+    return OptunaSearch()
+
+
+def _trainable(base: dict, exp: ExperimentFile, directory: Path):
+    fn = tune.with_parameters(train_trial, base=base, runs_root=str(directory / TRIALS_DIR),
+                              eval_episodes=exp.eval_episodes)
+    resources, strategy = exp.resources, exp.placement_strategy
+    # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
+    return tune.with_resources(fn, lambda config: trial_resources(
+        validate_trial(base, config).runtime.num_workers, resources, strategy))
+
+
+def _tuner(base: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:
+    trainable = _trainable(base, exp, directory)
+    if tune.Tuner.can_restore(str(directory)):
+        log.info("continuing %s", directory)
+        return tune.Tuner.restore(str(directory), trainable, resume_errored=True)
+    tune_config = tune.TuneConfig(
+        metric=exp.metric if search else None, mode=exp.mode if search else None,
+        num_samples=exp.num_samples if search else 1, scheduler=_scheduler(exp) if search else None,
+        search_alg=_searcher(exp) if search else None, max_concurrent_trials=exp.max_concurrent_trials or None)
+    run_config = tune.RunConfig(name=directory.name, storage_path=str(directory.parent),
+                                callbacks=[IndexCallback(directory, base)], verbose=1,
+                                checkpoint_config=tune.CheckpointConfig(num_to_keep=2))
+    return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
+
+
+def _run(base: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool) -> int:
+    base = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()])
+    cfg: Config = config_from_dict(base)
+    directory = (Path(cfg.log.root) / name).resolve()
+    init_ray(replace(cfg, log=replace(cfg.log, progress=False)))
+    try:
+        results = _tuner(base, exp, directory, param_space, search).fit()
+    finally:
+        index = directory / INDEX_FILE
+        if index.is_file():
+            print(f"\n{index}\n" + summary_table(pd.read_parquet(index)))
+    errors = sum(1 for r in results if r.error is not None)
+    if errors:
+        print(f"sami-ray: error: {errors} of {len(results)} trials failed (see {directory})")
+    ray.shutdown()
+    return 1 if errors else 0
+
+
+def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "", address: str | None = None) -> int:
+    exp = read_sweep_file(grid)
+    base = load_base(config, overrides, exp, address)
+    configs = check_all(base, exp, grid_combinations(exp))
+    log.info("%d trials validated", len(configs))
+    return _run(base, exp, name or grid.stem, {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}, False)
+
+
+def search(config: Path | None, space: Path, overrides: list[str], name: str = "", address: str | None = None) -> int:
+    exp = read_search_file(space)
+    base = load_base(config, overrides, exp, address)
+    check_all(base, exp, search_combinations(exp))
+    return _run(base, exp, name or space.stem, {k: _domain(v) for k, v in exp.axes.items()}, True)

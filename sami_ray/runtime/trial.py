@@ -1,0 +1,137 @@
+"""One Tune trial = one full run: the driver loop of ``sami-ray train`` inside a Tune function trainable.
+
+The trial's placement group has one bundle for the trial's driver (this function) and one per nested
+actor (replay, learner, each rollout worker); :func:`trial_placement` puts every actor into its bundle,
+so trials that fill a cluster never starve their own actors. Every checkpoint the run writes is
+reported to Tune as that same directory (``tune.report(metrics, checkpoint=...)``). A trial that Tune
+restarts with a checkpoint either continues its own run directory, or, when the checkpoint came from
+another trial (Population Based Training's exploit step), adopts that trial's learner state with its
+own, mutated, hyper-parameters and records the step in ``<run>/exploits.jsonl``.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import time
+from pathlib import Path
+
+import ray
+from ray import tune
+from ray.util.placement_group import get_current_placement_group
+from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
+
+from sami_ray.checkpoint import list_checkpoints
+from sami_ray.config import Config, config_from_dict, merge_overrides, to_yaml
+from sami_ray.runtime.driver import Placement, run
+
+ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it
+EXPLOITS_FILE = "exploits.jsonl"  # one line per adopted checkpoint of another trial
+ROLES = ("driver", "replay", "learner", "worker")
+DEFAULT_RESOURCES = {"driver": {"CPU": 1.0}, "replay": {"CPU": 0.5}, "learner": {"CPU": 1.0},
+                     "worker": {"CPU": 1.0}}
+
+
+def trial_config(base: dict, fields: dict, runs_root: Path, trial_id: str = "check") -> Config:
+    """The run config of one trial: the base config with the trial's field values, writing into
+    ``runs_root/<family>-<method>-s<seed>-<trial id>`` inside the Ray cluster it runs in."""
+    data = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in fields.items()])
+    cfg = config_from_dict(data)
+    name = f"{cfg.env.family.lower()}-{cfg.algo.method}-s{cfg.algo.seed}-{trial_id}"
+    return config_from_dict(merge_overrides(data, [
+        f"log.root={json.dumps(str(runs_root))}", f"log.name={name}", "log.progress=false", "runtime.address=''"]))
+
+
+def trial_bundles(num_workers: int, resources: dict) -> list[dict]:
+    """Driver, replay, learner, then one bundle per rollout worker (in the order trial_placement uses)."""
+    res = {role: dict(resources.get(role, DEFAULT_RESOURCES[role])) for role in ROLES}
+    return [res["driver"], res["replay"], res["learner"]] + [dict(res["worker"]) for _ in range(num_workers)]
+
+
+def trial_resources(num_workers: int, resources: dict, strategy: str = "PACK") -> tune.PlacementGroupFactory:
+    return tune.PlacementGroupFactory(trial_bundles(num_workers, resources), strategy=strategy)
+
+
+def trial_placement() -> Placement:
+    """(role, index) -> Ray actor options that place the actor into its bundle of this trial's group."""
+    pg = get_current_placement_group()
+    first = {"replay": 1, "learner": 2, "worker": 3}
+
+    def place(role: str, index: int) -> dict:
+        bundle_index = first[role] + (index if role == "worker" else 0)
+        bundle = dict(pg.bundle_specs[bundle_index])
+        return {"num_cpus": bundle.pop("CPU", 0), "num_gpus": bundle.pop("GPU", 0), "resources": bundle,
+                "scheduling_strategy": PlacementGroupSchedulingStrategy(
+                    pg, placement_group_bundle_index=bundle_index, placement_group_capture_child_tasks=True)}
+    return place
+
+
+def _metrics(info: dict, run_dir: Path) -> dict:
+    """Flat Tune metrics from a periodic checkpoint's info or from the final run summary."""
+    c = info["counters"]
+    out = {"env_steps": c["env_steps"], "updates": c["updates"], "episodes": c["episodes"],
+           "run_dir": str(run_dir), "final": "status" in info}
+    out["return_recent"] = info.get("return_recent", c.get("last_return"))
+    if "status" in info:
+        out["status"] = info["status"]
+        out["return_recent"] = c.get("last_return")
+    for split, result in info.get("eval", {}).items():
+        out[f"eval/{split}/return_mean"] = result["mean"]
+    return out
+
+
+class CheckpointReporter:
+    """The driver's ``on_checkpoint``: marks the checkpoint with its trial and reports it to Tune."""
+
+    def __init__(self, trial_id: str, run_dir: Path):
+        self.trial_id, self.run_dir = trial_id, run_dir
+
+    def __call__(self, path: Path, info: dict) -> None:
+        (path / ORIGIN_FILE).write_text(json.dumps({"trial_id": self.trial_id, "run_dir": str(self.run_dir)}))
+        tune.report(_metrics(info, self.run_dir), checkpoint=tune.Checkpoint.from_directory(str(path)))
+
+
+def _adopt(checkpoint_dir: Path, origin: dict, run_dir: Path, cfg: Config) -> None:
+    """Makes another trial's checkpoint this run's newest; this trial keeps its own replay data."""
+    for own in list_checkpoints(run_dir):
+        shutil.rmtree(own)
+    counters = json.loads((checkpoint_dir / "counters.json").read_text())
+    target = run_dir / "checkpoints" / f"ckpt-{counters['env_steps']:012d}"
+    shutil.copytree(checkpoint_dir, target)
+    (run_dir / "config.yaml").write_text(to_yaml(cfg))  # the mutated hyper-parameters from now on
+    with open(run_dir / EXPLOITS_FILE, "a") as fh:
+        fh.write(json.dumps({"from_trial": origin["trial_id"], "from_run_dir": origin["run_dir"],
+                             "env_steps": counters["env_steps"], "time": time.time()}) + "\n")
+
+
+def prepare_run_dir(run_dir: Path, checkpoint: tune.Checkpoint | None, trial_id: str, cfg: Config) -> Path | None:
+    """The run directory to resume, or None for a fresh start (a start that never checkpointed is
+    discarded, so that its replay log is not replayed into a run whose counters start at zero)."""
+    if checkpoint is not None:
+        with checkpoint.as_directory() as d:
+            origin = json.loads((Path(d) / ORIGIN_FILE).read_text())
+            if origin["trial_id"] != trial_id:
+                _adopt(Path(d), origin, run_dir, cfg)
+    if list_checkpoints(run_dir):
+        return run_dir
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    return None
+
+
+def _wait_for_previous_actors(run_name: str, timeout_s: float = 60.0) -> None:
+    """A restarted trial reuses its run's actor names: wait until the stopped trial's actors are gone."""
+    deadline = time.monotonic() + timeout_s
+    prefix = f"sami-ray/{run_name}/"
+    while any(n.startswith(prefix) for n in ray.util.list_named_actors()) and time.monotonic() < deadline:
+        time.sleep(0.5)
+
+
+def train_trial(config: dict, base: dict, runs_root: str, eval_episodes: int = 1) -> None:
+    """The Tune function trainable. ``config`` holds the trial's field values (``section.field``)."""
+    trial_id = tune.get_context().get_trial_id()
+    cfg = trial_config(base, config, Path(runs_root), trial_id)
+    run_dir = Path(cfg.log.root) / cfg.log.name
+    resume = prepare_run_dir(run_dir, tune.get_checkpoint(), trial_id, cfg)
+    _wait_for_previous_actors(cfg.log.name)
+    run(cfg, resume=resume, eval_episodes=eval_episodes, placement=trial_placement(),
+        on_checkpoint=CheckpointReporter(trial_id, run_dir))
