@@ -88,7 +88,8 @@ def _tuner(base: dict, exp: ExperimentFile, directory: Path, param_space: dict, 
         search_alg=_searcher(exp) if search else None, max_concurrent_trials=exp.max_concurrent_trials or None)
     run_config = tune.RunConfig(name=directory.name, storage_path=str(directory.parent),
                                 callbacks=[IndexCallback(directory, base)], verbose=1,
-                                checkpoint_config=tune.CheckpointConfig(num_to_keep=2))
+                                checkpoint_config=tune.CheckpointConfig(
+                                    num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2))
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
 
 
