@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import logging
-from dataclasses import replace
 from pathlib import Path
 
 import pandas as pd
@@ -97,7 +96,8 @@ def _run(base: dict, exp: ExperimentFile, name: str, param_space: dict, search: 
     base = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()])
     cfg: Config = config_from_dict(base)
     directory = (Path(cfg.log.root) / name).resolve()
-    init_ray(replace(cfg, log=replace(cfg.log, progress=False)))
+    started_ray = not ray.is_initialized()
+    init_ray(cfg)
     try:
         results = _tuner(base, exp, directory, param_space, search).fit()
     finally:
@@ -107,7 +107,8 @@ def _run(base: dict, exp: ExperimentFile, name: str, param_space: dict, search: 
     errors = sum(1 for r in results if r.error is not None)
     if errors:
         print(f"sami-ray: error: {errors} of {len(results)} trials failed (see {directory})")
-    ray.shutdown()
+    if started_ray:
+        ray.shutdown()
     return 1 if errors else 0
 
 

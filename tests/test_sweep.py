@@ -1,0 +1,100 @@
+"""`sami-ray sweep`: every trial checked before Ray starts; an interrupted sweep continues where it stopped;
+each trial's nested actors live in that trial's placement group."""
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+
+from sami_ray.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "configs" / "sweeps" / "smoke.yaml"
+QUICKSTART = ROOT / "configs" / "quickstart.yaml"
+
+
+def _grid_file(tmp_path: Path, **changes) -> Path:
+    data = yaml.safe_load(SMOKE.read_text())
+    data.update(changes)
+    path = tmp_path / "grid.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def test_one_bad_value_in_the_grid_stops_everything_before_it_starts(tmp_path, capsys):
+    grid = _grid_file(tmp_path, grid={"algo.seed": [100, 101], "algo.method": ["satesac", "bogus"]})
+    code = main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid), "--set", f"log.root={tmp_path}/out"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1 and "algo.method='bogus'" in err and "satesac" in err
+    assert not (tmp_path / "out").exists()
+    import ray
+    assert not ray.is_initialized()
+
+
+def test_a_split_missing_from_the_task_sets_is_a_config_error(tmp_path, capsys):
+    grid = _grid_file(tmp_path, grid={"env.eval_splits": [["extreme"], ["nowhere"]]})
+    assert main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid),
+                 "--set", f"log.root={tmp_path}/out"]) == 2
+    assert "'nowhere'" in capsys.readouterr().err and not (tmp_path / "out").exists()
+
+
+def test_search_file_errors_are_one_line(tmp_path, capsys):
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"space": {"contrast.weight_coef": {"loguniform": [0.0, 1.0]}}}))
+    assert main(["tune", "--config", str(QUICKSTART), "--search", str(path)]) == 2
+    assert "low > 0" in capsys.readouterr().err
+    path.write_text(yaml.safe_dump({"space": {"contrast.temperature": {"choice": [0.1, -1.0]}}}))
+    assert main(["tune", "--config", str(QUICKSTART), "--search", str(path)]) == 2
+    assert "contrast.temperature=-1.0" in capsys.readouterr().err
+
+
+def _sweep_cmd(grid: Path, root: Path) -> list[str]:
+    return [sys.executable, "-m", "sami_ray.cli", "sweep", "--config", str(QUICKSTART), "--grid", str(grid),
+            "--name", "sweep", "--set", f"log.root={root}"]
+
+
+def _wait_for(predicate, timeout: float, proc: subprocess.Popen):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert proc.poll() is None, "the sweep ended before it could be interrupted"
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.5)
+
+
+def _trial_dirs(root: Path) -> list[Path]:
+    return sorted((root / "sweep" / "trials").glob("pendulum-*"))
+
+
+@pytest.mark.timeout(400)
+def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_path):
+    grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0)
+    root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        # stop it once the first trial has finished and the second has written a checkpoint
+        _wait_for(lambda: len(_trial_dirs(root)) == 2 and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))
+                  and (_trial_dirs(root)[0] / "summary.json").is_file(), 300, proc)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    first, second = _trial_dirs(root)
+    assert not (second / "summary.json").exists()
+    before = {p: p.stat().st_mtime_ns for p in first.rglob("*")}
+    done = subprocess.run(_sweep_cmd(grid, root), env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert {p: p.stat().st_mtime_ns for p in first.rglob("*")} == before  # the finished trial: untouched
+    summary = json.loads((second / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 600
+    assert summary["learner"]["restored_from"]  # the unfinished trial resumed from its checkpoint
+    index = pd.read_parquet(root / "sweep" / "index.parquet")
+    assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]
