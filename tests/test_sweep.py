@@ -98,3 +98,24 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     assert summary["learner"]["restored_from"]  # the unfinished trial resumed from its checkpoint
     index = pd.read_parquet(root / "sweep" / "index.parquet")
     assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]
+
+
+@pytest.mark.parametrize("name, trials", [("paper-mujoco", 180), ("paper-fetch", 20), ("smoke", 2)])
+def test_shipped_grids_validate_every_trial(name, trials, monkeypatch):
+    from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
+    from sami_ray.runtime.sweep import load_bases
+
+    monkeypatch.chdir(ROOT)  # base files are named relative to the repository, like --config
+    exp = read_sweep_file(ROOT / "configs" / "sweeps" / f"{name}.yaml")
+    configs = check_all(load_bases(QUICKSTART, [], exp, None), exp, grid_combinations(exp))
+    assert len(configs) == trials
+    assert len({(c.env.family, c.algo.method, c.algo.seed) for c in configs}) == trials
+
+
+def test_shipped_search_file_validates():
+    from sami_ray.runtime.experiment import check_all, read_search_file, search_combinations
+    from sami_ray.runtime.sweep import load_bases
+
+    exp = read_search_file(ROOT / "configs" / "search" / "contrastive.yaml")
+    assert set(exp.axes) == {"contrast.weight_coef", "contrast.temperature", "contrast.k"}
+    assert check_all(load_bases(QUICKSTART, [], exp, None), exp, search_combinations(exp))

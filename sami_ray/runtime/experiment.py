@@ -34,7 +34,7 @@ from typing import Any
 import yaml
 
 from sami_ray.config import Config, ConfigError
-from sami_ray.runtime.trial import ROLES, trial_config
+from sami_ray.runtime.trial import BASE_AXIS, ROLES, trial_config
 from sami_ray.tasks import TaskError, get_family, load_task_sets
 
 COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials", "eval_episodes"}
@@ -149,10 +149,10 @@ def read_search_file(path: Path) -> ExperimentFile:
                           scheduler=sched, searcher=data.get("searcher", ""), **_common(path, data))
 
 
-def validate_trial(base: dict, fields: dict) -> Config:
+def validate_trial(bases: dict, fields: dict) -> Config:
     """The one check every trial's config passes before an experiment starts: the config validator
     of `train`, and the splits it names exist in the family's task sets."""
-    cfg = trial_config(base, fields, Path("runs"))
+    cfg = trial_config(bases, fields, Path("runs"))
     family = get_family(cfg.env.family)
     splits = load_task_sets(family.name, family.features())
     for split in (cfg.env.train_split, *cfg.env.eval_splits):
@@ -180,12 +180,22 @@ def search_combinations(exp: ExperimentFile) -> list[dict]:
     return [{**exp.fixed, name: v} for name, spec in space.items() for v in distribution_extremes(spec)]
 
 
-def check_all(base: dict, exp: ExperimentFile, combinations: list[dict]) -> list[Config]:
+def base_files(exp: ExperimentFile) -> list[str]:
+    """The config files a ``base`` axis names (grid values or search choices)."""
+    axis = exp.axes.get(BASE_AXIS, [])
+    values = axis.get("choice", []) if isinstance(axis, dict) else axis
+    if not values or not all(isinstance(v, str) for v in values):
+        if BASE_AXIS in exp.axes:
+            raise ConfigError(f"{exp.path}: {BASE_AXIS} must list config files (a grid list or a choice)")
+    return list(values)
+
+
+def check_all(bases: dict, exp: ExperimentFile, combinations: list[dict]) -> list[Config]:
     """Every combination, validated; the first bad one is a one-line error naming it."""
     configs = []
     for combo in combinations:
         try:
-            configs.append(validate_trial(base, combo))
+            configs.append(validate_trial(bases, combo))
         except (ConfigError, TaskError, ValueError) as err:
             shown = ", ".join(f"{k}={v}" for k, v in combo.items() if k in exp.axes or k in
                               exp.scheduler.get("mutations", {}))

@@ -21,8 +21,8 @@ INDEX_FILE = "index.parquet"
 EVAL_PREFIX = "eval/"
 
 
-def trial_row(trial_id: str, fields: dict, status: str, result: dict, base: dict) -> dict:
-    cfg = trial_config(base, fields, Path("."), trial_id)
+def trial_row(trial_id: str, fields: dict, status: str, result: dict, bases: dict) -> dict:
+    cfg = trial_config(bases, fields, Path("."), trial_id)
     row = {"trial_id": trial_id, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed}
     row.update(fields)
     row.update(status=status, run_status=result.get("status", ""), env_steps=result.get("env_steps", 0),
@@ -60,13 +60,13 @@ def summary_table(frame: pd.DataFrame) -> str:
 class IndexCallback(tune.Callback):
     """Rewrites the index from Tune's trial list each time a trial finishes, errors or checkpoints."""
 
-    def __init__(self, directory: Path, base: dict):
-        self.directory, self.base = Path(directory), base
+    def __init__(self, directory: Path, bases: dict):
+        self.directory, self.bases = Path(directory), bases
         self.trials: list = []
 
     def rows(self, finished=None, status: str = "") -> list[dict]:
         return [trial_row(t.trial_id, dict(t.config), status if t is finished else t.status,
-                          t.last_result or {}, self.base) for t in self.trials]
+                          t.last_result or {}, self.bases) for t in self.trials]
 
     def _write(self, trials: list, finished=None, status: str = "") -> None:
         self.trials = trials

@@ -18,7 +18,7 @@ from ray import tune
 
 from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
 from sami_ray.runtime.driver import init_ray
-from sami_ray.runtime.experiment import (ExperimentFile, check_all, grid_combinations, read_search_file,
+from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations, read_search_file,
                                          read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import INDEX_FILE, IndexCallback, summary_table
 from sami_ray.runtime.trial import train_trial, trial_resources
@@ -27,11 +27,16 @@ log = logging.getLogger("sami_ray")
 TRIALS_DIR = "trials"
 
 
-def load_base(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
-    data = merge_overrides(read_yaml(config) if config else {}, overrides)
-    data = merge_overrides(data, [f"runtime.address={address}"] if address else [])
-    config_from_dict(data)  # the base alone, for errors that name no trial
-    return data
+def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
+    """Every base config as data: ``""`` for ``--config``, and one per file of a ``base`` axis, each
+    with the file's ``set`` fields, the command line's ``--set`` and ``--address`` applied."""
+    extra = [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()] + list(overrides) + (
+        [f"runtime.address={address}"] if address else [])
+    bases = {}
+    for key, path in [("", config), *[(f, Path(f)) for f in base_files(exp)]]:
+        bases[key] = merge_overrides(read_yaml(path) if path else {}, extra)
+        config_from_dict(bases[key])  # the base alone, for errors that name no trial
+    return bases
 
 
 def _domain(spec: dict):
@@ -67,17 +72,17 @@ def _searcher(exp: ExperimentFile):
     return OptunaSearch()
 
 
-def _trainable(base: dict, exp: ExperimentFile, directory: Path):
-    fn = tune.with_parameters(train_trial, base=base, runs_root=str(directory / TRIALS_DIR),
+def _trainable(bases: dict, exp: ExperimentFile, directory: Path):
+    fn = tune.with_parameters(train_trial, bases=bases, runs_root=str(directory / TRIALS_DIR),
                               eval_episodes=exp.eval_episodes)
     resources, strategy = exp.resources, exp.placement_strategy
     # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
     return tune.with_resources(fn, lambda config: trial_resources(
-        validate_trial(base, config).runtime.num_workers, resources, strategy))
+        validate_trial(bases, config).runtime.num_workers, resources, strategy))
 
 
-def _tuner(base: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:
-    trainable = _trainable(base, exp, directory)
+def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:
+    trainable = _trainable(bases, exp, directory)
     if tune.Tuner.can_restore(str(directory)):
         log.info("continuing %s", directory)
         return tune.Tuner.restore(str(directory), trainable, resume_errored=True)
@@ -86,20 +91,19 @@ def _tuner(base: dict, exp: ExperimentFile, directory: Path, param_space: dict, 
         num_samples=exp.num_samples if search else 1, scheduler=_scheduler(exp) if search else None,
         search_alg=_searcher(exp) if search else None, max_concurrent_trials=exp.max_concurrent_trials or None)
     run_config = tune.RunConfig(name=directory.name, storage_path=str(directory.parent),
-                                callbacks=[IndexCallback(directory, base)], verbose=1,
+                                callbacks=[IndexCallback(directory, bases)], verbose=1,
                                 checkpoint_config=tune.CheckpointConfig(
                                     num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2))
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
 
 
-def _run(base: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool) -> int:
-    base = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()])
-    cfg: Config = config_from_dict(base)
+def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool) -> int:
+    cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
     started_ray = not ray.is_initialized()
     init_ray(cfg)
     try:
-        results = _tuner(base, exp, directory, param_space, search).fit()
+        results = _tuner(bases, exp, directory, param_space, search).fit()
     finally:
         index = directory / INDEX_FILE
         if index.is_file():
@@ -114,14 +118,14 @@ def _run(base: dict, exp: ExperimentFile, name: str, param_space: dict, search: 
 
 def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "", address: str | None = None) -> int:
     exp = read_sweep_file(grid)
-    base = load_base(config, overrides, exp, address)
-    configs = check_all(base, exp, grid_combinations(exp))
+    bases = load_bases(config, overrides, exp, address)
+    configs = check_all(bases, exp, grid_combinations(exp))
     log.info("%d trials validated", len(configs))
-    return _run(base, exp, name or grid.stem, {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}, False)
+    return _run(bases, exp, name or grid.stem, {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}, False)
 
 
 def search(config: Path | None, space: Path, overrides: list[str], name: str = "", address: str | None = None) -> int:
     exp = read_search_file(space)
-    base = load_base(config, overrides, exp, address)
-    check_all(base, exp, search_combinations(exp))
-    return _run(base, exp, name or space.stem, {k: _domain(v) for k, v in exp.axes.items()}, True)
+    bases = load_bases(config, overrides, exp, address)
+    check_all(bases, exp, search_combinations(exp))
+    return _run(bases, exp, name or space.stem, {k: _domain(v) for k, v in exp.axes.items()}, True)

@@ -31,9 +31,15 @@ DEFAULT_RESOURCES = {"driver": {"CPU": 1.0}, "replay": {"CPU": 0.5}, "learner": 
                      "worker": {"CPU": 1.0}}
 
 
-def trial_config(base: dict, fields: dict, runs_root: Path, trial_id: str = "check") -> Config:
-    """The run config of one trial: the base config with the trial's field values, writing into
-    ``runs_root/<family>-<method>-s<seed>-<trial id>`` inside the Ray cluster it runs in."""
+BASE_AXIS = "base"  # a grid or search axis over whole base config files (resolved on the submitter)
+
+
+def trial_config(bases: dict, fields: dict, runs_root: Path, trial_id: str = "check") -> Config:
+    """The run config of one trial: its base config (``bases[fields["base"]]``, or ``bases[""]``) with
+    the trial's field values, writing into ``runs_root/<family>-<method>-s<seed>-<trial id>`` inside
+    the Ray cluster it runs in."""
+    fields = dict(fields)
+    base = bases[fields.pop(BASE_AXIS, "")]
     data = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in fields.items()])
     cfg = config_from_dict(data)
     name = f"{cfg.env.family.lower()}-{cfg.algo.method}-s{cfg.algo.seed}-{trial_id}"
@@ -126,10 +132,11 @@ def _wait_for_previous_actors(run_name: str, timeout_s: float = 60.0) -> None:
         time.sleep(0.5)
 
 
-def train_trial(config: dict, base: dict, runs_root: str, eval_episodes: int = 1) -> None:
-    """The Tune function trainable. ``config`` holds the trial's field values (``section.field``)."""
+def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 1) -> None:
+    """The Tune function trainable. ``config`` holds the trial's field values (``section.field``);
+    ``bases`` the base configs as data, so that no trial reads the submitter's files."""
     trial_id = tune.get_context().get_trial_id()
-    cfg = trial_config(base, config, Path(runs_root), trial_id)
+    cfg = trial_config(bases, config, Path(runs_root), trial_id)
     run_dir = Path(cfg.log.root) / cfg.log.name
     resume = prepare_run_dir(run_dir, tune.get_checkpoint(), trial_id, cfg)
     _wait_for_previous_actors(cfg.log.name)

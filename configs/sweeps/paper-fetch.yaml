@@ -1,0 +1,16 @@
+# The paper's manipulation grid (Fetch pick-and-place with cube mass and friction): 4 methods x seeds
+# 100-104 = 20 runs at the reference scale (configs/suite/fetch.yaml).
+#   ray job submit --address http://127.0.0.1:8265 --working-dir . -- \
+#     sami-ray sweep --grid configs/sweeps/paper-fetch.yaml --address auto
+grid:
+  base: [configs/suite/fetch.yaml]
+  algo.method: [tesac, satesac, ccm, saccm]
+  algo.seed: [100, 101, 102, 103, 104]
+set:
+  runtime.device: cuda
+resources:
+  driver: {CPU: 1}
+  replay: {CPU: 1}
+  learner: {CPU: 1, GPU: 1}
+  worker: {CPU: 1}
+eval_episodes: 10

@@ -1,0 +1,28 @@
+# The paper's MuJoCo grid: 9 task families x 4 methods x seeds 100-104 = 180 runs at the reference
+# scale (configs/suite/<family>.yaml). Submit it to a cluster (README "Sweeps, searches and clusters"):
+#   ray job submit --address http://127.0.0.1:8265 --working-dir . -- \
+#     sami-ray sweep --grid configs/sweeps/paper-mujoco.yaml --address auto
+grid:
+  base:
+    - configs/suite/halfcheetah.yaml
+    - configs/suite/hopper.yaml
+    - configs/suite/walker.yaml
+    - configs/suite/ant.yaml
+    - configs/suite/slimhumanoid.yaml
+    - configs/suite/humanoidstandup.yaml
+    - configs/suite/crippledhalfcheetah.yaml
+    - configs/suite/crippledwalker.yaml
+    - configs/suite/crippledant.yaml
+    # CrippledHopper joins once configs/suite/crippledhopper.yaml evaluates only the splits its task
+    # file has (train, extreme): the check before the sweep starts rejects it today.
+  algo.method: [tesac, satesac, ccm, saccm]
+  algo.seed: [100, 101, 102, 103, 104]
+set:
+  runtime.device: cuda
+# One trial: its driver, the replay, a GPU learner and runtime.num_workers (4) rollout workers.
+resources:
+  driver: {CPU: 1}
+  replay: {CPU: 1}
+  learner: {CPU: 1, GPU: 1}
+  worker: {CPU: 1}
+eval_episodes: 10
