@@ -41,12 +41,12 @@ def init_ray(cfg: Config) -> None:
         return
     if cfg.runtime.address:
         ray.init(address=cfg.runtime.address, log_to_driver=True)
-    else:  # local mode: a new in-process Ray (never a cluster found on this machine), loopback only
+    else:  # local mode: a new in-process Ray (never a cluster found on this machine); README says what listens
         # torch's CPU allocator in the actors (which inherit this environment) uses huge pages for
         # large tensors: ~20% on big learner batches (docs/performance.md)
         os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
         ray.init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
-                 dashboard_host="127.0.0.1", log_to_driver=True)
+                 dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
 
 
 def _on_this_node() -> NodeAffinitySchedulingStrategy:

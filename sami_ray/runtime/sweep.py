@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from pathlib import Path
 
 import pandas as pd
@@ -29,7 +30,9 @@ TRIALS_DIR = "trials"
 
 def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
     """Every base config as data: ``""`` for ``--config``, and one per file of a ``base`` axis, each
-    with the file's ``set`` fields, the command line's ``--set`` and ``--address`` applied."""
+    with the file's ``set`` fields, the command line's ``--set`` and the Ray address applied: ``--address``,
+    else ``$RAY_ADDRESS``, else none (Ray starts in-process)."""
+    address = address or os.environ.get("RAY_ADDRESS")  # set for the entrypoint of a Ray job
     extra = [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()] + list(overrides) + (
         [f"runtime.address={address}"] if address else [])
     bases = {}

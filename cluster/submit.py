@@ -1,0 +1,76 @@
+"""Submits a sami-ray command to a Ray cluster as a Ray job, follows its logs, exits with its status.
+
+    python cluster/submit.py -- sami-ray sweep --grid configs/sweeps/smoke.yaml --config configs/quickstart.yaml
+    python cluster/submit.py --address http://127.0.0.1:8265 --no-requirements -- sami-ray tune ...
+
+The same as `ray job submit --address ... --working-dir . -- <command>`, through
+``ray.job_submission.JobSubmissionClient``: the working directory is uploaded, the project's pinned
+requirements (pyproject.toml) are installed for the job unless ``--no-requirements`` (the cluster's
+image already has them), and the entrypoint's own resources are reserved. Prints the submission id.
+Exit code: 0 SUCCEEDED, 1 FAILED, 3 STOPPED, 2 bad arguments.
+"""
+from __future__ import annotations
+
+import argparse
+import asyncio
+import shlex
+import sys
+import tomllib
+from pathlib import Path
+
+from ray.job_submission import JobStatus, JobSubmissionClient
+
+EXIT_CODES = {JobStatus.SUCCEEDED: 0, JobStatus.FAILED: 1, JobStatus.STOPPED: 3}
+
+
+def pinned_requirements(pyproject: Path) -> list[str]:
+    return list(tomllib.loads(pyproject.read_text())["project"]["dependencies"])
+
+
+def runtime_env(working_dir: Path, requirements: bool) -> dict:
+    env: dict = {"working_dir": str(working_dir),
+                 "excludes": ["runs/", ".venv/", "**/__pycache__/", ".git/"]}
+    if requirements:
+        env["pip"] = pinned_requirements(working_dir / "pyproject.toml")
+    return env
+
+
+async def follow(client: JobSubmissionClient, job_id: str) -> None:
+    async for lines in client.tail_job_logs(job_id):
+        print(lines, end="", flush=True)
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--address", default="http://127.0.0.1:8265", help="the head's dashboard (Jobs API)")
+    p.add_argument("--working-dir", type=Path, default=Path("."), help="uploaded as the job's working directory")
+    p.add_argument("--no-requirements", action="store_true", help="do not install the pinned requirements")
+    p.add_argument("--entrypoint-num-cpus", type=float, default=1.0,
+                   help="CPUs reserved for the command itself (the sweep's Tune driver)")
+    p.add_argument("--submission-id", help="a name for the job (default: Ray's raysubmit_...)")
+    p.add_argument("--no-wait", action="store_true", help="print the submission id and return")
+    p.add_argument("entrypoint", nargs=argparse.REMAINDER, help="-- the command to run")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    command = args.entrypoint[1:] if args.entrypoint[:1] == ["--"] else args.entrypoint
+    if not command:
+        print("submit.py: error: give the command after --, e.g. -- sami-ray sweep ...", file=sys.stderr)
+        return 2
+    client = JobSubmissionClient(args.address)
+    job_id = client.submit_job(entrypoint=shlex.join(command), submission_id=args.submission_id,
+                               runtime_env=runtime_env(args.working_dir.resolve(), not args.no_requirements),
+                               entrypoint_num_cpus=args.entrypoint_num_cpus)
+    print(f"submission id: {job_id}", flush=True)
+    if args.no_wait:
+        return 0
+    asyncio.run(follow(client, job_id))
+    status = client.get_job_status(job_id)
+    print(f"job {job_id}: {status}")
+    return EXIT_CODES.get(status, 1)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
