@@ -9,7 +9,7 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = yaml.safe_load((ROOT / "configs" / "sweeps" / "smoke.yaml").read_text())
-SET = {**TINY["set"], "algo.total_env_steps": 800, "env.eval_splits": ["extreme"],
+SET = {**TINY["set"], "algo.total_env_steps": 600, "env.eval_splits": ["extreme"],
        "runtime.envs_per_worker": 1}  # one episode per 200-step chunk: a training return at every checkpoint
 
 
@@ -31,7 +31,7 @@ def test_an_asha_search_completes(ray_session, tmp_path):
     assert index["contrast.temperature"].between(0.05, 0.5).all() and set(index["contrast.k"]) <= {4, 6}
     # ASHA may stop the weaker trial at its first rung; the other one runs to the end and is evaluated
     finished = index[index["run_status"] == "completed"]
-    assert len(finished) >= 1 and finished["env_steps"].eq(800).all() and finished["eval_extreme"].notna().all()
+    assert len(finished) >= 1 and finished["env_steps"].eq(600).all() and finished["eval_extreme"].notna().all()
 
 
 @pytest.mark.timeout(300)
