@@ -45,8 +45,11 @@ available_node_types:
 
 head_node_type: head
 
+# Ray's token authentication (on by default in Ray 2.61): every node gets this machine's token
+# (`ray get-auth-token --generate` writes it once).
 file_mounts:
   ~/sami-ray: .
+  ~/.ray/auth_token: ~/.ray/auth_token
 cluster_synced_files: []
 file_mounts_sync_continuously: false
 rsync_exclude: ["runs/", ".venv/", "**/__pycache__"]

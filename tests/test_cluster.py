@@ -15,6 +15,7 @@ def test_launcher_configs_pass_rays_validator(name):
 
     config = yaml.safe_load((CLUSTER / name).read_text())
     validate_config(config)
+    assert "~/.ray/auth_token" in config["file_mounts"]  # every node gets the cluster's token
     for cmd in config["head_start_ray_commands"]:
         if "ray start" in cmd:
             assert "--dashboard-host=127.0.0.1" in cmd
@@ -46,7 +47,7 @@ def test_kuberay_manifests_have_the_fields_we_rely_on():
     assert "sami-ray sweep" in job["spec"]["entrypoint"] and job["spec"]["shutdownAfterJobFinishes"] is True
     for spec in (rc["spec"], job["spec"]["rayClusterSpec"]):
         assert spec["rayVersion"] == ray.__version__
-        assert spec["headGroupSpec"]["serviceType"] == "ClusterIP"
+        assert spec["headGroupSpec"]["serviceType"] == "ClusterIP" and spec["authOptions"]["mode"] == "token"
         groups = {g["groupName"]: g for g in spec["workerGroupSpecs"]}
         assert set(groups) == {"cpu-workers", "gpu-learner"}
         learner = groups["gpu-learner"]

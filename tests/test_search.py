@@ -1,6 +1,7 @@
 """`sami-ray tune`: a 2-sample ASHA search and a 2-member PBT search with tiny budgets complete; PBT's
 exploit step makes a trial adopt another trial's checkpoint."""
 import json
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -51,3 +52,21 @@ def test_pbt_exploit_loads_another_trials_checkpoint(ray_session, tmp_path):
     saved = yaml.safe_load((adopter / "config.yaml").read_text())
     row = index[index["run_dir"] == str(adopter)].iloc[0]
     assert saved["contrast"]["weight_coef"] == pytest.approx(row["contrast.weight_coef"])  # its own value
+
+
+def test_the_optuna_searcher_is_optional(tmp_path, monkeypatch):
+    from sami_ray.config import ConfigError
+    from sami_ray.runtime import sweep
+    from sami_ray.runtime.experiment import read_search_file
+
+    path = tmp_path / "s.yaml"
+    path.write_text(yaml.safe_dump({"space": {"contrast.k": {"choice": [4, 8]}}, "searcher": "optuna"}))
+    exp = read_search_file(path)
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        pytest.skip("the tune extra is not installed")
+    assert type(sweep._searcher(exp)).__name__ == "OptunaSearch"
+    monkeypatch.setitem(sys.modules, "optuna", None)  # as without the extra
+    with pytest.raises(ConfigError, match=r"pip install '\.\[tune\]'"):
+        sweep._searcher(exp)

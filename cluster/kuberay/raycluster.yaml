@@ -1,4 +1,4 @@
-# A long-lived Ray cluster on Kubernetes (KubeRay >= 1.1): head, CPU rollout workers, one GPU learner.
+# A long-lived Ray cluster on Kubernetes (KubeRay >= 1.5.1): head, CPU rollout workers, one GPU learner.
 #   kubectl apply -f cluster/kuberay/raycluster.yaml
 #   kubectl port-forward svc/sami-ray-head-svc 8265:8265     # dashboard and Jobs API on 127.0.0.1
 #   ray job submit --address http://127.0.0.1:8265 -- sami-ray sweep --grid configs/sweeps/paper-mujoco.yaml --address auto
@@ -11,6 +11,9 @@ metadata:
   name: sami-ray
 spec:
   rayVersion: "2.61.0"
+  # Ray's token authentication: KubeRay (>= 1.5.1) makes one token, a Secret, for every pod.
+  authOptions:
+    mode: token
   headGroupSpec:
     serviceType: ClusterIP
     rayStartParams:

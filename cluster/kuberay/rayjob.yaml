@@ -1,4 +1,4 @@
-# The paper's MuJoCo sweep as one Kubernetes object (KubeRay >= 1.1): KubeRay creates the cluster
+# The paper's MuJoCo sweep as one Kubernetes object (KubeRay >= 1.5.1): KubeRay creates the cluster
 # (the spec of raycluster.yaml), submits the sweep, and deletes the cluster when the job has finished.
 #   kubectl apply -f cluster/kuberay/rayjob.yaml
 #   kubectl get rayjob sami-ray-paper-mujoco            # JOB STATUS: RUNNING, then SUCCEEDED
@@ -17,6 +17,8 @@ spec:
   submissionMode: K8sJobMode
   rayClusterSpec:
     rayVersion: 2.61.0
+    authOptions:
+      mode: token
     headGroupSpec:
       serviceType: ClusterIP
       rayStartParams:
