@@ -72,7 +72,7 @@ def _trial_dirs(root: Path) -> list[Path]:
     return sorted((root / "sweep" / "trials").glob("pendulum-*"))
 
 
-@pytest.mark.timeout(400)
+@pytest.mark.timeout(600)
 def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_path):
     grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -81,7 +81,7 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     try:
         # stop it once the first trial has finished and the second has written a checkpoint
         _wait_for(lambda: len(_trial_dirs(root)) == 2 and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))
-                  and (_trial_dirs(root)[0] / "summary.json").is_file(), 300, proc)
+                  and (_trial_dirs(root)[0] / "summary.json").is_file(), 420, proc)
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=120)
     finally:

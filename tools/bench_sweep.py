@@ -56,9 +56,11 @@ def by_hand_once(root: Path, steps: int) -> float:
         for s in sets:
             args += ["--set", s]
         procs.append(subprocess.Popen(args, env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.DEVNULL))
-    if any(p.wait() != 0 for p in procs):
-        raise SystemExit("a hand-started run failed")
+                                      stderr=subprocess.PIPE, text=True))
+    for proc in procs:
+        err = proc.communicate()[1]
+        if proc.returncode != 0:
+            raise SystemExit(f"a hand-started run failed: {err[-2000:]}")
     return time.perf_counter() - t0
 
 
