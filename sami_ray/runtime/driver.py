@@ -159,7 +159,7 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int = 1, placeme
     trainer.tb.close()
     run_dir.write_summary(summary)
     if on_checkpoint:
-        on_checkpoint(Path(summary["checkpoint"]), summary)
+        on_checkpoint(Path(summary["checkpoint"]), {**summary, "return_recent": trainer.recent_return()})
     for actor in [actors.learner, actors.replay, *actors.workers]:
         ray.kill(actor, no_restart=True)
     return summary

@@ -76,10 +76,9 @@ def _metrics(info: dict, run_dir: Path) -> dict:
     c = info["counters"]
     out = {"env_steps": c["env_steps"], "updates": c["updates"], "episodes": c["episodes"],
            "run_dir": str(run_dir), "final": "status" in info}
-    out["return_recent"] = info.get("return_recent", c.get("last_return"))
+    out["return_recent"] = info["return_recent"]  # mean of the last 20 episodes' returns
     if "status" in info:
         out["status"] = info["status"]
-        out["return_recent"] = c.get("last_return")
     for split, result in info.get("eval", {}).items():
         out[f"eval/{split}/return_mean"] = result["mean"]
     return out
