@@ -53,6 +53,9 @@ def test_search_file_errors_are_one_line(tmp_path, capsys):
     path.write_text(yaml.safe_dump({"space": {"contrast.temperature": {"choice": [0.1, -1.0]}}}))
     assert main(["tune", "--config", str(QUICKSTART), "--search", str(path)]) == 2
     assert "contrast.temperature=-1.0" in capsys.readouterr().err
+    path.write_text(yaml.safe_dump({"space": {"contrast.k": {"choice": [4]}}, "scheduler": {"type": "asha", "max_T": 3}}))
+    assert main(["tune", "--config", str(QUICKSTART), "--search", str(path)]) == 2
+    assert "scheduler.max_T is not an option of the asha scheduler" in capsys.readouterr().err
 
 
 def _sweep_cmd(grid: Path, root: Path) -> list[str]:

@@ -41,7 +41,7 @@ def init_ray(cfg: Config) -> None:
         return
     if cfg.runtime.address:
         ray.init(address=cfg.runtime.address, log_to_driver=True)
-    else:  # local mode: a new in-process Ray (never a cluster found on this machine); README says what listens
+    else:  # local mode: a new in-process Ray, never a cluster found here (README: what listens)
         # torch's CPU allocator in the actors (which inherit this environment) uses huge pages for
         # large tensors: ~20% on big learner batches (docs/performance.md)
         os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
@@ -92,7 +92,8 @@ def _evaluate(cfg: Config, actors: Actors, env: EnvSpec, trainer: Trainer, episo
     policy.load_weights(*ray.get(actors.learner.weights.remote()))
     results = {}
     for split in cfg.env.eval_splits:
-        per_task = evaluate_split(policy, env_factory(cfg, split, tasks=tasks), episodes, seed=100 + cfg.algo.seed)
+        make = env_factory(cfg, split, tasks=tasks)
+        per_task = evaluate_split(policy, make, episodes, seed=100 + cfg.algo.seed)
         results[split] = {"mean": sum(per_task.values()) / len(per_task), "per_task": per_task}
         trainer.tb.scalars({M.EVAL_RETURN.format(split=split): results[split]["mean"]}, trainer.c.env_steps)
     return results

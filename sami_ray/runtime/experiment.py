@@ -41,7 +41,8 @@ COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials"
 SWEEP_KEYS = COMMON_KEYS | {"grid"}
 SEARCH_KEYS = COMMON_KEYS | {"space", "metric", "mode", "num_samples", "scheduler", "searcher"}
 DISTRIBUTIONS = ("loguniform", "uniform", "choice", "randint")
-SCHEDULERS = ("fifo", "asha", "pbt")
+SCHEDULERS = {"fifo": (), "asha": ("max_t", "grace_period", "reduction_factor"),
+              "pbt": ("perturbation_interval", "mutations", "quantile_fraction", "resample_probability")}
 STRATEGIES = ("PACK", "SPREAD", "STRICT_PACK", "STRICT_SPREAD")
 
 
@@ -136,6 +137,11 @@ def read_search_file(path: Path) -> ExperimentFile:
     sched = data.get("scheduler", {"type": "fifo"})
     if not isinstance(sched, dict) or sched.get("type") not in SCHEDULERS:
         raise ConfigError(f"{path}: scheduler.type must be one of {', '.join(SCHEDULERS)}")
+    unknown = sorted(set(sched) - {"type", *SCHEDULERS[sched["type"]]})
+    if unknown:
+        allowed = ", ".join(SCHEDULERS[sched["type"]]) or "none"
+        raise ConfigError(f"{path}: scheduler.{unknown[0]} is not an option of the {sched['type']} "
+                          f"scheduler: allowed {allowed}")
     for name, spec in sched.get("mutations", {}).items():
         _check_distribution(path, f"scheduler.mutations.{name}", spec)
     if data.get("mode", "max") not in ("max", "min"):

@@ -19,8 +19,8 @@ from ray import tune
 
 from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
 from sami_ray.runtime.driver import init_ray
-from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations, read_search_file,
-                                         read_sweep_file, search_combinations, validate_trial)
+from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
+                                         read_search_file, read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import INDEX_FILE, IndexCallback, summary_table
 from sami_ray.runtime.trial import train_trial, trial_resources
 
@@ -119,15 +119,18 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     return 1 if errors else 0
 
 
-def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "", address: str | None = None) -> int:
+def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
+          address: str | None = None) -> int:
     exp = read_sweep_file(grid)
     bases = load_bases(config, overrides, exp, address)
     configs = check_all(bases, exp, grid_combinations(exp))
     log.info("%d trials validated", len(configs))
-    return _run(bases, exp, name or grid.stem, {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}, False)
+    axes = {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}
+    return _run(bases, exp, name or grid.stem, axes, False)
 
 
-def search(config: Path | None, space: Path, overrides: list[str], name: str = "", address: str | None = None) -> int:
+def search(config: Path | None, space: Path, overrides: list[str], name: str = "",
+           address: str | None = None) -> int:
     exp = read_search_file(space)
     bases = load_bases(config, overrides, exp, address)
     check_all(bases, exp, search_combinations(exp))
