@@ -98,7 +98,12 @@ def main() -> None:
         f"| | wall s per round | median s |\n|---|---|---|\n"
         f"| two `sami-ray train`, started together | {', '.join(f'{x:.1f}' for x in hand)} | {h:.1f} |\n"
         f"| `sami-ray sweep` (Tune, 2 trials side by side) | {', '.join(f'{x:.1f}' for x in sweep)} | {s:.1f} |\n\n"
-        f"Sweep overhead: **{result['overhead_pct']:+.1f} %** (target: at most +10 %).\n")
+        f"Sweep overhead: **{result['overhead_pct']:+.1f} %** (target: at most +10 %).\n\n"
+        f"Sweeps turn Tune's own per-trial result loggers off (`TUNE_DISABLE_AUTO_CALLBACK_LOGGERS`; each run "
+        f"keeps its TensorBoard log, the experiment its index): with them on, every report also wrote "
+        f"result.json, progress.csv and TensorBoard events, and the same benchmark (3 rounds, 2400 steps, "
+        f"checkpoint and report every 200 steps) measured +33 %. On 2 shared cores rounds differ by up to "
+        f"±25 %; compare medians of interleaved rounds only.\n")
     print(json.dumps(result, indent=1))
 
 

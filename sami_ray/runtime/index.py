@@ -4,7 +4,7 @@ Columns: ``trial_id``, ``method``, ``family``, ``seed``, every swept or searched
 name), ``status`` (Tune's: TERMINATED, ERROR, RUNNING, PENDING, PAUSED), ``run_status`` (the run's own:
 completed, stopped: ...), ``env_steps``, ``updates``, ``wall_s``, ``eval_<split>`` (the final
 zero-shot mean return per split) and ``run_dir``. It is rewritten (atomically) whenever a trial
-finishes, errors or reports, and reads with ``pandas.read_parquet`` or DuckDB
+finishes or errors, and reads with ``pandas.read_parquet`` or DuckDB
 (``SELECT * FROM 'index.parquet'``).
 """
 from __future__ import annotations
@@ -58,7 +58,7 @@ def summary_table(frame: pd.DataFrame) -> str:
 
 
 class IndexCallback(tune.Callback):
-    """Rewrites the index from Tune's trial list each time a trial finishes, errors or checkpoints."""
+    """Rewrites the index from Tune's trial list each time a trial finishes or errors, and at the end."""
 
     def __init__(self, directory: Path, bases: dict):
         self.directory, self.bases = Path(directory), bases
@@ -77,9 +77,6 @@ class IndexCallback(tune.Callback):
 
     def on_trial_error(self, iteration, trials, trial, **info):
         self._write(trials, trial, "ERROR")
-
-    def on_checkpoint(self, iteration, trials, trial, checkpoint, **info):
-        self._write(trials)
 
     def on_experiment_end(self, trials, **info):
         self._write(trials)

@@ -103,6 +103,9 @@ def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict,
 def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
+    # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
+    # run's own TensorBoard log and the index, at a cost on every report
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
     started_ray = not ray.is_initialized()
     init_ray(cfg)
     try:
