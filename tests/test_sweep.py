@@ -27,15 +27,17 @@ def _grid_file(tmp_path: Path, **changes) -> Path:
     return path
 
 
-def test_one_bad_value_in_the_grid_stops_everything_before_it_starts(tmp_path, capsys):
+def test_one_bad_value_in_the_grid_stops_everything_before_it_starts(tmp_path, capsys, monkeypatch):
+    from sami_ray.runtime import sweep
+
+    started = []
+    monkeypatch.setattr(sweep, "init_ray", started.append)  # Ray is the first thing a sweep starts
     grid = _grid_file(tmp_path, grid={"algo.seed": [100, 101], "algo.method": ["satesac", "bogus"]})
     code = main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid), "--set", f"log.root={tmp_path}/out"])
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert len(err.splitlines()) == 1 and "algo.method='bogus'" in err and "satesac" in err
-    assert not (tmp_path / "out").exists()
-    import ray
-    assert not ray.is_initialized()
+    assert not (tmp_path / "out").exists() and started == []
 
 
 def test_a_split_missing_from_the_task_sets_is_a_config_error(tmp_path, capsys):
@@ -77,7 +79,9 @@ def _trial_dirs(root: Path) -> list[Path]:
 
 @pytest.mark.timeout(600)
 def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_path):
-    grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0)
+    # long enough that the second trial is still running when the interrupt arrives
+    fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400}
+    grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0, set=fixed)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
@@ -97,7 +101,7 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert {p: p.stat().st_mtime_ns for p in first.rglob("*")} == before  # the finished trial: untouched
     summary = json.loads((second / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 600
+    assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 1400
     assert summary["learner"]["restored_from"]  # the unfinished trial resumed from its checkpoint
     index = pd.read_parquet(root / "sweep" / "index.parquet")
     assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]

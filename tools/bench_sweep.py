@@ -102,7 +102,9 @@ def main() -> None:
         f"Sweeps turn Tune's own per-trial result loggers off (`TUNE_DISABLE_AUTO_CALLBACK_LOGGERS`; each run "
         f"keeps its TensorBoard log, the experiment its index): with them on, every report also wrote "
         f"result.json, progress.csv and TensorBoard events, and the same benchmark (3 rounds, 2400 steps, "
-        f"checkpoint and report every 200 steps) measured +33 % earlier in the same session (with more load from other processes on the machine, so part of that gap may be noise). On 2 shared cores rounds differ by up to "
+        f"checkpoint and report every 200 steps) measured +33 % earlier in the same session (with more "
+        f"load from other processes on the machine, so part of that gap may be noise). On 2 shared cores "
+        f"rounds differ by up to "
         f"±25 %; compare medians of interleaved rounds only.\n")
     print(json.dumps(result, indent=1))
 
