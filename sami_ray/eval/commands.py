@@ -60,7 +60,7 @@ def render_command(args: argparse.Namespace) -> int:
 
     run = open_run(args.run_dir)
     ckpt = resolve_checkpoint(run, args.checkpoint)
-    task_set = run_splits(run.cfg, [args.split])[args.split]
+    task_set = run_splits(run.cfg, [args.split], run.path)[args.split]
     ids, size = _task_ids(args, len(task_set), args.split), parse_size(args.size)
     if args.steps < 0 or args.fps < 1:
         raise EvalError("--steps must be >= 0 and --fps >= 1")

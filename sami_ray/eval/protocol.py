@@ -56,5 +56,6 @@ def evaluate_final(cfg: Config, ckpt: Path, weights: tuple[int, Weights], episod
                    run_jobs: JobRunner | None = None) -> dict:
     """A training run's final evaluation: ``cfg.env.eval_splits`` of its last checkpoint ``ckpt``."""
     run = Run(Path(ckpt).parent.parent, cfg)
-    return evaluate_checkpoint(run, Path(ckpt), run_splits(cfg, None), episodes, run_jobs or run_in_process,
+    splits = run_splits(cfg, None, run.path)
+    return evaluate_checkpoint(run, Path(ckpt), splits, episodes, run_jobs or run_in_process,
                                weights, progress=cfg.log.progress)

@@ -15,7 +15,8 @@ from sami_ray.config import Config
 from sami_ray.tasks.env import TaskEnv
 from sami_ray.tasks.families import get_family
 from sami_ray.tasks.features import TaskError
-from sami_ray.tasks.tasksets import Task, TaskSet, load_task_sets, parse_task_sets
+from sami_ray.tasks.tasksets import (RUN_TASKS_FILE, Task, TaskSet, load_task_sets, parse_task_sets,
+                                     read_task_document)
 
 SWEEP_PREFIX = "sweep:"
 
@@ -40,10 +41,16 @@ def _single_task_set(family: str, split: str, rows: list[dict[str, float]]) -> T
     return TaskSet(family, split, tasks)
 
 
-def run_splits(cfg: Config, names: list[str] | None) -> dict[str, TaskSet]:
-    """The run family's splits named in ``names`` (default: the run's ``env.eval_splits``)."""
+def run_splits(cfg: Config, names: list[str] | None, run_dir: str | Path | None = None
+               ) -> dict[str, TaskSet]:
+    """The run family's splits named in ``names`` (default: the run's ``env.eval_splits``), from the task
+    sets saved in ``run_dir`` when it has them (what the run trained on), else from the task files."""
     fam = get_family(cfg.env.family)
-    sets = load_task_sets(fam.name, fam.features())
+    saved = Path(run_dir) / RUN_TASKS_FILE if run_dir is not None else None
+    if saved is not None and saved.is_file():
+        sets = parse_task_sets(fam.name, read_task_document(fam.name, saved), fam.features(), str(saved))
+    else:
+        sets = load_task_sets(fam.name, fam.features())
     names = list(names or cfg.env.eval_splits)
     for name in names:
         if name not in sets:

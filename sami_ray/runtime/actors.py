@@ -67,9 +67,10 @@ class RolloutWorker:
     """A :class:`RolloutPart` that streams finished episodes to the replay, at most
     ``max_inflight_inserts`` unacknowledged."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: ReplayRef):
+    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: ReplayRef,
+                 tasks: dict | None = None):
         _limit_threads(1)
-        self.part = RolloutPart(cfg, spec, worker_id)
+        self.part = RolloutPart(cfg, spec, worker_id, tasks)
         self.replay, self.max_inflight = _replay_handle(replay), cfg.runtime.max_inflight_inserts
         self.inflight: dict[ray.ObjectRef, int] = {}  # insert -> trajectory uid
         self.acked: list[int] = []

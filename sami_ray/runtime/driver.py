@@ -13,6 +13,7 @@ import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 import ray
 from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostError, RayActorError,
@@ -23,9 +24,12 @@ from sami_ray.algo.specs import EnvSpec, learner_spec, replay_spec
 from sami_ray.config import Config
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.dispatch import TrainingStopped
-from sami_ray.runtime.session import run_session
+from sami_ray.runtime.session import OnCheckpoint, run_session
 from sami_ray.rundir import RunDir
 
+# Where each actor goes, for a caller that runs the driver inside something else (a Tune trial):
+# (role, index) -> Ray actor options, e.g. a placement-group bundle.
+Placement = Callable[[str, int], dict]
 # a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
 WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
 RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
@@ -43,12 +47,12 @@ def init_ray(cfg: Config) -> None:
         return
     if cfg.runtime.address:
         ray.init(address=cfg.runtime.address, log_to_driver=True)
-    else:  # local mode: a new in-process Ray (never a cluster found on this machine), loopback only
+    else:  # local mode: a new in-process Ray, never a cluster found here (README: what listens)
         # torch's CPU allocator in the actors (which inherit this environment) uses huge pages for
         # large tensors: ~20% on big learner batches (docs/performance.md)
         os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
         ray.init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
-                 dashboard_host="127.0.0.1", log_to_driver=True)
+                 dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
 
 
 def _on_this_node() -> NodeAffinitySchedulingStrategy:
@@ -56,7 +60,14 @@ def _on_this_node() -> NodeAffinitySchedulingStrategy:
     return NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
 
 
-def build_actors(cfg: Config, env: EnvSpec, run: RunDir) -> Actors:
+def _placed(placement: Placement | None, role: str, index: int, **default) -> dict:
+    return {**default, **placement(role, index)} if placement else default
+
+
+def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | None = None,
+                 tasks: dict | None = None) -> Actors:
+    """The replay, learner and rollout-worker actors; ``placement`` overrides where each goes (a Tune
+    trial's placement-group bundles), ``tasks`` is the run's task-set document sent to the workers."""
     lspec, rspec, rt = learner_spec(cfg, env), replay_spec(cfg, env), cfg.runtime
     cpus = ray.cluster_resources().get("CPU", 2)
     learner_cpus = min(rt.learner_threads, max(cpus - 1, 1))
@@ -65,16 +76,16 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir) -> Actors:
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests
     replay_log = str(run.path / "replay") if cfg.replay.durable else None
     replay_name = name + "replay"
-    replay = ReplayActor.options(name=replay_name, num_cpus=0, max_restarts=restarts,
-                                 max_task_retries=-1, scheduling_strategy=_on_this_node()).remote(
+    replay = ReplayActor.options(name=replay_name, max_restarts=restarts, max_task_retries=-1, **_placed(
+        placement, "replay", 0, num_cpus=0, scheduling_strategy=_on_this_node())).remote(
         rspec, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
-    learner = LearnerActor.options(name=name + "learner", num_cpus=learner_cpus,
-                                   num_gpus=1 if rt.device == "cuda" else 0, max_restarts=restarts,
-                                   scheduling_strategy=_on_this_node()).remote(
+    learner = LearnerActor.options(name=name + "learner", max_restarts=restarts, **_placed(
+        placement, "learner", 0, num_cpus=learner_cpus, num_gpus=1 if rt.device == "cuda" else 0,
+        scheduling_strategy=_on_this_node())).remote(
         lspec, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
-    workers = [RolloutWorker.options(name=f"{name}worker-{i}", num_cpus=worker_cpus,
-                                     max_restarts=restarts, scheduling_strategy="SPREAD").remote(
-        cfg, lspec, i, replay_name) for i in range(rt.num_workers)]
+    workers = [RolloutWorker.options(name=f"{name}worker-{i}", max_restarts=restarts, **_placed(
+        placement, "worker", i, num_cpus=worker_cpus, scheduling_strategy="SPREAD")).remote(
+        cfg, lspec, i, replay_name, tasks) for i in range(rt.num_workers)]
     return Actors(replay, learner, workers)
 
 
@@ -148,14 +159,17 @@ class RayBackend:
             ray.kill(actor, no_restart=True)
 
 
-def _ray_backend(cfg: Config, env: EnvSpec, run_dir: RunDir) -> RayBackend:
-    init_ray(cfg)
-    return RayBackend(build_actors(cfg, env, run_dir))
+def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None,
+        placement: Placement | None = None, on_checkpoint: OnCheckpoint | None = None) -> dict:
+    """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json).
 
-
-def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None) -> dict:
-    """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json)."""
+    ``placement`` and ``on_checkpoint`` are for a caller that runs the driver inside something else (a
+    Tune trial): where each actor goes, and what to do with each checkpoint (see ``run_session``)."""
     if cfg.runtime.backend == "inprocess":
         from sami_ray.runtime.local import run as run_inprocess
-        return run_inprocess(cfg, resume=resume, eval_episodes=eval_episodes)
-    return run_session(cfg, resume, eval_episodes, _ray_backend)
+        return run_inprocess(cfg, resume=resume, eval_episodes=eval_episodes, on_checkpoint=on_checkpoint)
+
+    def ray_backend(cfg: Config, env: EnvSpec, run_dir: RunDir, tasks: dict) -> RayBackend:
+        init_ray(cfg)
+        return RayBackend(build_actors(cfg, env, run_dir, placement, tasks))
+    return run_session(cfg, resume, eval_episodes, ray_backend, on_checkpoint)

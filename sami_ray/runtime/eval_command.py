@@ -37,7 +37,7 @@ def _targets(run: Run, args: argparse.Namespace) -> dict[str, TaskSet]:
     if args.sweep_feature is not None:
         return sweep_target(run.family, args.sweep_feature)
     names = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
-    return run_splits(run.cfg, names)
+    return run_splits(run.cfg, names, run.path)
 
 
 def _init_ray(run: Run, address: str) -> None:

@@ -17,7 +17,7 @@ from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.replay.durable import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
 from sami_ray.runtime.parts import LearnerPart, RolloutPart
-from sami_ray.runtime.session import run_session
+from sami_ray.runtime.session import OnCheckpoint, run_session
 from sami_ray.rundir import RunDir
 
 
@@ -32,13 +32,13 @@ class InProcessBackend:
     worker_errors: tuple = ()
     learner_errors: tuple = ()
 
-    def __init__(self, cfg: Config, env: EnvSpec, run_dir: RunDir):
+    def __init__(self, cfg: Config, env: EnvSpec, run_dir: RunDir, tasks: dict | None = None):
         torch.set_num_threads(cfg.runtime.learner_threads)  # as the learner actor: no oversubscription
         lspec, r = learner_spec(cfg, env), cfg.replay
         log = TrajectoryLog(run_dir.path / "replay", r.fsync) if r.durable else None
         self.replay = DurableReplay(TrajectoryReplay(replay_spec(cfg, env)), log, r.snapshot_every)
         self.learner = LearnerPart(lspec, cfg.runtime.device, str(run_dir.path), cfg.runtime.max_consecutive_skips)
-        self.workers = [RolloutPart(cfg, lspec, i) for i in range(cfg.runtime.num_workers)]
+        self.workers = [RolloutPart(cfg, lspec, i, tasks) for i in range(cfg.runtime.num_workers)]
         self.num_workers = len(self.workers)
 
     def sample(self, i: int, chunk: int, random_actions: bool, weights: Done | None) -> Done:
@@ -93,6 +93,7 @@ class InProcessBackend:
             self.replay.log.close()
 
 
-def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None) -> dict:
+def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None,
+        on_checkpoint: OnCheckpoint | None = None) -> dict:
     """The same as :func:`sami_ray.runtime.driver.run`, in this process and without Ray."""
-    return run_session(cfg, resume, eval_episodes, InProcessBackend)
+    return run_session(cfg, resume, eval_episodes, InProcessBackend, on_checkpoint)

@@ -71,10 +71,12 @@ class LearnerPart:
 class RolloutPart:
     """M task environments stepped with one batched policy; reports what one call collected."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int):
+    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, tasks: dict | None = None):
+        """``tasks``: the run's task-set document (none: read the task files here)."""
         torch.manual_seed(cfg.algo.seed + 7919 * (worker_id + 1))
-        self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id), cfg.runtime.envs_per_worker, Policy(spec),
-                            cfg.replay.state_stride, seed=cfg.algo.seed + worker_id, worker_id=worker_id)
+        self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id, tasks=tasks), cfg.runtime.envs_per_worker,
+                            Policy(spec), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
+                            worker_id=worker_id)
 
     def collect(self, num_steps: int, random_actions: bool, weights: tuple[int, dict] | None
                 ) -> tuple[list[Trajectory], dict]:

@@ -44,12 +44,15 @@ class Reporter:
             self.window = (now, env_steps, updates)
         self.last = (now, env_steps, updates)
 
+    def recent_return(self) -> float:
+        """The mean return of the last 20 episodes (nan before the first)."""
+        return sum(self.recent_returns) / len(self.recent_returns) if self.recent_returns else float("nan")
+
     def progress(self, new_steps: int, env_steps: int, updates: int, skipped: int) -> None:
         self.bar.update(new_steps)
         rates = self.rates(env_steps, updates, skipped)
-        recent = sum(self.recent_returns) / len(self.recent_returns) if self.recent_returns else float("nan")
-        self.bar.set_postfix(sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret20=f"{recent:.1f}", upd=updates,
-                             refresh=False)
+        self.bar.set_postfix(sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret20=f"{self.recent_return():.1f}",
+                             upd=updates, refresh=False)
 
     def rates(self, env_steps: int, updates: int, skipped: int) -> dict:
         dt = max(time.monotonic() - self.t0, 1e-9)

@@ -22,6 +22,7 @@ from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
 from sami_ray.runtime.reporter import Reporter
 from sami_ray.runtime.schedule import Schedule, worker_chunk
 from sami_ray.rundir import RunDir
+from sami_ray.tasks.tasksets import freeze_task_sets
 
 log = logging.getLogger("sami_ray")
 
@@ -43,18 +44,29 @@ def _counters(run_dir: RunDir, resume: Path | None) -> tuple[Counters, int | Non
     return counters, position if position >= 0 else None
 
 
+# Called with each checkpoint's path and {"counters", "return_recent"}; after the last one with the
+# summary too. A Tune trial reports its checkpoints to Tune this way.
+OnCheckpoint = Callable[[Path, dict], None]
+
+
 def run_session(cfg: Config, resume: Path | None, eval_episodes: int | None,
-                make_backend: Callable[[Config, EnvSpec, RunDir], object]) -> dict:
+                make_backend: Callable[[Config, EnvSpec, RunDir, dict], object],
+                on_checkpoint: OnCheckpoint | None = None) -> dict:
     """Trains until ``total_env_steps``, then evaluates ``eval_episodes`` per task (None: ``eval.episodes``).
-    Returns the run summary (also written to summary.json)."""
+    Returns the run summary (also written to summary.json).
+
+    The run's task sets are read once here and saved in the run directory (a resume reads that copy);
+    the backend gets them as data, so no process elsewhere reads task files."""
     eval_episodes = cfg.eval.episodes if eval_episodes is None else eval_episodes
     run_dir = RunDir.resume(resume, cfg) if resume else RunDir.create(cfg)  # validates cfg, locks the dir
     try:
         counters, replay_position = _counters(run_dir, resume)
-        env = probe_env(cfg)
-        backend = make_backend(cfg, env, run_dir)
+        tasks = freeze_task_sets(cfg.env.family, run_dir.path)
+        env = probe_env(cfg, tasks)
+        backend = make_backend(cfg, env, run_dir, tasks)
         try:
-            return _train(cfg, run_dir, env, backend, counters, replay_position, eval_episodes)
+            return _train(cfg, run_dir, env, backend, counters, replay_position, eval_episodes,
+                          on_checkpoint or (lambda path, info: None))
         finally:
             backend.shutdown()
     finally:
@@ -62,7 +74,7 @@ def run_session(cfg: Config, resume: Path | None, eval_episodes: int | None,
 
 
 def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counters,
-           replay_position: int | None, eval_episodes: int) -> dict:
+           replay_position: int | None, eval_episodes: int | None, on_checkpoint: OnCheckpoint) -> dict:
     log.info("run directory %s", run_dir.path)
     # the replay keeps exactly what the checkpoint covers: what was acknowledged after it (before a
     # hard crash) is dropped, and its env steps are collected again from the checkpoint's counters
@@ -72,7 +84,9 @@ def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counte
                         cfg.runtime.num_workers)
     d = Dispatcher(schedule, backend, counters, reporter, cfg.runtime.max_consecutive_skips,
                    uid_limit=env.num_tasks * cfg.replay.capacity_per_task)
-    status = _drive(cfg, d, lambda: _checkpoint(cfg, run_dir, d))
+    def save() -> None:
+        on_checkpoint(_checkpoint(cfg, run_dir, d), _progress_info(d, reporter))
+    status = _drive(cfg, d, save)
     rates = reporter.rates(counters.env_steps, counters.updates, counters.skipped_updates)
     steady = reporter.steady()  # of the training, not of the final save
     checkpoint = _final_checkpoint(cfg, run_dir, d)
@@ -85,10 +99,16 @@ def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counte
                                    eval_episodes, Path(checkpoint))
     reporter.close()
     run_dir.write_summary(summary)
+    if checkpoint:
+        on_checkpoint(Path(checkpoint), {**summary, **_progress_info(d, reporter)})
     return summary
 
 
-def _drive(cfg: Config, d: Dispatcher, save: Callable[[], Path]) -> str:
+def _progress_info(d: Dispatcher, reporter: Reporter) -> dict:
+    return {"counters": asdict(d.c), "return_recent": reporter.recent_return()}
+
+
+def _drive(cfg: Config, d: Dispatcher, save: Callable[[], None]) -> str:
     """The loop until the schedule is done; returns how it ended."""
     try:
         _loop(cfg, d, save)
@@ -106,7 +126,7 @@ def _drive(cfg: Config, d: Dispatcher, save: Callable[[], Path]) -> str:
         return f"failed: {one_line(err)}"
 
 
-def _loop(cfg: Config, d: Dispatcher, save: Callable[[], Path]) -> None:
+def _loop(cfg: Config, d: Dispatcher, save: Callable[[], None]) -> None:
     c, every = d.c, cfg.log.checkpoint_every
     next_ckpt = (c.env_steps // every + 1) * every if every else None
     while not d.finished():
