@@ -179,58 +179,56 @@ def leg_damping_scale(low: float = 0.0, high: float = 10.0) -> ContextFeature:
 RED = np.array([1.0, 0.0, 0.0])
 
 
-def cripple(num_actuators: int, groups: Sequence[Sequence[int]] | None = None, *, unit: str = "joint",
-            shrink: float | None = None) -> ContextFeature:
-    """Crippling: the value is a tuple of indices (of actuators, or of ``groups`` of actuators, e.g. Ant
-    legs). The crippled actuators' actions are multiplied by 0 (TaskEnv.step applies the mask); the
-    geoms of the bodies those actuators move are coloured red and, with ``shrink``, scaled down
-    (radius and half-length times ``shrink``, towards the joint) -- always from the pristine geoms.
-    The feature vector is the fixed-size 0/1 action mask (1 = working actuator)."""
-    groups = [tuple(g) for g in (groups or [(i,) for i in range(num_actuators)])]
-    n_groups = len(groups)
-    allowed = f"{unit} indices 0..{n_groups - 1}"
+class _Crippling:
+    """What the crippling feature does with its value (a tuple of actuator or group indices)."""
 
-    def parse(value: Any) -> tuple[int, ...]:
+    def __init__(self, num_actuators: int, groups: Sequence[Sequence[int]] | None, unit: str,
+                 shrink: float | None):
+        self.num_actuators, self.unit, self.shrink = num_actuators, unit, shrink
+        self.groups = [tuple(g) for g in (groups or [(i,) for i in range(num_actuators)])]
+        self.allowed = f"{unit} indices 0..{len(self.groups) - 1}"
+        self.masks: dict[tuple, np.ndarray] = {}
+
+    def parse(self, value: Any) -> tuple[int, ...]:
         if not isinstance(value, (tuple, list)) or not all(
                 isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in value):
-            raise TaskError(f"feature cripple={value!r}: expected a list of {allowed}")
-        bad = [int(i) for i in value if not 0 <= int(i) < n_groups]
+            raise TaskError(f"feature cripple={value!r}: expected a list of {self.allowed}")
+        bad = [int(i) for i in value if not 0 <= int(i) < len(self.groups)]
         if bad:
-            raise TaskError(f"feature cripple: {unit} {bad[0]} does not exist: allowed {allowed}")
+            raise TaskError(f"feature cripple: {self.unit} {bad[0]} does not exist: allowed {self.allowed}")
         if len(set(value)) != len(value):
-            raise TaskError(f"feature cripple={list(value)!r}: repeated {unit} index")
+            raise TaskError(f"feature cripple={list(value)!r}: repeated {self.unit} index")
         return tuple(int(i) for i in value)
 
-    masks: dict[tuple, np.ndarray] = {}
-
-    def mask(value: Any) -> np.ndarray:
+    def mask(self, value: Any) -> np.ndarray:
         key = tuple(value)
-        if key not in masks:
-            m = np.ones(num_actuators)
-            for g in parse(key):
-                m[list(groups[g])] = 0.0
-            masks[key] = m
-        return masks[key]
+        if key not in self.masks:
+            m = np.ones(self.num_actuators)
+            for g in self.parse(key):
+                m[list(self.groups[g])] = 0.0
+            self.masks[key] = m
+        return self.masks[key]
 
-    def action_mask(value: Any) -> np.ndarray | None:
-        return mask(value) if len(value) else None
+    def action_mask(self, value: Any) -> np.ndarray | None:
+        return self.mask(value) if len(value) else None
 
-    def encode(value: Any) -> np.ndarray:
-        return mask(value).astype(np.float32)
+    def encode(self, value: Any) -> np.ndarray:
+        return self.mask(value).astype(np.float32)
 
-    def validate(env: Any, value: Any) -> None:
-        parse(value)
+    def validate(self, env: Any, value: Any) -> None:
+        self.parse(value)
         nu = int(env.action_space.shape[0])
-        if nu != num_actuators:
-            raise TaskError(f"feature cripple: family declares {num_actuators} actuators but the "
-                            f"environment has {nu}: allowed {unit} indices follow the env's action dim")
+        if nu != self.num_actuators:
+            raise TaskError(f"feature cripple: family declares {self.num_actuators} actuators but the "
+                            f"environment has {nu}: allowed {self.unit} indices follow the env's action dim")
 
-    def capture(env: Any) -> dict:
+    def capture(self, env: Any) -> dict:
+        """The pristine geoms and, per group, the geoms its actuators move with their joints' anchors."""
         model = env.model
-        if model.nu != num_actuators:
-            raise TaskError(f"feature cripple: expected {num_actuators} actuators, env has {model.nu}")
+        if model.nu != self.num_actuators:
+            raise TaskError(f"feature cripple: expected {self.num_actuators} actuators, env has {model.nu}")
         group_geoms, group_anchor = [], []
-        for g in groups:
+        for g in self.groups:
             geoms, anchors = [], []
             for a in g:
                 joint = int(model.actuator_trnid[a, 0])
@@ -243,22 +241,32 @@ def cripple(num_actuators: int, groups: Sequence[Sequence[int]] | None = None, *
         return {"geom_rgba": model.geom_rgba.copy(), "geom_size": model.geom_size.copy(),
                 "geom_pos": model.geom_pos.copy(), "geoms": group_geoms, "anchors": group_anchor}
 
-    def apply(env: Any, pristine: dict, value: Any) -> None:
+    def apply(self, env: Any, pristine: dict, value: Any) -> None:
         model = env.model
         model.geom_rgba[:] = pristine["geom_rgba"]
-        if shrink is not None:
+        if self.shrink is not None:
             model.geom_size[:] = pristine["geom_size"]
             model.geom_pos[:] = pristine["geom_pos"]
-        for g in parse(value):
+        for g in self.parse(value):
             ids = pristine["geoms"][g]
             model.geom_rgba[ids, :3] = RED
-            if shrink is not None:
-                model.geom_size[ids, :2] = pristine["geom_size"][ids, :2] * shrink
+            if self.shrink is not None:
+                model.geom_size[ids, :2] = pristine["geom_size"][ids, :2] * self.shrink
                 anchor = pristine["anchors"][g]
-                model.geom_pos[ids] = anchor + (pristine["geom_pos"][ids] - anchor) * shrink
+                model.geom_pos[ids] = anchor + (pristine["geom_pos"][ids] - anchor) * self.shrink
 
-    return ContextFeature("cripple", (), f"crippled {unit}s: their actions are masked to 0", capture,
-                          apply, validate=validate, check=parse, encode=encode, action_mask=action_mask)
+
+def cripple(num_actuators: int, groups: Sequence[Sequence[int]] | None = None, *, unit: str = "joint",
+            shrink: float | None = None) -> ContextFeature:
+    """Crippling: the value is a tuple of indices (of actuators, or of ``groups`` of actuators, e.g. Ant
+    legs). The crippled actuators' actions are multiplied by 0 (TaskEnv.step applies the mask); the
+    geoms of the bodies those actuators move are coloured red and, with ``shrink``, scaled down
+    (radius and half-length times ``shrink``, towards the joint) -- always from the pristine geoms.
+    The feature vector is the fixed-size 0/1 action mask (1 = working actuator)."""
+    c = _Crippling(num_actuators, groups, unit, shrink)
+    return ContextFeature("cripple", (), f"crippled {unit}s: their actions are masked to 0", c.capture,
+                          c.apply, validate=c.validate, check=c.parse, encode=c.encode,
+                          action_mask=c.action_mask)
 
 
 # ---- Fetch: cube mass and cube/table friction ------------------------------------------------------
