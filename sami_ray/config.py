@@ -175,6 +175,16 @@ def contrast_sampler(cfg: Config) -> str:
     return METHOD_SAMPLER[cfg.algo.method].value if cfg.contrast.sampler == "auto" else cfg.contrast.sampler
 
 
+def encoder_hidden(cfg: Config) -> int:
+    """The LSTM size of the context encoder; 0 = no encoder (plain SAC)."""
+    return cfg.encoder.hidden if uses_encoder(cfg) else 0
+
+
+def contrast_negatives(cfg: Config) -> int:
+    """Negative trajectories per contrastive draw of K."""
+    return round(cfg.contrast.k * cfg.contrast.negative_ratio)
+
+
 def contrast_weight_rule(cfg: Config) -> str:
     if cfg.contrast.weight_rule != "auto":
         return cfg.contrast.weight_rule
@@ -288,19 +298,25 @@ def _deep_merge(base: dict, top: dict) -> dict:
     return out
 
 
-def read_yaml(path: str | Path, _chain: tuple = ()) -> dict:
-    """A config file as a dict; ``base: other.yaml`` (relative to the file) is read first and overlaid."""
-    path = Path(path)
+def read_yaml_mapping(path: Path, label: str, expected: str = "a mapping") -> dict:
+    """A YAML file that must hold a mapping, or a one-line ConfigError that starts with ``label``."""
     if not path.is_file():
-        raise ConfigError(f"config file {path} does not exist")
-    if path.resolve() in _chain:
-        raise ConfigError(f"config file {path}: 'base' chain loops back to itself")
+        raise ConfigError(f"{label} does not exist")
     try:
         data = yaml.safe_load(path.read_text()) or {}
     except yaml.YAMLError as err:
-        raise ConfigError(f"config file {path} is not valid YAML: {str(err).splitlines()[0]}") from None
+        raise ConfigError(f"{label} is not valid YAML: {str(err).splitlines()[0]}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"config file {path}: expected a mapping of sections, got {type(data).__name__}")
+        raise ConfigError(f"{label}: expected {expected}, got {type(data).__name__}")
+    return data
+
+
+def read_yaml(path: str | Path, _chain: tuple = ()) -> dict:
+    """A config file as a dict; ``base: other.yaml`` (relative to the file) is read first and overlaid."""
+    path = Path(path)
+    if path.resolve() in _chain:
+        raise ConfigError(f"config file {path}: 'base' chain loops back to itself")
+    data = read_yaml_mapping(path, f"config file {path}", "a mapping of sections")
     base = data.pop("base", None)
     if base is None:
         return data

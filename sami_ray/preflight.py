@@ -58,11 +58,10 @@ def _probe(cfg: Config):
 
 
 def _check_replay_fits(cfg: Config, env) -> None:
-    from sami_ray.algo.specs import replay_spec
     from sami_ray.replay.buffer import effective_capacity
 
     try:
-        effective_capacity(replay_spec(cfg, env))
+        effective_capacity(cfg, env)
     except ValueError as err:
         raise ConfigError(f"{str(err).splitlines()[0]} (one trajectory is up to {env.max_episode_steps} "
                           f"steps)") from None
@@ -135,11 +134,10 @@ def _fresh_learner_state(cfg: Config, env) -> dict:
     import torch
 
     from sami_ray.algo.learner import Learner
-    from sami_ray.algo.specs import learner_spec
 
     rng = torch.get_rng_state()
     try:
-        return Learner(learner_spec(cfg, env), "cpu").state_dict()
+        return Learner(cfg, env, "cpu").state_dict()
     finally:
         torch.set_rng_state(rng)  # building it seeds torch; the caller's random stream stays as it was
 

@@ -43,9 +43,16 @@ def resolve_run_path(path: Path) -> Path:
     return path
 
 
+def _holds_files(path: Path) -> bool:
+    """Whether any file (but the lock) lies under ``path``, following links (a ``replay`` link to a disk)."""
+    return any(f != LOCK or root != str(path) for root, _, files in os.walk(path, followlinks=True)
+               for f in files)
+
+
 def refuse_if_used(path: Path, name: str) -> None:
-    """A new run never takes a directory that holds another run's files (a crashed run's replay log)."""
-    if path.is_dir() and any(p.name != LOCK for p in path.iterdir()):
+    """A new run never takes a directory that holds another run's files (a crashed run's replay log).
+    Empty directories are fine: e.g. ``<run>/replay`` made beforehand as a link to another disk."""
+    if path.is_dir() and _holds_files(path):
         raise ConfigError(f"log.name={name}: {path} already holds a run; resume it with --resume {path} "
                           f"or choose another log.name")
 

@@ -1,10 +1,23 @@
 """Typed data that crosses component boundaries: trajectories and learner batches."""
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
 import torch
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """The shapes of a run's task environments: what the parts need beside the config sections."""
+
+    obs_dim: int
+    act_dim: int
+    action_low: tuple[float, ...]
+    action_high: tuple[float, ...]
+    num_tasks: int
+    max_episode_steps: int
 
 
 class Trajectory(NamedTuple):

@@ -1,8 +1,9 @@
 """Small builders shared by tests: synthetic trajectories and tiny specs."""
 import numpy as np
 
-from sami_ray.replay.buffer import ReplaySpec, TrajectoryReplay
-from sami_ray.types import Trajectory
+from sami_ray.config import Config, config_from_dict
+from sami_ray.replay.buffer import TrajectoryReplay
+from sami_ray.types import EnvSpec, Trajectory
 
 
 def make_traj(task_id: int, rewards, obs_dim: int = 3, act_dim: int = 2, hidden: int = 4, stride: int = 4,
@@ -19,10 +20,22 @@ def make_traj(task_id: int, rewards, obs_dim: int = 3, act_dim: int = 2, hidden:
     return Trajectory(obs, actions, rewards, terminated, task_id, 0, states)
 
 
+def tiny_env(num_tasks=3, max_len=20, obs_dim=3, act_dim=2) -> EnvSpec:
+    return EnvSpec(obs_dim, act_dim, (-1.0,) * act_dim, (1.0,) * act_dim, num_tasks, max_len)
+
+
+def replay_config(hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4, batch_mode="window",
+                  capacity=10) -> Config:
+    """A validated config for a small replay; hidden 0 = plain SAC (no encoder, no contrastive draw)."""
+    return config_from_dict({
+        "algo": {"method": "satesac" if hidden else "sac"},
+        "encoder": {"hidden": max(hidden, 1)},
+        "contrast": {"sampler": sampler if hidden else "none", "k": k, "window": 0},
+        "replay": {"capacity_per_task": capacity, "capacity_bytes": 1 << 30, "batch_mode": batch_mode,
+                   "batch_trajectories": 8, "window": window, "burn_in": burn_in, "state_stride": stride}})
+
+
 def make_replay(num_tasks=3, max_len=20, hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4,
                 batch_mode="window", capacity=10, seed=0, obs_dim=3, act_dim=2) -> TrajectoryReplay:
-    return TrajectoryReplay(ReplaySpec(
-        num_tasks=num_tasks, max_len=max_len, obs_dim=obs_dim, act_dim=act_dim, hidden=hidden,
-        capacity_per_task=capacity, capacity_bytes=1 << 30, batch_mode=batch_mode, batch_trajectories=8,
-        window=window, burn_in=burn_in, state_stride=stride, contrast_sampler=sampler, contrast_k=k,
-        contrast_negatives=k // 2, contrast_window=0, seed=seed))
+    cfg = replay_config(hidden, stride, window, burn_in, sampler, k, batch_mode, capacity)
+    return TrajectoryReplay(cfg, tiny_env(num_tasks, max_len, obs_dim, act_dim), seed)

@@ -57,7 +57,8 @@ def test_ctrl_c_writes_a_checkpoint_and_shuts_down(tmp_path):
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "sami_ray.cli", "train", "--config", str(ROOT / "configs/quickstart.yaml"),
-         "--set", f"log.root={tmp_path}", "--set", "log.name=r", "--set", "log.progress=false"],
+         "--set", f"log.root={tmp_path}", "--set", "log.name=r", "--set", "log.progress=false",
+         "--set", "algo.total_env_steps=1000000"],   # far more than it can do before the signal
         cwd=tmp_path, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.monotonic() + 180
     while not list(tmp_path.glob("r/tb/events*")) and time.monotonic() < deadline:

@@ -5,16 +5,16 @@ import numpy as np
 import torch
 
 from helpers import make_replay, make_traj
-from sami_ray.algo.learner import Learner, LearnerSpec
+from helpers import tiny_env
+from sami_ray.algo.learner import Learner
+from sami_ray.config import load_config
+
+TINY = ["algo.method=satesac", "sac.hidden=[16,16]", "sac.gamma=0.9", "sac.init_alpha=1.0", "encoder.hidden=4",
+        "encoder.context_dim=3", "contrast.weight_coef=0.1"]
 
 
-def spec(**kw):
-    base = dict(obs_dim=3, act_dim=2, action_low=(-1.0, -1.0), action_high=(1.0, 1.0), hidden=(16, 16),
-                gamma=0.9, tau=0.05, lr=1e-3, init_alpha=1.0, target_entropy=-2.0, encoder_hidden=4,
-                context_dim=3, encoder_tau=0.05, encoder_lr=1e-3, key_projection=False, contrast_form="nce",
-                contrast_temperature=0.1, contrast_weight_rule="return_gap", contrast_weight_coef=0.1, seed=0)
-    base.update(kw)
-    return LearnerSpec(**base)
+def make_learner(*overrides: str) -> Learner:
+    return Learner(load_config(None, TINY + list(overrides)), tiny_env(num_tasks=2))
 
 
 def batch():
@@ -31,7 +31,7 @@ def params(module):
 
 
 def test_one_update_moves_every_trained_network_and_the_targets():
-    learner = Learner(spec())
+    learner = make_learner()
     before = {n: params(getattr(learner, n)) for n in ("actor", "critic", "encoder", "critic_target",
                                                         "encoder_target")}
     metrics = learner.update(batch())
@@ -43,7 +43,7 @@ def test_one_update_moves_every_trained_network_and_the_targets():
 
 
 def test_a_nan_in_the_batch_skips_the_update_and_touches_nothing():
-    learner = Learner(spec())
+    learner = make_learner()
     b = batch()
     rl = b.rl._replace(rewards=np.where(np.arange(b.rl.rewards.size).reshape(b.rl.rewards.shape) == 3,
                                         np.nan, b.rl.rewards))
@@ -55,7 +55,7 @@ def test_a_nan_in_the_batch_skips_the_update_and_touches_nothing():
 
 
 def test_a_non_finite_loss_skips_the_update():
-    learner = Learner(spec())
+    learner = make_learner()
     with torch.no_grad():
         next(learner.critic.parameters()).fill_(float("inf"))
     actor_before = params(learner.actor)
@@ -64,7 +64,7 @@ def test_a_non_finite_loss_skips_the_update():
 
 
 def test_state_dict_round_trip_restores_everything():
-    a, b = Learner(spec(seed=0)), Learner(spec(seed=1))
+    a, b = make_learner("algo.seed=0"), make_learner("algo.seed=1")
     a.update(batch())
     b.load_state_dict(a.state_dict())
     for name in ("actor", "critic", "critic_target", "encoder", "encoder_target"):
@@ -75,7 +75,8 @@ def test_state_dict_round_trip_restores_everything():
 
 def test_bf16_precision_tracks_fp32_and_keeps_fp32_weights_and_optimiser_state():
     b = batch()
-    full, mixed = Learner(spec(hidden=(64, 64))), Learner(spec(hidden=(64, 64), precision="bf16"))
+    full = make_learner("sac.hidden=[64,64]")
+    mixed = make_learner("sac.hidden=[64,64]", "runtime.learner_precision=bf16")
     mixed.load_state_dict(full.state_dict())
     names = ("actor", "critic", "encoder", "critic_target", "encoder_target")
     start = {n: torch.cat([p.detach().flatten() for p in getattr(full, n).parameters()]) for n in names}

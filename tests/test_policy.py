@@ -6,13 +6,13 @@ import torch
 from sami_ray.algo.learner import Learner
 from sami_ray.algo.policy import Policy
 from sami_ray.config import load_config
-from sami_ray.algo.specs import learner_spec, probe_env
+from sami_ray.algo.specs import probe_env
 
 
 def _policy(method: str) -> Policy:
     cfg = load_config(None, ["env.family=Pendulum", f"algo.method={method}", "encoder.hidden=16",
                              "sac.hidden=[32,32]"])
-    learner = Learner(learner_spec(cfg, probe_env(cfg)))
+    learner = Learner(cfg, probe_env(cfg))
     for p in list(learner.actor.parameters()) + list((learner.encoder or learner.actor).parameters()):
         p.data.normal_(0, 0.5)  # away from the init, so that a wrong gate order or layer would show
     return Policy.from_learner(learner)

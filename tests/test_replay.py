@@ -85,10 +85,14 @@ def test_capacity_is_bounded_in_bytes_too():
 
     from sami_ray.replay.buffer import TrajectoryReplay, effective_capacity
 
-    spec = make_replay(max_len=1000, capacity=100).spec
+    replay = make_replay(max_len=1000, capacity=100)
+    cfg, env = replay.cfg, replay.env
     per_traj_bytes = 4 * (1001 * 3 + 1000 * 3 + (1000 // 4 + 1) * 2 * 4)   # obs, actions+rewards, states
-    small = replace(spec, capacity_bytes=per_traj_bytes * 3 * 10)   # room for 10 per task, 3 tasks
-    assert effective_capacity(small) == 10
-    assert TrajectoryReplay(small).storage.capacity == 10
+
+    def with_bytes(n):  # below the config's 1 MiB floor: built around the validator, for this unit test
+        return replace(cfg, replay=replace(cfg.replay, capacity_bytes=n))
+    small = with_bytes(per_traj_bytes * 3 * 10)   # room for 10 per task, 3 tasks
+    assert effective_capacity(small, env) == 10
+    assert TrajectoryReplay(small, env).storage.capacity == 10
     with pytest.raises(ValueError, match="replay.capacity_bytes"):
-        effective_capacity(replace(spec, capacity_bytes=per_traj_bytes))
+        effective_capacity(with_bytes(per_traj_bytes), env)

@@ -7,7 +7,7 @@ import torch
 from sami_ray.algo.learner import Learner
 from sami_ray.algo.policy import Policy
 from sami_ray.algo.rollout import EnvLoop
-from sami_ray.algo.specs import env_factory, learner_spec, probe_env, replay_spec
+from sami_ray.algo.specs import env_factory, probe_env
 from sami_ray.config import load_config
 from sami_ray.eval.synthetic import to_tensors
 from sami_ray.losses.sac import td_target
@@ -18,8 +18,8 @@ CFG = ["env.family=Pendulum", "algo.method=tesac", "sac.hidden=[16]", "encoder.h
 
 def make():
     cfg = load_config(None, CFG)
-    learner = Learner(learner_spec(cfg, probe_env(cfg)))
-    loop = EnvLoop(env_factory(cfg), 2, Policy(learner.spec), 16, seed=0)
+    learner = Learner(cfg, probe_env(cfg))
+    loop = EnvLoop(env_factory(cfg), 2, Policy.from_learner(learner), 16, seed=0)
     return learner, loop
 
 
@@ -45,9 +45,9 @@ def _loop_and_learner(overrides, num_envs=1, stride=4):
     cfg = load_config(None, CFG + ["replay.batch_mode=full", f"replay.state_stride={stride}",
                                    "replay.burn_in=0"] + overrides)
     env = probe_env(cfg)
-    learner = Learner(learner_spec(cfg, env))
+    learner = Learner(cfg, env)
     loop = EnvLoop(env_factory(cfg), num_envs, Policy.from_learner(learner), stride, seed=0)
-    replay = TrajectoryReplay(replay_spec(cfg, env))
+    replay = TrajectoryReplay(cfg, env)
     return cfg, learner, loop, replay
 
 
@@ -59,7 +59,7 @@ def _last_step_targets(learner, replay, slot):
     with torch.no_grad():
         next_a, next_logp = learner.actor(x_next)
         y = td_target(rl.rewards[rl.mask], rl.terminated[rl.mask], learner.critic_target(x_next, next_a),
-                      next_logp, learner.log_alpha.exp(), learner.spec.gamma)
+                      next_logp, learner.log_alpha.exp(), learner.sac.gamma)
     return float(rl.rewards[rl.mask][-1]), rl.terminated[rl.mask], float(y[-1])
 
 

@@ -98,11 +98,25 @@ def test_a_second_process_on_a_running_directory_is_refused(tmp_path):
 
 def test_a_new_run_never_reuses_a_directory_with_a_run_in_it(tmp_path):
     (tmp_path / "r" / "replay").mkdir(parents=True)  # a crashed run's log, no checkpoint yet
+    (tmp_path / "r" / "replay" / "log-000000.arrow").write_bytes(b"\0" * 64)
     with pytest.raises(ConfigError, match="already holds a run; resume it with --resume"):
         RunDir.create(_cfg(tmp_path))
     assert cli.main(["train", "--dry-run", "--set", f"log.root={tmp_path}", "--set", "log.name=r",
                      "--set", "env.family=Pendulum"]) == 2  # --dry-run says so too
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["replay"]
+
+
+def test_empty_directories_made_beforehand_are_no_run(tmp_path):
+    """``<run>/replay`` linked beforehand to an empty directory on another disk holds no run's files."""
+    empty, used = tmp_path / "empty-disk", tmp_path / "used-disk"
+    for disk, name in ((empty, "r"), (used, "r2")):
+        disk.mkdir()
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "replay").symlink_to(disk)
+    (used / "log-000000.arrow").write_bytes(b"\0" * 64)  # a file behind the link: a run's log
+    RunDir.create(_cfg(tmp_path)).close()
+    with pytest.raises(ConfigError, match="already holds a run"):
+        RunDir.create(_cfg(tmp_path, "log.name=r2"))
 
 
 def test_default_names_are_unique_within_one_second(tmp_path):

@@ -51,7 +51,7 @@ from benchlib import ROOT, Timer, emit, guarded, machine, start_ray, today  # no
 from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
 from sami_ray.algo.rollout import EnvLoop  # noqa: E402
-from sami_ray.algo.specs import env_factory, learner_spec, probe_env, replay_spec  # noqa: E402
+from sami_ray.algo.specs import env_factory, probe_env  # noqa: E402
 from sami_ray.config import Config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.runtime.actors import PREFETCH_BATCHES  # noqa: E402
@@ -86,8 +86,7 @@ def bench_bare_env(steps: int) -> dict:
 def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> dict:
     torch.set_num_threads(1)
     cfg = config(method)
-    spec = learner_spec(cfg, probe_env(cfg))
-    loop = EnvLoop(env_factory(cfg), envs, Policy(spec), cfg.replay.state_stride, seed=0)
+    loop = EnvLoop(env_factory(cfg), envs, Policy(cfg, probe_env(cfg)), cfg.replay.state_stride, seed=0)
     loop.collect(envs * 50)
     with Timer() as t:
         loop.collect(steps)
@@ -97,7 +96,7 @@ def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> 
 
 
 def _random_trajectories(cfg: Config, steps: int) -> tuple[list, Learner]:
-    learner = Learner(learner_spec(cfg, probe_env(cfg)))
+    learner = Learner(cfg, probe_env(cfg))
     loop = EnvLoop(env_factory(cfg), 4, Policy.from_learner(learner), cfg.replay.state_stride, seed=0)
     trajs, _ = loop.collect(steps, random_actions=True)
     return trajs, learner
@@ -106,7 +105,7 @@ def _random_trajectories(cfg: Config, steps: int) -> tuple[list, Learner]:
 def _premade_batch(cfg: Config, data_steps: int) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
     """A learner, random-action trajectories, one replay batch of them (numpy) and that batch as tensors."""
     trajs, learner = _random_trajectories(cfg, data_steps)
-    replay = TrajectoryReplay(replay_spec(cfg, probe_env(cfg)))
+    replay = TrajectoryReplay(cfg, probe_env(cfg))
     for traj in trajs:
         replay.add(traj)
     b = replay.sample()
@@ -142,9 +141,9 @@ def _learner_actor(cfg: Config, trajs: list, threads: int, warmup: int) -> tuple
     from sami_ray.runtime.actors import LearnerActor, ReplayActor
 
     env = probe_env(cfg)
-    replay_actor = ReplayActor.options(num_cpus=0).remote(replay_spec(cfg, env))
+    replay_actor = ReplayActor.options(num_cpus=0).remote(cfg, env)
     ray.get([replay_actor.add.remote(traj) for traj in trajs])
-    actor = LearnerActor.options(num_cpus=1).remote(learner_spec(cfg, env), replay_actor, threads, "cpu")
+    actor = LearnerActor.options(num_cpus=1).remote(cfg, env, replay_actor, threads, "cpu")
     ray.get(actor.train.remote(warmup))
     return actor, replay_actor
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import copy
 import logging
-from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -20,52 +19,33 @@ from sami_ray.algo.optim import adam, optimiser_step, polyak_
 from sami_ray.losses.contrastive import contrastive_weight, encoder_contrastive_loss
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models import ContextEncoder, TanhGaussianActor, TwinQ
-from sami_ray.types import ContrastBatch, LearnerBatch, SequenceBatch
+from sami_ray.config import Config, contrast_weight_rule, encoder_hidden
+from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch, SequenceBatch
 
 log = logging.getLogger("sami_ray")
 
 
-@dataclass(frozen=True)
-class LearnerSpec:
-    obs_dim: int
-    act_dim: int
-    action_low: tuple[float, ...]
-    action_high: tuple[float, ...]
-    hidden: tuple[int, ...]
-    gamma: float
-    tau: float
-    lr: float
-    init_alpha: float
-    target_entropy: float
-    encoder_hidden: int          # 0 = no encoder (plain SAC)
-    context_dim: int
-    encoder_tau: float
-    encoder_lr: float
-    key_projection: bool
-    contrast_form: str           # "nce" | "infonce"
-    contrast_temperature: float
-    contrast_weight_rule: str    # "return_gap" | "constant"
-    contrast_weight_coef: float
-    seed: int
-    precision: str = "fp32"      # "fp32" | "bf16" (autocast of the forward passes)
+def target_entropy(cfg: Config, env: EnvSpec) -> float:
+    """-scale * dim(A): the entropy target of log pi in the unit box."""
+    return -cfg.sac.target_entropy_scale * env.act_dim
 
 
-def context_dim(spec: LearnerSpec) -> int:
-    return spec.context_dim if spec.encoder_hidden else 0
+def context_dim(cfg: Config) -> int:
+    return cfg.encoder.context_dim if encoder_hidden(cfg) else 0
 
 
-def make_actor(spec: LearnerSpec) -> TanhGaussianActor:
+def make_actor(cfg: Config, env: EnvSpec) -> TanhGaussianActor:
     """The policy on (s_t, c_t): built the same way by the learner and by every rollout worker."""
-    return TanhGaussianActor(spec.obs_dim + context_dim(spec), spec.act_dim, spec.hidden,
-                             torch.tensor(spec.action_low), torch.tensor(spec.action_high))
+    return TanhGaussianActor(env.obs_dim + context_dim(cfg), env.act_dim, cfg.sac.hidden,
+                             torch.tensor(env.action_low), torch.tensor(env.action_high))
 
 
-def make_encoder(spec: LearnerSpec) -> ContextEncoder | None:
+def make_encoder(cfg: Config, env: EnvSpec) -> ContextEncoder | None:
     """The context encoder on (a_{t-1}, s_t), or None for plain SAC."""
-    if not spec.encoder_hidden:
+    if not encoder_hidden(cfg):
         return None
-    return ContextEncoder(spec.act_dim + spec.obs_dim, spec.encoder_hidden, spec.context_dim,
-                          spec.key_projection)
+    return ContextEncoder(env.act_dim + env.obs_dim, cfg.encoder.hidden, cfg.encoder.context_dim,
+                          cfg.encoder.key_projection)
 
 
 def _as_tensor(x, device: torch.device) -> torch.Tensor:
@@ -88,31 +68,36 @@ def _all_finite(*tensors: torch.Tensor) -> bool:
 
 
 class Learner:
-    def __init__(self, spec: LearnerSpec, device: str = "cpu"):
-        torch.manual_seed(spec.seed)
-        self.spec, self.device = spec, torch.device(device)
-        self.context_dim = context_dim(spec)
-        self.actor = make_actor(spec)
-        self.critic = TwinQ(spec.obs_dim + self.context_dim, spec.act_dim, spec.hidden)
+    def __init__(self, cfg: Config, env: EnvSpec, device: str = "cpu"):
+        """The networks and optimisers for ``cfg``'s method on ``env``'s shapes; the sections it reads:
+        ``sac``, ``encoder``, ``contrast`` (with the method's weight rule), ``algo.seed`` and
+        ``runtime.learner_precision``."""
+        torch.manual_seed(cfg.algo.seed)
+        self.cfg, self.env, self.device = cfg, env, torch.device(device)
+        self.sac, self.contrast = cfg.sac, cfg.contrast
+        self.weight_rule, self.target_entropy = contrast_weight_rule(cfg), target_entropy(cfg, env)
+        self.context_dim = context_dim(cfg)
+        self.actor = make_actor(cfg, env)
+        self.critic = TwinQ(env.obs_dim + self.context_dim, env.act_dim, cfg.sac.hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.encoder = make_encoder(spec)
+        self.encoder = make_encoder(cfg, env)
         self.encoder_target: ContextEncoder | None = None
         if self.encoder is not None:
             self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
-        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(spec.init_alpha))))
+        self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.sac.init_alpha))))
         self.to(self.device)
         # One Adam per network: the encoder's holds its moments for both of its gradients (TD and
         # contrastive), so the contrastive weight is not divided away by a second Adam's running RMS.
-        self.critic_opt = adam(self.critic.parameters(), spec.lr)
-        self.actor_opt = adam(self.actor.parameters(), spec.lr)
-        self.alpha_opt = adam([self.log_alpha], spec.lr)
-        self.encoder_opt = adam(self.encoder.parameters(), spec.encoder_lr) if self.encoder else None
+        self.critic_opt = adam(self.critic.parameters(), cfg.sac.lr)
+        self.actor_opt = adam(self.actor.parameters(), cfg.sac.lr)
+        self.alpha_opt = adam([self.log_alpha], cfg.sac.lr)
+        self.encoder_opt = adam(self.encoder.parameters(), cfg.encoder.lr) if self.encoder else None
         self.version = 0
         self.updates = 0
         self.skipped_updates = 0
         # bf16: forward passes under autocast (matmuls and the LSTM in bf16); the networks' outputs, the
         # losses, gradients and optimiser states stay fp32, and backward runs outside the autocast region.
-        self.low_precision = spec.precision == "bf16"
+        self.low_precision = cfg.runtime.learner_precision == "bf16"
         if self.low_precision and self.device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
             log.warning("learner_precision=bf16 on a CPU without native bf16 (AVX512-BF16/AMX): the updates "
                         "will be slower than in fp32")
@@ -165,15 +150,15 @@ class Learner:
         with torch.no_grad():
             next_a, next_logp = self.actor(x_next)
             y = td_target(b.rewards[b.mask], b.terminated[b.mask], self.critic_target(x_next, next_a),
-                          next_logp, alpha, self.spec.gamma)
+                          next_logp, alpha, self.sac.gamma)
         q = self.critic(x, b.actions[b.mask])
         return critic_loss(q, y), q
 
     def _contrastive_loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
         with self._autocast():
-            loss = encoder_contrastive_loss(self.encoder, self.encoder_target, cb, self.spec.contrast_form,
-                                            self.spec.contrast_temperature)
-        w = contrastive_weight(self.spec.contrast_weight_rule, self.spec.contrast_weight_coef,
+            loss = encoder_contrastive_loss(self.encoder, self.encoder_target, cb, self.contrast.form,
+                                            self.contrast.temperature)
+        w = contrastive_weight(self.weight_rule, self.contrast.weight_coef,
                                cb.positives.returns, cb.negatives.returns)
         return loss, w
 
@@ -230,7 +215,7 @@ class Learner:
             x, x_next = self._sac_inputs(rl)
             a_pi, logp = self.actor(x.detach())  # the actor and entropy losses never reach the encoder
         alpha = self.log_alpha.detach().exp()
-        loss_alpha = alpha_loss(self.log_alpha, logp, self.spec.target_entropy)
+        loss_alpha = alpha_loss(self.log_alpha, logp, self.target_entropy)
         with self._autocast():
             loss_critic, q = self._critic_loss(rl, x, x_next, alpha)
         if not _all_finite(loss_alpha, loss_critic):
@@ -255,9 +240,9 @@ class Learner:
         return () if self.encoder_opt is None else (self.encoder_opt,)
 
     def _polyak(self) -> None:
-        polyak_(self.critic_target, self.critic, self.spec.tau)
+        polyak_(self.critic_target, self.critic, self.sac.tau)
         if self.encoder is not None:
-            polyak_(self.encoder_target, self.encoder, self.spec.encoder_tau)
+            polyak_(self.encoder_target, self.encoder, self.cfg.encoder.momentum_tau)
 
     # ---- weights and state -----------------------------------------------------------------------
     def acting_weights(self) -> dict[str, dict[str, np.ndarray]]:

@@ -4,7 +4,9 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sami_ray.algo.learner import Learner, LearnerSpec, make_actor, make_encoder
+from sami_ray.algo.learner import Learner, make_actor, make_encoder
+from sami_ray.config import Config, encoder_hidden
+from sami_ray.types import EnvSpec
 
 
 def _float_tensor(x: np.ndarray) -> torch.Tensor:
@@ -21,14 +23,14 @@ class Policy:
     stream the learner replays, so the context used online equals the one computed in training.
     """
 
-    def __init__(self, spec: LearnerSpec):
-        self.actor, self.encoder = make_actor(spec), make_encoder(spec)
-        self.act_dim, self.hidden = spec.act_dim, spec.encoder_hidden
+    def __init__(self, cfg: Config, env: EnvSpec):
+        self.actor, self.encoder = make_actor(cfg, env), make_encoder(cfg, env)
+        self.act_dim, self.hidden = env.act_dim, encoder_hidden(cfg)
         self.version = 0
 
     @classmethod
     def from_learner(cls, learner: Learner) -> "Policy":
-        policy = cls(learner.spec)
+        policy = cls(learner.cfg, learner.env)
         policy.load_weights(learner.version, learner.acting_weights())
         return policy
 

@@ -1,27 +1,17 @@
-"""Derives the component specs (learner, replay, environments) from the one run config."""
+"""The run's task environments from the one config: how each is built, and their shapes (``EnvSpec``).
+The learner, policy and replay take the config's sections themselves, plus these shapes."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 from functools import partial
 
 import gymnasium as gym
 
-from sami_ray.algo.learner import LearnerSpec
-from sami_ray.config import (Config, contrast_sampler, contrast_weight_rule, terminate_when_unhealthy,
-                             uses_encoder)
-from sami_ray.replay.buffer import ReplaySpec
+from sami_ray.config import Config, terminate_when_unhealthy
 from sami_ray.tasks import make_task_env
 from sami_ray.tasks.faults import CrashingEnv
+from sami_ray.types import EnvSpec
 
-
-@dataclass(frozen=True)
-class EnvSpec:
-    obs_dim: int
-    act_dim: int
-    action_low: tuple[float, ...]
-    action_high: tuple[float, ...]
-    num_tasks: int
-    max_episode_steps: int
+__all__ = ["EnvSpec", "env_factory", "make_env", "probe_env"]
 
 
 def make_env(cfg: Config, split: str | None = None, worker_id: int | None = None, index: int = 0,
@@ -57,32 +47,3 @@ def probe_env(cfg: Config, tasks: dict | None = None) -> EnvSpec:
                        max_episode_steps=int(env.get_wrapper_attr("_max_episode_steps")))
     finally:
         env.close()
-
-
-def target_entropy(cfg: Config, env: EnvSpec) -> float:
-    return -cfg.sac.target_entropy_scale * env.act_dim
-
-
-def learner_spec(cfg: Config, env: EnvSpec) -> LearnerSpec:
-    enc = uses_encoder(cfg)
-    return LearnerSpec(
-        obs_dim=env.obs_dim, act_dim=env.act_dim, action_low=env.action_low, action_high=env.action_high,
-        hidden=cfg.sac.hidden, gamma=cfg.sac.gamma, tau=cfg.sac.tau, lr=cfg.sac.lr,
-        init_alpha=cfg.sac.init_alpha, target_entropy=target_entropy(cfg, env),
-        encoder_hidden=cfg.encoder.hidden if enc else 0, context_dim=cfg.encoder.context_dim,
-        encoder_tau=cfg.encoder.momentum_tau, encoder_lr=cfg.encoder.lr,
-        key_projection=cfg.encoder.key_projection, contrast_form=cfg.contrast.form,
-        contrast_temperature=cfg.contrast.temperature, contrast_weight_rule=contrast_weight_rule(cfg),
-        contrast_weight_coef=cfg.contrast.weight_coef, seed=cfg.algo.seed,
-        precision=cfg.runtime.learner_precision)
-
-
-def replay_spec(cfg: Config, env: EnvSpec) -> ReplaySpec:
-    r, c = cfg.replay, cfg.contrast
-    return ReplaySpec(
-        num_tasks=env.num_tasks, max_len=env.max_episode_steps, obs_dim=env.obs_dim, act_dim=env.act_dim,
-        hidden=cfg.encoder.hidden if uses_encoder(cfg) else 0, capacity_per_task=r.capacity_per_task,
-        capacity_bytes=r.capacity_bytes, batch_mode=r.batch_mode, batch_trajectories=r.batch_trajectories,
-        window=r.window, burn_in=r.burn_in, state_stride=r.state_stride,
-        contrast_sampler=contrast_sampler(cfg), contrast_k=c.k,
-        contrast_negatives=round(c.k * c.negative_ratio), contrast_window=c.window, seed=cfg.algo.seed + 1)

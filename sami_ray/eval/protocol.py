@@ -9,24 +9,24 @@ from typing import Callable
 
 from tqdm import tqdm
 
-from sami_ray.algo.learner import LearnerSpec
 from sami_ray.algo.policy import Policy
 from sami_ray.config import Config
 from sami_ray.eval import store
 from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner, episode_jobs, eval_seed
-from sami_ray.eval.runs import Run, Weights, acting_weights, checkpoint_steps, run_spec
+from sami_ray.eval.runs import Run, Weights, acting_weights, checkpoint_steps, run_env
 from sami_ray.eval.targets import make_target_env, run_splits
 from sami_ray.tasks.tasksets import TaskSet
+from sami_ray.types import EnvSpec
 
-# (config, learner spec, (version, weights), task sets, jobs, progress) -> results in any order
-JobRunner = Callable[[Config, LearnerSpec, tuple[int, Weights], dict[str, TaskSet], list[EpisodeJob], bool],
+# (config, env shapes, (version, weights), task sets, jobs, progress) -> results in any order
+JobRunner = Callable[[Config, EnvSpec, tuple[int, Weights], dict[str, TaskSet], list[EpisodeJob], bool],
                      list[EpisodeResult]]
 
 
-def run_in_process(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
+def run_in_process(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
                    jobs: list[EpisodeJob], progress: bool) -> list[EpisodeResult]:
     """Every job here, one after another (no Ray: the in-process backend's final evaluation)."""
-    policy = Policy(spec)
+    policy = Policy(cfg, env)
     policy.load_weights(*weights)
     runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]))
     return runner.run(tqdm(jobs, desc="eval", unit="episode", disable=not progress, dynamic_ncols=True))
@@ -40,7 +40,7 @@ def evaluate_checkpoint(run: Run, ckpt: Path, task_sets: dict[str, TaskSet], epi
     jobs = episode_jobs({s: len(ts) for s, ts in task_sets.items()}, episodes, eval_seed(run.seed))
     if not jobs:
         return {}
-    results = run_jobs(run.cfg, run_spec(run), weights or acting_weights(ckpt), task_sets, jobs, progress)
+    results = run_jobs(run.cfg, run_env(run), weights or acting_weights(ckpt), task_sets, jobs, progress)
     results.sort(key=lambda r: (r.split, r.task_id, r.episode))
     meta = {"method": run.method, "family": run.family, "run_seed": run.seed, "checkpoint": ckpt.name,
             "env_steps": checkpoint_steps(ckpt)}

@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from sami_ray.algo.policy import Policy
 from sami_ray.eval.evaluate import EpisodeJob, episode_seed, eval_seed, run_episode
-from sami_ray.eval.runs import EvalError, Run, acting_weights, run_spec
+from sami_ray.eval.runs import EvalError, Run, acting_weights, run_env
 from sami_ray.eval.targets import make_target_env
 from sami_ray.tasks.tasksets import TaskSet
 
@@ -128,7 +128,7 @@ def render_tasks(run: Run, ckpt: Path, task_set: TaskSet, task_ids: list[int], s
     """Episode 0 of each task (the evaluation's seed), side by side (``grid``) or one after another."""
     choose_gl()
     quiet_pygame()
-    policy = Policy(run_spec(run))
+    policy = Policy(run.cfg, run_env(run))
     policy.load_weights(*acting_weights(ckpt))
     tile_size = grid_tile_size(len(task_ids), size) if grid else size
     env = make_target_env(run.cfg, task_set, render_mode="rgb_array")

@@ -6,8 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sami_ray.algo.learner import LearnerSpec
-from sami_ray.algo.specs import learner_spec, probe_env
+from sami_ray.algo.specs import EnvSpec, probe_env
 from sami_ray.checkpoint import CheckpointError, PREFIX, list_checkpoints, load_checkpoint
 from sami_ray.config import Config, ConfigError, load_config
 
@@ -66,8 +65,9 @@ def acting_weights(ckpt: Path) -> tuple[int, Weights]:
     return int(state["counters"]["version"]), weights
 
 
-def run_spec(run: Run) -> LearnerSpec:
-    return learner_spec(run.cfg, probe_env(run.cfg))
+def run_env(run: Run) -> EnvSpec:
+    """The shapes of the run's environments (what its policy is built for)."""
+    return probe_env(run.cfg)
 
 
 def checkpoint_steps(ckpt: Path) -> int:

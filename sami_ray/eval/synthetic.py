@@ -28,11 +28,12 @@ import numpy as np
 import torch
 
 from sami_ray.algo.optim import adam, optimiser_step, polyak_
+from sami_ray.config import config_from_dict
 from sami_ray.losses.contrastive import (contrastive_embeddings, contrastive_weight, encoder_contrastive_loss,
                                          infonce_loss)
 from sami_ray.models.encoder import ContextEncoder
-from sami_ray.replay.buffer import ReplaySpec, TrajectoryReplay
-from sami_ray.types import ContrastBatch, SequenceBatch, Trajectory
+from sami_ray.replay.buffer import TrajectoryReplay
+from sami_ray.types import ContrastBatch, EnvSpec, SequenceBatch, Trajectory
 
 
 # ---- data ---------------------------------------------------------------------------------------
@@ -89,12 +90,13 @@ def make_replay(data: SkillData, hidden: int, sampler: str, k: int, n_neg: int, 
                 ) -> tuple[TrajectoryReplay, np.ndarray]:
     """A TrajectoryReplay holding every trajectory (zero acting-time LSTM state at t=0), and the slot of each."""
     s = data.spec
-    spec = ReplaySpec(num_tasks=s.num_tasks, max_len=s.length, obs_dim=s.obs_dim, act_dim=s.act_dim,
-                      hidden=hidden, capacity_per_task=2 * s.per_behaviour, capacity_bytes=1 << 34,
-                      batch_mode="full", batch_trajectories=8, window=s.length, burn_in=0,
-                      state_stride=s.length, contrast_sampler=sampler, contrast_k=k,
-                      contrast_negatives=n_neg, contrast_window=0, seed=seed)
-    replay = TrajectoryReplay(spec)
+    cfg = config_from_dict({
+        "algo": {"method": "satesac"}, "encoder": {"hidden": hidden},
+        "contrast": {"sampler": sampler, "k": k, "negative_ratio": n_neg / k, "window": 0},
+        "replay": {"capacity_per_task": 2 * s.per_behaviour, "capacity_bytes": 1 << 34, "batch_mode": "full",
+                   "batch_trajectories": 8, "window": s.length, "burn_in": 0, "state_stride": s.length}})
+    env = EnvSpec(s.obs_dim, s.act_dim, (-1.0,) * s.act_dim, (1.0,) * s.act_dim, s.num_tasks, s.length)
+    replay = TrajectoryReplay(cfg, env, seed)
     zero_state = np.zeros((1, 2, hidden), np.float32)
     slots = np.asarray([replay.add(t._replace(lstm_states=zero_state)) for t in data.trajectories])
     return replay, slots

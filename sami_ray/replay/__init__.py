@@ -1,4 +1,5 @@
-"""Trajectory replay: per-task rings of whole episodes, RL windows and contrastive draws (no Ray)."""
-from sami_ray.replay.buffer import TrajectoryReplay
+"""Trajectory replay: per-task rings of whole episodes, RL windows and contrastive draws (no Ray).
 
-__all__ = ["TrajectoryReplay"]
+``buffer.TrajectoryReplay`` is the replay; ``samplers`` the RL window and contrastive draws (the config
+takes its sampler choices from there, so this package imports none of its modules eagerly).
+"""

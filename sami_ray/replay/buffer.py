@@ -1,58 +1,41 @@
 """TrajectoryReplay: storage + RL window sampling + contrastive draws, returning typed batches."""
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from sami_ray.replay.samplers import ContrastSampler, sample_contrast, window_starts
 from sami_ray.replay.storage import TrajectoryStorage, trajectory_bytes
-from sami_ray.types import ContrastBatch, LearnerBatch, SequenceBatch, Trajectory
+from sami_ray.config import Config, contrast_negatives, contrast_sampler, encoder_hidden
+from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch, SequenceBatch, Trajectory
 
 
-@dataclass(frozen=True)
-class ReplaySpec:
-    """Everything the replay needs to know, derived once from the run config and the env spaces."""
-
-    num_tasks: int
-    max_len: int
-    obs_dim: int
-    act_dim: int
-    hidden: int              # encoder LSTM size; 0 = no encoder
-    capacity_per_task: int
-    capacity_bytes: int
-    batch_mode: str          # "window" | "full"
-    batch_trajectories: int
-    window: int
-    burn_in: int
-    state_stride: int
-    contrast_sampler: str
-    contrast_k: int
-    contrast_negatives: int
-    contrast_window: int
-    seed: int
-
-
-def effective_capacity(spec: ReplaySpec) -> int:
-    """Trajectories per task, lowered so that all rings fit in ``capacity_bytes``."""
-    n_states = spec.max_len // spec.state_stride + 1
-    per_traj = trajectory_bytes(spec.max_len, spec.obs_dim, spec.act_dim, n_states, spec.hidden)
-    fit = spec.capacity_bytes // (per_traj * spec.num_tasks)
+def effective_capacity(cfg: Config, env: EnvSpec) -> int:
+    """Trajectories per task: ``replay.capacity_per_task``, lowered so that all rings fit in
+    ``replay.capacity_bytes``."""
+    hidden, stride = encoder_hidden(cfg), cfg.replay.state_stride
+    per_traj = trajectory_bytes(env.max_episode_steps, env.obs_dim, env.act_dim,
+                                env.max_episode_steps // stride + 1, hidden)
+    fit = cfg.replay.capacity_bytes // (per_traj * env.num_tasks)
     if fit < 2:
-        raise ValueError(f"replay.capacity_bytes={spec.capacity_bytes} holds fewer than 2 trajectories per "
-                         f"task ({per_traj} bytes each, {spec.num_tasks} tasks): raise it")
-    return int(min(spec.capacity_per_task, fit))
+        raise ValueError(f"replay.capacity_bytes={cfg.replay.capacity_bytes} holds fewer than 2 trajectories "
+                         f"per task ({per_traj} bytes each, {env.num_tasks} tasks): raise it")
+    return int(min(cfg.replay.capacity_per_task, fit))
 
 
 class TrajectoryReplay:
-    def __init__(self, spec: ReplaySpec):
-        self.spec = spec
-        stride = spec.state_stride if spec.hidden else 1
-        self.storage = TrajectoryStorage(spec.num_tasks, effective_capacity(spec), spec.max_len,
-                                         spec.obs_dim, spec.act_dim, spec.hidden, stride)
+    def __init__(self, cfg: Config, env: EnvSpec, seed: int | None = None):
+        """Reads ``cfg.replay``, ``cfg.contrast`` (with the method's sampler) and the encoder size; ``env``
+        gives the shapes, the task count and the episode length. ``seed`` of the sampling: default
+        ``algo.seed + 1``."""
+        self.cfg, self.env, self.r, self.seed = cfg, env, cfg.replay, seed
+        hidden = encoder_hidden(cfg)
+        stride = self.r.state_stride if hidden else 1
+        self.storage = TrajectoryStorage(env.num_tasks, effective_capacity(cfg, env), env.max_episode_steps,
+                                         env.obs_dim, env.act_dim, hidden, stride)
         self.stride = stride
-        self.rng = np.random.default_rng(spec.seed)
-        self.contrast_strategy = ContrastSampler(spec.contrast_sampler)
+        self.rng = np.random.default_rng(cfg.algo.seed + 1 if seed is None else seed)
+        self.contrast_strategy = ContrastSampler(contrast_sampler(cfg))
+        self.contrast_k, self.contrast_negatives = cfg.contrast.k, contrast_negatives(cfg)
 
     # ---- writing ------------------------------------------------------------------------------
     def validate(self, traj: Trajectory) -> None:
@@ -74,18 +57,17 @@ class TrajectoryReplay:
 
     # ---- reading ------------------------------------------------------------------------------
     def sample_rl(self) -> SequenceBatch:
-        s, spec = self.storage, self.spec
-        slots = self.rng.choice(s.filled_slots(), size=spec.batch_trajectories)
-        if spec.batch_mode == "full":
+        s, r = self.storage, self.r
+        slots = self.rng.choice(s.filled_slots(), size=r.batch_trajectories)
+        if r.batch_mode == "full":
             starts = np.zeros(len(slots), np.int64)
             return self.sequences(slots, starts, int(s.length[slots].max()), burn_in=0)
         starts = window_starts(self.rng, s.length[slots], self.stride)
-        return self.sequences(slots, starts, spec.window, spec.burn_in if spec.hidden else 0)
+        return self.sequences(slots, starts, r.window, r.burn_in if s.hidden else 0)
 
     def sample_contrast(self) -> ContrastBatch | None:
-        spec = self.spec
-        draw = sample_contrast(self.contrast_strategy, self.storage, self.rng, spec.contrast_k,
-                               spec.contrast_negatives)
+        draw = sample_contrast(self.contrast_strategy, self.storage, self.rng, self.contrast_k,
+                               self.contrast_negatives)
         if draw is None:
             return None
         return ContrastBatch(*(self._contrast_sequences(slots) for slots in draw))
@@ -98,7 +80,7 @@ class TrajectoryReplay:
 
     def _contrast_sequences(self, slots: np.ndarray) -> SequenceBatch:
         lengths = self.storage.length[slots]
-        window = self.spec.contrast_window or int(lengths.max())
+        window = self.cfg.contrast.window or int(lengths.max())
         if window >= lengths.max():
             return self.sequences(slots, np.zeros(len(slots), np.int64), int(lengths.max()), burn_in=0)
         return self.sequences(slots, window_starts(self.rng, lengths, self.stride), window, 0)

@@ -136,7 +136,7 @@ class DurableReplay:
         if self.log is None or self.inserted_total <= keep_below:
             return 0
         self.log.close()
-        self.replay = TrajectoryReplay(self.replay.spec)
+        self.replay = TrajectoryReplay(self.replay.cfg, self.replay.env, self.replay.seed)
         self.recovered = self.skipped_on_recovery = 0
         self._snapshot, self._pending = None, []
         self.log = TrajectoryLog(self.log.root, self.log.fsync)

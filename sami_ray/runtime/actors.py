@@ -13,9 +13,8 @@ from collections import deque
 import ray
 import torch
 
-from sami_ray.algo.learner import LearnerSpec
 from sami_ray.config import Config
-from sami_ray.replay.buffer import ReplaySpec, TrajectoryReplay
+from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.replay.durable import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
 from sami_ray.runtime.parts import LearnerPart, RolloutPart
@@ -41,9 +40,9 @@ def _limit_threads(n: int) -> None:
 class ReplayActor:
     """A :class:`DurableReplay`: no acknowledged trajectory is lost across the actor's restarts."""
 
-    def __init__(self, spec: ReplaySpec, log_dir: str | None = None, fsync: bool = False,
+    def __init__(self, cfg: Config, env: EnvSpec, log_dir: str | None = None, fsync: bool = False,
                  snapshot_every: int = 0):
-        self.part = DurableReplay(TrajectoryReplay(spec), TrajectoryLog(log_dir, fsync) if log_dir else None,
+        self.part = DurableReplay(TrajectoryReplay(cfg, env), TrajectoryLog(log_dir, fsync) if log_dir else None,
                                   snapshot_every)
 
     def add(self, traj) -> bool:
@@ -67,10 +66,10 @@ class RolloutWorker:
     """A :class:`RolloutPart` that streams finished episodes to the replay, at most
     ``max_inflight_inserts`` unacknowledged."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, replay: ReplayRef,
+    def __init__(self, cfg: Config, env: EnvSpec, worker_id: int, replay: ReplayRef,
                  tasks: dict | None = None):
         _limit_threads(1)
-        self.part = RolloutPart(cfg, spec, worker_id, tasks)
+        self.part = RolloutPart(cfg, env, worker_id, tasks)
         self.replay, self.max_inflight = _replay_handle(replay), cfg.runtime.max_inflight_inserts
         self.inflight: dict[ray.ObjectRef, int] = {}  # insert -> trajectory uid
         self.acked: list[int] = []
@@ -103,10 +102,10 @@ class LearnerActor:
     """A :class:`LearnerPart` that pulls batches from the replay, the next ones prefetched while it trains.
     Built with the run directory, a (re)started learner loads the newest checkpoint found there."""
 
-    def __init__(self, spec: LearnerSpec, replay: ReplayRef, threads: int, device: str,
+    def __init__(self, cfg: Config, env: EnvSpec, replay: ReplayRef, threads: int, device: str,
                  run_dir: str | None = None, max_consecutive_skips: int = 100):
         _limit_threads(threads)
-        self.part = LearnerPart(spec, device, run_dir, max_consecutive_skips)
+        self.part = LearnerPart(cfg, env, device, run_dir, max_consecutive_skips)
         self.replay = _replay_handle(replay)
         self.batches: deque = deque()                   # fetched, not yet trained on
         self.next_batches: ray.ObjectRef | None = None  # the next PREFETCH_BATCHES, being sampled

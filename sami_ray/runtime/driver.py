@@ -20,7 +20,7 @@ from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostErro
                             WorkerCrashedError)
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
-from sami_ray.algo.specs import EnvSpec, learner_spec, replay_spec
+from sami_ray.algo.specs import EnvSpec
 from sami_ray.config import Config
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.dispatch import TrainingStopped
@@ -68,7 +68,7 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | 
                  tasks: dict | None = None) -> Actors:
     """The replay, learner and rollout-worker actors; ``placement`` overrides where each goes (a Tune
     trial's placement-group bundles), ``tasks`` is the run's task-set document sent to the workers."""
-    lspec, rspec, rt = learner_spec(cfg, env), replay_spec(cfg, env), cfg.runtime
+    rt = cfg.runtime
     cpus = ray.cluster_resources().get("CPU", 2)
     learner_cpus = min(rt.learner_threads, max(cpus - 1, 1))
     worker_cpus = min(1.0, max(cpus - learner_cpus, 0.5) / rt.num_workers)
@@ -78,14 +78,14 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | 
     replay_name = name + "replay"
     replay = ReplayActor.options(name=replay_name, max_restarts=restarts, max_task_retries=-1, **_placed(
         placement, "replay", 0, num_cpus=0, scheduling_strategy=_on_this_node())).remote(
-        rspec, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
+        cfg, env, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
     learner = LearnerActor.options(name=name + "learner", max_restarts=restarts, **_placed(
         placement, "learner", 0, num_cpus=learner_cpus, num_gpus=1 if rt.device == "cuda" else 0,
         scheduling_strategy=_on_this_node())).remote(
-        lspec, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
+        cfg, env, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
     workers = [RolloutWorker.options(name=f"{name}worker-{i}", max_restarts=restarts, **_placed(
         placement, "worker", i, num_cpus=worker_cpus, scheduling_strategy="SPREAD")).remote(
-        cfg, lspec, i, replay_name, tasks) for i in range(rt.num_workers)]
+        cfg, env, i, replay_name, tasks) for i in range(rt.num_workers)]
     return Actors(replay, learner, workers)
 
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 import ray
 from tqdm import tqdm
 
-from sami_ray.algo.learner import LearnerSpec
+from sami_ray.types import EnvSpec
 from sami_ray.algo.policy import Policy
 from sami_ray.config import Config
 from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner
@@ -28,9 +28,9 @@ AHEAD = 2               # chunks in flight per worker: the next is queued while 
 class EvalWorker:
     """A thin shell around :class:`~sami_ray.eval.evaluate.EpisodeRunner`."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, task_sets: dict[str, TaskSet], weights: tuple):
+    def __init__(self, cfg: Config, env: EnvSpec, task_sets: dict[str, TaskSet], weights: tuple):
         _limit_threads(1)
-        policy = Policy(spec)
+        policy = Policy(cfg, env)
         policy.load_weights(*weights)
         self.runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]))
 
@@ -43,7 +43,7 @@ def default_workers() -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
-def run_parallel(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
+def run_parallel(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
                  jobs: list[EpisodeJob], workers: int, cpus_per_worker: float = 1.0, desc: str = "eval",
                  progress: bool = True) -> list[EpisodeResult]:
     """Every job, on ``workers`` actors; results sorted by (split, task, episode)."""
@@ -51,7 +51,7 @@ def run_parallel(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], t
     size = max(1, min(20, -(-len(jobs) // (n * CHUNKS_PER_WORKER))))
     chunks = iter([jobs[i:i + size] for i in range(0, len(jobs), size)])
     weights_ref = ray.put(weights)
-    actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, spec, task_sets, weights_ref)
+    actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref)
               for _ in range(n)]
     pending: dict[ray.ObjectRef, ray.actor.ActorHandle] = {}
 
@@ -81,8 +81,8 @@ def run_parallel(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], t
 def ray_runner(workers: int = 0, cpus_per_worker: float = 1.0) -> JobRunner:
     """A job runner for :func:`~sami_ray.eval.protocol.evaluate_checkpoint` on ``workers`` evaluation
     actors (0 = one per CPU of the cluster)."""
-    def run_jobs(cfg: Config, spec: LearnerSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
+    def run_jobs(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
                  jobs: list[EpisodeJob], progress: bool) -> list[EpisodeResult]:
-        return run_parallel(cfg, spec, weights, task_sets, jobs, workers or default_workers(), cpus_per_worker,
+        return run_parallel(cfg, env, weights, task_sets, jobs, workers or default_workers(), cpus_per_worker,
                             progress=progress)
     return run_jobs

@@ -31,9 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from sami_ray.config import Config, ConfigError
+from sami_ray.config import Config, ConfigError, read_yaml_mapping
 from sami_ray.runtime.trial import BASE_AXIS, ROLES, trial_config
 from sami_ray.tasks import TaskError, get_family, load_task_sets
 
@@ -63,14 +61,7 @@ class ExperimentFile:
 
 
 def _read(path: Path, allowed: set) -> dict:
-    if not path.is_file():
-        raise ConfigError(f"{path} does not exist")
-    try:
-        data = yaml.safe_load(path.read_text()) or {}
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path} is not valid YAML: {str(err).splitlines()[0]}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping, got {type(data).__name__}")
+    data = read_yaml_mapping(path, str(path))
     unknown = sorted(set(data) - allowed)
     if unknown:
         raise ConfigError(f"{path}: unknown key {unknown[0]!r}: allowed keys are {', '.join(sorted(allowed))}")

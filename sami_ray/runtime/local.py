@@ -11,7 +11,7 @@ from pathlib import Path
 
 import torch
 
-from sami_ray.algo.specs import EnvSpec, learner_spec, replay_spec
+from sami_ray.algo.specs import EnvSpec
 from sami_ray.config import Config
 from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.replay.durable import TrajectoryLog
@@ -34,11 +34,11 @@ class InProcessBackend:
 
     def __init__(self, cfg: Config, env: EnvSpec, run_dir: RunDir, tasks: dict | None = None):
         torch.set_num_threads(cfg.runtime.learner_threads)  # as the learner actor: no oversubscription
-        lspec, r = learner_spec(cfg, env), cfg.replay
+        r = cfg.replay
         log = TrajectoryLog(run_dir.path / "replay", r.fsync) if r.durable else None
-        self.replay = DurableReplay(TrajectoryReplay(replay_spec(cfg, env)), log, r.snapshot_every)
-        self.learner = LearnerPart(lspec, cfg.runtime.device, str(run_dir.path), cfg.runtime.max_consecutive_skips)
-        self.workers = [RolloutPart(cfg, lspec, i, tasks) for i in range(cfg.runtime.num_workers)]
+        self.replay = DurableReplay(TrajectoryReplay(cfg, env), log, r.snapshot_every)
+        self.learner = LearnerPart(cfg, env, cfg.runtime.device, str(run_dir.path), cfg.runtime.max_consecutive_skips)
+        self.workers = [RolloutPart(cfg, env, i, tasks) for i in range(cfg.runtime.num_workers)]
         self.num_workers = len(self.workers)
 
     def sample(self, i: int, chunk: int, random_actions: bool, weights: Done | None) -> Done:

@@ -8,10 +8,10 @@ from typing import Callable
 import numpy as np
 import torch
 
-from sami_ray.algo.learner import Learner, LearnerSpec
+from sami_ray.algo.learner import Learner
 from sami_ray.algo.policy import Policy
 from sami_ray.algo.rollout import EnvLoop
-from sami_ray.algo.specs import env_factory
+from sami_ray.algo.specs import EnvSpec, env_factory
 from sami_ray.checkpoint import list_checkpoints, load_checkpoint
 from sami_ray.config import Config
 from sami_ray.types import LearnerBatch, Trajectory
@@ -27,11 +27,11 @@ class LearnerPart:
     """The learner, restored from the newest checkpoint of ``run_dir`` if there is one, counting
     consecutive skipped (non-finite) updates."""
 
-    def __init__(self, spec: LearnerSpec, device: str, run_dir: str | None = None,
+    def __init__(self, cfg: Config, env: EnvSpec, device: str, run_dir: str | None = None,
                  max_consecutive_skips: int = 100):
         if device == "auto":
             device = "cuda" if torch.cuda.is_available() else "cpu"
-        self.learner = Learner(spec, device)
+        self.learner = Learner(cfg, env, device)
         self.max_skips, self.consecutive_skips = max_consecutive_skips, 0
         self.restored_from = None
         self.restored_digest: float | None = None   # of the actor weights as loaded
@@ -71,11 +71,11 @@ class LearnerPart:
 class RolloutPart:
     """M task environments stepped with one batched policy; reports what one call collected."""
 
-    def __init__(self, cfg: Config, spec: LearnerSpec, worker_id: int, tasks: dict | None = None):
+    def __init__(self, cfg: Config, env: EnvSpec, worker_id: int, tasks: dict | None = None):
         """``tasks``: the run's task-set document (none: read the task files here)."""
         torch.manual_seed(cfg.algo.seed + 7919 * (worker_id + 1))
         self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id, tasks=tasks), cfg.runtime.envs_per_worker,
-                            Policy(spec), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
+                            Policy(cfg, env), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
                             worker_id=worker_id)
 
     def collect(self, num_steps: int, random_actions: bool, weights: tuple[int, dict] | None

@@ -4,25 +4,28 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from sami_ray.algo.learner import Learner, LearnerSpec
+from sami_ray.algo.learner import Learner
+from sami_ray.config import Config, load_config
 from sami_ray.eval.synthetic import SkillDataSpec, make_replay, make_skill_data, to_tensors
 from sami_ray.losses.sac import actor_loss, alpha_loss
-from sami_ray.types import ContrastBatch, LearnerBatch
+from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch
 
 DATA = SkillDataSpec(num_tasks=2, per_behaviour=4, length=6)
 
 
-def tiny_spec(key_projection: bool = True, form: str = "nce") -> LearnerSpec:
-    return LearnerSpec(obs_dim=DATA.obs_dim, act_dim=DATA.act_dim, action_low=(-1.0,) * DATA.act_dim,
-                       action_high=(1.0,) * DATA.act_dim, hidden=(16, 16), gamma=0.95, tau=0.05, lr=1e-3,
-                       init_alpha=0.2, target_entropy=-float(DATA.act_dim), encoder_hidden=8, context_dim=6,
-                       encoder_tau=0.05, encoder_lr=1e-3, key_projection=key_projection, contrast_form=form,
-                       contrast_temperature=0.1, contrast_weight_rule="return_gap", contrast_weight_coef=1.0,
-                       seed=0)
+ENV = EnvSpec(DATA.obs_dim, DATA.act_dim, (-1.0,) * DATA.act_dim, (1.0,) * DATA.act_dim, DATA.num_tasks,
+              DATA.length)
+
+
+def tiny_config(key_projection: bool = True, form: str = "nce", *overrides: str) -> Config:
+    return load_config(None, ["algo.method=satesac", "sac.hidden=[16,16]", "sac.init_alpha=0.2",
+                              "encoder.hidden=8", "encoder.context_dim=6",
+                              f"encoder.key_projection={str(key_projection).lower()}", f"contrast.form={form}",
+                              "contrast.weight_coef=1.0", *overrides])
 
 
 def learner_and_batch(key_projection: bool = True, form: str = "nce"):
-    learner = Learner(tiny_spec(key_projection, form))
+    learner = Learner(tiny_config(key_projection, form), ENV)
     replay, _ = make_replay(make_skill_data(DATA), hidden=8, sampler="one", k=4, n_neg=2)
     batch = replay.sample()
     assert batch.contrast is not None
@@ -42,7 +45,7 @@ def sac_losses(learner: Learner, rl) -> dict[str, torch.Tensor]:
     critic, _ = learner._critic_loss(rl, x, x_next, alpha)
     q_pi = learner.critic(x.detach(), a_pi, frozen=True)
     return {"critic": critic, "actor": actor_loss(q_pi, logp, alpha),
-            "alpha": alpha_loss(learner.log_alpha, logp, learner.spec.target_entropy)}
+            "alpha": alpha_loss(learner.log_alpha, logp, learner.target_entropy)}
 
 
 def grads(module: torch.nn.Module) -> dict[str, torch.Tensor | None]:

@@ -21,7 +21,7 @@ from sami_ray.losses.contrastive import LOSS_FORMS
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models.actor import TanhGaussianActor
 
-from _learner_fixtures import DATA, learner_and_batch, tensors, tiny_spec
+from _learner_fixtures import DATA, ENV, learner_and_batch, tensors, tiny_config
 
 
 def _adam_step(params, loss, state, lr):
@@ -50,7 +50,9 @@ def _windows(seq_out: torch.Tensor, offset: torch.Tensor, width: int, shift: int
 
 def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
     """The reference gradient step on deep copies of the learner's networks (fresh Adam states)."""
-    spec = learner.spec
+    cfg = learner.cfg
+    sac, contrast, lr_enc, tau_enc = cfg.sac, cfg.contrast, cfg.encoder.lr, cfg.encoder.momentum_tau
+    target_entropy = -float(learner.env.act_dim)           # -dim(A) (scale 1)
     enc, enc_t = copy.deepcopy(learner.encoder), copy.deepcopy(learner.encoder_target)
     actor, critic = copy.deepcopy(learner.actor), copy.deepcopy(learner.critic)
     critic_t = copy.deepcopy(learner.critic_target)
@@ -63,11 +65,11 @@ def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
     with torch.no_grad():
         kp = enc_t(pos.inputs, (pos.init_h, pos.init_c))[0][:, :-1]
         kn = enc_t(neg.inputs, (neg.init_h, neg.init_c))[0][:, :-1]
-    loss_c = LOSS_FORMS[spec.contrast_form](q, enc.keys(kp), enc.keys(kn), spec.contrast_temperature,
+    loss_c = LOSS_FORMS[contrast.form](q, enc.keys(kp), enc.keys(kn), contrast.temperature,
                                             pos.mask, pos.mask, neg.mask)
     gap = float(pos.returns.mean() - neg.returns.mean())
-    w = float(np.clip(spec.contrast_weight_coef * gap, 0.0, 1.0))
-    _adam_step(enc_params, w * loss_c, enc_adam, spec.encoder_lr)
+    w = float(np.clip(contrast.weight_coef * gap, 0.0, 1.0))
+    _adam_step(enc_params, w * loss_c, enc_adam, lr_enc)
     # contexts of the updated encoder for the RL windows
     W, m = rl.actions.shape[1], rl.mask
     online = enc(rl.inputs, (rl.init_h, rl.init_c))[0]
@@ -79,22 +81,22 @@ def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
     a_pi, logp = actor(x.detach())
     alpha = log_alpha.detach().exp()
     # 2. alpha
-    _adam_step([log_alpha], alpha_loss(log_alpha, logp, spec.target_entropy), other_adam, spec.lr)
+    _adam_step([log_alpha], alpha_loss(log_alpha, logp, target_entropy), other_adam, sac.lr)
     # 3. the TD step: the critic's Adam and the encoder's (the same state as in 1.)
     with torch.no_grad():
         next_a, next_logp = actor(x_next)
-        y = td_target(rl.rewards[m], rl.terminated[m], critic_t(x_next, next_a), next_logp, alpha, spec.gamma)
+        y = td_target(rl.rewards[m], rl.terminated[m], critic_t(x_next, next_a), next_logp, alpha, sac.gamma)
     loss_q = critic_loss(critic(x, rl.actions[m]), y)
     grads = torch.autograd.grad(loss_q, list(critic.parameters()) + enc_params, allow_unused=True)
     n_critic = len(list(critic.parameters()))
-    _adam_update(list(critic.parameters()), grads[:n_critic], other_adam, spec.lr)
-    _adam_update(enc_params, grads[n_critic:], enc_adam, spec.encoder_lr)
+    _adam_update(list(critic.parameters()), grads[:n_critic], other_adam, sac.lr)
+    _adam_update(enc_params, grads[n_critic:], enc_adam, lr_enc)
     # 4. the actor on the updated critic
     loss_pi = actor_loss(critic(x.detach(), a_pi), logp, alpha)
-    _adam_step(list(actor.parameters()), loss_pi, other_adam, spec.lr)
+    _adam_step(list(actor.parameters()), loss_pi, other_adam, sac.lr)
     # 5. Polyak
     with torch.no_grad():
-        for target, online_net, tau in ((critic_t, critic, spec.tau), (enc_t, enc, spec.encoder_tau)):
+        for target, online_net, tau in ((critic_t, critic, sac.tau), (enc_t, enc, tau_enc)):
             for pt, po in zip(target.parameters(), online_net.parameters()):
                 pt.mul_(1 - tau).add_(tau * po)
     return {"encoder": enc, "encoder_target": enc_t, "actor": actor, "critic": critic,
@@ -130,10 +132,8 @@ def test_encoder_parameters_are_in_exactly_one_optimiser():
 
 def _encoder_update(state: dict, batch, coef: float | None) -> torch.Tensor:
     """The encoder's weight change of one CCM update from ``state``; coef None = no contrastive loss."""
-    spec = tiny_spec(key_projection=False)
-    spec = type(spec)(**{**spec.__dict__, "contrast_weight_rule": "constant",
-                         "contrast_weight_coef": coef or 0.0})
-    learner = Learner(spec)
+    cfg = tiny_config(False, "nce", "contrast.weight_rule=constant", f"contrast.weight_coef={coef or 0.0}")
+    learner = Learner(cfg, ENV)
     learner.load_state_dict(state)
     before = torch.cat([p.detach().flatten().clone() for p in learner.encoder.parameters()])
     torch.manual_seed(3)
@@ -147,7 +147,7 @@ def test_ccm_weight_coef_scales_the_contrastive_step():
     replay, _ = make_replay(make_skill_data(DATA), hidden=8, sampler="env_diff", k=4, n_neg=2)
     batch = replay.sample()
     assert batch.contrast is not None
-    warm = Learner(tiny_spec(key_projection=False))
+    warm = Learner(tiny_config(key_projection=False), ENV)
     torch.manual_seed(0)
     for _ in range(5):  # TD steps warm the encoder's Adam moments up, as in a run
         warm.update(batch._replace(contrast=None))
