@@ -165,3 +165,21 @@ def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_r
         assert message in lines[0], (args, lines[0])
     assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["no-ckpt"] and list(bare.iterdir()) == [bare / "config.yaml"]
+
+
+def test_render_draws_a_mujoco_family_headless(tmp_path):
+    """A MuJoCo task (HalfCheetah, EGL or OSMesa) from a checkpoint of a tiny in-process run."""
+    from sami_ray.config import load_config
+    from sami_ray.runtime.local import run
+
+    cfg = load_config(None, ["env.family=HalfCheetah", "env.max_episode_steps=40", "algo.method=satesac",
+                             "algo.total_env_steps=160", "algo.learning_starts=80", "sac.hidden=[16]",
+                             "encoder.hidden=8", "runtime.backend=inprocess", "log.progress=false",
+                             f"log.root={tmp_path}", "log.name=cheetah"])
+    assert run(cfg, eval_episodes=0)["status"] == "completed"
+    video = tmp_path / "cheetah.mp4"
+    assert main(["render", str(tmp_path / "cheetah"), "--split", "extreme", "--task", "1", "--steps", "3",
+                 "--size", "96x64", "--out", str(video)]) == 0
+    size, count, last = _frames(video)
+    assert size == (96, 64) and count == 4
+    assert last.std() > 10  # a drawn scene, not a blank frame

@@ -107,7 +107,7 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]
 
 
-@pytest.mark.parametrize("name, trials", [("paper-mujoco", 180), ("paper-fetch", 20), ("smoke", 2)])
+@pytest.mark.parametrize("name, trials", [("paper-mujoco", 200), ("paper-fetch", 20), ("smoke", 2)])
 def test_shipped_grids_validate_every_trial(name, trials, monkeypatch):
     from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
     from sami_ray.runtime.sweep import load_bases

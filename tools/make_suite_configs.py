@@ -26,10 +26,11 @@ MANIPULATION = {"Fetch"}
 KEY_PROJECTION = {"Ant", "CrippledAnt"}  # the reference's "bilinear" keys are on in its Ant config
 
 
-def reference(family: str, n_tasks: int) -> dict:
+def reference(family: str, n_tasks: int, splits: list[str]) -> dict:
+    env = {"family": family, "eval_splits": splits}  # the family's own splits (Crippled Hopper has no moderate)
     if family in MANIPULATION:
         return {
-            "env": {"family": family},
+            "env": env,
             "algo": {"total_env_steps": 4_000_000, "learning_starts": 2000 * n_tasks,
                      "train_every": 512, "gradient_steps": 16},
             "contrast": {"k": 256, "weight_coef": 0.01, "window": 0},
@@ -38,7 +39,7 @@ def reference(family: str, n_tasks: int) -> dict:
             "log": {"checkpoint_every": 100_000},
         }
     return {
-        "env": {"family": family},
+        "env": env,
         "algo": {"total_env_steps": 500_000 * n_tasks, "learning_starts": 2000 * n_tasks,
                  "train_every": 128 * n_tasks, "gradient_steps": 16},
         "encoder": {"key_projection": family in KEY_PROJECTION},
@@ -88,9 +89,10 @@ def main() -> None:
     for family, fam in sorted(FAMILIES.items()):
         if family == "Pendulum":
             continue  # the cheap test family has configs/quickstart.yaml
-        n_tasks = len(load_task_sets(family, fam.features())["train"])
+        sets = load_task_sets(family, fam.features())
+        n_tasks = len(sets["train"])
         stem = family.lower()
-        ref, small = reference(family, n_tasks), cpu(family)
+        ref, small = reference(family, n_tasks, list(sets)), cpu(family)
         dump(OUT / f"{stem}.yaml", f"{family}: reference scale ({n_tasks} training tasks).\n# "
              + budget_note(family, n_tasks, ref), ref)
         dump(OUT / f"{stem}-cpu.yaml", f"{family}: sized for a 2-core machine.\n# "

@@ -5,6 +5,10 @@
 # Written by tools/make_suite_configs.py.
 env:
   family: CrippledHalfCheetah
+  eval_splits:
+  - train
+  - moderate
+  - extreme
 algo:
   total_env_steps: 7500000
   learning_starts: 30000

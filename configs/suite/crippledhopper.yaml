@@ -5,6 +5,9 @@
 # Written by tools/make_suite_configs.py.
 env:
   family: CrippledHopper
+  eval_splits:
+  - train
+  - extreme
 algo:
   total_env_steps: 500000
   learning_starts: 2000

@@ -5,6 +5,10 @@
 # Written by tools/make_suite_configs.py.
 env:
   family: CrippledWalker
+  eval_splits:
+  - train
+  - moderate
+  - extreme
 algo:
   total_env_steps: 1500000
   learning_starts: 6000

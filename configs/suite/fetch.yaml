@@ -4,6 +4,10 @@
 # Written by tools/make_suite_configs.py.
 env:
   family: Fetch
+  eval_splits:
+  - train
+  - moderate
+  - extreme
 algo:
   total_env_steps: 4000000
   learning_starts: 12000

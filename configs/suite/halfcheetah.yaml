@@ -5,6 +5,10 @@
 # Written by tools/make_suite_configs.py.
 env:
   family: HalfCheetah
+  eval_splits:
+  - train
+  - moderate
+  - extreme
 algo:
   total_env_steps: 12500000
   learning_starts: 50000

@@ -1,4 +1,4 @@
-# The paper's MuJoCo grid: 9 task families x 4 methods x seeds 100-104 = 180 runs at the reference
+# The paper's MuJoCo grid: 10 task families x 4 methods x seeds 100-104 = 200 runs at the reference
 # scale (configs/suite/<family>.yaml). Submit it to a cluster (README "Sweeps, searches and clusters"):
 #   ray job submit --address http://127.0.0.1:8265 --working-dir . -- \
 #     sami-ray sweep --grid configs/sweeps/paper-mujoco.yaml --address auto
@@ -13,8 +13,7 @@ grid:
     - configs/suite/crippledhalfcheetah.yaml
     - configs/suite/crippledwalker.yaml
     - configs/suite/crippledant.yaml
-    # CrippledHopper joins once configs/suite/crippledhopper.yaml evaluates only the splits its task
-    # file has (train, extreme): the check before the sweep starts rejects it today.
+    - configs/suite/crippledhopper.yaml
   algo.method: [tesac, satesac, ccm, saccm]
   algo.seed: [100, 101, 102, 103, 104]
 set:

@@ -40,6 +40,9 @@ class InProcessBackend:
         self.learner = LearnerPart(cfg, env, cfg.runtime.device, str(run_dir.path), cfg.runtime.max_consecutive_skips)
         self.workers = [RolloutPart(cfg, env, i, tasks) for i in range(cfg.runtime.num_workers)]
         self.num_workers = len(self.workers)
+        # the replay's own methods serve as the backend's (the Ray backend's are remote calls)
+        self.replay_stats, self.replay_uids = self.replay.stats, self.replay.uids
+        self.truncate_replay = self.replay.truncate
 
     def sample(self, i: int, chunk: int, random_actions: bool, weights: Done | None) -> Done:
         trajs, report = self.workers[i].collect(chunk, random_actions, weights.value if weights else None)
@@ -78,15 +81,6 @@ class InProcessBackend:
 
     def replay_stats_call(self) -> Done:
         return Done(self.replay.stats())
-
-    def replay_stats(self) -> dict:
-        return self.replay.stats()
-
-    def replay_uids(self) -> list[int]:
-        return self.replay.uids()
-
-    def truncate_replay(self, keep_below: int) -> int:
-        return self.replay.truncate(keep_below)
 
     def shutdown(self) -> None:
         if self.replay.log is not None:
