@@ -130,6 +130,9 @@ class RuntimeConfig:
     max_consecutive_skips: int = _f(100, "non-finite updates in a row that stop the run", low=1)
     learner_threads: int = _f(1, "torch threads of the learner actor", low=1, high=SIZE_MAX)
     device: str = _f("cpu", "torch device of the learner", choices=("cpu", "cuda", "auto"))
+    learner_resources: tuple[str, ...] = _f((), "Ray resources the learner actor (and its bundle in a Tune "
+                                            "trial) asks for beside its CPUs, as NAME=AMOUNT: e.g. "
+                                            "[GPU=1] or a custom [learner=1] that only learner nodes have")
     learner_precision: str = _f("fp32", "learner arithmetic: fp32, or bf16 mixed precision (bf16 matmuls, "
                                         "fp32 weights, optimisers and losses; ~2.5x on CPUs with AMX)",
                                 choices=PRECISIONS)
@@ -265,6 +268,23 @@ def _validate_cross_fields(cfg: Config) -> None:
         raise ConfigError("contrast.sampler needs an encoder: algo.method=sac has none (use tesac or none)")
     _check_log_paths(cfg.log)
     _check_address(cfg.runtime.address)
+    learner_resources(cfg)
+
+
+_RESOURCE = re.compile(r"([A-Za-z_][A-Za-z0-9_.:\-]{0,63})=([0-9]+(\.[0-9]*)?)")
+
+
+def learner_resources(cfg: Config) -> dict[str, float]:
+    """``runtime.learner_resources`` as a mapping, e.g. {"GPU": 1.0}; a one-line error for a bad item."""
+    out: dict[str, float] = {}
+    for item in cfg.runtime.learner_resources:
+        m = _RESOURCE.fullmatch(item)
+        if not m or m.group(1) == "CPU" or float(m.group(2)) <= 0 or m.group(1) in out:
+            raise ConfigError(f"runtime.learner_resources: {short(item)} is not allowed: expected NAME=AMOUNT "
+                              f"with a positive amount, each name once, e.g. GPU=1 or learner=1 (the CPUs "
+                              f"come from runtime.learner_threads)")
+        out[m.group(1)] = float(m.group(2))
+    return out
 
 
 def _check_log_paths(log: LogConfig) -> None:

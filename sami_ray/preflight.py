@@ -12,7 +12,7 @@ from pathlib import Path
 
 import yaml
 
-from sami_ray.config import Config, ConfigError, to_dict
+from sami_ray.config import Config, ConfigError, learner_resources, to_dict
 
 # Config fields that decide a network's shape: what a resume may not change.
 SHAPE_FIELDS = (("env", "family"), ("env", "expose_context"), ("algo", "method"), ("sac", "hidden"),
@@ -68,13 +68,22 @@ def _check_replay_fits(cfg: Config, env) -> None:
 
 
 def _check_device(cfg: Config) -> None:
-    """A local run's learner can only be scheduled on a GPU this machine has (a cluster's may be elsewhere)."""
-    if cfg.runtime.device != "cuda" or cfg.runtime.address:
+    """A local run's learner can only be scheduled on resources this machine has: a GPU it has, and no
+    custom resource (those are declared by a cluster's nodes; a cluster's may be elsewhere)."""
+    if cfg.runtime.address:
+        return
+    extra = learner_resources(cfg)
+    custom = sorted(set(extra) - {"GPU"})
+    if custom:
+        raise ConfigError(f"runtime.learner_resources: a local run has no resource {custom[0]!r} (cluster nodes "
+                          f"declare those): join a cluster with runtime.address or drop it")
+    if cfg.runtime.device != "cuda" and "GPU" not in extra:
         return
     import torch
 
-    if not torch.cuda.is_available():
-        raise ConfigError("runtime.device=cuda but this machine has no usable CUDA GPU: use cpu or auto")
+    if torch.cuda.device_count() < extra.get("GPU", 1):
+        what = "runtime.device=cuda" if cfg.runtime.device == "cuda" else "runtime.learner_resources GPU"
+        raise ConfigError(f"{what} but this machine has no usable CUDA GPU: use cpu or auto")
 
 
 def _check_log_root(cfg: Config) -> None:

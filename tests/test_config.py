@@ -107,3 +107,28 @@ def test_config_fields_and_task_features_share_one_range_check():
         load_config(None, ["sac.gamma=.nan"])
     with pytest.raises(ConfigError, match=r"is out of range: allowed 0.0 < x <= 1.0"):
         load_config(None, ["sac.gamma=0.0"])
+
+
+def test_learner_resources_are_name_amount_pairs_for_the_actor_and_its_trial_bundle():
+    from sami_ray.config import learner_resources
+    from sami_ray.runtime.trial import trial_bundles
+
+    cfg = load_config(None, ["runtime.learner_resources=[GPU=1, learner=0.5]", "runtime.num_workers=2"])
+    assert learner_resources(cfg) == {"GPU": 1.0, "learner": 0.5}
+    bundles = trial_bundles(cfg.runtime.num_workers, {}, learner_resources(cfg))
+    assert bundles[2] == {"CPU": 1.0, "GPU": 1.0, "learner": 0.5} and len(bundles) == 5
+    assert "GPU" not in bundles[3] and "learner" not in bundles[0]
+    # an experiment file's own learner bundle wins
+    assert trial_bundles(2, {"learner": {"CPU": 2}}, learner_resources(cfg))[2] == {"CPU": 2}
+    for bad in ("[CPU=1]", "[GPU]", "[GPU=0]", "[x=1, x=2]", "['a b=1']"):
+        with pytest.raises(ConfigError, match="runtime.learner_resources"):
+            load_config(None, [f"runtime.learner_resources={bad}"])
+
+
+def test_a_local_run_refuses_resources_only_a_cluster_has(tmp_path, capsys):
+    from sami_ray import cli
+    assert cli.main(["train", "--dry-run", "--set", f"log.root={tmp_path}", "--set", "env.family=Pendulum",
+                     "--set", "runtime.learner_resources=[learner=1]"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "runtime.learner_resources" in err[0] and "'learner'" in err[0]
+    assert not any(tmp_path.iterdir())

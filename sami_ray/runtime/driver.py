@@ -21,7 +21,7 @@ from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostErro
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from sami_ray.algo.specs import EnvSpec
-from sami_ray.config import Config
+from sami_ray.config import Config, learner_resources
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.dispatch import TrainingStopped
 from sami_ray.runtime.session import OnCheckpoint, run_session
@@ -79,9 +79,14 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | 
     replay = ReplayActor.options(name=replay_name, max_restarts=restarts, max_task_retries=-1, **_placed(
         placement, "replay", 0, num_cpus=0, scheduling_strategy=_on_this_node())).remote(
         cfg, env, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
+    extra = learner_resources(cfg)
+    gpus = extra.pop("GPU", 1 if rt.device == "cuda" else 0)
+    # with resources of its own the learner goes where they are (the run directory must then be on storage
+    # every node shares, as for Tune trials over several nodes); else beside the driver, like the replay
+    where = "DEFAULT" if extra else _on_this_node()
     learner = LearnerActor.options(name=name + "learner", max_restarts=restarts, **_placed(
-        placement, "learner", 0, num_cpus=learner_cpus, num_gpus=1 if rt.device == "cuda" else 0,
-        scheduling_strategy=_on_this_node())).remote(
+        placement, "learner", 0, num_cpus=learner_cpus, num_gpus=gpus, resources=extra,
+        scheduling_strategy=where)).remote(
         cfg, env, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
     workers = [RolloutWorker.options(name=f"{name}worker-{i}", max_restarts=restarts, **_placed(
         placement, "worker", i, num_cpus=worker_cpus, scheduling_strategy="SPREAD")).remote(

@@ -80,8 +80,8 @@ def _trainable(bases: dict, exp: ExperimentFile, directory: Path):
                               eval_episodes=exp.eval_episodes)
     resources, strategy = exp.resources, exp.placement_strategy
     # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
-    return tune.with_resources(fn, lambda config: trial_resources(
-        validate_trial(bases, config).runtime.num_workers, resources, strategy))
+    return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources,
+                                                                  strategy))
 
 
 def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:

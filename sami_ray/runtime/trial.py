@@ -21,7 +21,7 @@ from ray.util.placement_group import get_current_placement_group
 from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
 from sami_ray.checkpoint import list_checkpoints
-from sami_ray.config import Config, config_from_dict, merge_overrides, to_yaml
+from sami_ray.config import Config, config_from_dict, learner_resources, merge_overrides, to_yaml
 from sami_ray.runtime.driver import Placement, run
 
 ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it
@@ -47,14 +47,18 @@ def trial_config(bases: dict, fields: dict, runs_root: Path, trial_id: str = "ch
         f"log.root={json.dumps(str(runs_root))}", f"log.name={name}", "log.progress=false", "runtime.address=''"]))
 
 
-def trial_bundles(num_workers: int, resources: dict) -> list[dict]:
-    """Driver, replay, learner, then one bundle per rollout worker (in the order trial_placement uses)."""
+def trial_bundles(num_workers: int, resources: dict, learner_extra: dict | None = None) -> list[dict]:
+    """Driver, replay, learner, then one bundle per rollout worker (in the order trial_placement uses).
+    The learner's bundle is the experiment file's, else its CPU plus ``runtime.learner_resources``."""
     res = {role: dict(resources.get(role, DEFAULT_RESOURCES[role])) for role in ROLES}
+    if "learner" not in resources:
+        res["learner"].update(learner_extra or {})
     return [res["driver"], res["replay"], res["learner"]] + [dict(res["worker"]) for _ in range(num_workers)]
 
 
-def trial_resources(num_workers: int, resources: dict, strategy: str = "PACK") -> tune.PlacementGroupFactory:
-    return tune.PlacementGroupFactory(trial_bundles(num_workers, resources), strategy=strategy)
+def trial_resources(cfg: Config, resources: dict, strategy: str = "PACK") -> tune.PlacementGroupFactory:
+    bundles = trial_bundles(cfg.runtime.num_workers, resources, learner_resources(cfg))
+    return tune.PlacementGroupFactory(bundles, strategy=strategy)
 
 
 def trial_placement() -> Placement:
