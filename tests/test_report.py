@@ -1,5 +1,6 @@
 """`sami-ray report`: statistics checked against scipy and rliable on fixed numbers, figures that are real
 PNGs of the expected size with something drawn on them, and the Markdown report over real runs."""
+import json
 import shutil
 
 import numpy as np
@@ -11,6 +12,7 @@ import yaml
 from PIL import Image
 
 from sami_ray.eval import plots, report, stats
+from sami_ray.eval.runs import EvalError
 from sami_ray.eval.figures import heatmap_grid
 
 
@@ -94,10 +96,12 @@ def test_embedding_panels_score_separated_clusters(tmp_path):
     assert png(path).size == (1200, 760)
 
 
-def _copy_run(src, dst, method: str, seed: int, shift: float):
+def _copy_run(src, dst, method: str, seed: int, shift: float, k: int | None = None):
     shutil.copytree(src, dst, ignore=shutil.ignore_patterns("replay"))
     cfg = yaml.safe_load((dst / "config.yaml").read_text())
     cfg["algo"].update(method=method, seed=seed)
+    if k is not None:
+        cfg["contrast"]["k"] = k
     (dst / "config.yaml").write_text(yaml.safe_dump(cfg))
     for parquet in dst.glob("eval/*/episodes.parquet"):
         t = pq.read_table(parquet).to_pandas()
@@ -126,3 +130,34 @@ def test_report_over_a_sweep_index_writes_markdown_and_figures(pendulum_run, tmp
         png(p)
         assert f"]({p.name})" in text  # every figure is embedded in the Markdown
     assert png(tmp_path / "report" / "learning_Pendulum.png").size == (640, 420)
+
+
+def test_report_grouped_by_a_field_tests_each_pair_within_its_value(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    runs = tmp_path / "runs"
+    trials = [("ccm", 8, -40.0), ("satesac", 8, 10.0), ("ccm", 64, 0.0), ("satesac", 64, 5.0)]
+    for i, (method, k, shift) in enumerate(trials):
+        for seed in (0, 1):
+            _copy_run(run_dir, runs / f"t{i}-{seed}", method, seed, shift + 7.0 * seed, k=k)
+    out = report.build_report([runs], tmp_path / "report", reps=200, group_by="contrast.k",
+                              pairs=(("satesac", "ccm"),))
+    text = out.read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| CCM (k=") or line.startswith("| SaTESAC (k=")]
+    # variants in the paper's method order, then numerically by k (8 before 64)
+    assert [r.split(" (2 seeds)")[0] for r in rows[:4]] == ["| CCM (k=8)", "| CCM (k=64)", "| SaTESAC (k=8)",
+                                                            "| SaTESAC (k=64)"]
+    assert "| SaTESAC (k=8) vs CCM (k=8) |" in text and "| SaTESAC (k=64) vs CCM (k=64) |" in text
+    assert "SaTESAC (k=8) vs CCM (k=64)" not in text and "vs TESAC" not in text
+    numbers = json.loads((tmp_path / "report" / "results.json").read_text())["Pendulum"]
+    gap = numbers["table"]["satesac k=8"]["train"]["mean"] - numbers["table"]["ccm k=8"]["train"]["mean"]
+    assert abs(gap - 50.0) < 1e-6  # the shifts given to the copies' returns
+    assert (tmp_path / "report" / "heatmap_Pendulum_satesac_k8.png").is_file()
+
+
+def test_report_refuses_an_unknown_group_field_and_pair(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    with pytest.raises(EvalError, match="--group-by 'contrast.kk'"):
+        report.build_report([run_dir], tmp_path / "r", reps=200, group_by="contrast.kk")
+    from sami_ray.eval.commands import _pairs
+    with pytest.raises(EvalError, match="--pair 'satesac-ccm'"):
+        _pairs(["satesac-ccm"])

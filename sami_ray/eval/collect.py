@@ -27,8 +27,9 @@ def _from_index(folder: Path) -> list[Path]:
     return [p if p.is_absolute() else folder / p for p in paths]
 
 
-def find_runs(paths: list[Path]) -> list[Run]:
-    """Run directories, sweep folders with an ``index.parquet``, or folders holding run directories."""
+def find_runs(paths: list[Path], group_by: str = "") -> list[Run]:
+    """Run directories, sweep folders with an ``index.parquet``, or folders holding run directories;
+    ``group_by`` (``section.field``) splits each method's runs by that field's value."""
     found: list[Path] = []
     for p in map(Path, paths):
         if (p / "config.yaml").is_file():
@@ -41,7 +42,7 @@ def find_runs(paths: list[Path]) -> list[Run]:
             raise EvalError(f"{p}: not a run directory, a sweep folder or a folder of runs")
     if not found:
         raise EvalError(f"no run directories under {', '.join(map(str, paths))}")
-    return [open_run(p) for p in dict.fromkeys(found)]
+    return [open_run(p, group_by) for p in dict.fromkeys(found)]
 
 
 def episodes_frame(runs: list[Run]):
@@ -55,7 +56,7 @@ def episodes_frame(runs: list[Run]):
             missing.append(run)
             continue
         df = pd.DataFrame(store.read_episodes(eval_dir))
-        df["run"], df["method"], df["family"], df["run_seed"] = str(run.path), run.method, run.family, run.seed
+        df["run"], df["method"], df["family"], df["run_seed"] = str(run.path), run.key, run.family, run.seed
         frames.append(df)
     if not frames:
         raise EvalError("none of the runs has an evaluation yet: run `sami-ray eval RUN_DIR` first")

@@ -17,6 +17,23 @@ def add_report_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default ./report)")
     p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap replications of the CIs")
     p.add_argument("--note", default="", help="a paragraph put under the title (e.g. the budget)")
+    p.add_argument("--group-by", default="", metavar="SECTION.FIELD",
+                   help="split each method's runs by a config field, e.g. contrast.k (SaTESAC (k=8), ...)")
+    p.add_argument("--pair", action="append", default=[], metavar="METHOD:BASE",
+                   help="a pair to test, e.g. satesac:ccm (repeatable; default satesac:tesac and saccm:ccm; "
+                        "with --group-by, within each value)")
+
+
+def _pairs(specs: list[str]) -> tuple:
+    from sami_ray.eval.stats import LABELS, PAIRS
+
+    pairs = []
+    for spec in specs:
+        sa, _, base = spec.partition(":")
+        if sa not in LABELS or base not in LABELS:
+            raise EvalError(f"--pair {spec!r}: expected METHOD:BASE with methods from {', '.join(LABELS)}")
+        pairs.append((sa, base))
+    return tuple(pairs) or PAIRS
 
 
 def report_command(args: argparse.Namespace) -> int:
@@ -24,7 +41,8 @@ def report_command(args: argparse.Namespace) -> int:
 
     if args.bootstrap < 100:
         raise EvalError(f"--bootstrap={args.bootstrap} is out of range: allowed 100 <= x")
-    print(f"report -> {build_report(args.paths, args.out, args.bootstrap, args.note)}")
+    path = build_report(args.paths, args.out, args.bootstrap, args.note, args.group_by, _pairs(args.pair))
+    print(f"report -> {path}")
     return 0
 
 

@@ -15,6 +15,11 @@ from sami_ray.eval.targets import SWEEP_PREFIX, train_range
 MAX_EMBEDDING_POINTS = 2000  # t-SNE and UMAP cost grows with n^2 / n log n: subsample above this
 
 
+def _file_part(method: str) -> str:
+    """``satesac k=8`` -> ``satesac_k8``: a method or variant as part of a file name."""
+    return method.replace(" ", "_").replace("=", "")
+
+
 def _numeric_features(df) -> list[str]:
     cols = [c for c in df.columns if c.startswith(FEATURE_PREFIX)]
     return [c for c in cols if df[c].dropna().map(lambda v: isinstance(v, (int, float))).all()]
@@ -53,7 +58,7 @@ def _embedding(df, method: str, out: Path, family: str) -> tuple[str, Path] | No
         colourings["skill"] = first["skill"].fillna("none").to_numpy()
     title = f"{family} {label(method)} (seed {first['run_seed'].iloc[0]}): final-step contexts"
     path, _ = plots.embedding_figure(np.stack(first["context"].map(np.asarray)), colourings,
-                                     out / f"embeddings_{family}_{method}.png", title)
+                                     out / f"embeddings_{family}_{_file_part(method)}.png", title)
     return f"Context embeddings, {label(method)}", path
 
 
@@ -72,7 +77,7 @@ def _learning(runs: list[Run], out: Path, family: str) -> dict[str, Path]:
     for run in runs:
         curve = collect.learning_curve(run)
         if curve is not None:
-            curves.setdefault(run.method, []).append(curve)
+            curves.setdefault(run.key, []).append(curve)
     if not curves:
         return {}
     path = plots.learning_curves(curves, out / f"learning_{family}.png", f"{family}: training episode return")
@@ -93,7 +98,7 @@ def family_figures(df, runs: list[Run], out: Path, family: str, score: str, spli
         x_col, y_col = features[:2]
         for method in sorted(std["method"].unique(), key=method_key):
             grid, xs, ys = heatmap_grid(std[std["method"] == method], x_col, y_col, score)
-            name = f"heatmap_{family}_{method}.png"
+            name = f"heatmap_{family}_{_file_part(method)}.png"
             figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX):]} x {y_col[len(FEATURE_PREFIX):]} grid"] = \
                 plots.heatmaps(grid, xs, ys, x_col[len(FEATURE_PREFIX):], y_col[len(FEATURE_PREFIX):], out / name,
                                f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes")

@@ -14,7 +14,7 @@ import numpy as np
 
 from sami_ray.eval import collect, figures, stats
 from sami_ray.eval.runs import Run
-from sami_ray.eval.stats import PAIRS, label, method_key
+from sami_ray.eval.stats import PAIRS, label, method_key, variant_pairs
 
 
 def score_column(df) -> str:
@@ -40,18 +40,16 @@ def split_table(per_task, splits: list[str]) -> dict[str, dict[str, stats.MeanSt
     return out
 
 
-def welch_tests(per_task, splits: list[str]) -> list[dict]:
+def welch_tests(per_task, splits: list[str], pairs=PAIRS) -> list[dict]:
     per_run = per_task.groupby(["method", "run", "split"]).mean()
-    methods = set(per_run.index.get_level_values("method"))
     rows = []
-    for sa, base in PAIRS:
-        if sa in methods and base in methods:
-            for split in splits:
-                a = per_run.xs((sa, split), level=("method", "split")).values
-                b = per_run.xs((base, split), level=("method", "split")).values
-                w = stats.welch(a, b)
-                rows.append({"pair": f"{label(sa)} vs {label(base)}", "split": split, "t": w.t, "p": w.p,
-                             "n": [w.n_a, w.n_b], "text": str(w)})
+    for sa, base in variant_pairs(per_run.index.get_level_values("method"), pairs):
+        for split in splits:
+            a = per_run.xs((sa, split), level=("method", "split")).values
+            b = per_run.xs((base, split), level=("method", "split")).values
+            w = stats.welch(a, b)
+            rows.append({"pair": f"{label(sa)} vs {label(base)}", "split": split, "t": w.t, "p": w.p,
+                         "n": [w.n_a, w.n_b], "text": str(w)})
     return rows
 
 
@@ -61,7 +59,7 @@ def run_task_matrix(per_task, method: str, split: str) -> np.ndarray:
     return m.dropna(axis=1).to_numpy(float)
 
 
-def rliable_estimates(per_task, splits: list[str], reps: int) -> tuple[dict, dict]:
+def rliable_estimates(per_task, splits: list[str], reps: int, pairs=PAIRS) -> tuple[dict, dict]:
     """(split -> method -> IQM interval, 'X,Y' of split -> probability of improvement interval)."""
     methods = sorted(set(per_task.index.get_level_values("method")), key=method_key)
     iqm, improvement = {}, {}
@@ -70,8 +68,8 @@ def rliable_estimates(per_task, splits: list[str], reps: int) -> tuple[dict, dic
         scores = {m: s for m, s in scores.items() if s.size}
         if scores:
             iqm[split] = stats.iqm_intervals(scores, reps)
-        for sa, base in PAIRS:
-            if sa in scores and base in scores and scores[sa].shape[1] == scores[base].shape[1]:
+        for sa, base in variant_pairs(scores, pairs):
+            if scores[sa].shape[1] == scores[base].shape[1]:
                 key = f"{label(sa)} ({split}),{label(base)} ({split})"
                 improvement[key] = stats.improvement_probability(scores[sa], scores[base], reps)
     return iqm, improvement
@@ -114,7 +112,7 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
     return lines
 
 
-def family_section(df, runs: list[Run], out: Path, reps: int) -> tuple[list[str], dict]:
+def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS) -> tuple[list[str], dict]:
     family = df["family"].iloc[0]
     score = score_column(df)
     splits = collect.split_order(df["split"])
@@ -122,8 +120,8 @@ def family_section(df, runs: list[Run], out: Path, reps: int) -> tuple[list[str]
     lines = [f"## {family}", ""]
     if splits:  # evaluations of whole splits, not only of custom values or sweeps
         per_task = per_task_scores(df[df["split"].isin(splits)], score)
-        table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits)
-        iqm, improvement = rliable_estimates(per_task, splits, reps)
+        table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits, pairs)
+        iqm, improvement = rliable_estimates(per_task, splits, reps, pairs)
         lines += [*_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
     figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement)
     lines += [f"### {title}\n\n![{title}]({path.name})\n" for title, path in figs.items()]
@@ -142,8 +140,11 @@ def _protocol_line(df) -> str:
             f"context encoder updated online (checkpoints {', '.join(sorted(df['checkpoint'].unique()))}).")
 
 
-def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "") -> Path:
-    runs = collect.find_runs(paths)
+def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "", group_by: str = "",
+                 pairs=PAIRS) -> Path:
+    """The report of the runs under ``paths``; ``group_by`` splits methods by a config field (e.g.
+    ``contrast.k``), ``pairs`` are the (method, base) pairs tested, within each variant."""
+    runs = collect.find_runs(paths, group_by)
     df, missing = collect.episodes_frame(runs)
     out.mkdir(parents=True, exist_ok=True)
     lines = ["# Zero-shot evaluation report", ""]
@@ -153,7 +154,7 @@ def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "")
     lines += [f"Not evaluated (no eval/ yet): {', '.join(str(r.path) for r in missing)}." if missing else "", ""]
     numbers = {}
     for family, fdf in df.groupby("family"):
-        section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps)
+        section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps, pairs)
         lines += section
     (out / "results.json").write_text(json.dumps(numbers, indent=1, default=float))
     path = out / "report.md"

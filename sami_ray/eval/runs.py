@@ -21,10 +21,16 @@ class EvalError(ValueError):
 class Run:
     path: Path
     cfg: Config
+    variant: str = ""  # e.g. ``k=8`` when a report groups runs by a config field besides the method
 
     @property
     def method(self) -> str:
         return self.cfg.algo.method
+
+    @property
+    def key(self) -> str:
+        """The method, or ``method variant`` (``satesac k=8``): what a report groups runs by."""
+        return f"{self.method} {self.variant}" if self.variant else self.method
 
     @property
     def family(self) -> str:
@@ -35,11 +41,18 @@ class Run:
         return self.cfg.algo.seed
 
 
-def open_run(path: str | Path) -> Run:
+def open_run(path: str | Path, group_by: str = "") -> Run:
+    """The run at ``path``; ``group_by`` (``section.field``) names the field that tells its variant."""
     path = Path(path)
     if not (path / "config.yaml").is_file():
         raise ConfigError(f"{path}: not a run directory (no config.yaml)")
-    return Run(path, load_config(path / "config.yaml"))
+    cfg = load_config(path / "config.yaml")
+    if not group_by:
+        return Run(path, cfg)
+    section, _, name = group_by.partition(".")
+    if not hasattr(getattr(cfg, section, None), name):
+        raise EvalError(f"--group-by {group_by!r}: not a config field (section.field, e.g. contrast.k)")
+    return Run(path, cfg, f"{name}={getattr(getattr(cfg, section), name)}")
 
 
 def resolve_checkpoint(run: Run, which: str = "latest") -> Path:

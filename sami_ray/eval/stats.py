@@ -22,11 +22,36 @@ METHOD_ORDER = ("sac", "tesac", "ccm", "satesac", "saccm")
 
 
 def label(method: str) -> str:
-    return LABELS.get(method, method)
+    """``satesac`` -> SaTESAC; a variant ``satesac k=8`` (a report grouped by a field) -> SaTESAC (k=8)."""
+    base, _, variant = method.partition(" ")
+    return LABELS.get(base, base) + (f" ({variant})" if variant else "")
+
+
+def _number_or_text(value: str) -> tuple:
+    try:
+        return (0, float(value), "")
+    except ValueError:
+        return (1, 0.0, value)
 
 
 def method_key(method: str) -> tuple:
-    return (METHOD_ORDER.index(method) if method in METHOD_ORDER else len(METHOD_ORDER), method)
+    """The paper's method order, then a variant's value in numeric order (k=8 before k=64)."""
+    base, _, variant = method.partition(" ")
+    return (METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER), base,
+            _number_or_text(variant.partition("=")[2]))
+
+
+def variant_pairs(methods, pairs=PAIRS) -> list[tuple[str, str]]:
+    """The (Sa-method, base) pairs present among ``methods``; with variants, the pairs of equal variant."""
+    present = set(methods)
+    found = []
+    for sa, base in pairs:
+        for method in sorted(present, key=method_key):
+            name, _, variant = method.partition(" ")
+            other = f"{base} {variant}".strip()
+            if name == sa and other in present:
+                found.append((method, other))
+    return found
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,14 @@
+# Claim (b) at the reference scale: the four methods on Hopper, seeds 100-104 (20 runs).
+#   python tools/reproduce.py --claim one-skill --budget paper --address auto
+grid:
+  base: [configs/suite/hopper.yaml]
+  algo.method: [tesac, satesac, ccm, saccm]
+  algo.seed: [100, 101, 102, 103, 104]
+set:
+  runtime.device: cuda
+resources:
+  driver: {CPU: 1}
+  replay: {CPU: 1}
+  learner: {CPU: 1, GPU: 1}
+  worker: {CPU: 1}
+eval_episodes: 0

@@ -1,0 +1,371 @@
+"""Put one of the paper's claims to the test: its sweep, the zero-shot evaluation and the report.
+
+    python tools/reproduce.py --claim generalisation --budget small [--address auto] [--commit]
+
+Claims: ``generalisation`` (the Sa-methods beat their bases zero-shot, most on the extreme split),
+``one-skill`` (no loss on Hopper, where one skill suffices), ``small-k`` (SaTESAC keeps its return at
+small K where CCM degrades), ``skills`` (SaCCM finds distinct skills on Fetch push-or-pick).
+Budgets: ``small`` (a 2-core machine, at most about 2 hours per claim), ``paper`` (the reference
+scale, for a cluster with GPU learners), ``smoke`` (minutes: the small grid with one seed and tiny
+runs, to check the pipeline).
+
+Steps, all through the project's commands: ``sami-ray sweep --grid configs/reproduction/<claim>-<budget>.yaml``
+(a Tune experiment under ``<root>/<claim>-<budget>/``; the same command again continues it), then
+``sami-ray eval`` of each run as soon as it finishes, then ``sami-ray report``. The output folder
+(default ``results/reproduction/<claim>/``) holds report.md (tables, tests, figures and the claim's
+verdict), index.parquet (one row per run with its zero-shot scores) and configs/ (the sweep file
+and every run's config). It is rewritten after each finished run, and with ``--commit`` committed to
+git each time, so nothing finished is lost if the machine goes away mid-sweep.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import pandas as pd
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+SWEEPS = ROOT / "configs" / "reproduction"
+SIGNIFICANT = 0.05
+# the smoke budget: the small grid, one seed, runs of seconds (episodes of 50 steps)
+SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.train_every": 200,
+             "algo.gradient_steps": 2, "env.max_episode_steps": 50, "sac.hidden": [16, 16],
+             "encoder.hidden": 8, "contrast.window": 16, "replay.batch_trajectories": 4,
+             "replay.window": 8, "replay.burn_in": 8, "replay.state_stride": 8, "runtime.envs_per_worker": 2,
+             "runtime.chunk_steps": 200, "log.checkpoint_every": 600}
+EPISODES = {"smoke": 1, "small": 10, "paper": 100}  # evaluation episodes per task
+
+
+@dataclass(frozen=True)
+class Claim:
+    statement: str
+    family: str            # the family the verdict reads
+    paper: str             # the paper's finding, with its numbers
+    pairs: tuple = (("satesac", "tesac"), ("saccm", "ccm"))
+    group_by: str = ""     # a config field that tells variants of one method apart
+    note: str = ""
+    extra: list = field(default_factory=list)
+
+
+CLAIMS = {
+    "generalisation": Claim(
+        "The Sa-methods generalise better zero-shot than their bases, most on the extreme split.",
+        "CrippledHalfCheetah",
+        "Crippled HalfCheetah test return (train / moderate / extreme): TESAC 4042 / 1050 / 782, SaTESAC "
+        "4385 / 2442 / 1599; HalfCheetah: TESAC 6298 / 3173 / 1159, CCM 6955 / 3963 / 1325, SaTESAC "
+        "7430 / 4058 / 1780, SaCCM 7154 / 3849 / 1926 (1.6M env steps, 5 seeds)."),
+    "one-skill": Claim(
+        "Where one skill suffices (Hopper), the Sa-methods lose nothing against their bases.", "Hopper",
+        "Hopper shows no gain from the Sa-methods (one skill suffices there)."),
+    "small-k": Claim(
+        "SaTESAC keeps its zero-shot return with few contrastive samples K, where CCM (InfoNCE over "
+        "tasks) degrades.", "CrippledHalfCheetah",
+        "SaNCE needs a small K (its negatives come from the same task); InfoNCE-style CCM needs a large K "
+        "(the log-K bound).", pairs=(("satesac", "ccm"),), group_by="contrast.k"),
+    "skills": Claim(
+        "SaCCM learns distinct skills (push as against pick and place) as cube mass and table friction "
+        "change, and succeeds more often than TESAC.", "Fetch",
+        "Panda-gym success rate (train / moderate / extreme): TESAC 0.50 / 0.31 / 0.22, SaCCM 0.93 / 0.57 / "
+        "0.36; skills change with cube mass and friction.", pairs=(("saccm", "tesac"),)),
+}
+
+
+def cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "sami_ray.cli", *args]
+
+
+def _env() -> dict:
+    """This checkout's code for every command and the Ray workers they start."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+
+
+def sweep_file(claim: str, budget: str, out: Path) -> Path:
+    """The sweep file this budget runs, copied to ``out/configs/`` (the smoke budget's is derived)."""
+    data = yaml.safe_load((SWEEPS / f"{claim}-{'small' if budget == 'smoke' else budget}.yaml").read_text())
+    if budget == "smoke":
+        data["grid"]["algo.seed"] = [100]
+        data["set"] = {**data.get("set", {}), **SMOKE_SET}
+        if claim == "small-k":
+            data["grid"]["contrast.k"] = [4, 8]
+    target = out / "configs" / f"{claim}-{budget}.yaml"
+    target.parent.mkdir(parents=True, exist_ok=True)
+    target.write_text(yaml.safe_dump(data, sort_keys=False))
+    return target
+
+
+# ---- the claim's numbers and verdict, from `sami-ray report`'s results.json ----
+
+def _mean(table: dict, method: str, split: str) -> float:
+    return table.get(method, {}).get(split, {}).get("mean", float("nan"))
+
+
+def _p(welch: list[dict], pair: str, split: str) -> float:
+    return next((r["p"] for r in welch if r["pair"] == pair and r["split"] == split), float("nan"))
+
+
+def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
+    """Per pair and split: the Sa-method's mean minus its base's, and Welch's p."""
+    from sami_ray.eval.stats import label
+
+    rows = []
+    for sa, base in pairs:
+        for split in numbers["splits"]:
+            pair = f"{label(sa)} vs {label(base)}"
+            rows.append({"pair": pair, "split": split, "p": _p(numbers["welch"], pair, split),
+                         "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)})
+    return rows
+
+
+def _fmt(row: dict) -> str:
+    return f"{row['pair']} on {row['split']}: {row['gain']:+.1f} (p = {row['p']:.3f})"
+
+
+def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
+    rows = [r for r in _gains(numbers, pairs) if r["split"] in ("moderate", "extreme")]
+    if not rows:
+        return "not run", "no test split was evaluated"
+    ahead = [r for r in rows if r["gain"] > 0]
+    extreme = [r for r in rows if r["split"] == "extreme"]
+    if len(ahead) == len(rows) and all(r["p"] < SIGNIFICANT for r in extreme):
+        return "reproduced", "; ".join(map(_fmt, rows))
+    if any(r["gain"] > 0 for r in extreme):
+        return "partly", "; ".join(map(_fmt, rows))
+    return "not reproduced", "; ".join(map(_fmt, rows))
+
+
+def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
+    rows = _gains(numbers, pairs)
+    losses = [r for r in rows if r["gain"] < 0 and r["p"] < SIGNIFICANT]
+    word = "not reproduced" if losses else "reproduced"
+    return word, "; ".join(map(_fmt, losses or rows))
+
+
+def verdict_small_k(numbers: dict, pairs: list) -> tuple[str, str]:
+    """SaTESAC ahead of CCM at the smallest K, and CCM losing more than SaTESAC from the largest K."""
+    table, splits = numbers["table"], numbers["splits"]
+    ks = sorted({int(m.split("k=")[1]) for m in table if "k=" in m})
+    if len(ks) < 2:
+        return "not run", "fewer than two values of K were evaluated"
+    lo, hi = ks[0], ks[-1]
+
+    def score(method: str, k: int) -> float:  # the mean over the evaluated splits
+        return sum(_mean(table, f"{method} k={k}", s) for s in splits) / len(splits)
+    drop = {m: score(m, hi) - score(m, lo) for m in ("satesac", "ccm")}
+    at_lo = [r for r in _gains(numbers, [(f"satesac k={lo}", f"ccm k={lo}")])]
+    ahead = all(r["gain"] > 0 for r in at_lo) and any(r["p"] < SIGNIFICANT for r in at_lo)
+    robust = drop["ccm"] > drop["satesac"]
+    why = (f"from K={hi} to K={lo} SaTESAC changes by {-drop['satesac']:+.1f} and CCM by {-drop['ccm']:+.1f} "
+           f"(mean over splits); at K={lo}: " + "; ".join(map(_fmt, at_lo)))
+    word = "reproduced" if ahead and robust else "partly" if ahead or robust else "not reproduced"
+    return word, why
+
+
+def verdict_skills(numbers: dict, pairs: list, skills: pd.DataFrame) -> tuple[str, str]:
+    word, why = verdict_generalisation(numbers, pairs)
+    sa = skills[skills["method"] == pairs[0][0]]
+    used = sorted(c for c in sa.columns if c not in ("method", "cell") and sa[c].mean() >= 0.1)
+    distinct = len(used) >= 2
+    why += f"; {pairs[0][0]} uses {', '.join(used) or 'no skill'} in at least 10% of its episodes"
+    if word == "reproduced" and not distinct:
+        word = "partly"
+    return word, why
+
+
+VERDICTS = {"generalisation": verdict_generalisation, "one-skill": verdict_one_skill,
+            "small-k": verdict_small_k}
+
+
+def skill_rates(frame: pd.DataFrame) -> pd.DataFrame:
+    """Per method and feature cell: the fraction of episodes of each skill."""
+    features = [c for c in frame.columns if c.startswith("feature.")]
+    cells = frame[features].astype(str).agg(", ".join, axis=1) if features else frame["task_id"].astype(str)
+    counts = frame.assign(cell=cells).groupby(["method", "cell"])["skill"].value_counts(normalize=True)
+    return counts.unstack("skill", fill_value=0.0).reset_index()
+
+
+# ---- one pass: evaluate what finished, rebuild the report, the index and the configs ----
+
+@dataclass
+class Reproduction:
+    claim: str
+    budget: str
+    root: Path          # log.root of the sweep's runs
+    out: Path
+    address: str = ""
+    commit: bool = False
+    evaluated: set = field(default_factory=set)
+
+    @property
+    def name(self) -> str:
+        return f"{self.claim}-{self.budget}"
+
+    @property
+    def experiment(self) -> Path:
+        return self.root / self.name
+
+    def finished_runs(self) -> list[Path]:
+        runs = []
+        for summary in sorted(self.experiment.glob("trials/*/summary.json")):
+            if json.loads(summary.read_text()).get("status") == "completed":
+                runs.append(summary.parent)
+        return runs
+
+    def evaluate(self, run: Path) -> None:
+        from sami_ray.eval.store import latest_eval_dir
+
+        if latest_eval_dir(run) is None:
+            args = ["eval", str(run), "--episodes", str(EPISODES[self.budget]), "--workers", "1", "--no-progress"]
+            subprocess.run(cli(*args, *(["--address", self.address] if self.address else [])), check=True, env=_env())
+        self.evaluated.add(run)
+
+    def publish(self, total: int) -> str:
+        """report.md, index.parquet and configs/ for the runs evaluated so far; returns the verdict."""
+        claim = CLAIMS[self.claim]
+        runs = sorted(self.evaluated)
+        note = (f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{self.budget}`: "
+                f"`configs/{self.name}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
+                f"{EPISODES[self.budget]} deterministic episodes per task).")
+        args = ["report", *map(str, runs), "--out", str(self.out), "--note", note, "--bootstrap", "2000"]
+        args += ["--group-by", claim.group_by] if claim.group_by else []
+        args += [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
+        subprocess.run(cli(*args), check=True, env=_env())
+        frame = self.index(runs)
+        frame.to_parquet(self.out / "index.parquet", index=False)
+        for run in runs:
+            shutil.copy(run / "config.yaml", self.out / "configs" / f"{run.name}.yaml")
+        word, why = self.verdict(frame)
+        self._append_verdict(word, why, len(runs), total)
+        return word
+
+    def index(self, runs: list[Path]) -> pd.DataFrame:
+        from sami_ray.config import load_config
+        from sami_ray.eval.store import latest_eval_dir
+
+        rows = []
+        for run in runs:
+            cfg = load_config(run / "config.yaml")
+            summary = json.loads((run / "summary.json").read_text())
+            per_split = json.loads((latest_eval_dir(run) / "per_split.json").read_text())
+            row = {"run": run.name, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed,
+                   "k": cfg.contrast.k, "env_steps": summary["counters"]["env_steps"],
+                   "updates": summary["counters"]["updates"]}
+            row.update({f"eval_{s}": v["mean"] for s, v in per_split.items()})
+            row.update({f"success_{s}": v["success_rate"] for s, v in per_split.items() if "success_rate" in v})
+            rows.append(row)
+        return pd.DataFrame(rows)
+
+    def verdict(self, frame: pd.DataFrame) -> tuple[str, str]:
+        claim = CLAIMS[self.claim]
+        numbers = json.loads((self.out / "results.json").read_text()).get(claim.family)
+        if numbers is None:
+            return "not run", f"no {claim.family} run was evaluated"
+        pairs = [(a, b) for a, b in _variant_pairs(numbers["table"], claim.pairs)]
+        if self.claim == "skills":
+            from sami_ray.eval import collect
+
+            episodes, _ = collect.episodes_frame(collect.find_runs(sorted(self.evaluated)))
+            rates = skill_rates(episodes)
+            rates.to_csv(self.out / "skill_rates.csv", index=False)
+            return verdict_skills(numbers, pairs, rates)
+        if self.claim == "small-k":
+            return verdict_small_k(numbers, pairs)
+        return VERDICTS[self.claim](numbers, pairs)
+
+    def _append_verdict(self, word: str, why: str, done: int, total: int) -> None:
+        report = self.out / "report.md"
+        state = "" if done == total else f" (partial: {done} of {total} runs)"
+        lines = ["", f"## Verdict{state}: {word}", "", why + ".", "",
+                 f"Rule: {VERDICT_RULES[self.claim]} (significance: Welch's p < {SIGNIFICANT}).", ""]
+        report.write_text(report.read_text() + "\n".join(lines))
+        (self.out / "verdict.json").write_text(json.dumps(
+            {"claim": self.claim, "budget": self.budget, "verdict": word, "why": why, "runs": done,
+             "of": total}, indent=1))
+
+
+VERDICT_RULES = {
+    "generalisation": "reproduced when every Sa-method is ahead of its base on moderate and extreme and "
+                      "significantly on extreme; partly when it is ahead on extreme; otherwise not reproduced",
+    "one-skill": "reproduced when no Sa-method is significantly behind its base on any split",
+    "small-k": "reproduced when SaTESAC is ahead of CCM at the smallest K on every split (significantly on "
+               "one) and CCM loses more than SaTESAC from the largest K to the smallest; partly when one holds",
+    "skills": "as generalisation on the success rate, and SaCCM uses at least two skills in 10% of its "
+              "episodes or more",
+}
+
+
+def _variant_pairs(table: dict, pairs: tuple) -> list[tuple[str, str]]:
+    from sami_ray.eval.stats import variant_pairs
+
+    return variant_pairs(table, pairs)
+
+
+def git_commit(out: Path, message: str) -> None:
+    """Commits the output folder alone (retrying while another git command holds the index)."""
+    for _ in range(10):
+        add = subprocess.run(["git", "add", "--", str(out)], cwd=ROOT, capture_output=True, text=True)
+        done = add.returncode == 0 and subprocess.run(
+            ["git", "commit", "-q", "-m", message, "--", str(out)], cwd=ROOT, capture_output=True,
+            text=True).returncode in (0, 1)
+        if done:
+            return
+        time.sleep(3)
+    print(f"reproduce: could not commit {out} (git index busy)", file=sys.stderr)
+
+
+def total_trials(grid: Path) -> int:
+    from sami_ray.runtime.experiment import grid_combinations, read_sweep_file
+
+    return len(grid_combinations(read_sweep_file(grid)))
+
+
+def run(rep: Reproduction, poll_s: float = 20.0) -> int:
+    grid = sweep_file(rep.claim, rep.budget, rep.out)
+    total = total_trials(grid)
+    command = cli("sweep", "--grid", str(grid), "--name", rep.name, "--set", f"log.root={rep.root}",
+                  *(["--address", rep.address] if rep.address else []))
+    print("reproduce: " + " ".join(command[2:]), flush=True)
+    sweep = subprocess.Popen(command, cwd=ROOT, env=_env())
+    while True:
+        running = sweep.poll() is None
+        new = [r for r in rep.finished_runs() if r not in rep.evaluated]
+        for run_dir in new:
+            rep.evaluate(run_dir)
+        if new:
+            word = rep.publish(total)
+            print(f"reproduce: {len(rep.evaluated)} of {total} runs evaluated; verdict so far: {word}", flush=True)
+            if rep.commit:
+                git_commit(rep.out, f"Reproduction of the {rep.claim} claim ({rep.budget} budget): "
+                                    f"{len(rep.evaluated)} of {total} runs, verdict so far {word}")
+        if not running:
+            break
+        time.sleep(poll_s)
+    if sweep.returncode:
+        print(f"reproduce: the sweep exited with {sweep.returncode}; run the same command again to continue it",
+              file=sys.stderr)
+    return sweep.returncode
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--claim", required=True, choices=sorted(CLAIMS))
+    p.add_argument("--budget", default="small", choices=("small", "paper", "smoke"))
+    p.add_argument("--address", default="", help="Ray address to join (e.g. auto); empty = Ray in-process")
+    p.add_argument("--root", type=Path, default=ROOT / "runs" / "reproduction",
+                   help="where the sweep's runs go (default runs/reproduction)")
+    p.add_argument("--out", type=Path, help="default results/reproduction/<claim>")
+    p.add_argument("--commit", action="store_true", help="git-commit the output folder after each finished run")
+    args = p.parse_args(argv)
+    out = (args.out or ROOT / "results" / "reproduction" / args.claim).resolve()
+    return run(Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
