@@ -57,6 +57,19 @@ def test_results_do_not_depend_on_where_or_on_how_many_workers_they_run(pendulum
     assert here["extreme"]["per_task"] == one["extreme"]["per_task"] == two["extreme"]["per_task"]
 
 
+def test_eval_in_process_gives_the_ray_workers_results(pendulum_run, capsys):
+    run_dir, _ = pendulum_run
+    out = run_dir / "eval" / CKPT / "per_task.json"
+    assert main(["eval", str(run_dir), "--split", "extreme", "--episodes", "2", "--no-progress"]) == 0
+    on_ray = json.loads(out.read_text())["extreme"]
+    assert main(["eval", str(run_dir), "--split", "extreme", "--episodes", "2", "--no-progress",
+                 "--backend", "inprocess"]) == 0
+    assert json.loads(out.read_text())["extreme"] == on_ray
+    capsys.readouterr()
+    assert main(["eval", str(run_dir), "--backend", "inprocess", "--address", "auto"]) == 2
+    assert "--backend inprocess --address auto" in capsys.readouterr().err
+
+
 def test_off_grid_features_change_the_simulator_and_are_recorded(pendulum_run):
     from sami_ray.eval.runs import open_run
     from sami_ray.eval.targets import feature_target, make_target_env

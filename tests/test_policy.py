@@ -63,3 +63,21 @@ def test_act_without_encoder_equals_actor_module():
         expected = policy.actor(torch.as_tensor(obs))[0].numpy()
     np.testing.assert_allclose(action, expected, atol=1e-6)
     assert state.shape == (5, 2, 0)
+
+
+def test_act_follows_every_weight_broadcast():
+    """The acting views are taken once; each later broadcast must still reach them."""
+    policy = _policy("satesac")
+    obs = np.random.default_rng(2).normal(size=(4, 3)).astype(np.float32)
+    args = (obs, np.zeros((4, 1), np.float32), policy.initial_state(4), np.ones(4, bool), True)
+    before, _ = policy.act(*args)
+    cfg = load_config(None, ["env.family=Pendulum", "algo.method=satesac", "encoder.hidden=16",
+                             "sac.hidden=[32,32]"])
+    other = Learner(cfg, probe_env(cfg))
+    for p in list(other.actor.parameters()) + list(other.encoder.parameters()):
+        p.data.normal_(0, 0.1)  # small: actions away from the bounds, where tanh would saturate
+    policy.load_weights(2, other.acting_weights())
+    after, _ = policy.act(*args)
+    expected, _ = Policy.from_learner(other).act(*args)
+    assert np.abs(after - before).max() > 1e-3
+    np.testing.assert_allclose(after, expected, atol=1e-6)

@@ -267,7 +267,7 @@ class Bench:
     def system_steps(self, schedule: str) -> int:
         """Measured env steps of a whole-system row on a HalfCheetah schedule."""
         if schedule == "utd1":
-            return 300 if self.quick else 1000
+            return 300 if self.quick else 2000
         return 1024 if self.quick else 4096
 
 

@@ -23,6 +23,7 @@ import argparse
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import time
@@ -218,13 +219,19 @@ class Reproduction:
                 runs.append(summary.parent)
         return runs
 
-    def evaluate(self, run: Path) -> None:
+    def evaluate(self, run: Path) -> bool:
+        """``sami-ray eval`` of a finished run (once): on the cluster it joins, else in this machine's one
+        process beside the sweep (no second Ray). False if it failed (tried again at the next poll)."""
         from sami_ray.eval.store import latest_eval_dir
 
         if latest_eval_dir(run) is None:
-            args = ["eval", str(run), "--episodes", str(EPISODES[self.budget]), "--workers", "1", "--no-progress"]
-            subprocess.run(cli(*args, *(["--address", self.address] if self.address else [])), check=True, env=_env())
+            args = ["eval", str(run), "--episodes", str(EPISODES[self.budget]), "--no-progress"]
+            args += ["--address", self.address] if self.address else ["--backend", "inprocess"]
+            if subprocess.run(cli(*args), env=_env()).returncode != 0:
+                print(f"reproduce: evaluating {run} failed; trying again at the next poll", file=sys.stderr)
+                return False
         self.evaluated.add(run)
+        return True
 
     def publish(self, total: int) -> str:
         """report.md, index.parquet and configs/ for the runs evaluated so far; returns the verdict."""
@@ -307,12 +314,12 @@ def _variant_pairs(table: dict, pairs: tuple) -> list[tuple[str, str]]:
     return variant_pairs(table, pairs)
 
 
-def git_commit(out: Path, message: str) -> None:
+def git_commit(out: Path, message: str, repo: Path = ROOT) -> None:
     """Commits the output folder alone (retrying while another git command holds the index)."""
     for _ in range(10):
-        add = subprocess.run(["git", "add", "--", str(out)], cwd=ROOT, capture_output=True, text=True)
+        add = subprocess.run(["git", "add", "--", str(out)], cwd=repo, capture_output=True, text=True)
         done = add.returncode == 0 and subprocess.run(
-            ["git", "commit", "-q", "-m", message, "--", str(out)], cwd=ROOT, capture_output=True,
+            ["git", "commit", "-q", "-m", message, "--", str(out)], cwd=repo, capture_output=True,
             text=True).returncode in (0, 1)
         if done:
             return
@@ -333,11 +340,23 @@ def run(rep: Reproduction, poll_s: float = 20.0) -> int:
                   *(["--address", rep.address] if rep.address else []))
     print("reproduce: " + " ".join(command[2:]), flush=True)
     sweep = subprocess.Popen(command, cwd=ROOT, env=_env())
+    try:
+        failures = follow(rep, sweep, total, poll_s)
+    finally:
+        if sweep.poll() is None:  # this process failed or was interrupted: let Tune save its state
+            sweep.send_signal(signal.SIGINT)
+            sweep.wait()
+    if sweep.returncode or failures:
+        print(f"reproduce: the sweep exited with {sweep.returncode}, {failures} runs not evaluated; run the same "
+              f"command again to continue", file=sys.stderr)
+    return sweep.returncode or (1 if failures else 0)
+
+
+def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float) -> int:
+    """Evaluates and publishes each run as it finishes, until the sweep ends; returns the runs left."""
     while True:
         running = sweep.poll() is None
-        new = [r for r in rep.finished_runs() if r not in rep.evaluated]
-        for run_dir in new:
-            rep.evaluate(run_dir)
+        new = [r for r in rep.finished_runs() if r not in rep.evaluated and rep.evaluate(r)]
         if new:
             word = rep.publish(total)
             print(f"reproduce: {len(rep.evaluated)} of {total} runs evaluated; verdict so far: {word}", flush=True)
@@ -345,12 +364,8 @@ def run(rep: Reproduction, poll_s: float = 20.0) -> int:
                 git_commit(rep.out, f"Reproduction of the {rep.claim} claim ({rep.budget} budget): "
                                     f"{len(rep.evaluated)} of {total} runs, verdict so far {word}")
         if not running:
-            break
+            return len([r for r in rep.finished_runs() if r not in rep.evaluated])
         time.sleep(poll_s)
-    if sweep.returncode:
-        print(f"reproduce: the sweep exited with {sweep.returncode}; run the same command again to continue it",
-              file=sys.stderr)
-    return sweep.returncode
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -27,6 +27,10 @@ class Policy:
         self.actor, self.encoder = make_actor(cfg, env), make_encoder(cfg, env)
         self.act_dim, self.hidden = env.act_dim, encoder_hidden(cfg)
         self.version = 0
+        # the fused acting steps' operands, taken once: the modules stay on the CPU and
+        # ``load_weights`` copies into them in place, so these views stay current
+        self._actor_views = self.actor.acting_views()
+        self._encoder_views = self.encoder.acting_views() if self.encoder is not None else None
 
     @classmethod
     def from_learner(cls, learner: Learner) -> "Policy":
@@ -50,13 +54,13 @@ class Policy:
         """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
         obs_t = _float_tensor(obs)
         if self.encoder is None:
-            return self.actor.act(obs_t, deterministic).numpy(), state
+            return self.actor.act(obs_t, deterministic, self._actor_views).numpy(), state
         prev, st = _float_tensor(prev_action), _float_tensor(state)
         if episode_start.any():  # a_{-1} = 0 and a zero state at an episode start
             keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]   # [n, 1]
             prev, st = prev * keep, st * keep[:, :, None]
-        ctx, (h, c) = self.encoder.step(torch.cat([prev, obs_t], -1), st.unbind(1))  # [n, D]
-        action = self.actor.act(torch.cat([obs_t, ctx], -1), deterministic)
+        ctx, (h, c) = self.encoder.step(torch.cat([prev, obs_t], -1), st.unbind(1), self._encoder_views)  # [n, D]
+        action = self.actor.act(torch.cat([obs_t, ctx], -1), deterministic, self._actor_views)
         return action.numpy(), torch.stack([h, c], 1).numpy()
 
     @torch.no_grad()

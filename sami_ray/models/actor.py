@@ -38,15 +38,23 @@ class TanhGaussianActor(nn.Module):
         log_prob = (gauss - log_det).sum(-1)
         return a * self.action_scale + self.action_bias, log_prob
 
-    def act(self, obs: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+    def acting_views(self) -> tuple:
+        """((bias, weight^T) per layer, action scale, action bias): the operands of ``act``. They are views
+        of the parameters, so in-place updates (``load_state_dict``, optimiser steps) keep them current;
+        take them again after moving the module (``.to``)."""
+        layers = tuple((m.bias.detach(), m.weight.detach().t()) for m in self._linears)
+        return layers, self.action_scale, self.action_bias
+
+    def act(self, obs: torch.Tensor, deterministic: bool = False, views: tuple | None = None) -> torch.Tensor:
         """The action of ``forward`` without its log-probability, as fused ops (``addmm`` per layer, in-place
         activations): acting calls it once per env step, where each operator's dispatch costs as much as
-        its maths. Verified equal to ``forward`` in the tests."""
-        *hidden, out = self._linears
+        its maths, so a caller that acts often passes ``acting_views()`` taken once. Verified equal to
+        ``forward`` in the tests."""
+        (*hidden, (b_out, w_out_t)), scale, bias = views or self.acting_views()
         x = obs
-        for layer in hidden:
-            x = torch.addmm(layer.bias, x, layer.weight.t()).relu_()
-        mean, log_std = torch.addmm(out.bias, x, out.weight.t()).chunk(2, dim=-1)
+        for b, w_t in hidden:
+            x = torch.addmm(b, x, w_t).relu_()
+        mean, log_std = torch.addmm(b_out, x, w_out_t).chunk(2, dim=-1)
         u = mean if deterministic else torch.addcmul(
             mean, log_std.clamp(LOG_STD_MIN, LOG_STD_MAX).exp_(), torch.randn_like(mean))
-        return torch.addcmul(self.action_bias, u.tanh_(), self.action_scale)
+        return torch.addcmul(bias, u.tanh_(), scale)

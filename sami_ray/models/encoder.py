@@ -29,13 +29,21 @@ class ContextEncoder(nn.Module):
         out, state = self.lstm(seq, state)
         return self.head(torch.relu(out)).float(), state  # fp32 contexts, also under bf16 autocast
 
-    def step(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor]
+    def acting_views(self) -> tuple:
+        """(W_ih, W_hh, head bias, head weight^T): the operands of ``step``, views of the parameters (kept
+        current by in-place updates; take them again after moving the module)."""
+        return (self.lstm.weight_ih_l0.detach(), self.lstm.weight_hh_l0.detach(), self.head.bias.detach(),
+                self.head.weight.detach().t())
+
+    def step(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor], views: tuple | None = None
              ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
         """One step of ``forward`` for n environments at once: x [n, in], (h, c) [n, H] each -> (c_t [n, D],
         (h, c)). The same maths as fused ops -- the cell ``nn.LSTM`` runs, with its bias-free weights
-        (gates i, f, g, o) -- because acting calls it once per env step, where dispatch dominates."""
-        h, c = torch.lstm_cell(x, state, self.lstm.weight_ih_l0, self.lstm.weight_hh_l0)
-        return torch.addmm(self.head.bias, h.relu(), self.head.weight.t()), (h, c)
+        (gates i, f, g, o) -- because acting calls it once per env step, where dispatch dominates; a caller
+        that acts often passes ``acting_views()`` taken once."""
+        w_ih, w_hh, b_head, w_head_t = views or self.acting_views()
+        h, c = torch.lstm_cell(x, state, w_ih, w_hh)
+        return torch.addmm(b_head, h.relu(), w_head_t), (h, c)
 
     def keys(self, contexts: torch.Tensor) -> torch.Tensor:
         return contexts if self.key_projection is None else self.key_projection(contexts).float()

@@ -26,6 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                                              "for one run, sweep-<feature>.png here for several)")
     p.add_argument("--workers", type=int, default=0, help="evaluation actors; 0 = one per CPU")
     p.add_argument("--address", default="", help="Ray address to join; empty = start Ray in-process")
+    p.add_argument("--backend", choices=("ray", "inprocess"), default="ray",
+                   help="ray = evaluation actors; inprocess = every episode in this process, no Ray (beside "
+                        "a running experiment on a small machine; the results are the same)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -52,13 +55,16 @@ def eval_command(args: argparse.Namespace) -> int:
         raise EvalError(f"--episodes={args.episodes} --workers={args.workers}: allowed episodes >= 1, workers >= 0")
     runs = [open_run(p) for p in args.run_dirs]
     plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
-    from sami_ray.eval.protocol import evaluate_checkpoint
+    from sami_ray.eval.protocol import evaluate_checkpoint, run_in_process
     from sami_ray.runtime.evaluation import ray_runner
 
-    _init_ray(runs[0], args.address)
+    if args.backend == "inprocess" and args.address:
+        raise EvalError(f"--backend inprocess --address {args.address}: the in-process backend joins no cluster")
+    if args.backend == "ray":
+        _init_ray(runs[0], args.address)
+    runner = ray_runner(args.workers) if args.backend == "ray" else run_in_process
     for run, ckpt, targets in plan:
-        results = evaluate_checkpoint(run, ckpt, targets, args.episodes, ray_runner(args.workers),
-                                      progress=not args.no_progress)
+        results = evaluate_checkpoint(run, ckpt, targets, args.episodes, runner, progress=not args.no_progress)
         for split, r in results.items():
             print(f"{run.path}  {ckpt.name}  {split}: mean return {r['mean']:.2f} over {r['tasks']} tasks "
                   f"x {args.episodes} episodes" + (f", success {r['success_rate']:.2f}" if "success_rate" in r else ""))

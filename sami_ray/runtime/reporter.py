@@ -2,9 +2,10 @@
 
 Rates: ``rates`` covers the whole session; ``steady`` one window for env steps *and* updates, from the
 first moment the learner has caught up with the schedule (it owes no more than the lag limit) to the
-last result booked. Updates in that window differ from the schedule's share of its env steps by at most
-the lag limit, so the two rates agree with the update-to-data ratio (the random warm-up, and a learner
-catching up after workers raced ahead before the first episode ended, are both outside it).
+last result that brought env steps. Updates in that window differ from the schedule's share of its env
+steps by at most the lag limit (it owes at most that at both ends), so the two rates agree with the
+update-to-data ratio (the random warm-up, a learner catching up after workers raced ahead before the
+first episode ended, and the final drain of owed updates are all outside it).
 """
 from __future__ import annotations
 
@@ -38,11 +39,15 @@ class Reporter:
         self.tb.learner_metrics(metrics, env_steps)
 
     def booked(self, env_steps: int, updates: int, caught_up: bool) -> None:
-        """Called after every booked result: moves the steady window's end (and starts it once)."""
+        """Called after every booked result: starts the steady window once, and moves its end to each
+        booking that brings env steps (the final drain of owed updates, after sampling has ended, is not
+        the steady regime: in a short run it would count a chunk's updates against no env steps)."""
         now = time.monotonic()
-        if self.window is None and caught_up:
-            self.window = (now, env_steps, updates)
-        self.last = (now, env_steps, updates)
+        if self.window is None:
+            if caught_up:
+                self.window = self.last = (now, env_steps, updates)
+        elif env_steps > self.last[1]:
+            self.last = (now, env_steps, updates)
 
     def recent_return(self) -> float:
         """The mean return of the last 20 episodes (nan before the first)."""

@@ -1,0 +1,135 @@
+"""tools/reproduce.py: a claim's sweep, evaluation, report and verdict, resumable, committed as it goes."""
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEC = importlib.util.spec_from_file_location("reproduce", ROOT / "tools" / "reproduce.py")
+reproduce = importlib.util.module_from_spec(SPEC)
+sys.modules["reproduce"] = reproduce  # dataclasses look their module up while the class is made
+SPEC.loader.exec_module(reproduce)
+
+
+def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extreme")) -> dict:
+    """A family's entry of results.json: method -> split -> mean, and Welch rows (pair, split, p)."""
+    return {"splits": list(splits),
+            "table": {m: {s: {"mean": v} for s, v in zip(splits, values)} for m, values in table.items()},
+            "welch": [{"pair": pair, "split": split, "p": p} for pair, split, p in welch]}
+
+
+PAIR = [("satesac", "tesac")]
+
+
+def test_generalisation_verdicts_follow_the_stated_rule():
+    table = {"tesac": [100, 50, 20], "satesac": [110, 80, 60]}
+    significant = [("SaTESAC vs TESAC", "moderate", 0.2), ("SaTESAC vs TESAC", "extreme", 0.01)]
+    word, why = reproduce.verdict_generalisation(_numbers(table, significant), PAIR)
+    assert word == "reproduced" and "+40.0 (p = 0.010)" in why
+    not_significant = [("SaTESAC vs TESAC", "moderate", 0.2), ("SaTESAC vs TESAC", "extreme", 0.3)]
+    assert reproduce.verdict_generalisation(_numbers(table, not_significant), PAIR)[0] == "partly"
+    behind = {"tesac": [100, 50, 20], "satesac": [110, 80, 10]}
+    assert reproduce.verdict_generalisation(_numbers(behind, significant), PAIR)[0] == "not reproduced"
+    assert reproduce.verdict_generalisation(_numbers(table, [], splits=("train",)), PAIR)[0] == "not run"
+
+
+def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
+    rows = [("SaTESAC vs TESAC", s, 0.01) for s in ("train", "moderate", "extreme")]
+    assert reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
+                                       PAIR)[0] == "reproduced"
+    assert reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows),
+                                       PAIR)[0] == "not reproduced"
+
+
+def test_small_k_needs_sance_ahead_at_small_k_and_ccm_losing_more():
+    welch = [("SaTESAC (k=8) vs CCM (k=8)", s, 0.01) for s in ("train", "moderate", "extreme")]
+    holds = {"ccm k=8": [50, 40, 30], "ccm k=64": [90, 80, 70], "satesac k=8": [95, 85, 75],
+             "satesac k=64": [96, 86, 76]}
+    word, why = reproduce.verdict_small_k(_numbers(holds, welch), [])
+    assert word == "reproduced" and "K=64 to K=8" in why
+    ccm_robust = dict(holds, **{"ccm k=64": [50, 40, 30]})       # CCM loses nothing: only one half holds
+    assert reproduce.verdict_small_k(_numbers(ccm_robust, welch), [])[0] == "partly"
+    neither = dict(ccm_robust, **{"satesac k=8": [40, 30, 20]})
+    assert reproduce.verdict_small_k(_numbers(neither, welch), [])[0] == "not reproduced"
+    one_k = {"ccm k=8": [1, 1, 1], "satesac k=8": [2, 2, 2]}
+    assert reproduce.verdict_small_k(_numbers(one_k, welch), [])[0] == "not run"
+
+
+def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
+    from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
+    from sami_ray.runtime.sweep import load_bases
+
+    for claim in reproduce.CLAIMS:
+        for budget in ("small", "paper"):
+            exp = read_sweep_file(reproduce.SWEEPS / f"{claim}-{budget}.yaml")
+            cwd = os.getcwd()
+            os.chdir(ROOT)  # base files are named relative to the checkout
+            try:
+                configs = check_all(load_bases(None, [], exp, None), exp, grid_combinations(exp))
+            finally:
+                os.chdir(cwd)
+            assert {c.algo.seed for c in configs} <= {100, 101, 102, 103, 104}
+            assert exp.eval_episodes == 0  # evaluated by `sami-ray eval` afterwards
+            if budget == "small":
+                assert max(c.algo.total_env_steps for c in configs) <= 100_000
+            assert {c.env.family for c in configs} >= {reproduce.CLAIMS[claim].family}
+
+
+def test_git_commit_commits_the_output_folder_alone(tmp_path, monkeypatch):
+    repo = tmp_path / "repo"
+    repo.mkdir()
+    git = ["git", "-c", "user.name=t", "-c", "user.email=t@t"]
+    subprocess.run(["git", "init", "-q"], cwd=repo, check=True)
+    subprocess.run(git + ["commit", "-q", "--allow-empty", "-m", "start"], cwd=repo, check=True)
+    (repo / "other.txt").write_text("work in progress")
+    subprocess.run(["git", "add", "other.txt"], cwd=repo, check=True)
+    out = repo / "results" / "claim"
+    out.mkdir(parents=True)
+    (out / "report.md").write_text("# report")
+    for who in ("AUTHOR", "COMMITTER"):
+        monkeypatch.setenv(f"GIT_{who}_NAME", "t")
+        monkeypatch.setenv(f"GIT_{who}_EMAIL", "t@t")
+    reproduce.git_commit(out, "one finished run", repo=repo)
+    files = subprocess.run(["git", "show", "--name-only", "--format=%s", "HEAD"], cwd=repo, capture_output=True,
+                           text=True, check=True).stdout.split()
+    assert files[:3] == ["one", "finished", "run"] and files[3:] == ["results/claim/report.md"]
+    staged = subprocess.run(["git", "diff", "--cached", "--name-only"], cwd=repo, capture_output=True,
+                            text=True, check=True).stdout.split()
+    assert staged == ["other.txt"]  # the user's staged work is left as it was
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(900)
+def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
+    """The whole pipeline on the small-k grid (two methods x two K, one seed, tiny runs): sweep, one
+    evaluation per finished run, the report grouped by K with its verdict; the same command again
+    continues the experiment and evaluates nothing twice."""
+    out, root = tmp_path / "out", tmp_path / "runs"
+    command = [sys.executable, str(ROOT / "tools" / "reproduce.py"), "--claim", "small-k", "--budget", "smoke",
+               "--root", str(root), "--out", str(out)]
+    done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=800)
+    assert done.returncode == 0, done.stderr[-3000:]
+    report = (out / "report.md").read_text()
+    for variant in ("CCM (k=4)", "CCM (k=8)", "SaTESAC (k=4)", "SaTESAC (k=8)"):
+        assert f"| {variant} (1 seed) |" in report
+    assert "| SaTESAC (k=4) vs CCM (k=4) |" in report and "## Verdict: " in report
+    verdict = json.loads((out / "verdict.json").read_text())
+    assert verdict["runs"] == verdict["of"] == 4 and verdict["verdict"] in (
+        "reproduced", "partly", "not reproduced", "not run")
+    index = pd.read_parquet(out / "index.parquet")
+    assert sorted(index["k"]) == [4, 4, 8, 8] and index["eval_extreme"].notna().all()
+    assert (index["env_steps"] == 1200).all()
+    configs = sorted(p.name for p in (out / "configs").iterdir())
+    assert "small-k-smoke.yaml" in configs and len(configs) == 5
+    episodes = sorted(root.glob("small-k-smoke/trials/*/eval/*/episodes.parquet"))
+    assert len(episodes) == 4
+    stamps = [p.stat().st_mtime_ns for p in episodes]
+    again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert [p.stat().st_mtime_ns for p in episodes] == stamps  # nothing evaluated twice
+    assert json.loads((out / "verdict.json").read_text())["runs"] == 4
