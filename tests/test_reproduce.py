@@ -16,10 +16,11 @@ sys.modules["reproduce"] = reproduce  # dataclasses look their module up while t
 SPEC.loader.exec_module(reproduce)
 
 
-def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extreme")) -> dict:
-    """A family's entry of results.json: method -> split -> mean, and Welch rows (pair, split, p)."""
+def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extreme"), std=5.0, n=5) -> dict:
+    """A family's entry of results.json: method -> split -> mean (sample std, seeds), and Welch rows."""
     return {"splits": list(splits),
-            "table": {m: {s: {"mean": v} for s, v in zip(splits, values)} for m, values in table.items()},
+            "table": {m: {s: {"mean": v, "std": std, "n": n} for s, v in zip(splits, values)}
+                      for m, values in table.items()},
             "welch": [{"pair": pair, "split": split, "p": p} for pair, split, p in welch]}
 
 
@@ -31,8 +32,10 @@ def test_generalisation_verdicts_follow_the_stated_rule():
     significant = [("SaTESAC vs TESAC", "moderate", 0.2), ("SaTESAC vs TESAC", "extreme", 0.01)]
     word, why = reproduce.verdict_generalisation(_numbers(table, significant), PAIR)
     assert word == "reproduced" and "+40.0 (p = 0.010)" in why
+    moderate_only = [("SaTESAC vs TESAC", "moderate", 0.01), ("SaTESAC vs TESAC", "extreme", 0.3)]
+    assert reproduce.verdict_generalisation(_numbers(table, moderate_only), PAIR)[0] == "partly"
     not_significant = [("SaTESAC vs TESAC", "moderate", 0.2), ("SaTESAC vs TESAC", "extreme", 0.3)]
-    assert reproduce.verdict_generalisation(_numbers(table, not_significant), PAIR)[0] == "partly"
+    assert reproduce.verdict_generalisation(_numbers(table, not_significant), PAIR)[0] == "not reproduced"
     behind = {"tesac": [100, 50, 20], "satesac": [110, 80, 10]}
     assert reproduce.verdict_generalisation(_numbers(behind, significant), PAIR)[0] == "not reproduced"
     assert reproduce.verdict_generalisation(_numbers(table, [], splits=("train",)), PAIR)[0] == "not run"
@@ -51,7 +54,9 @@ def test_small_k_needs_sance_ahead_at_small_k_and_ccm_losing_more():
     holds = {"ccm k=8": [50, 40, 30], "ccm k=64": [90, 80, 70], "satesac k=8": [95, 85, 75],
              "satesac k=64": [96, 86, 76]}
     word, why = reproduce.verdict_small_k(_numbers(holds, welch), [])
-    assert word == "reproduced" and "K=64 to K=8" in why
+    assert word == "reproduced" and "ccm from K=64 to K=8 on train: -40.0" in why
+    noisy = reproduce.verdict_small_k(_numbers(holds, welch, std=60.0, n=3), [])  # CCM's fall within noise
+    assert noisy[0] == "partly"
     ccm_robust = dict(holds, **{"ccm k=64": [50, 40, 30]})       # CCM loses nothing: only one half holds
     assert reproduce.verdict_small_k(_numbers(ccm_robust, welch), [])[0] == "partly"
     neither = dict(ccm_robust, **{"satesac k=8": [40, 30, 20]})

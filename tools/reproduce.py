@@ -43,6 +43,7 @@ SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.tr
              "replay.window": 8, "replay.burn_in": 8, "replay.state_stride": 8, "runtime.envs_per_worker": 2,
              "runtime.chunk_steps": 200, "log.checkpoint_every": 600}
 EPISODES = {"smoke": 1, "small": 10, "paper": 100}  # evaluation episodes per task
+BOOTSTRAP = {"smoke": 200, "small": 2000, "paper": 2000}  # replications of the report's CIs
 
 
 @dataclass(frozen=True)
@@ -133,13 +134,12 @@ def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
     rows = [r for r in _gains(numbers, pairs) if r["split"] in ("moderate", "extreme")]
     if not rows:
         return "not run", "no test split was evaluated"
-    ahead = [r for r in rows if r["gain"] > 0]
+    significant = [r for r in rows if r["gain"] > 0 and r["p"] < SIGNIFICANT]
     extreme = [r for r in rows if r["split"] == "extreme"]
-    if len(ahead) == len(rows) and all(r["p"] < SIGNIFICANT for r in extreme):
-        return "reproduced", "; ".join(map(_fmt, rows))
-    if any(r["gain"] > 0 for r in extreme):
-        return "partly", "; ".join(map(_fmt, rows))
-    return "not reproduced", "; ".join(map(_fmt, rows))
+    why = "; ".join(map(_fmt, rows))
+    if all(r["gain"] > 0 for r in rows) and all(r["p"] < SIGNIFICANT for r in extreme):
+        return "reproduced", why
+    return ("partly" if significant else "not reproduced"), why
 
 
 def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
@@ -149,22 +149,38 @@ def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
     return word, "; ".join(map(_fmt, losses or rows))
 
 
+def _drop(table: dict, method: str, hi: int, lo: int, split: str) -> dict:
+    """The change of ``method``'s score from K=hi to K=lo on ``split``, and Welch's p (from the table's
+    mean, sample std and seeds)."""
+    from scipy.stats import ttest_ind_from_stats
+
+    a, b = table.get(f"{method} k={lo}", {}).get(split), table.get(f"{method} k={hi}", {}).get(split)
+    if not a or not b:
+        return {"change": float("nan"), "p": float("nan")}
+    p = float("nan")
+    if a["n"] > 1 and b["n"] > 1:
+        p = float(ttest_ind_from_stats(a["mean"], a["std"], a["n"], b["mean"], b["std"], b["n"],
+                                       equal_var=False).pvalue)
+    return {"change": a["mean"] - b["mean"], "p": p}
+
+
 def verdict_small_k(numbers: dict, pairs: list) -> tuple[str, str]:
-    """SaTESAC ahead of CCM at the smallest K, and CCM losing more than SaTESAC from the largest K."""
+    """SaTESAC ahead of CCM at the smallest K, and CCM (not SaTESAC) losing from the largest K to it."""
     table, splits = numbers["table"], numbers["splits"]
     ks = sorted({int(m.split("k=")[1]) for m in table if "k=" in m})
     if len(ks) < 2:
         return "not run", "fewer than two values of K were evaluated"
     lo, hi = ks[0], ks[-1]
-
-    def score(method: str, k: int) -> float:  # the mean over the evaluated splits
-        return sum(_mean(table, f"{method} k={k}", s) for s in splits) / len(splits)
-    drop = {m: score(m, hi) - score(m, lo) for m in ("satesac", "ccm")}
-    at_lo = [r for r in _gains(numbers, [(f"satesac k={lo}", f"ccm k={lo}")])]
+    at_lo = _gains(numbers, [(f"satesac k={lo}", f"ccm k={lo}")])
     ahead = all(r["gain"] > 0 for r in at_lo) and any(r["p"] < SIGNIFICANT for r in at_lo)
-    robust = drop["ccm"] > drop["satesac"]
-    why = (f"from K={hi} to K={lo} SaTESAC changes by {-drop['satesac']:+.1f} and CCM by {-drop['ccm']:+.1f} "
-           f"(mean over splits); at K={lo}: " + "; ".join(map(_fmt, at_lo)))
+    drops = {m: {s: _drop(table, m, hi, lo, s) for s in splits} for m in ("satesac", "ccm")}
+
+    def loses(method: str) -> bool:
+        return any(d["change"] < 0 and d["p"] < SIGNIFICANT for d in drops[method].values())
+    robust = loses("ccm") and not loses("satesac")
+    change = "; ".join(f"{m} from K={hi} to K={lo} on {s}: {d['change']:+.1f} (p = {d['p']:.3f})"
+                       for m, per in drops.items() for s, d in per.items())
+    why = f"at K={lo}: " + "; ".join(map(_fmt, at_lo)) + f". {change}"
     word = "reproduced" if ahead and robust else "partly" if ahead or robust else "not reproduced"
     return word, why
 
@@ -240,7 +256,8 @@ class Reproduction:
         note = (f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{self.budget}`: "
                 f"`configs/{self.name}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
                 f"{EPISODES[self.budget]} deterministic episodes per task).")
-        args = ["report", *map(str, runs), "--out", str(self.out), "--note", note, "--bootstrap", "2000"]
+        args = ["report", *map(str, runs), "--out", str(self.out), "--note", note,
+                "--bootstrap", str(BOOTSTRAP[self.budget])]
         args += ["--group-by", claim.group_by] if claim.group_by else []
         args += [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
         subprocess.run(cli(*args), check=True, env=_env())
@@ -299,10 +316,12 @@ class Reproduction:
 
 VERDICT_RULES = {
     "generalisation": "reproduced when every Sa-method is ahead of its base on moderate and extreme and "
-                      "significantly on extreme; partly when it is ahead on extreme; otherwise not reproduced",
+                      "significantly on extreme; partly when it is significantly ahead on one test split; "
+                      "otherwise not reproduced",
     "one-skill": "reproduced when no Sa-method is significantly behind its base on any split",
     "small-k": "reproduced when SaTESAC is ahead of CCM at the smallest K on every split (significantly on "
-               "one) and CCM loses more than SaTESAC from the largest K to the smallest; partly when one holds",
+               "one), and CCM's score falls significantly on some split from the largest K to the smallest "
+               "while SaTESAC's does not; partly when one of the two holds",
     "skills": "as generalisation on the success rate, and SaCCM uses at least two skills in 10% of its "
               "episodes or more",
 }
