@@ -54,6 +54,7 @@ def test_in_process_run_keeps_the_schedule_and_its_steady_rates_agree(tmp_path):
     assert summary["delivery"]["lost_acknowledged"] == 0
     lag = Schedule(cfg.algo, 200, 1).lag_limit
     assert steady["from_env_steps"] >= 800 and steady["env_steps"] > 0
+    assert steady["from_env_steps"] + steady["env_steps"] == c["env_steps"]  # it ends at the last env steps
     assert abs(steady["updates"] - steady["env_steps"] * 2 / 10) <= lag
     ratio = steady["updates_per_s"] / steady["env_steps_per_s"]
     assert ratio == pytest.approx(steady["updates"] / steady["env_steps"])
