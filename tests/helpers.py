@@ -39,3 +39,12 @@ def make_replay(num_tasks=3, max_len=20, hidden=4, stride=4, window=4, burn_in=4
                 batch_mode="window", capacity=10, seed=0, obs_dim=3, act_dim=2) -> TrajectoryReplay:
     cfg = replay_config(hidden, stride, window, burn_in, sampler, k, batch_mode, capacity)
     return TrajectoryReplay(cfg, tiny_env(num_tasks, max_len, obs_dim, act_dim), seed)
+
+
+def as_foreground_job() -> None:
+    """``preexec_fn`` of a child that a test stops with SIGINT: the default Ctrl-C handling, as in a
+    terminal's foreground job (a shell ignores SIGINT in its background jobs, and Python then keeps it
+    ignored, so a suite started with ``&`` would otherwise never deliver the interrupt)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

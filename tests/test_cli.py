@@ -5,6 +5,8 @@ from pathlib import Path
 
 import yaml
 
+from helpers import as_foreground_job
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -59,7 +61,8 @@ def test_ctrl_c_writes_a_checkpoint_and_shuts_down(tmp_path):
         [sys.executable, "-m", "sami_ray.cli", "train", "--config", str(ROOT / "configs/quickstart.yaml"),
          "--set", f"log.root={tmp_path}", "--set", "log.name=r", "--set", "log.progress=false",
          "--set", "algo.total_env_steps=1000000"],   # far more than it can do before the signal
-        cwd=tmp_path, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        cwd=tmp_path, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        preexec_fn=as_foreground_job)
     deadline = time.monotonic() + 180
     while not list(tmp_path.glob("r/tb/events*")) and time.monotonic() < deadline:
         time.sleep(0.5)

@@ -138,3 +138,18 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     assert again.returncode == 0, again.stderr[-3000:]
     assert [p.stat().st_mtime_ns for p in episodes] == stamps  # nothing evaluated twice
     assert json.loads((out / "verdict.json").read_text())["runs"] == 4
+
+
+def test_skill_rates_per_method_and_feature_cell():
+    episodes = pd.DataFrame({"method": ["saccm"] * 4 + ["tesac"] * 2,
+                             "feature.mass": [1, 1, 30, 30, 1, 1], "feature.friction": [0.1] * 6,
+                             "skill": ["push", "pick_and_place", "push", "push", "push", "push"]})
+    rates = reproduce.skill_rates(episodes).set_index(["method", "cell"])
+    assert rates.loc[("saccm", "1, 0.1"), "pick_and_place"] == 0.5
+    assert rates.loc[("saccm", "30, 0.1"), "push"] == 1.0 and rates.loc[("tesac", "1, 0.1"), "push"] == 1.0
+    numbers = _numbers({"tesac": [0.5, 0.3, 0.2], "saccm": [0.9, 0.6, 0.4]},
+                       [("SaCCM vs TESAC", "moderate", 0.01), ("SaCCM vs TESAC", "extreme", 0.01)])
+    word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(episodes))
+    assert word == "reproduced" and "pick_and_place, push" in why
+    one_skill = episodes.assign(skill="push")
+    assert reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(one_skill))[0] == "partly"

@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 import yaml
 
+from helpers import as_foreground_job
 from sami_ray.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -84,7 +85,7 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0, set=fixed)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True)
+                            stderr=subprocess.DEVNULL, start_new_session=True, preexec_fn=as_foreground_job)
     try:
         # stop it once the first trial has finished and the second has written a checkpoint
         _wait_for(lambda: len(_trial_dirs(root)) == 2 and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))

@@ -265,7 +265,7 @@ class Reproduction:
         frame.to_parquet(self.out / "index.parquet", index=False)
         for run in runs:
             shutil.copy(run / "config.yaml", self.out / "configs" / f"{run.name}.yaml")
-        word, why = self.verdict(frame)
+        word, why = self.verdict()
         self._append_verdict(word, why, len(runs), total)
         return word
 
@@ -286,22 +286,22 @@ class Reproduction:
             rows.append(row)
         return pd.DataFrame(rows)
 
-    def verdict(self, frame: pd.DataFrame) -> tuple[str, str]:
+    def verdict(self) -> tuple[str, str]:
+        from sami_ray.eval.stats import variant_pairs
+
         claim = CLAIMS[self.claim]
         numbers = json.loads((self.out / "results.json").read_text()).get(claim.family)
         if numbers is None:
             return "not run", f"no {claim.family} run was evaluated"
-        pairs = [(a, b) for a, b in _variant_pairs(numbers["table"], claim.pairs)]
-        if self.claim == "skills":
-            from sami_ray.eval import collect
+        pairs = variant_pairs(numbers["table"], claim.pairs)
+        if self.claim != "skills":
+            return VERDICTS[self.claim](numbers, pairs)
+        from sami_ray.eval import collect
 
-            episodes, _ = collect.episodes_frame(collect.find_runs(sorted(self.evaluated)))
-            rates = skill_rates(episodes)
-            rates.to_csv(self.out / "skill_rates.csv", index=False)
-            return verdict_skills(numbers, pairs, rates)
-        if self.claim == "small-k":
-            return verdict_small_k(numbers, pairs)
-        return VERDICTS[self.claim](numbers, pairs)
+        episodes, _ = collect.episodes_frame(collect.find_runs(sorted(self.evaluated)))
+        rates = skill_rates(episodes)
+        rates.to_csv(self.out / "skill_rates.csv", index=False)
+        return verdict_skills(numbers, pairs, rates)
 
     def _append_verdict(self, word: str, why: str, done: int, total: int) -> None:
         report = self.out / "report.md"
@@ -325,12 +325,6 @@ VERDICT_RULES = {
     "skills": "as generalisation on the success rate, and SaCCM uses at least two skills in 10% of its "
               "episodes or more",
 }
-
-
-def _variant_pairs(table: dict, pairs: tuple) -> list[tuple[str, str]]:
-    from sami_ray.eval.stats import variant_pairs
-
-    return variant_pairs(table, pairs)
 
 
 def git_commit(out: Path, message: str, repo: Path = ROOT) -> None:
