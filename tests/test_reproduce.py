@@ -21,7 +21,7 @@ def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extr
     return {"splits": list(splits),
             "table": {m: {s: {"mean": v, "std": std, "n": n} for s, v in zip(splits, values)}
                       for m, values in table.items()},
-            "welch": [{"pair": pair, "split": split, "p": p} for pair, split, p in welch]}
+            "welch": [{"methods": list(methods), "split": split, "p": p} for methods, split, p in welch]}
 
 
 PAIR = [("satesac", "tesac")]
@@ -29,12 +29,12 @@ PAIR = [("satesac", "tesac")]
 
 def test_generalisation_verdicts_follow_the_stated_rule():
     table = {"tesac": [100, 50, 20], "satesac": [110, 80, 60]}
-    significant = [("SaTESAC vs TESAC", "moderate", 0.2), ("SaTESAC vs TESAC", "extreme", 0.01)]
+    significant = [(("satesac", "tesac"), "moderate", 0.2), (("satesac", "tesac"), "extreme", 0.01)]
     word, why = reproduce.verdict_generalisation(_numbers(table, significant), PAIR)
     assert word == "reproduced" and "+40.0 (p = 0.010)" in why
-    moderate_only = [("SaTESAC vs TESAC", "moderate", 0.01), ("SaTESAC vs TESAC", "extreme", 0.3)]
+    moderate_only = [(("satesac", "tesac"), "moderate", 0.01), (("satesac", "tesac"), "extreme", 0.3)]
     assert reproduce.verdict_generalisation(_numbers(table, moderate_only), PAIR)[0] == "partly"
-    not_significant = [("SaTESAC vs TESAC", "moderate", 0.2), ("SaTESAC vs TESAC", "extreme", 0.3)]
+    not_significant = [(("satesac", "tesac"), "moderate", 0.2), (("satesac", "tesac"), "extreme", 0.3)]
     assert reproduce.verdict_generalisation(_numbers(table, not_significant), PAIR)[0] == "not reproduced"
     behind = {"tesac": [100, 50, 20], "satesac": [110, 80, 10]}
     assert reproduce.verdict_generalisation(_numbers(behind, significant), PAIR)[0] == "not reproduced"
@@ -42,7 +42,7 @@ def test_generalisation_verdicts_follow_the_stated_rule():
 
 
 def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
-    rows = [("SaTESAC vs TESAC", s, 0.01) for s in ("train", "moderate", "extreme")]
+    rows = [(("satesac", "tesac"), s, 0.01) for s in ("train", "moderate", "extreme")]
     assert reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
                                        PAIR)[0] == "reproduced"
     assert reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows),
@@ -50,7 +50,7 @@ def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
 
 
 def test_small_k_needs_sance_ahead_at_small_k_and_ccm_losing_more():
-    welch = [("SaTESAC (k=8) vs CCM (k=8)", s, 0.01) for s in ("train", "moderate", "extreme")]
+    welch = [(("satesac k=8", "ccm k=8"), s, 0.01) for s in ("train", "moderate", "extreme")]
     holds = {"ccm k=8": [50, 40, 30], "ccm k=64": [90, 80, 70], "satesac k=8": [95, 85, 75],
              "satesac k=64": [96, 86, 76]}
     word, why = reproduce.verdict_small_k(_numbers(holds, welch), [])
@@ -148,7 +148,7 @@ def test_skill_rates_per_method_and_feature_cell():
     assert rates.loc[("saccm", "1, 0.1"), "pick_and_place"] == 0.5
     assert rates.loc[("saccm", "30, 0.1"), "push"] == 1.0 and rates.loc[("tesac", "1, 0.1"), "push"] == 1.0
     numbers = _numbers({"tesac": [0.5, 0.3, 0.2], "saccm": [0.9, 0.6, 0.4]},
-                       [("SaCCM vs TESAC", "moderate", 0.01), ("SaCCM vs TESAC", "extreme", 0.01)])
+                       [(("saccm", "tesac"), "moderate", 0.01), (("saccm", "tesac"), "extreme", 0.01)])
     word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(episodes))
     assert word == "reproduced" and "pick_and_place, push" in why
     one_skill = episodes.assign(skill="push")

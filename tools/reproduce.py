@@ -53,8 +53,6 @@ class Claim:
     paper: str             # the paper's finding, with its numbers
     pairs: tuple = (("satesac", "tesac"), ("saccm", "ccm"))
     group_by: str = ""     # a config field that tells variants of one method apart
-    note: str = ""
-    extra: list = field(default_factory=list)
 
 
 CLAIMS = {
@@ -109,21 +107,17 @@ def _mean(table: dict, method: str, split: str) -> float:
     return table.get(method, {}).get(split, {}).get("mean", float("nan"))
 
 
-def _p(welch: list[dict], pair: str, split: str) -> float:
-    return next((r["p"] for r in welch if r["pair"] == pair and r["split"] == split), float("nan"))
+def _p(welch: list[dict], sa: str, base: str, split: str) -> float:
+    return next((r["p"] for r in welch if r["methods"] == [sa, base] and r["split"] == split), float("nan"))
 
 
 def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
     """Per pair and split: the Sa-method's mean minus its base's, and Welch's p."""
     from sami_ray.eval.stats import label
 
-    rows = []
-    for sa, base in pairs:
-        for split in numbers["splits"]:
-            pair = f"{label(sa)} vs {label(base)}"
-            rows.append({"pair": pair, "split": split, "p": _p(numbers["welch"], pair, split),
-                         "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)})
-    return rows
+    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, "p": _p(numbers["welch"], sa, base, split),
+             "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)}
+            for sa, base in pairs for split in numbers["splits"]]
 
 
 def _fmt(row: dict) -> str:

@@ -48,8 +48,8 @@ def welch_tests(per_task, splits: list[str], pairs=PAIRS) -> list[dict]:
             a = per_run.xs((sa, split), level=("method", "split")).values
             b = per_run.xs((base, split), level=("method", "split")).values
             w = stats.welch(a, b)
-            rows.append({"pair": f"{label(sa)} vs {label(base)}", "split": split, "t": w.t, "p": w.p,
-                         "n": [w.n_a, w.n_b], "text": str(w)})
+            rows.append({"pair": f"{label(sa)} vs {label(base)}", "methods": [sa, base], "split": split,
+                         "t": w.t, "p": w.p, "n": [w.n_a, w.n_b], "text": str(w)})
     return rows
 
 

@@ -50,9 +50,10 @@ def open_run(path: str | Path, group_by: str = "") -> Run:
     if not group_by:
         return Run(path, cfg)
     section, _, name = group_by.partition(".")
-    if not hasattr(getattr(cfg, section, None), name):
+    value = getattr(getattr(cfg, section, None), name, None)
+    if value is None:
         raise EvalError(f"--group-by {group_by!r}: not a config field (section.field, e.g. contrast.k)")
-    return Run(path, cfg, f"{name}={getattr(getattr(cfg, section), name)}")
+    return Run(path, cfg, f"{name}={value}")
 
 
 def resolve_checkpoint(run: Run, which: str = "latest") -> Path:
