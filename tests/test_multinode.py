@@ -141,12 +141,14 @@ def run_losing_a_node(tmp_path, head_cpus: int, name: str, steps: int = 4000, wo
 def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkeypatch):
     # 2 + 1 + 1 CPUs: learner 1, three workers 1 each. After the loss no node has a free CPU, so the
     # worker cannot be restarted: its calls fail until the dispatcher gives it up and goes on with two.
+    # The give-up rule (5 failures over 60 s) shortened to 2 failures over 1 s: a dead worker's calls
+    # fail about every 2 s, so it is given up ~4 s after the loss, well inside the run on any machine.
     from sami_ray.runtime import dispatch
-    monkeypatch.setattr(dispatch, "WORKER_GIVE_UP_S", 5.0)   # the 60 s restart grace, shortened
-    # long enough that the failing worker outlives the shortened grace after its node is gone
+    monkeypatch.setattr(dispatch, "MAX_WORKER_FAILURES", 2)
+    monkeypatch.setattr(dispatch, "WORKER_GIVE_UP_S", 1.0)
     summary, seen = run_losing_a_node(tmp_path, head_cpus=2, name="nodedrop", steps=16000)
     assert "restarted_on" not in seen
-    assert summary["counters"]["worker_failures"] >= 5  # MAX_WORKER_FAILURES: then dropped
+    assert summary["counters"]["worker_failures"] >= dispatch.MAX_WORKER_FAILURES  # then dropped
     assert summary["counters"]["workers_lost"] == 1
 
 
