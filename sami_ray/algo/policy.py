@@ -27,10 +27,12 @@ class Policy:
         self.actor, self.encoder = make_actor(cfg, env), make_encoder(cfg, env)
         self.act_dim, self.hidden = env.act_dim, encoder_hidden(cfg)
         self.version = 0
-        # the fused acting steps' operands, taken once: the modules stay on the CPU and
-        # ``load_weights`` copies into them in place, so these views stay current
-        self._actor_views = self.actor.acting_views()
-        self._encoder_views = self.encoder.acting_views() if self.encoder is not None else None
+        self._take_operands()
+
+    def _take_operands(self) -> None:
+        """The fused acting steps' operands, taken once per weight change (not once per step)."""
+        self._actor_operands = self.actor.acting_operands()
+        self._encoder_operands = self.encoder.acting_operands() if self.encoder is not None else None
 
     @classmethod
     def from_learner(cls, learner: Learner) -> "Policy":
@@ -42,6 +44,7 @@ class Policy:
         self.actor.load_state_dict({k: torch.tensor(v) for k, v in weights["actor"].items()})
         if self.encoder is not None:
             self.encoder.load_state_dict({k: torch.tensor(v) for k, v in weights["encoder"].items()})
+        self._take_operands()
         self.version = int(version)
 
     def initial_state(self, n: int) -> np.ndarray:
@@ -54,13 +57,16 @@ class Policy:
         """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
         obs_t = _float_tensor(obs)
         if self.encoder is None:
-            return self.actor.act(obs_t, deterministic, self._actor_views).numpy(), state
-        prev, st = _float_tensor(prev_action), _float_tensor(state)
-        if episode_start.any():  # a_{-1} = 0 and a zero state at an episode start
-            keep = torch.as_tensor(~episode_start, dtype=torch.float32)[:, None]   # [n, 1]
-            prev, st = prev * keep, st * keep[:, :, None]
-        ctx, (h, c) = self.encoder.step(torch.cat([prev, obs_t], -1), st.unbind(1), self._encoder_views)  # [n, D]
-        action = self.actor.act(torch.cat([obs_t, ctx], -1), deterministic, self._actor_views)
+            return self.actor.act(obs_t, deterministic, self._actor_operands).numpy(), state
+        # the encoder's input and recurrent rows side by side, glued in numpy (cheaper than torch.cat
+        # of small tensors); a_{-1} = 0 and a zero state at an episode start
+        x_and_h, c = np.concatenate([prev_action, obs, state[:, 0]], 1, dtype=np.float32), state[:, 1]
+        if episode_start.any():
+            x_and_h[episode_start, :self.act_dim] = 0.0
+            x_and_h[episode_start, self.act_dim + obs.shape[1]:] = 0.0
+            c = np.where(episode_start[:, None], np.float32(0.0), c)
+        ctx, (h, c) = self.encoder.step(torch.from_numpy(x_and_h), _float_tensor(c), self._encoder_operands)
+        action = self.actor.act(torch.cat([obs_t, ctx], -1), deterministic, self._actor_operands)
         return action.numpy(), torch.stack([h, c], 1).numpy()
 
     @torch.no_grad()

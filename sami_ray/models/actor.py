@@ -38,19 +38,19 @@ class TanhGaussianActor(nn.Module):
         log_prob = (gauss - log_det).sum(-1)
         return a * self.action_scale + self.action_bias, log_prob
 
-    def acting_views(self) -> tuple:
-        """((bias, weight^T) per layer, action scale, action bias): the operands of ``act``. They are views
-        of the parameters, so in-place updates (``load_state_dict``, optimiser steps) keep them current;
-        take them again after moving the module (``.to``)."""
+    def acting_operands(self) -> tuple:
+        """((bias, weight^T) per layer, action scale, action bias): the operands of ``act``, views of the
+        parameters. Take them again after every change of the weights (as the encoder's, which are a
+        copy) or move of the module (``.to``)."""
         layers = tuple((m.bias.detach(), m.weight.detach().t()) for m in self._linears)
         return layers, self.action_scale, self.action_bias
 
-    def act(self, obs: torch.Tensor, deterministic: bool = False, views: tuple | None = None) -> torch.Tensor:
+    def act(self, obs: torch.Tensor, deterministic: bool = False, operands: tuple | None = None) -> torch.Tensor:
         """The action of ``forward`` without its log-probability, as fused ops (``addmm`` per layer, in-place
         activations): acting calls it once per env step, where each operator's dispatch costs as much as
-        its maths, so a caller that acts often passes ``acting_views()`` taken once. Verified equal to
-        ``forward`` in the tests."""
-        (*hidden, (b_out, w_out_t)), scale, bias = views or self.acting_views()
+        its maths, so a caller that acts often passes ``acting_operands()`` taken once per weight change.
+        Verified equal to ``forward`` in the tests."""
+        (*hidden, (b_out, w_out_t)), scale, bias = operands or self.acting_operands()
         x = obs
         for b, w_t in hidden:
             x = torch.addmm(b, x, w_t).relu_()
