@@ -95,3 +95,15 @@ def test_bf16_precision_tracks_fp32_and_keeps_fp32_weights_and_optimiser_state()
         assert torch.nn.functional.cosine_similarity(*moved, dim=0) > 0.95, name
     adam = mixed.critic_opt.state[next(iter(mixed.critic.parameters()))]
     assert adam["exp_avg"].dtype == adam["exp_avg_sq"].dtype == torch.float32
+
+
+def test_a_cpu_learner_flushes_denormal_floats():
+    """Adam's moments decay into denormals, on which x86 arithmetic is slow: a CPU learner flushes them."""
+    torch.set_flush_denormal(False)
+    try:
+        tiny = torch.full((4,), 1e-39)  # denormal in float32
+        assert (tiny * 1.0).ne(0).all()   # kept while flushing is off
+        make_learner()
+        assert (tiny * 1.0).eq(0).all()   # flushed to zero once a learner is built
+    finally:
+        torch.set_flush_denormal(True)

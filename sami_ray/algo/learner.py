@@ -86,6 +86,12 @@ class Learner:
             self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.sac.init_alpha))))
         self.to(self.device)
+        if self.device.type == "cpu":
+            # Adam's second moments of rarely active units decay into denormal floats (< 1.2e-38) within
+            # a few hundred updates, and x86 arithmetic on denormals is slow: SAC's updates ran ~20%
+            # slower from then on. Flushing them to zero (this process's CPU arithmetic) changes no value
+            # that could matter: Adam's eps is 1e-8.
+            torch.set_flush_denormal(True)
         # One Adam per network: the encoder's holds its moments for both of its gradients (TD and
         # contrastive), so the contrastive weight is not divided away by a second Adam's running RMS.
         self.critic_opt = adam(self.critic.parameters(), cfg.sac.lr)
