@@ -16,6 +16,17 @@ def _float_tensor(x: np.ndarray) -> torch.Tensor:
     return torch.as_tensor(x, dtype=torch.float32)
 
 
+def _fold_context_head(first_layer: tuple[torch.Tensor, torch.Tensor], head: torch.nn.Linear, obs_dim: int
+                       ) -> tuple[torch.Tensor, torch.Tensor]:
+    """The actor's first layer (bias, W1^T) on (s_t, relu(h_t)) instead of (s_t, c_t): the context
+    c_t = W_head relu(h_t) + b_head is linear in relu(h_t), so W1 [s; c] + b1 =
+    W1_s s + (W1_c W_head) relu(h) + (b1 + W1_c b_head), one matmul fewer per acting step."""
+    b1, w1_t = first_layer                                    # W1^T [O + D, H1]
+    w1_ctx_t = w1_t[obs_dim:]                                 # W1_c^T [D, H1]
+    w_t = torch.cat([w1_t[:obs_dim], head.weight.detach().t() @ w1_ctx_t])   # [O + H, H1]
+    return b1 + head.bias.detach() @ w1_ctx_t, w_t
+
+
 class Policy:
     """The actor and (optionally) the online context encoder, for N environments at once.
 
@@ -25,14 +36,18 @@ class Policy:
 
     def __init__(self, cfg: Config, env: EnvSpec):
         self.actor, self.encoder = make_actor(cfg, env), make_encoder(cfg, env)
-        self.act_dim, self.hidden = env.act_dim, encoder_hidden(cfg)
+        self.obs_dim, self.act_dim, self.hidden = env.obs_dim, env.act_dim, encoder_hidden(cfg)
         self.version = 0
         self._take_operands()
 
     def _take_operands(self) -> None:
         """The fused acting steps' operands, taken once per weight change (not once per step)."""
-        self._actor_operands = self.actor.acting_operands()
-        self._encoder_operands = self.encoder.acting_operands() if self.encoder is not None else None
+        layers, scale, bias = self.actor.acting_operands()
+        self._cell_weight = None
+        if self.encoder is not None:
+            self._cell_weight = self.encoder.cell_operands()
+            layers = (_fold_context_head(layers[0], self.encoder.head, self.obs_dim), *layers[1:])
+        self._actor_operands = (layers, scale, bias)
 
     @classmethod
     def from_learner(cls, learner: Learner) -> "Policy":
@@ -65,8 +80,9 @@ class Policy:
             x_and_h[episode_start, :self.act_dim] = 0.0
             x_and_h[episode_start, self.act_dim + obs.shape[1]:] = 0.0
             c = np.where(episode_start[:, None], np.float32(0.0), c)
-        ctx, (h, c) = self.encoder.step(torch.from_numpy(x_and_h), _float_tensor(c), self._encoder_operands)
-        action = self.actor.act(torch.cat([obs_t, ctx], -1), deterministic, self._actor_operands)
+        h, c = self.encoder.cell(torch.from_numpy(x_and_h), _float_tensor(c), self._cell_weight)
+        # the actor's first layer has the context head folded in: it reads (s_t, relu(h_t))
+        action = self.actor.act(torch.cat([obs_t, h.relu()], -1), deterministic, self._actor_operands)
         return action.numpy(), torch.stack([h, c], 1).numpy()
 
     @torch.no_grad()

@@ -40,7 +40,7 @@ class TanhGaussianActor(nn.Module):
 
     def acting_operands(self) -> tuple:
         """((bias, weight^T) per layer, action scale, action bias): the operands of ``act``, views of the
-        parameters. Take them again after every change of the weights (as the encoder's, which are a
+        parameters. Take them again after every change of the weights (as the encoder's cell weight, a
         copy) or move of the module (``.to``)."""
         layers = tuple((m.bias.detach(), m.weight.detach().t()) for m in self._linears)
         return layers, self.action_scale, self.action_bias
