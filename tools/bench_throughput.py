@@ -85,6 +85,7 @@ def bench_bare_env(steps: int) -> dict:
 
 def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> dict:
     torch.set_num_threads(1)
+    torch.manual_seed(0)  # the same (untrained) policy in every round
     cfg = config(method)
     loop = EnvLoop(env_factory(cfg), envs, Policy(cfg, probe_env(cfg)), cfg.replay.state_stride, seed=0)
     loop.collect(envs * 50)
@@ -222,6 +223,9 @@ def bench_peer(name: str, schedule: str, steps: int, learning_starts: int, threa
     import bench_peers
 
     fn = {"sb3-sac": bench_peers.bench_sb3, "rllib-sac": bench_peers.bench_rllib}[name]
+    # The peers run as their users run them: without the flush-to-zero mode that building one of our
+    # learners sets for this process (sami_ray.algo.learner), which would speed their updates up too.
+    torch.set_flush_denormal(False)
     r = fn(schedule, steps, learning_starts, threads=threads)
     torch.set_num_threads(threads)
     return row(name, schedule, r["env_steps_per_s"], r["updates_per_s"], env_steps=r["env_steps"],
