@@ -66,10 +66,16 @@ class Policy:
         """[n, 2, H]: the (h, c) rows per environment."""
         return np.zeros((n, 2, self.hidden), np.float32)
 
-    @torch.inference_mode()  # cheaper dispatch than no_grad: no autograd or version-counter bookkeeping
     def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
             episode_start: np.ndarray, deterministic: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state)."""
+        """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state).
+
+        Runs in inference mode (cheaper dispatch than no_grad: no autograd or version-counter
+        bookkeeping). A caller that acts in a loop enters it once around the loop, as ``EnvLoop.collect``
+        does: entering it per call cost the rollout worker ~6% of its env steps at 4 envs."""
+        if not torch.is_inference_mode_enabled():
+            with torch.inference_mode():
+                return self.act(obs, prev_action, state, episode_start, deterministic)
         obs_t = _float_tensor(obs)
         if self.encoder is None:
             return self.actor.act(obs_t, deterministic, self._actor_operands).numpy(), state
