@@ -66,7 +66,7 @@ def test_act_without_encoder_equals_actor_module():
 
 
 def test_act_follows_every_weight_broadcast():
-    """The acting views are taken once; each later broadcast must still reach them."""
+    """The fused acting operands are copies, retaken at each weight load: every broadcast must reach them."""
     policy = _policy("satesac")
     obs = np.random.default_rng(2).normal(size=(4, 3)).astype(np.float32)
     args = (obs, np.zeros((4, 1), np.float32), policy.initial_state(4), np.ones(4, bool), True)

@@ -72,7 +72,7 @@ class Policy:
 
         Runs in inference mode (cheaper dispatch than no_grad: no autograd or version-counter
         bookkeeping). A caller that acts in a loop enters it once around the loop, as ``EnvLoop.collect``
-        does: entering it per call cost the rollout worker ~6% of its env steps at 4 envs."""
+        does: entering it per call cost the rollout worker ~7% of its env steps at 4 envs."""
         if not torch.is_inference_mode_enabled():
             with torch.inference_mode():
                 return self.act(obs, prev_action, state, episode_start, deterministic)
