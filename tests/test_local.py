@@ -60,22 +60,6 @@ def test_in_process_run_keeps_the_schedule_and_its_steady_rates_agree(tmp_path):
     assert ratio == pytest.approx(steady["updates"] / steady["env_steps"])
 
 
-def test_the_steady_window_runs_from_one_chunk_arrival_to_another(tmp_path):
-    """Once the learner has caught up, the window starts at the next booking that brings env steps, not
-    at the train result that caught up: both ends fall just after a chunk arrived, so a one-update-per-
-    step schedule counts as many updates as env steps (the old start counted a chunk more env steps)."""
-    from sami_ray.runtime.reporter import Reporter
-    report = Reporter(pendulum(tmp_path, "window"), tmp_path, 0, 0)
-    bookings = [(200, 0, False), (200, 64, False), (200, 200, True),   # caught up on a train result
-                (400, 200, True), (400, 264, True), (400, 400, True),  # the window starts at 400 steps
-                (600, 400, True), (600, 500, True)]                    # ... and ends at the last chunk
-    for env_steps, updates, caught_up in bookings:
-        report.booked(env_steps, updates, caught_up)
-    steady = report.steady()
-    report.close()
-    assert (steady["from_env_steps"], steady["env_steps"], steady["updates"]) == (400, 200, 200)
-
-
 def test_the_driver_keeps_at_most_a_ring_of_acknowledged_uids():
     from sami_ray.runtime.dispatch import Counters, Dispatcher
 

@@ -1,10 +1,9 @@
 """What a run reports while it trains: TensorBoard scalars, the progress bar and the rates. No Ray.
 
 Rates: ``rates`` covers the whole session; ``steady`` one window for env steps *and* updates, from the
-first result that brings env steps after the learner has caught up with the schedule (it owes no more
-than the lag limit) to the last result that brought env steps. Updates in that window differ from the
-schedule's share of its env steps by at most the lag limit, and since both ends are arrivals of a
-worker's chunk (the same point of the sampling cycle) by much less, so the two rates agree with the
+first moment the learner has caught up with the schedule (it owes no more than the lag limit) to the
+last result that brought env steps. Updates in that window differ from the schedule's share of its env
+steps by at most the lag limit (it owes at most that at both ends), so the two rates agree with the
 update-to-data ratio (the random warm-up, a learner catching up after workers raced ahead before the
 first episode ended, and the final drain of owed updates are all outside it).
 """
@@ -29,7 +28,6 @@ class Reporter:
         self.t0, self.steps0, self.updates0 = time.monotonic(), env_steps, updates
         self.window: tuple[float, int, int] | None = None   # (time, env steps, updates) at its start
         self.last: tuple[float, int, int] = (self.t0, env_steps, updates)
-        self.booked_steps, self.caught_up = env_steps, False   # as of the last booking
         self.recent_returns: deque = deque(maxlen=20)  # for the progress bar: tasks differ a lot
 
     def episode(self, task_id: int, ret: float, length: int, policy_lag: int, env_steps: int) -> None:
@@ -41,16 +39,14 @@ class Reporter:
         self.tb.learner_metrics(metrics, env_steps)
 
     def booked(self, env_steps: int, updates: int, caught_up: bool) -> None:
-        """Called after every booked result: once the learner has caught up, starts the steady window at
-        the next booking that brings env steps, and moves its end to each later one (the final drain of
-        owed updates, after sampling has ended, is not the steady regime: in a short run it would count a
-        chunk's updates against no env steps)."""
-        brings_steps, self.booked_steps = env_steps > self.booked_steps, env_steps
-        self.caught_up = self.caught_up or caught_up
-        if brings_steps and self.caught_up:
-            now = time.monotonic()
-            if self.window is None:
-                self.window = (now, env_steps, updates)
+        """Called after every booked result: starts the steady window once, and moves its end to each
+        booking that brings env steps (the final drain of owed updates, after sampling has ended, is not
+        the steady regime: in a short run it would count a chunk's updates against no env steps)."""
+        now = time.monotonic()
+        if self.window is None:
+            if caught_up:
+                self.window = self.last = (now, env_steps, updates)
+        elif env_steps > self.last[1]:
             self.last = (now, env_steps, updates)
 
     def recent_return(self) -> float:
