@@ -53,6 +53,10 @@ def test_table_and_welch_match_numpy_and_scipy_on_fixed_numbers():
     assert row["t"] == pytest.approx(expected.statistic) and row["p"] == pytest.approx(expected.pvalue)
     assert str(stats.mean_std([1.0, 2.0, 3.0, 4.0])) == "2.50 ± 1.29"
     assert np.isnan(stats.welch([1.0], [2.0, 3.0]).t)
+    # from the table's summaries (mean, sample std, seeds): the same test
+    summary = stats.welch_from_summaries(table["satesac"]["train"], table["tesac"]["train"])
+    assert summary.t == pytest.approx(expected.statistic) and summary.p == pytest.approx(expected.pvalue)
+    assert np.isnan(stats.welch_from_summaries(stats.mean_std([1.0]), stats.mean_std([2.0, 3.0])).p)
 
 
 def test_iqm_and_improvement_match_rliable_on_fixed_numbers():

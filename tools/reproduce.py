@@ -146,16 +146,12 @@ def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
 def _drop(table: dict, method: str, hi: int, lo: int, split: str) -> dict:
     """The change of ``method``'s score from K=hi to K=lo on ``split``, and Welch's p (from the table's
     mean, sample std and seeds)."""
-    from scipy.stats import ttest_ind_from_stats
+    from sami_ray.eval.stats import MeanStd, welch_from_summaries
 
     a, b = table.get(f"{method} k={lo}", {}).get(split), table.get(f"{method} k={hi}", {}).get(split)
     if not a or not b:
         return {"change": float("nan"), "p": float("nan")}
-    p = float("nan")
-    if a["n"] > 1 and b["n"] > 1:
-        p = float(ttest_ind_from_stats(a["mean"], a["std"], a["n"], b["mean"], b["std"], b["n"],
-                                       equal_var=False).pvalue)
-    return {"change": a["mean"] - b["mean"], "p": p}
+    return {"change": a["mean"] - b["mean"], "p": welch_from_summaries(MeanStd(**a), MeanStd(**b)).p}
 
 
 def verdict_small_k(numbers: dict, pairs: list) -> tuple[str, str]:
@@ -362,8 +358,9 @@ def run(rep: Reproduction, poll_s: float = 20.0) -> int:
 def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float) -> int:
     """Evaluates and publishes each run as it finishes, until the sweep ends; returns the runs left."""
     while True:
-        running = sweep.poll() is None
-        new = [r for r in rep.finished_runs() if r not in rep.evaluated and rep.evaluate(r)]
+        running = sweep.poll() is None   # read first: once it is False, ``finished`` holds every run
+        finished = rep.finished_runs()
+        new = [r for r in finished if r not in rep.evaluated and rep.evaluate(r)]
         if new:
             word = rep.publish(total)
             print(f"reproduce: {len(rep.evaluated)} of {total} runs evaluated; verdict so far: {word}", flush=True)
@@ -371,7 +368,7 @@ def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float
                 git_commit(rep.out, f"Reproduction of the {rep.claim} claim ({rep.budget} budget): "
                                     f"{len(rep.evaluated)} of {total} runs, verdict so far {word}")
         if not running:
-            return len([r for r in rep.finished_runs() if r not in rep.evaluated])
+            return len([r for r in finished if r not in rep.evaluated])
         time.sleep(poll_s)
 
 

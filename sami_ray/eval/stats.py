@@ -93,6 +93,16 @@ def welch(a, b) -> Welch:
     return Welch(float(res.statistic), float(res.pvalue), len(a), len(b))
 
 
+def welch_from_summaries(a: MeanStd, b: MeanStd) -> Welch:
+    """``welch`` from each side's mean, sample std and count (what a report's table keeps)."""
+    from scipy.stats import ttest_ind_from_stats
+
+    if a.n < 2 or b.n < 2:
+        return Welch(float("nan"), float("nan"), a.n, b.n)
+    res = ttest_ind_from_stats(a.mean, a.std, a.n, b.mean, b.std, b.n, equal_var=False)
+    return Welch(float(res.statistic), float(res.pvalue), a.n, b.n)
+
+
 def _bootstrap(score_dict: dict, func, reps: int, seed: int) -> tuple[dict, dict]:
     """rliable's stratified bootstrap, seeded; arch's notice about its future RNG default is silenced."""
     from rliable import library

@@ -53,13 +53,13 @@ def _init_ray(run: Run, address: str) -> None:
 def eval_command(args: argparse.Namespace) -> int:
     if args.episodes < 1 or args.workers < 0:
         raise EvalError(f"--episodes={args.episodes} --workers={args.workers}: allowed episodes >= 1, workers >= 0")
+    if args.backend == "inprocess" and args.address:
+        raise EvalError(f"--backend inprocess --address {args.address}: the in-process backend joins no cluster")
     runs = [open_run(p) for p in args.run_dirs]
     plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
     from sami_ray.eval.protocol import evaluate_checkpoint, run_in_process
     from sami_ray.runtime.evaluation import ray_runner
 
-    if args.backend == "inprocess" and args.address:
-        raise EvalError(f"--backend inprocess --address {args.address}: the in-process backend joins no cluster")
     if args.backend == "ray":
         _init_ray(runs[0], args.address)
     runner = ray_runner(args.workers) if args.backend == "ray" else run_in_process
