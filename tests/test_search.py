@@ -63,10 +63,11 @@ def test_the_optuna_searcher_is_optional(tmp_path, monkeypatch):
     path.write_text(yaml.safe_dump({"space": {"contrast.k": {"choice": [4, 8]}}, "searcher": "optuna"}))
     exp = read_search_file(path)
     try:
-        import optuna  # noqa: F401
+        import optuna  # noqa: F401  (`.[dev]` installs it, as `.[tune]` does)
     except ImportError:
-        pytest.skip("the tune extra is not installed")
-    assert type(sweep._searcher(exp)).__name__ == "OptunaSearch"
+        pass
+    else:
+        assert type(sweep._searcher(exp)).__name__ == "OptunaSearch"
     monkeypatch.setitem(sys.modules, "optuna", None)  # as without the extra
     with pytest.raises(ConfigError, match=r"pip install '\.\[tune\]'"):
         sweep._searcher(exp)
