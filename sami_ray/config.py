@@ -351,7 +351,7 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     return config_from_dict(merge_overrides(data, overrides or []))
 
 
-def validate_runnable(cfg: Config, resume: str | Path | None = None) -> None:
+def validate_runnable(cfg: Config, resume: str | Path | None = None, learner_placed: bool = False) -> None:
     """The checks a loaded config must still pass before a run (or a sweep's trial) starts.
 
     ``load_config`` checks each field and the fields against each other; this adds what needs more
@@ -359,12 +359,14 @@ def validate_runnable(cfg: Config, resume: str | Path | None = None) -> None:
     sets; the environment builds with a flat Box space; ``replay.capacity_bytes`` holds at least two
     trajectories of ``max_episode_steps`` per task; ``runtime.device=cuda`` has a GPU on a local run;
     ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), it has
-    a readable checkpoint whose network shapes match this config. Raises a one-line ConfigError (or
+    a readable checkpoint whose network shapes match this config. ``learner_placed``: the learner's
+    resources are already reserved elsewhere (a Tune trial's placement-group bundle, on whichever node
+    holds it), so this machine's GPUs and resources are not asked. Raises a one-line ConfigError (or
     TaskError for a broken task file); writes nothing and starts no Ray, so ``--dry-run`` runs it too.
     """
     from sami_ray.preflight import check_runnable  # builds an env and a learner: not needed to load
 
-    check_runnable(cfg, Path(resume) if resume is not None else None)
+    check_runnable(cfg, Path(resume) if resume is not None else None, learner_placed)
 
 
 def to_dict(cfg: Config) -> dict:

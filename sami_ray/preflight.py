@@ -14,23 +14,26 @@ import yaml
 
 from sami_ray.config import Config, ConfigError, learner_resources, to_dict
 
-# Config fields that decide a network's shape: what a resume may not change.
-SHAPE_FIELDS = (("env", "family"), ("env", "expose_context"), ("algo", "method"), ("sac", "hidden"),
+# What a resume may not change: the run's identity (it names the run directory), whatever the shapes.
+IDENTITY_FIELDS = (("env", "family"), ("algo", "method"))
+# Config fields that decide a network's shape: what a resume may not change either.
+SHAPE_FIELDS = (("env", "expose_context"), ("sac", "hidden"),
                 ("encoder", "hidden"), ("encoder", "context_dim"), ("encoder", "key_projection"))
 
 
-def check_runnable(cfg: Config, resume: Path | None = None) -> None:
+def check_runnable(cfg: Config, resume: Path | None = None, learner_placed: bool = False) -> None:
     """See :func:`sami_ray.config.validate_runnable`; cheapest checks first."""
     _check_splits(cfg)
     env = _probe(cfg)
     _check_replay_fits(cfg, env)
-    _check_device(cfg)
+    if not learner_placed:
+        _check_device(cfg)
     if resume is None:
         _check_log_root(cfg)
     else:
         from sami_ray.rundir import refuse_if_in_use
         refuse_if_in_use(Path(resume), f"--resume {resume}")
-        _check_resume_shapes(cfg, env, Path(resume))
+        _check_resume_compatible(cfg, env, Path(resume))
 
 
 def _check_splits(cfg: Config) -> None:
@@ -115,9 +118,11 @@ def _can_make_dirs_in(directory: Path) -> bool:
     return True
 
 
-def _check_resume_shapes(cfg: Config, env, run_dir: Path) -> None:
-    """There is a readable checkpoint, and its network shapes are the ones this config builds, else a
-    one-line error naming the changed fields (the learner could not load its weights)."""
+def _check_resume_compatible(cfg: Config, env, run_dir: Path) -> None:
+    """There is a readable checkpoint, it was written by the same family and method (two methods can
+    build the same shapes: TESAC and SaTESAC differ in their losses only), and its network shapes are the
+    ones this config builds (else the learner could not load its weights); else a one-line error naming
+    the changed fields."""
     from sami_ray.checkpoint import list_checkpoints, newest_readable, network_shapes
 
     found = newest_readable(run_dir)
@@ -127,11 +132,15 @@ def _check_resume_shapes(cfg: Config, env, run_dir: Path) -> None:
                           f"({count} unreadable)" if count else f"--resume {run_dir}: no checkpoint yet: the "
                           f"run stopped before its first one; start a new run instead")
     path, (state, _, config_yaml) = found
-    expected = network_shapes(_fresh_learner_state(cfg, env))
-    if network_shapes(state) == expected:
-        return
     saved = to_dict_or_empty(config_yaml)
     now = to_dict(cfg)
+    renamed = [f"{s}.{f}: {saved[s][f]!r} -> {now[s][f]!r}" for s, f in IDENTITY_FIELDS
+               if f in saved.get(s, {}) and saved[s][f] != now[s][f]]
+    if renamed:
+        raise ConfigError(f"--resume {run_dir}: {'; '.join(renamed)}: a resume continues the same run; start a "
+                          f"new run for another family or method")
+    if network_shapes(state) == network_shapes(_fresh_learner_state(cfg, env)):
+        return
     changed = [f"{s}.{f}: {saved.get(s, {}).get(f)!r} -> {now[s][f]!r}" for s, f in SHAPE_FIELDS
                if saved.get(s, {}).get(f) != now[s][f]]
     detail = "; ".join(changed) or "the environment's observation or action size changed"

@@ -85,10 +85,10 @@ class RunDir:
         return fd
 
     @classmethod
-    def create(cls, cfg: Config) -> "RunDir":
+    def create(cls, cfg: Config, learner_placed: bool = False) -> "RunDir":
         """Validates ``cfg`` (:func:`~sami_ray.config.validate_runnable`) before anything is written, then
         makes and locks a new run directory and writes its config."""
-        validate_runnable(cfg)
+        validate_runnable(cfg, learner_placed=learner_placed)
         name = cfg.log.name or default_name(cfg)
         path = Path(cfg.log.root) / name
         refuse_if_used(path, name)
@@ -103,12 +103,12 @@ class RunDir:
         return cls(path, fd)
 
     @classmethod
-    def resume(cls, path: Path, cfg: Config | None = None) -> "RunDir":
+    def resume(cls, path: Path, cfg: Config | None = None, learner_placed: bool = False) -> "RunDir":
         """Takes over a stopped or crashed run: its lock, then crash leftovers cleaned and unreadable newest
         checkpoints set aside. With ``cfg``, first checks that it can run on this directory."""
         path = resolve_run_path(path)
         if cfg is not None:
-            validate_runnable(cfg, resume=path)
+            validate_runnable(cfg, resume=path, learner_placed=learner_placed)
         fd = cls._lock(path, f"--resume {path}")
         clean_leftovers(path)
         set_aside_unreadable(path)

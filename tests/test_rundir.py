@@ -48,6 +48,23 @@ def test_resume_with_other_network_shapes_is_refused_before_anything_starts(tmp_
         RunDir.resume(path, load_config(path / "config.yaml", ["encoder.hidden=4"]))
 
 
+@pytest.mark.parametrize("change, named", [("algo.method=satesac", "algo.method: 'tesac' -> 'satesac'"),
+                                           ("env.family=HalfCheetah", "env.family: 'Pendulum' -> 'HalfCheetah'")])
+def test_resume_as_another_method_or_family_is_refused(tmp_path, capsys, change, named):
+    path = _run_with_checkpoints(tmp_path)
+    if change.startswith("algo."):  # TESAC and SaTESAC build the same networks: shapes alone would allow it
+        assert _learner_state_shapes(load_config(path / "config.yaml")) == _learner_state_shapes(
+            load_config(path / "config.yaml", [change]))
+    assert cli.main(["train", "--resume", str(path), "--set", change, "--dry-run"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and named in err[0] and "start a new run" in err[0]
+
+
+def _learner_state_shapes(cfg) -> dict:
+    from sami_ray.checkpoint import network_shapes
+    return network_shapes(_learner_state(cfg))
+
+
 @pytest.mark.parametrize("damage", ["empty", "corrupt"])
 def test_unreadable_newest_checkpoint_falls_back_to_the_older_one_with_a_warning(tmp_path, damage, caplog):
     path = _run_with_checkpoints(tmp_path)

@@ -78,6 +78,34 @@ def _trial_dirs(root: Path) -> list[Path]:
     return sorted((root / "sweep" / "trials").glob("pendulum-*"))
 
 
+def test_a_cuda_learner_needs_a_gpu_in_its_bundle(tmp_path, capsys):
+    grid = _grid_file(tmp_path, grid={"algo.seed": [100]})  # the smoke file's learner bundle: {CPU: 0.3}
+    assert main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid), "--set", "runtime.device=cuda",
+                 "--set", f"log.root={tmp_path}/out"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "runtime.device=cuda" in err[0] and "resources.learner" in err[0]
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.timeout(300)
+def test_a_trial_learner_runs_with_the_resource_its_bundle_reserved(tmp_path):
+    """On a Ray whose node declares a custom `learner` resource (as cluster/aws.yaml's GPU node type
+    does), a trial whose learner asks for it (runtime.learner_resources) runs: the trial process itself
+    holds none of it, its learner's bundle does."""
+    resources = {k: v for k, v in yaml.safe_load(SMOKE.read_text())["resources"].items() if k != "learner"}
+    grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, resources=resources)
+    root = tmp_path / "runs"
+    script = ("import sys, ray; from sami_ray.cli import main; "
+              "ray.init(num_cpus=2, resources={'learner': 1}, include_dashboard=False); "
+              f"sys.exit(main({_sweep_cmd(grid, root)[3:] + ['--set', 'runtime.learner_resources=[learner=1]']!r}))")
+    done = subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(ROOT)},
+                          capture_output=True, text=True, timeout=280)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    (run,) = _trial_dirs(root)
+    assert json.loads((run / "summary.json").read_text())["status"] == "completed"
+    assert yaml.safe_load((run / "config.yaml").read_text())["runtime"]["learner_resources"] == ["learner=1"]
+
+
 @pytest.mark.timeout(600)
 def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_path):
     # long enough that the second trial is still running when the interrupt arrives

@@ -177,4 +177,4 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = Non
     def ray_backend(cfg: Config, env: EnvSpec, run_dir: RunDir, tasks: dict) -> RayBackend:
         init_ray(cfg)
         return RayBackend(build_actors(cfg, env, run_dir, placement, tasks))
-    return run_session(cfg, resume, eval_episodes, ray_backend, on_checkpoint)
+    return run_session(cfg, resume, eval_episodes, ray_backend, on_checkpoint, learner_placed=placement is not None)

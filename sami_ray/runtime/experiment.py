@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sami_ray.config import Config, ConfigError, read_yaml_mapping
-from sami_ray.runtime.trial import BASE_AXIS, ROLES, trial_config
+from sami_ray.config import Config, ConfigError, learner_resources, read_yaml_mapping
+from sami_ray.runtime.trial import BASE_AXIS, ROLES, trial_bundles, trial_config
 from sami_ray.tasks import TaskError, get_family, load_task_sets
 
 COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials", "eval_episodes"}
@@ -159,6 +159,14 @@ def validate_trial(bases: dict, fields: dict) -> Config:
     return cfg
 
 
+def _check_learner_bundle(cfg: Config, resources: dict) -> None:
+    """A trial's learner runs with its bundle's resources: a ``cuda`` learner needs a GPU in it."""
+    bundle = trial_bundles(cfg.runtime.num_workers, resources, learner_resources(cfg))[ROLES.index("learner")]
+    if cfg.runtime.device == "cuda" and bundle.get("GPU", 0) <= 0:
+        raise ConfigError(f"runtime.device=cuda but the learner's bundle {bundle} has no GPU: give "
+                          f"resources.learner a GPU (e.g. {{CPU: 1, GPU: 1}}) or set runtime.learner_resources=[GPU=1]")
+
+
 def grid_combinations(exp: ExperimentFile) -> list[dict]:
     names = list(exp.axes)
     return [{**exp.fixed, **dict(zip(names, combo))} for combo in itertools.product(*exp.axes.values())]
@@ -193,6 +201,7 @@ def check_all(bases: dict, exp: ExperimentFile, combinations: list[dict]) -> lis
     for combo in combinations:
         try:
             configs.append(validate_trial(bases, combo))
+            _check_learner_bundle(configs[-1], exp.resources)
         except (ConfigError, TaskError, ValueError) as err:
             shown = ", ".join(f"{k}={v}" for k, v in combo.items() if k in exp.axes or k in
                               exp.scheduler.get("mutations", {}))
