@@ -43,7 +43,8 @@ def write_index(directory: Path, rows: list[dict]) -> Path:
 
 
 def summary_table(frame: pd.DataFrame) -> str:
-    """One screen: per method x family, mean ± std over seeds of each split's final evaluation."""
+    """One screen: per method x family, mean ± sample std over seeds of each split's final evaluation (as
+    in the reports; a single seed has no std: shown as -)."""
     evals = [c for c in frame.columns if c.startswith("eval_")]
     lines = [f"{'method':10s} {'family':22s} {'trials':>6s} " + " ".join(f"{c[5:]:>18s}" for c in evals)]
     for (method, family), group in frame.groupby(["method", "family"], sort=True):
@@ -51,8 +52,8 @@ def summary_table(frame: pd.DataFrame) -> str:
         cells = []
         for c in evals:
             vals = done[c].dropna()
-            std = vals.std(ddof=0) if len(vals) else math.nan
-            cells.append(f"{vals.mean():9.1f} ± {std:6.1f}" if len(vals) else f"{'-':>18s}")
+            std = f"{vals.std(ddof=1):6.1f}" if len(vals) > 1 else f"{'-':>6s}"
+            cells.append(f"{vals.mean():9.1f} ± {std}" if len(vals) else f"{'-':>18s}")
         lines.append(f"{method:10s} {family:22s} {len(done):>3d}/{len(group):<2d} " + " ".join(cells))
     return "\n".join(lines)
 
