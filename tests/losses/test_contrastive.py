@@ -46,6 +46,10 @@ def np_infonce(q, kp, kn, tau, qm=None, pm=None, nm=None):
     return float(np.mean(terms))
 
 
+# a new loss form in LOSS_FORMS is tested once it has its plain-numpy reference here
+NUMPY_REFERENCE = {"nce": np_nce, "infonce": np_infonce}
+
+
 def rand(rng, *shape):
     return torch.as_tensor(rng.standard_normal(shape), dtype=torch.float32)
 
@@ -83,23 +87,23 @@ def test_nce_hand_computed():
 
 
 @pytest.mark.parametrize("tau", [0.05, 0.1, 1.0])
-@pytest.mark.parametrize("form", ["nce", "infonce"])
+@pytest.mark.parametrize("form", sorted(LOSS_FORMS))
 def test_losses_match_numpy_unmasked(form, tau):
     rng = np.random.default_rng(1)
     q, kp, kn = rand(rng, 6, 4), rand(rng, 5, 4), rand(rng, 9, 4)
-    ref = {"nce": np_nce, "infonce": np_infonce}[form]
+    ref = NUMPY_REFERENCE[form]
     got = float(LOSS_FORMS[form](q, kp, kn, tau))
     assert got == pytest.approx(ref(q.numpy(), kp.numpy(), kn.numpy(), tau), rel=1e-4, abs=1e-5)
 
 
-@pytest.mark.parametrize("form", ["nce", "infonce"])
+@pytest.mark.parametrize("form", sorted(LOSS_FORMS))
 def test_losses_match_numpy_masked_and_padding_is_excluded(form):
     """[B, T, D] inputs with masks: the loss is the numpy loss over the valid steps only, the padding's
     values never matter (NaN padding still gives a finite loss), and it is not the diluted mean."""
     rng = np.random.default_rng(2)
     q, kp, kn = rand(rng, 3, 5, 4), rand(rng, 3, 5, 4), rand(rng, 4, 5, 4)
     qm, nm = rand_mask(rng, 3, 5), rand_mask(rng, 4, 5)
-    ref = {"nce": np_nce, "infonce": np_infonce}[form]
+    ref = NUMPY_REFERENCE[form]
     expected = ref(q.numpy(), kp.numpy(), kn.numpy(), 0.1, qm.numpy(), qm.numpy(), nm.numpy())
     got = float(LOSS_FORMS[form](q, kp, kn, 0.1, qm, qm, nm))
     assert got == pytest.approx(expected, rel=1e-4)
@@ -128,13 +132,13 @@ def test_infonce_estimate_is_log_k_minus_loss_and_bounded():
         assert infonce_estimate(infonce_loss(q, kp, kn, 0.05), 15) <= math.log(16) + 1e-6
 
 
-@pytest.mark.parametrize("form", ["nce", "infonce"])
+@pytest.mark.parametrize("form", sorted(LOSS_FORMS))
 def test_loss_gradients_match_numpy_finite_differences(form):
     rng = np.random.default_rng(5)
     q = rand(rng, 3, 4).double().requires_grad_(True)
     kp, kn = rand(rng, 2, 4).double(), rand(rng, 3, 4).double()
     LOSS_FORMS[form](q, kp, kn, 0.5).backward()
-    ref = {"nce": np_nce, "infonce": np_infonce}[form]
+    ref = NUMPY_REFERENCE[form]
     qn, eps = q.detach().numpy().copy(), 1e-6
     fd = np.zeros_like(qn)
     for idx in np.ndindex(*qn.shape):
@@ -157,7 +161,7 @@ def test_key_projection_path():
     assert plain.keys(ctx) is ctx
     q, kp, kn = rand(rng, 2, 4, 6), rand(rng, 2, 4, 6), rand(rng, 3, 4, 6)
     qm, nm = rand_mask(rng, 2, 4), rand_mask(rng, 3, 4)
-    for form, ref in (("nce", np_nce), ("infonce", np_infonce)):
+    for form, ref in ((f, NUMPY_REFERENCE[f]) for f in sorted(LOSS_FORMS)):
         got = LOSS_FORMS[form](q, enc.keys(kp), enc.keys(kn), 0.1, qm, qm, nm)
         expected = ref(q.numpy(), kp.double().numpy() @ W.T, kn.double().numpy() @ W.T, 0.1,
                        qm.numpy(), qm.numpy(), nm.numpy())
@@ -182,7 +186,7 @@ def test_contrastive_weight_rules():
 
 
 # ---- gradient routing in the real Learner -----------------------------------------------------
-@pytest.mark.parametrize("form", ["nce", "infonce"])
+@pytest.mark.parametrize("form", sorted(LOSS_FORMS))
 def test_contrastive_loss_never_touches_the_critic(form):
     learner, batch = learner_and_batch(key_projection=True, form=form)
     _, cb = tensors(batch)
