@@ -108,17 +108,45 @@ def test_git_commit_commits_the_output_folder_alone(tmp_path, monkeypatch):
     assert staged == ["other.txt"]  # the user's staged work is left as it was
 
 
+def _stop_after_first_report(command: list[str], out: Path, cwd: Path) -> str:
+    """Starts the command, and once a first run is in the report stops it as `kill` does (SIGTERM);
+    returns its stderr after checking that it ended cleanly with every process it started."""
+    import signal
+    import time
+
+    import psutil
+
+    with open(cwd / "stderr.txt", "w") as err:
+        proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
+        deadline = time.monotonic() + 600
+        while not (out / "verdict.json").is_file():
+            assert proc.poll() is None and time.monotonic() < deadline, (cwd / "stderr.txt").read_text()[-3000:]
+            time.sleep(1)
+        started = psutil.Process(proc.pid).children(recursive=True)
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=180) == 130
+    _, alive = psutil.wait_procs(started, timeout=60)
+    assert alive == [], alive  # the sweep, its trials and any evaluation ended with it
+    return (cwd / "stderr.txt").read_text()
+
+
 @pytest.mark.slow
-@pytest.mark.timeout(900)
+@pytest.mark.timeout(1200)
 def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     """The whole pipeline on the small-k grid (two methods x two K, one seed, tiny runs): sweep, one
-    evaluation per finished run, the report grouped by K with its verdict; the same command again
-    continues the experiment and evaluates nothing twice."""
+    evaluation per finished run, the report grouped by K with its verdict. Stopped with SIGTERM after
+    its first report, the same command again continues the experiment; once done, a third time
+    evaluates nothing twice."""
     out, root = tmp_path / "out", tmp_path / "runs"
     command = [sys.executable, str(ROOT / "tools" / "reproduce.py"), "--claim", "small-k", "--budget", "smoke",
                "--root", str(root), "--out", str(out)]
+    stderr = _stop_after_first_report(command, out, tmp_path)
+    assert "reproduce: stopped" in stderr and "Traceback" not in stderr, stderr[-3000:]
+    first = {p: p.stat().st_mtime_ns for p in root.glob("small-k-smoke/trials/*/eval/*/episodes.parquet")}
+    assert first  # the run in the first report was evaluated
     done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=800)
     assert done.returncode == 0, done.stderr[-3000:]
+    assert {p: p.stat().st_mtime_ns for p in first} == first  # not evaluated again after the stop
     report = (out / "report.md").read_text()
     for variant in ("CCM (k=4)", "CCM (k=8)", "SaTESAC (k=4)", "SaTESAC (k=8)"):
         assert f"| {variant} (1 seed) |" in report

@@ -336,6 +336,14 @@ def total_trials(grid: Path) -> int:
     return len(grid_combinations(read_sweep_file(grid)))
 
 
+def _stop_on_sigterm() -> None:
+    """``kill`` (SIGTERM) stops as Ctrl-C does: the sweep saves its state. A command started in the
+    background (``nohup ... &``) ignores SIGINT, so SIGTERM is how one stops it."""
+    def stop(signum, frame):
+        raise KeyboardInterrupt
+    signal.signal(signal.SIGTERM, stop)
+
+
 def run(rep: Reproduction, poll_s: float = 20.0) -> int:
     grid = sweep_file(rep.claim, rep.budget, rep.out)
     total = total_trials(grid)
@@ -383,7 +391,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--commit", action="store_true", help="git-commit the output folder after each finished run")
     args = p.parse_args(argv)
     out = (args.out or ROOT / "results" / "reproduction" / args.claim).resolve()
-    return run(Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit))
+    _stop_on_sigterm()
+    try:
+        return run(Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit))
+    except KeyboardInterrupt:
+        print("reproduce: stopped; what finished is in the report; run the same command again to continue",
+              file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
