@@ -196,3 +196,19 @@ def test_render_draws_a_mujoco_family_headless(tmp_path):
     size, count, last = _frames(video)
     assert size == (96, 64) and count == 4
     assert last.std() > 10  # a drawn scene, not a blank frame
+
+
+def test_rendering_takes_egl_when_it_opens_else_osmesa_and_keeps_a_hand_set_backend(monkeypatch):
+    """`choose_gl` probes EGL in a subprocess (here the probe's outcome is the one thing replaced)."""
+    import os
+
+    from sami_ray.eval import render
+
+    monkeypatch.setenv("MUJOCO_GL", "glfw")
+    assert render.choose_gl() == "glfw"
+    for code, backend in ((0, "egl"), (1, "osmesa")):
+        monkeypatch.delenv("MUJOCO_GL", raising=False)
+        monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
+        monkeypatch.setattr(render.subprocess, "run",
+                            lambda args, code=code, **kw: subprocess.CompletedProcess(args, code))
+        assert render.choose_gl() == backend and os.environ["PYOPENGL_PLATFORM"] == backend

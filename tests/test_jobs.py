@@ -3,6 +3,7 @@ what the head listens on, and `ray stop`. The README's commands, on free ports."
 import json
 import subprocess
 import sys
+import time
 import urllib.error
 import urllib.request
 
@@ -68,6 +69,17 @@ def test_submit_py_reports_the_job_status(loopback_head):
     failed = subprocess.run(base + ["python", "-c", "raise SystemExit(4)"], env=head.env, cwd=ROOT,
                             capture_output=True, text=True, timeout=300)
     assert failed.returncode == 1 and "FAILED" in failed.stdout
+    # the README's `ray job stop` of a running job: submit.py, following it, exits 3
+    stopped = subprocess.Popen(base[:-1] + ["--submission-id", "stop-me", "--", "python", "-c",
+                                            "import time; print('started', flush=True); time.sleep(300)"],
+                               env=head.env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while "RUNNING" not in _ray(head, "job", "status", "--address", head.address, "stop-me").stdout:
+        assert time.monotonic() < deadline and stopped.poll() is None
+        time.sleep(1)
+    assert _ray(head, "job", "stop", "--address", head.address, "stop-me").returncode == 0
+    out, _ = stopped.communicate(timeout=120)
+    assert stopped.returncode == 3 and "STOPPED" in out, out
 
 
 def test_train_joins_a_running_head_with_address_auto(loopback_head, tmp_path):
