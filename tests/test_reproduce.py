@@ -181,3 +181,11 @@ def test_skill_rates_per_method_and_feature_cell():
     assert word == "reproduced" and "pick_and_place, push" in why
     one_skill = episodes.assign(skill="push")
     assert reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(one_skill))[0] == "partly"
+
+
+def test_a_partial_report_has_no_verdict_below_two_seeds_a_side():
+    one_seed = _numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=1)
+    assert "fewer than 2 evaluated seeds of satesac, tesac" == reproduce.too_few_seeds(one_seed, PAIR)
+    assert reproduce.too_few_seeds(_numbers({"tesac": [10, 10, 10]}, []), []) != ""  # no pair yet
+    assert reproduce.too_few_seeds(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=2),
+                                   PAIR) == ""

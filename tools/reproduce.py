@@ -36,6 +36,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "configs" / "reproduction"
 SIGNIFICANT = 0.05
+MIN_SEEDS = 2  # Welch's test needs two seeds a side: below that a partial report has no verdict yet
 # the smoke budget: the small grid, one seed, runs of seconds (episodes of 50 steps)
 SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.train_every": 200,
              "algo.gradient_steps": 2, "env.max_episode_steps": 50, "sac.hidden": [16, 16],
@@ -118,6 +119,16 @@ def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
     return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, "p": _p(numbers["welch"], sa, base, split),
              "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)}
             for sa, base in pairs for split in numbers["splits"]]
+
+
+def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
+    """Why no verdict can be drawn yet (no compared pair evaluated, or a compared method with fewer than
+    MIN_SEEDS seeds on a split), else ''."""
+    if not pairs:
+        return "no pair of compared methods is evaluated yet"
+    table = numbers["table"]
+    thin = sorted({m for pair in pairs for m in pair if min(v["n"] for v in table[m].values()) < MIN_SEEDS})
+    return f"fewer than {MIN_SEEDS} evaluated seeds of {', '.join(thin)}" if thin else ""
 
 
 def _fmt(row: dict) -> str:
@@ -284,6 +295,8 @@ class Reproduction:
         if numbers is None:
             return "not run", f"no {claim.family} run was evaluated"
         pairs = variant_pairs(numbers["table"], claim.pairs)
+        if too_few_seeds(numbers, pairs):
+            return "not run", too_few_seeds(numbers, pairs)
         if self.claim != "skills":
             return VERDICTS[self.claim](numbers, pairs)
         from sami_ray.eval import collect
@@ -297,7 +310,8 @@ class Reproduction:
         report = self.out / "report.md"
         state = "" if done == total else f" (partial: {done} of {total} runs)"
         lines = ["", f"## Verdict{state}: {word}", "", why + ".", "",
-                 f"Rule: {VERDICT_RULES[self.claim]} (significance: Welch's p < {SIGNIFICANT}).", ""]
+                 f"Rule: {VERDICT_RULES[self.claim]} (significance: Welch's p < {SIGNIFICANT}; \"not run\" while a "
+                 f"compared method has fewer than {MIN_SEEDS} evaluated seeds).", ""]
         report.write_text(report.read_text() + "\n".join(lines))
         (self.out / "verdict.json").write_text(json.dumps(
             {"claim": self.claim, "budget": self.budget, "verdict": word, "why": why, "runs": done,
