@@ -5,7 +5,8 @@
 Claims: ``generalisation`` (the Sa-methods beat their bases zero-shot, most on the extreme split),
 ``one-skill`` (no loss on Hopper, where one skill suffices), ``small-k`` (SaTESAC keeps its return at
 small K where CCM degrades), ``skills`` (SaCCM finds distinct skills on Fetch push-or-pick).
-Budgets: ``small`` (a 2-core machine, at most about 2 hours per claim), ``paper`` (the reference
+Budgets: ``small`` (a 2-core machine: about an hour each for generalisation and small-k, several
+hours for one-skill and skills, docs/results.md), ``paper`` (the reference
 scale, for a cluster with GPU learners), ``smoke`` (minutes: the small grid with one seed and tiny
 runs, to check the pipeline).
 
