@@ -296,8 +296,9 @@ class Reproduction:
         if numbers is None:
             return "not run", f"no {claim.family} run was evaluated"
         pairs = variant_pairs(numbers["table"], claim.pairs)
-        if too_few_seeds(numbers, pairs):
-            return "not run", too_few_seeds(numbers, pairs)
+        thin = too_few_seeds(numbers, pairs)
+        if thin:
+            return "not run", thin
         if self.claim != "skills":
             return VERDICTS[self.claim](numbers, pairs)
         from sami_ray.eval import collect
