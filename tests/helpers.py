@@ -48,3 +48,18 @@ def as_foreground_job() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def poison_critic(run_dir) -> dict:
+    """Sets every critic weight of the run's newest checkpoint to inf (every TD loss from it is
+    non-finite); returns the checkpoint's state as saved."""
+    import torch
+
+    from sami_ray.checkpoint import list_checkpoints
+
+    ckpt = list_checkpoints(run_dir)[-1] / "learner.pt"
+    state = torch.load(ckpt, weights_only=True)
+    for k in state["critic"]:
+        state["critic"][k].fill_(float("inf"))
+    torch.save(state, ckpt)
+    return state

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import ray
 
+from helpers import poison_critic
 from sami_ray.config import load_config
 
 TINY = [
@@ -130,18 +131,12 @@ def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
 def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session, tmp_path):
     import torch
 
-    from sami_ray.checkpoint import list_checkpoints
     from sami_ray.runtime.driver import run
     from sami_ray.rundir import RunDir
 
     first = run_cfg(tiny(tmp_path, "nan", steps=600, workers=1))
     run_dir = tmp_path / "nan"
-    # poison the critic of the newest checkpoint: every TD loss from it is non-finite
-    ckpt = list_checkpoints(run_dir)[-1] / "learner.pt"
-    state = torch.load(ckpt, weights_only=True)
-    for k in state["critic"]:
-        state["critic"][k].fill_(float("inf"))
-    torch.save(state, ckpt)
+    state = poison_critic(run_dir)
     cfg = RunDir.load_config(run_dir, ["algo.total_env_steps=3000", "runtime.max_consecutive_skips=5"])
     summary = run(cfg, resume=run_dir, eval_episodes=0)
     assert summary["status"].startswith("stopped:") and "NaN/Inf" in summary["status"], summary["status"]

@@ -6,6 +6,7 @@ import sys
 
 import pytest
 
+from helpers import poison_critic
 from sami_ray.config import load_config
 from sami_ray.runtime.schedule import MAX_UPDATES_PER_CALL, Schedule
 
@@ -136,18 +137,11 @@ sys.exit(main(["train", *sum((["--set", o] for o in {PENDULUM + ["runtime.backen
 def test_non_finite_updates_end_the_command_with_exit_code_3_and_one_line(tmp_path, capsys):
     """A resumed run whose critic is all inf cannot make a finite update: `sami-ray train` stops it
     (exit code 3, one error line naming NaN/Inf) with the weights it had."""
-    import torch
-
-    from sami_ray.checkpoint import list_checkpoints
     from sami_ray.cli import main
     from sami_ray.runtime.local import run
 
     run(pendulum(tmp_path, "nan", steps=600, extra=["runtime.backend=inprocess"]), eval_episodes=0)
-    ckpt = list_checkpoints(tmp_path / "nan")[-1] / "learner.pt"
-    state = torch.load(ckpt, weights_only=True)
-    for k in state["critic"]:
-        state["critic"][k].fill_(float("inf"))
-    torch.save(state, ckpt)
+    poison_critic(tmp_path / "nan")
     capsys.readouterr()
     code = main(["train", "--resume", str(tmp_path / "nan"), "--eval-episodes", "0", "--set",
                  "algo.total_env_steps=1400", "--set", "runtime.max_consecutive_skips=3"])

@@ -161,7 +161,8 @@ def test_key_projection_path():
     assert plain.keys(ctx) is ctx
     q, kp, kn = rand(rng, 2, 4, 6), rand(rng, 2, 4, 6), rand(rng, 3, 4, 6)
     qm, nm = rand_mask(rng, 2, 4), rand_mask(rng, 3, 4)
-    for form, ref in ((f, NUMPY_REFERENCE[f]) for f in sorted(LOSS_FORMS)):
+    for form in sorted(LOSS_FORMS):
+        ref = NUMPY_REFERENCE[form]
         got = LOSS_FORMS[form](q, enc.keys(kp), enc.keys(kn), 0.1, qm, qm, nm)
         expected = ref(q.numpy(), kp.double().numpy() @ W.T, kn.double().numpy() @ W.T, 0.1,
                        qm.numpy(), qm.numpy(), nm.numpy())
