@@ -93,6 +93,59 @@ def test_an_env_that_cannot_be_rebuilt_ends_the_run_as_failed_with_a_checkpoint(
     assert summary["checkpoint"] and (tmp_path / "rebuild" / "summary.json").is_file()
 
 
+def test_a_worker_restarted_between_calls_asks_for_weights_and_is_booked_once(tmp_path):
+    """Ray restarts a killed worker whether or not a call of it was in flight; with none in flight no
+    call fails, and the driver, believing the worker has the newest weights, sends none. The restarted
+    worker (a fresh part: new incarnation, initial weights) samples nothing until it has them."""
+    from sami_ray.runtime.local import InProcessBackend
+    from sami_ray.runtime.parts import RolloutPart
+    from sami_ray.runtime.session import run_session
+    sent = []
+
+    class RestartsWorkerBetweenCalls(InProcessBackend):
+        def __init__(self, cfg, env, run_dir, tasks):
+            super().__init__(cfg, env, run_dir, tasks)
+            self.cfg, self.env, self.tasks = cfg, env, tasks
+
+        def sample(self, i, chunk, random_actions, weights):
+            sent.append(weights is not None)
+            if len(sent) == 2:   # between the first two calls, as Ray re-runs the constructor
+                self.workers[i] = RolloutPart(self.cfg, self.env, i, self.tasks)
+            return super().sample(i, chunk, random_actions, weights)
+    summary = run_session(pendulum(tmp_path, "restart"), None, 0, RestartsWorkerBetweenCalls)
+    c = summary["counters"]
+    assert summary["status"] == "completed" and c["env_steps"] == 2000 and c["worker_failures"] == 1
+    # the 2nd call carried no weights (no update yet: the worker had version 0) and was declined; the
+    # same chunk went out again with them, so the run took one call more than its 10 chunks
+    assert sent[:3] == [True, False, True] and len(sent) == 2000 // 200 + 1
+    assert summary["delivery"]["lost_acknowledged"] == 0
+
+
+def test_a_restart_is_booked_once_and_the_restarted_worker_is_sent_the_weights():
+    from sami_ray.runtime.dispatch import Counters, Dispatcher
+
+    class NoCalls:
+        num_workers = 1
+
+        def weights(self):
+            return None
+
+    def result(incarnation, needs_weights=False):
+        return {"needs_weights": needs_weights, "incarnation": incarnation, "env_steps": 10,
+                "env_crashes": 0, "version": 3, "acked": [], "episodes": []}
+    d = Dispatcher(Schedule(load_config().algo, 200, 1), NoCalls(), Counters(), None, 5, uid_limit=5)
+    d.submitted_steps, d.sent_version[0] = 30, 3
+    d._on_sample(0, 10, result("a"))
+    d._on_sample(0, 10, result("a"))
+    assert d.c.worker_failures == 0 and d.sent_version[0] == 3 and d.c.env_steps == 20
+    d._on_sample(0, 10, result("b", needs_weights=True))   # died and came back between two calls
+    assert d.c.worker_failures == 1 and d.sent_version[0] == -1
+    assert d.submitted_steps == 20 and d.c.env_steps == 20  # its chunk is owed again
+    d._on_worker_failure(0, 10, RuntimeError("killed"))   # died with a call in flight ...
+    d._on_sample(0, 10, result("c"))     # ... and its restarted self's result is not a second failure
+    assert d.c.worker_failures == 2 and d.submitted_steps == 10
+
+
 @pytest.mark.timeout(300)
 def test_ray_runtime_matches_its_in_process_twin(ray_session, tmp_path):
     from sami_ray.runtime.driver import run

@@ -5,9 +5,10 @@ few calls: ``sample``, ``train``, ``weights`` submit work and return a call hand
 one finished handle; ``get`` its result (or raises the call's error). No Ray here.
 
 Faults (on Ray): a failed worker call costs only that chunk (the worker is restarted and gets the newest
-weights with its next call; a worker that stays dead is dropped and the run goes on with fewer); a
-failed learner call is followed by re-reading the restarted learner's counters (it reloaded its newest
-checkpoint); replay calls are retried by Ray on the restarted replay, which reloaded its log.
+weights with its next call; one that died between calls is told by its new incarnation id; a worker
+that stays dead is dropped and the run goes on with fewer); a failed learner call is followed by
+re-reading the restarted learner's counters (it reloaded its newest checkpoint); replay calls are
+retried by Ray on the restarted replay, which reloaded its log.
 """
 from __future__ import annotations
 
@@ -58,6 +59,7 @@ class Dispatcher:
         n = backend.num_workers
         self.sent_version, self.failures, self.alive = [-1] * n, [0] * n, [True] * n
         self.failing_since: list[float | None] = [None] * n
+        self.incarnation: list[str | None] = [None] * n   # each worker's, as its last result gave it
         counters.worker_versions = [0] * n
         # this session's acknowledged uids, for the delivery check; dropped (None) once more than the
         # replay can hold were acknowledged: eviction has then made the check impossible anyway
@@ -92,8 +94,15 @@ class Dispatcher:
             self.train_call = self.b.train(n)
 
     # ---- booking results -------------------------------------------------------------------------
-    def _on_sample(self, i: int, result: dict) -> None:
+    def _on_sample(self, i: int, chunk: int, result: dict) -> None:
         self.failures[i], self.failing_since[i] = 0, None
+        if self.incarnation[i] not in (None, result["incarnation"]):
+            self._on_restart_between_calls(i)
+        self.incarnation[i] = result["incarnation"]
+        if result["needs_weights"]:       # it sampled nothing: the chunk is submitted again, with weights
+            self.submitted_steps -= chunk
+            self.sent_version[i] = -1
+            return
         self.c.env_steps += result["env_steps"]
         self.c.env_crashes += result["env_crashes"]
         self.c.worker_versions[i] = result["version"]
@@ -111,10 +120,17 @@ class Dispatcher:
             if len(self.acked_uids) > self.uid_limit:
                 self.acked_uids = None
 
+    def _on_restart_between_calls(self, i: int) -> None:
+        """The worker died while it had no call (sampling was waiting for the learner) and Ray restarted
+        it: no call failed, but its in-flight episodes are gone (it asks for weights: see RolloutPart)."""
+        self.c.worker_failures += 1
+        log.warning("rollout worker %d was restarted between calls; its in-flight episodes are lost", i)
+
     def _on_worker_failure(self, i: int, chunk: int, err: Exception) -> None:
         self.submitted_steps -= chunk   # the chunk's steps were never booked: they will be re-sampled
         self.failures[i] += 1
         self.c.worker_failures += 1
+        self.incarnation[i] = None      # the restarted worker's first result is not a second failure
         now = time.monotonic()
         self.failing_since[i] = self.failing_since[i] or now
         self.sent_version[i] = -1       # a restarted worker needs the newest weights again
@@ -163,7 +179,7 @@ class Dispatcher:
         else:
             i, chunk = self.worker_calls.pop(call)
             try:
-                self._on_sample(i, self.b.get(call))
+                self._on_sample(i, chunk, self.b.get(call))
             except self.b.worker_errors as err:
                 self._on_worker_failure(i, chunk, err)
         self.report.booked(self.c.env_steps, self.c.updates, self.s.caught_up(self.c.env_steps, self.c.updates))

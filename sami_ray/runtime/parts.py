@@ -2,6 +2,7 @@
 directly). No Ray: how batches and trajectories travel is the caller's business."""
 from __future__ import annotations
 
+import uuid
 from pathlib import Path
 from typing import Callable
 
@@ -77,15 +78,26 @@ class RolloutPart:
         self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id, tasks=tasks), cfg.runtime.envs_per_worker,
                             Policy(cfg, env), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
                             worker_id=worker_id)
+        # a restart re-runs this constructor: the driver tells a restarted worker by a changed id, even
+        # when it died between two calls and so no call of it failed
+        self.incarnation = uuid.uuid4().hex
+        self.given_weights = False
 
     def collect(self, num_steps: int, random_actions: bool, weights: tuple[int, dict] | None
                 ) -> tuple[list[Trajectory], dict]:
-        """The finished trajectories and the report of the steps made *in this call* (no acks yet)."""
+        """The finished trajectories and the report of the steps made *in this call* (no acks yet).
+        A part that was never given weights samples nothing and asks for them (``needs_weights``): the
+        driver sends them with a worker's first call, so this is a worker restarted between calls, whose
+        own initial weights are a policy the learner never had."""
         if weights is not None:
             self.loop.set_weights(*weights)
+            self.given_weights = True
+        if not self.given_weights:
+            return [], {"needs_weights": True, "incarnation": self.incarnation}
         steps0, crashes0 = self.loop.env_steps, self.loop.env_crashes
         trajs, stats = self.loop.collect(num_steps, random_actions)
-        return trajs, {"env_steps": self.loop.env_steps - steps0, "version": self.loop.policy.version,
+        return trajs, {"needs_weights": False, "incarnation": self.incarnation,
+                       "env_steps": self.loop.env_steps - steps0, "version": self.loop.policy.version,
                        "env_crashes": self.loop.env_crashes - crashes0,
                        "episodes": [(s.task_id, s.episode_return, s.length, t.policy_version)
                                     for s, t in zip(stats, trajs)]}
