@@ -121,6 +121,35 @@ def test_a_worker_restarted_between_calls_asks_for_weights_and_is_booked_once(tm
     assert summary["delivery"]["lost_acknowledged"] == 0
 
 
+def test_a_learner_restarted_between_calls_is_booked_and_its_checkpoint_taken(tmp_path):
+    """As a worker: Ray restarted the learner while no train call was in flight. Its next result comes
+    from a learner that reloaded the newest checkpoint; the session takes its counters and redoes the
+    updates the checkpoint lacks."""
+    from sami_ray.checkpoint import list_checkpoints
+    from sami_ray.runtime.local import InProcessBackend
+    from sami_ray.runtime.parts import LearnerPart
+    from sami_ray.runtime.session import run_session
+
+    class RestartsLearnerBetweenCalls(InProcessBackend):
+        def __init__(self, cfg, env, run_dir, tasks):
+            super().__init__(cfg, env, run_dir, tasks)
+            self.cfg, self.env, self.run_path, self.restarted = cfg, env, run_dir.path, False
+
+        def train(self, num_updates):
+            if not self.restarted and list_checkpoints(self.run_path):
+                self.restarted = True   # as Ray re-runs the actor's constructor
+                self.learner = LearnerPart(self.cfg, self.env, "cpu", str(self.run_path))
+            return super().train(num_updates)
+    cfg = pendulum(tmp_path, "lrestart", extra=["log.checkpoint_every=1000"])
+    summary = run_session(cfg, None, 0, RestartsLearnerBetweenCalls)
+    c = summary["counters"]
+    assert summary["status"] == "completed" and c["learner_restarts"] == 1
+    ckpt = tmp_path / "lrestart" / "checkpoints" / "ckpt-000000001000"
+    assert c["learner_restored"]["from"] == str(ckpt)
+    assert c["learner_restored"]["updates"] == json.loads((ckpt / "counters.json").read_text())["updates"] > 0
+    assert c["updates"] == c["version"] == ((2000 - 400) // 100 + 1) * 8   # every due update was made
+
+
 def test_a_restart_is_booked_once_and_the_restarted_worker_is_sent_the_weights():
     from sami_ray.runtime.dispatch import Counters, Dispatcher
 

@@ -6,9 +6,9 @@ one finished handle; ``get`` its result (or raises the call's error). No Ray her
 
 Faults (on Ray): a failed worker call costs only that chunk (the worker is restarted and gets the newest
 weights with its next call; one that died between calls is told by its new incarnation id; a worker
-that stays dead is dropped and the run goes on with fewer); a failed learner call is followed by
-re-reading the restarted learner's counters (it reloaded its newest checkpoint); replay calls are
-retried by Ray on the restarted replay, which reloaded its log.
+that stays dead is dropped and the run goes on with fewer); a failed learner call, or a train result
+of a new learner incarnation, is followed by taking the restarted learner's counters (it reloaded its
+newest checkpoint); replay calls are retried by Ray on the restarted replay, which reloaded its log.
 """
 from __future__ import annotations
 
@@ -60,6 +60,7 @@ class Dispatcher:
         self.sent_version, self.failures, self.alive = [-1] * n, [0] * n, [True] * n
         self.failing_since: list[float | None] = [None] * n
         self.incarnation: list[str | None] = [None] * n   # each worker's, as its last result gave it
+        self.learner_incarnation: str | None = None
         counters.worker_versions = [0] * n
         # this session's acknowledged uids, for the delivery check; dropped (None) once more than the
         # replay can hold were acknowledged: eviction has then made the check impossible anyway
@@ -145,6 +146,10 @@ class Dispatcher:
                 raise TrainingStopped("every rollout worker is lost: the run cannot collect data")
 
     def _on_train(self, result: dict) -> None:
+        if self.learner_incarnation not in (None, result["incarnation"]):
+            log.warning("learner was restarted between calls, from the newest checkpoint")
+            self._on_learner_restart(result)
+        self.learner_incarnation = result["incarnation"]
         self.c.updates, self.c.version = result["updates"], result["version"]
         self.c.skipped_updates = result["skipped_updates"]
         self.weights_ref, self.weights_version = self.b.weights(), self.c.version  # queued before the next train
@@ -157,11 +162,16 @@ class Dispatcher:
     def _on_learner_failure(self, err: Exception) -> None:
         log.warning("learner failed (%s): waiting for its restart from the newest checkpoint",
                     type(err).__name__)
+        self._on_learner_restart(self.b.learner_counters())
+
+    def _on_learner_restart(self, counters: dict) -> None:
+        """The restarted learner reloaded its newest checkpoint: its counters and weights are the
+        session's now (and every worker gets its weights)."""
         self.c.learner_restarts += 1
-        counters = self.b.learner_counters()
+        self.learner_incarnation = counters["incarnation"]
         self.c.updates, self.c.version = counters["updates"], counters["version"]
         self.c.learner_restored = {"from": counters["restored_from"], "digest": counters["restored_digest"],
-                                   "updates": counters["updates"]}
+                                   "updates": counters["restored_updates"]}
         self.weights_ref, self.weights_version = self.b.weights(), self.c.version
         self.sent_version = [-1] * len(self.sent_version)
 

@@ -41,6 +41,8 @@ class LearnerPart:
             self.learner.load_state_dict(state)
             self.restored_from = str(list_checkpoints(Path(run_dir))[-1])
             self.restored_digest = weights_digest(self.learner.actor.state_dict())
+        self.restored_updates = self.learner.updates
+        self.incarnation = uuid.uuid4().hex   # tells the driver of a restart, as RolloutPart's does
 
     def train(self, num_updates: int, next_batch: Callable[[], LearnerBatch]) -> dict:
         """``num_updates`` updates on batches from ``next_batch``; mean metrics and the counters."""
@@ -60,7 +62,8 @@ class LearnerPart:
     def counters(self) -> dict:
         return {"version": self.learner.version, "updates": self.learner.updates,
                 "skipped_updates": self.learner.skipped_updates, "restored_from": self.restored_from,
-                "restored_digest": self.restored_digest}
+                "restored_digest": self.restored_digest, "restored_updates": self.restored_updates,
+                "incarnation": self.incarnation}
 
     def weights(self) -> tuple[int, dict[str, dict[str, np.ndarray]]]:
         return self.learner.version, self.learner.acting_weights()
