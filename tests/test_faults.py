@@ -49,6 +49,12 @@ def replay_inserted(run_name: str):
     return ready
 
 
+def replay_logged(run_dir: Path):
+    """The replay has logged its first trajectory (read from disk: a busy replay answers calls late,
+    possibly after sampling has ended and a killed worker would get no further call)."""
+    return lambda: any(p.stat().st_size > 0 for p in (run_dir / "replay").glob("log-*.arrow"))
+
+
 def assert_complete_and_lossless(summary, steps):
     c, d = summary["counters"], summary["delivery"]
     assert summary["status"] == "completed"
@@ -78,7 +84,7 @@ def test_env_crashes_in_step_cost_only_their_episodes(ray_session, tmp_path):
 
 @pytest.mark.timeout(300)
 def test_killed_rollout_worker_restarts_and_the_run_goes_on(ray_session, tmp_path):
-    killer = kill_when("sami-ray/wkill/worker-1", replay_inserted("wkill"))
+    killer = kill_when("sami-ray/wkill/worker-1", replay_logged(tmp_path / "wkill"))
     c, _ = assert_complete_and_lossless(run_cfg(tiny(tmp_path, "wkill")), 3000)
     killer.join(1)
     assert c["worker_failures"] >= 1
