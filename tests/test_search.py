@@ -25,7 +25,7 @@ def _search(tmp_path: Path, scheduler: dict, space: dict) -> pd.DataFrame:
 
 
 @pytest.mark.timeout(300)
-def test_an_asha_search_completes(ray_session, tmp_path):
+def test_an_asha_search_completes(ray_session, tmp_path, caplog):
     index = _search(tmp_path, {"type": "asha", "max_t": 5, "grace_period": 1, "reduction_factor": 2},
                     {"contrast.temperature": {"loguniform": [0.05, 0.5]}, "contrast.k": {"choice": [4, 6]}})
     assert list(index["status"]) == ["TERMINATED"] * 2
@@ -33,6 +33,8 @@ def test_an_asha_search_completes(ray_session, tmp_path):
     # ASHA may stop the weaker trial at its first rung; the other one runs to the end and is evaluated
     finished = index[index["run_status"] == "completed"]
     assert len(finished) >= 1 and finished["env_steps"].eq(600).all() and finished["eval_extreme"].notna().all()
+    # no warning about result files that the sweep does not write (each run keeps its own logs)
+    assert not [r for r in caplog.records if r.getMessage().startswith("Failed to fetch metrics")]
 
 
 @pytest.mark.timeout(300)
@@ -48,7 +50,15 @@ def test_pbt_exploit_loads_another_trials_checkpoint(ray_session, tmp_path):
     for step in exploits:
         assert step["from_run_dir"] == by_id[step["from_trial"]]  # the donor is the other trial
     adopter = next(Path(d) for d in index["run_dir"] if (Path(d) / "exploits.jsonl").is_file())
-    assert json.loads((adopter / "summary.json").read_text())["status"] == "completed"
+    summary = json.loads((adopter / "summary.json").read_text())
+    assert summary["status"] == "completed"
+    # it kept its own replay: the log it wrote before its first exploit is still there, and its replay
+    # reloaded from its own directory what it holds
+    from sami_ray.replay.durable import TrajectoryLog
+    first_exploit = json.loads((adopter / "exploits.jsonl").read_text().splitlines()[0])["time"]
+    assert (adopter / "replay" / "log-000000.arrow").stat().st_mtime < first_exploit
+    logged = sum(1 for _ in TrajectoryLog(adopter / "replay").recover())
+    assert 0 < summary["replay"]["recovered"] <= summary["replay"]["inserted_total"] <= logged
     saved = yaml.safe_load((adopter / "config.yaml").read_text())
     row = index[index["run_dir"] == str(adopter)].iloc[0]
     assert saved["contrast"]["weight_coef"] == pytest.approx(row["contrast.weight_coef"])  # its own value

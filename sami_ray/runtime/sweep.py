@@ -28,6 +28,16 @@ log = logging.getLogger("sami_ray")
 TRIALS_DIR = "trials"
 
 
+class _NoResultFilesWarning(logging.Filter):
+    """Drops Tune's warning that no trial has a result.json or progress.csv: their loggers are off."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("Failed to fetch metrics")
+
+
+NO_RESULT_FILES_WARNING = _NoResultFilesWarning()
+
+
 def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
     """Every base config as data: ``""`` for ``--config``, and one per file of a ``base`` axis, each
     with the file's ``set`` fields, the command line's ``--set`` and the Ray address applied: ``--address``,
@@ -106,6 +116,7 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
     # run's own TensorBoard log and the index, at a cost on every report
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(NO_RESULT_FILES_WARNING)
     started_ray = not ray.is_initialized()
     init_ray(cfg)
     try:
