@@ -52,7 +52,12 @@ def replay_inserted(run_name: str):
 def replay_logged(run_dir: Path):
     """The replay has logged its first trajectory (read from disk: a busy replay answers calls late,
     possibly after sampling has ended and a killed worker would get no further call)."""
-    return lambda: any(p.stat().st_size > 0 for p in (run_dir / "replay").glob("log-*.arrow"))
+    def ready():
+        try:
+            return any(p.stat().st_size > 0 for p in (run_dir / "replay").glob("log-*.arrow"))
+        except FileNotFoundError:   # a segment deleted by a compaction between listing and stat
+            return False
+    return ready
 
 
 def assert_complete_and_lossless(summary, steps):
