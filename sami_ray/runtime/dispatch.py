@@ -149,10 +149,8 @@ class Dispatcher:
         if self.learner_incarnation not in (None, result["incarnation"]):
             log.warning("learner was restarted between calls, from the newest checkpoint")
             self._on_learner_restart(result)
-        self.learner_incarnation = result["incarnation"]
-        self.c.updates, self.c.version = result["updates"], result["version"]
+        self._take_learner_counters(result)
         self.c.skipped_updates = result["skipped_updates"]
-        self.weights_ref, self.weights_version = self.b.weights(), self.c.version  # queued before the next train
         self.report.learner(result, self.c.env_steps)
         self.last_learner_metrics = result
         if result["consecutive_skips"] >= self.max_skips:
@@ -162,18 +160,22 @@ class Dispatcher:
     def _on_learner_failure(self, err: Exception) -> None:
         log.warning("learner failed (%s): waiting for its restart from the newest checkpoint",
                     type(err).__name__)
-        self._on_learner_restart(self.b.learner_counters())
+        counters = self.b.learner_counters()
+        self._on_learner_restart(counters)
+        self._take_learner_counters(counters)
 
     def _on_learner_restart(self, counters: dict) -> None:
-        """The restarted learner reloaded its newest checkpoint: its counters and weights are the
-        session's now (and every worker gets its weights)."""
+        """The restarted learner reloaded its newest checkpoint: every worker gets its weights next."""
         self.c.learner_restarts += 1
-        self.learner_incarnation = counters["incarnation"]
-        self.c.updates, self.c.version = counters["updates"], counters["version"]
         self.c.learner_restored = {"from": counters["restored_from"], "digest": counters["restored_digest"],
                                    "updates": counters["restored_updates"]}
-        self.weights_ref, self.weights_version = self.b.weights(), self.c.version
         self.sent_version = [-1] * len(self.sent_version)
+
+    def _take_learner_counters(self, counters: dict) -> None:
+        """The learner's counters are the session's; its newest weights are queued before the next train."""
+        self.learner_incarnation = counters["incarnation"]
+        self.c.updates, self.c.version = counters["updates"], counters["version"]
+        self.weights_ref, self.weights_version = self.b.weights(), self.c.version
 
     def _pending(self) -> list:
         return list(self.worker_calls) + ([self.train_call] if self.train_call is not None else [])
