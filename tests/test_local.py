@@ -98,19 +98,14 @@ def test_a_worker_restarted_between_calls_asks_for_weights_and_is_booked_once(tm
     call fails, and the driver, believing the worker has the newest weights, sends none. The restarted
     worker (a fresh part: new incarnation, initial weights) samples nothing until it has them."""
     from sami_ray.runtime.local import InProcessBackend
-    from sami_ray.runtime.parts import RolloutPart
     from sami_ray.runtime.session import run_session
     sent = []
 
     class RestartsWorkerBetweenCalls(InProcessBackend):
-        def __init__(self, cfg, env, run_dir, tasks):
-            super().__init__(cfg, env, run_dir, tasks)
-            self.cfg, self.env, self.tasks = cfg, env, tasks
-
         def sample(self, i, chunk, random_actions, weights):
             sent.append(weights is not None)
             if len(sent) == 2:   # between the first two calls, as Ray re-runs the constructor
-                self.workers[i] = RolloutPart(self.cfg, self.env, i, self.tasks)
+                self.workers[i] = self.make_worker(i)
             return super().sample(i, chunk, random_actions, weights)
     summary = run_session(pendulum(tmp_path, "restart"), None, 0, RestartsWorkerBetweenCalls)
     c = summary["counters"]
@@ -127,18 +122,15 @@ def test_a_learner_restarted_between_calls_is_booked_and_its_checkpoint_taken(tm
     updates the checkpoint lacks."""
     from sami_ray.checkpoint import list_checkpoints
     from sami_ray.runtime.local import InProcessBackend
-    from sami_ray.runtime.parts import LearnerPart
     from sami_ray.runtime.session import run_session
 
     class RestartsLearnerBetweenCalls(InProcessBackend):
-        def __init__(self, cfg, env, run_dir, tasks):
-            super().__init__(cfg, env, run_dir, tasks)
-            self.cfg, self.env, self.run_path, self.restarted = cfg, env, run_dir.path, False
+        restarted = False
 
         def train(self, num_updates):
             if not self.restarted and list_checkpoints(self.run_path):
                 self.restarted = True   # as Ray re-runs the actor's constructor
-                self.learner = LearnerPart(self.cfg, self.env, "cpu", str(self.run_path))
+                self.learner = self.make_learner()
             return super().train(num_updates)
     cfg = pendulum(tmp_path, "lrestart", extra=["log.checkpoint_every=1000"])
     summary = run_session(cfg, None, 0, RestartsLearnerBetweenCalls)

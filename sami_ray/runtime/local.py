@@ -37,12 +37,21 @@ class InProcessBackend:
         r = cfg.replay
         log = TrajectoryLog(run_dir.path / "replay", r.fsync) if r.durable else None
         self.replay = DurableReplay(TrajectoryReplay(cfg, env), log, r.snapshot_every)
-        self.learner = LearnerPart(cfg, env, cfg.runtime.device, str(run_dir.path), cfg.runtime.max_consecutive_skips)
-        self.workers = [RolloutPart(cfg, env, i, tasks) for i in range(cfg.runtime.num_workers)]
+        self.cfg, self.env, self.run_path, self.tasks = cfg, env, run_dir.path, tasks
+        self.learner = self.make_learner()
+        self.workers = [self.make_worker(i) for i in range(cfg.runtime.num_workers)]
         self.num_workers = len(self.workers)
         # the replay's own methods serve as the backend's (the Ray backend's are remote calls)
         self.replay_stats, self.replay_uids = self.replay.stats, self.replay.uids
         self.truncate_replay = self.replay.truncate
+
+    def make_learner(self) -> LearnerPart:
+        """The learner as its actor builds it: from the newest checkpoint of the run directory, if any."""
+        rt = self.cfg.runtime
+        return LearnerPart(self.cfg, self.env, rt.device, str(self.run_path), rt.max_consecutive_skips)
+
+    def make_worker(self, i: int) -> RolloutPart:
+        return RolloutPart(self.cfg, self.env, i, self.tasks)
 
     def sample(self, i: int, chunk: int, random_actions: bool, weights: Done | None) -> Done:
         trajs, report = self.workers[i].collect(chunk, random_actions, weights.value if weights else None)
