@@ -28,14 +28,10 @@ log = logging.getLogger("sami_ray")
 TRIALS_DIR = "trials"
 
 
-class _NoResultFilesWarning(logging.Filter):
-    """Drops Tune's warning that no trial has a result.json or progress.csv: their loggers are off."""
-
-    def filter(self, record: logging.LogRecord) -> bool:
-        return not record.getMessage().startswith("Failed to fetch metrics")
-
-
-NO_RESULT_FILES_WARNING = _NoResultFilesWarning()
+def not_the_result_files_warning(record: logging.LogRecord) -> bool:
+    """A log filter: drops Tune's warning that no trial has a result.json or progress.csv (their
+    loggers are off)."""
+    return not record.getMessage().startswith("Failed to fetch metrics")
 
 
 def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
@@ -116,7 +112,7 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
     # run's own TensorBoard log and the index, at a cost on every report
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
-    logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(NO_RESULT_FILES_WARNING)
+    logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(not_the_result_files_warning)
     started_ray = not ray.is_initialized()
     init_ray(cfg)
     try:
