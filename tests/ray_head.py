@@ -48,9 +48,10 @@ class LoopbackHead:
         t = self.tmp
         script = (f"{head_command(self.ports, self.temp_dir)} > {t}/start.log 2>&1; touch {t}/started; "
                   f"while [ ! -e {t}/stop ]; do sleep 0.3; done; ray stop > {t}/stop.log 2>&1; "
-                  # processes that are already exiting get 10 s to be gone (e.g. multiprocessing's
-                  # resource tracker ends when the last worker that used it has died)
-                  f"for i in $(seq 50); do ps -eo pid=,args= | grep -v -e ' ps -eo' -e ' sleep ' -e ' grep '"
+                  # processes that are already exiting get 30 s to be gone: multiprocessing's resource
+                  # tracker, and the dashboard's forkserver, end only after the last process that used
+                  # them has died, which on a loaded 2-core host took over 10 s
+                  f"for i in $(seq 150); do ps -eo pid=,stat=,etimes=,args= | grep -v -e ' ps -eo' -e ' sleep ' -e ' grep '"
                   f" -e ' seq ' > {t}/after_stop.txt; [ $(wc -l < {t}/after_stop.txt) -le 1 ] && break; "
                   f"sleep 0.2; done; "
                   f"python -c 'import ray; ray.init(address=\"local\", num_cpus=1, include_dashboard=False, "
