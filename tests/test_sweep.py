@@ -1,5 +1,6 @@
-"""`sami-ray sweep`: every trial checked before Ray starts; an interrupted sweep continues where it stopped;
-each trial's nested actors live in that trial's placement group."""
+"""`sami-ray sweep`: every trial checked before Ray starts; an interrupted sweep continues where it stopped,
+and an errored trial resumes from its checkpoint; each trial's nested actors live in that trial's placement
+group."""
 import json
 import os
 import signal
@@ -134,6 +135,51 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     assert summary["learner"]["restored_from"]  # the unfinished trial resumed from its checkpoint
     index = pd.read_parquet(root / "sweep" / "index.parquet")
     assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]
+
+
+def _trial_processes(driver: subprocess.Popen) -> list:
+    """The Tune trial actors (function trainables) of this sweep: descendants of its driver only."""
+    import psutil
+
+    found = []
+    for p in psutil.Process(driver.pid).children(recursive=True):
+        try:
+            if "ImplicitFunc" in " ".join(p.cmdline()):
+                found.append(p)
+        except psutil.Error:
+            pass
+    return found
+
+
+@pytest.mark.timeout(600)
+def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path):
+    """The trial's process killed once it has checkpointed (as a lost node takes it): Tune books the trial
+    as errored and the sweep exits 1; the same command again resumes it from that checkpoint."""
+    fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400}
+    grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, set=fixed)
+    root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
+    proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    try:
+        _wait_for(lambda: _trial_dirs(root) and list((_trial_dirs(root)[0] / "checkpoints").glob("ckpt-*"))
+                  and _trial_processes(proc), 420, proc)
+        (trial,) = _trial_processes(proc)
+        trial.kill()
+        out, _ = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 1 and "1 of 1 trials failed" in out, out[-3000:]
+    (run,) = _trial_dirs(root)
+    assert not (run / "summary.json").exists()
+    assert list(pd.read_parquet(root / "sweep" / "index.parquet")["status"]) == ["ERROR"]
+    done = subprocess.run(_sweep_cmd(grid, root), env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    assert _trial_dirs(root) == [run]  # the same trial and run directory, not a new one
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 1400
+    assert summary["learner"]["restored_from"]
+    assert list(pd.read_parquet(root / "sweep" / "index.parquet")["status"]) == ["TERMINATED"]
 
 
 @pytest.mark.parametrize("name, trials", [("paper-mujoco", 200), ("paper-fetch", 20), ("smoke", 2)])
