@@ -158,18 +158,21 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400}
     grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, set=fixed)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    output = tmp_path / "first.out"  # a file, not a pipe: nobody reads while the sweep runs
+    with output.open("w") as out:
+        proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=out, stderr=subprocess.STDOUT,
+                                start_new_session=True)
     try:
         _wait_for(lambda: _trial_dirs(root) and list((_trial_dirs(root)[0] / "checkpoints").glob("ckpt-*"))
                   and _trial_processes(proc), 420, proc)
         (trial,) = _trial_processes(proc)
         trial.kill()
-        out, _ = proc.communicate(timeout=300)
+        proc.wait(timeout=300)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
-    assert proc.returncode == 1 and "1 of 1 trials failed" in out, out[-3000:]
+    first = output.read_text()
+    assert proc.returncode == 1 and "1 of 1 trials failed" in first, first[-3000:]
     (run,) = _trial_dirs(root)
     assert not (run / "summary.json").exists()
     assert list(pd.read_parquet(root / "sweep" / "index.parquet")["status"]) == ["ERROR"]
