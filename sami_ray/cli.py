@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from sami_ray import stopping
 from sami_ray.checkpoint import CheckpointError
 from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml, validate_runnable
 from sami_ray.eval.runs import EvalError
@@ -103,7 +104,20 @@ def _envs() -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Runs one command; SIGTERM and Ctrl-C stop it cleanly with exit code 130. Called with ``argv`` (by
+    tests and other programs), it puts the caller's signal handlers back afterwards; without, it is the
+    console script, whose exit code no late signal can then turn into a kill."""
     args = _parser().parse_args(argv)
+    if argv is not None:
+        with stopping.handled():
+            return _command(args)
+    stopping.install()
+    code = _command(args)
+    stopping.quiet_exit()
+    return code
+
+
+def _command(args: argparse.Namespace) -> int:
     try:
         if args.command == "train":
             return _train(args)
@@ -119,6 +133,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, TaskError, CheckpointError, EvalError) as err:
         print(f"sami-ray: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"sami-ray: stopped ({args.command}); what was written stands: checkpoints are written "
+              f"atomically, and the same command continues a run, sweep or search", file=sys.stderr)
+        return stopping.EXIT_CODE
 
 
 if __name__ == "__main__":

@@ -63,3 +63,20 @@ def poison_critic(run_dir) -> dict:
         state["critic"][k].fill_(float("inf"))
     torch.save(state, ckpt)
     return state
+
+
+def wait_for(predicate, timeout: float, proc=None, what: str = "", poll: float = 0.5):
+    """Waits for an event (a file, a state): returns the predicate's first truthy value. Fails, saying
+    what it waited for, once ``timeout`` seconds pass (generous: a slow box must never reach it) or once
+    ``proc`` (a subprocess.Popen) has ended first."""
+    import time
+
+    deadline = time.monotonic() + timeout
+    while True:
+        value = predicate()
+        if value:
+            return value
+        if proc is not None:
+            assert proc.poll() is None, f"the process ended (exit {proc.returncode}) before {what or predicate}"
+        assert time.monotonic() < deadline, f"no {what or predicate} after {timeout:.0f} s"
+        time.sleep(poll)

@@ -3,9 +3,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
-from helpers import as_foreground_job
+from helpers import as_foreground_job, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,26 +52,37 @@ def test_envs_lists_the_families(tmp_path):
     assert out.returncode == 0 and "sami/HalfCheetah-v0" in out.stdout and "sami/Pendulum-v0" in out.stdout
 
 
-def test_ctrl_c_writes_a_checkpoint_and_shuts_down(tmp_path):
+@pytest.mark.parametrize("how", ["ctrl-c", "kill"])
+def test_a_stop_signal_writes_a_checkpoint_and_shuts_down(tmp_path, how):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) and ``kill`` (SIGTERM to the
+    process alone) end a run alike: a final checkpoint, status ``interrupted``, exit 130, no traceback,
+    and every process the run started gone."""
     import json
     import os
     import signal
-    import time
+
+    import psutil
 
     proc = subprocess.Popen(
         [sys.executable, "-m", "sami_ray.cli", "train", "--config", str(ROOT / "configs/quickstart.yaml"),
          "--set", f"log.root={tmp_path}", "--set", "log.name=r", "--set", "log.progress=false",
-         "--set", "algo.total_env_steps=1000000"],   # far more than it can do before the signal
-        cwd=tmp_path, start_new_session=True, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        preexec_fn=as_foreground_job)
-    deadline = time.monotonic() + 180
-    while not list(tmp_path.glob("r/tb/events*")) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    time.sleep(5)
-    os.killpg(proc.pid, signal.SIGINT)  # what a terminal sends on Ctrl-C: the whole process group
-    _, err = proc.communicate(timeout=180)
+         "--set", "log.checkpoint_every=400", "--set", "algo.total_env_steps=1000000"],  # far more than it
+        cwd=tmp_path, start_new_session=True, stdout=subprocess.DEVNULL,    # can do before the signal
+        stderr=(tmp_path / "stderr.txt").open("w"), preexec_fn=as_foreground_job)
+    # training has started once the first periodic checkpoint is there
+    wait_for(lambda: list(tmp_path.glob("r/checkpoints/ckpt-*")), 300, proc, "first checkpoint")
+    started = psutil.Process(proc.pid).children(recursive=True)
+    if how == "ctrl-c":
+        os.killpg(proc.pid, signal.SIGINT)
+    else:
+        proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=180)
+    err = (tmp_path / "stderr.txt").read_text()
     assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err, err[-3000:]
     summary = json.loads((tmp_path / "r/summary.json").read_text())
     assert summary["interrupted"] is True
     ckpt = Path(summary["checkpoint"])
     assert (ckpt / "learner.pt").is_file() and ckpt.name == f"ckpt-{summary['counters']['env_steps']:012d}"
+    _, alive = psutil.wait_procs(started, timeout=60)
+    assert alive == [], alive

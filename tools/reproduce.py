@@ -34,6 +34,8 @@ from pathlib import Path
 import pandas as pd
 import yaml
 
+from sami_ray import stopping
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "configs" / "reproduction"
 SIGNIFICANT = 0.05
@@ -45,6 +47,7 @@ SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.tr
              "replay.window": 8, "replay.burn_in": 8, "replay.state_stride": 8, "runtime.envs_per_worker": 2,
              "runtime.chunk_steps": 200, "log.checkpoint_every": 600}
 EPISODES = {"smoke": 1, "small": 10, "paper": 100}  # evaluation episodes per task
+POLL_S = {"smoke": 5.0, "small": 20.0, "paper": 60.0}  # how often finished runs are looked for
 BOOTSTRAP = {"smoke": 200, "small": 2000, "paper": 2000}  # replications of the report's CIs
 
 
@@ -84,6 +87,22 @@ def cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "sami_ray.cli", *args]
 
 
+def run_child(command: list[str], check: bool = False) -> int:
+    """Runs one of the project's commands and waits for it; stopped (SIGTERM or Ctrl-C here), it passes
+    the stop on as SIGTERM (a child started in the background ignores SIGINT) and waits until the child
+    has stopped cleanly, so that nothing it started outlives this process."""
+    child = subprocess.Popen(command, env=_env())
+    try:
+        child.wait()
+    finally:
+        if child.poll() is None:
+            child.send_signal(signal.SIGTERM)
+            child.wait()
+    if check and child.returncode:
+        raise subprocess.CalledProcessError(child.returncode, command)
+    return child.returncode
+
+
 def _env() -> dict:
     """This checkout's code for every command and the Ray workers they start."""
     return {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
@@ -95,6 +114,7 @@ def sweep_file(claim: str, budget: str, out: Path) -> Path:
     if budget == "smoke":
         data["grid"]["algo.seed"] = [100]
         data["set"] = {**data.get("set", {}), **SMOKE_SET}
+        data["max_concurrent_trials"] = 1  # runs finish one by one, so each report adds one
         if claim == "small-k":
             data["grid"]["contrast.k"] = [4, 8]
     target = out / "configs" / f"{claim}-{budget}.yaml"
@@ -245,7 +265,7 @@ class Reproduction:
         if latest_eval_dir(run) is None:
             args = ["eval", str(run), "--episodes", str(EPISODES[self.budget]), "--no-progress"]
             args += ["--address", self.address] if self.address else ["--backend", "inprocess"]
-            if subprocess.run(cli(*args), env=_env()).returncode != 0:
+            if run_child(cli(*args)) != 0:
                 print(f"reproduce: evaluating {run} failed; trying again at the next poll", file=sys.stderr)
                 return False
         self.evaluated.add(run)
@@ -262,7 +282,7 @@ class Reproduction:
                 "--bootstrap", str(BOOTSTRAP[self.budget])]
         args += ["--group-by", claim.group_by] if claim.group_by else []
         args += [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
-        subprocess.run(cli(*args), check=True, env=_env())
+        run_child(cli(*args), check=True)
         frame = self.index(runs)
         frame.to_parquet(self.out / "index.parquet", index=False)
         for run in runs:
@@ -352,14 +372,6 @@ def total_trials(grid: Path) -> int:
     return len(grid_combinations(read_sweep_file(grid)))
 
 
-def _stop_on_sigterm() -> None:
-    """``kill`` (SIGTERM) stops as Ctrl-C does: the sweep saves its state. A command started in the
-    background (``nohup ... &``) ignores SIGINT, so SIGTERM is how one stops it."""
-    def stop(signum, frame):
-        raise KeyboardInterrupt
-    signal.signal(signal.SIGTERM, stop)
-
-
 def run(rep: Reproduction, poll_s: float = 20.0) -> int:
     grid = sweep_file(rep.claim, rep.budget, rep.out)
     total = total_trials(grid)
@@ -370,8 +382,8 @@ def run(rep: Reproduction, poll_s: float = 20.0) -> int:
     try:
         failures = follow(rep, sweep, total, poll_s)
     finally:
-        if sweep.poll() is None:  # this process failed or was interrupted: let Tune save its state
-            sweep.send_signal(signal.SIGINT)
+        if sweep.poll() is None:  # this process failed or was stopped: Tune saves its state, then ends
+            sweep.send_signal(signal.SIGTERM)
             sweep.wait()
     if sweep.returncode or failures:
         print(f"reproduce: the sweep exited with {sweep.returncode}, {failures} runs not evaluated; run the same "
@@ -397,6 +409,8 @@ def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float
 
 
 def main(argv: list[str] | None = None) -> int:
+    """SIGTERM (``kill``; a command started in the background ignores SIGINT) and Ctrl-C stop it in any
+    phase as the sweep does: what finished is kept, exit code 130."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--claim", required=True, choices=sorted(CLAIMS))
     p.add_argument("--budget", default="small", choices=("small", "paper", "smoke"))
@@ -407,14 +421,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--commit", action="store_true", help="git-commit the output folder after each finished run")
     args = p.parse_args(argv)
     out = (args.out or ROOT / "results" / "reproduction" / args.claim).resolve()
-    _stop_on_sigterm()
+    stopping.install()
     try:
-        return run(Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit))
+        code = run(Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit),
+                   POLL_S[args.budget])
     except KeyboardInterrupt:
+        code = stopping.EXIT_CODE
+    if stopping.requested():  # also a stop that came while a child was stopping, or after the last run
         print("reproduce: stopped; what finished is in the report; run the same command again to continue",
               file=sys.stderr)
-        return 130
+        code = stopping.EXIT_CODE
+    return code
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    exit_code = main()
+    stopping.quiet_exit()  # no late signal turns the exit code decided above into a kill
+    sys.exit(exit_code)

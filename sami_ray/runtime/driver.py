@@ -16,10 +16,13 @@ from pathlib import Path
 from typing import Callable
 
 import ray
+from ray._private import ray_constants
+from ray._private import utils as ray_utils
 from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostError, RayActorError,
                             WorkerCrashedError)
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
+from sami_ray import stopping
 from sami_ray.algo.specs import EnvSpec
 from sami_ray.config import Config, learner_resources
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
@@ -43,16 +46,42 @@ class Actors:
 
 
 def init_ray(cfg: Config) -> None:
+    """Joins ``runtime.address``, else starts a new in-process Ray on the loopback address: the one start
+    of Ray for train, sweep, tune and eval."""
     if ray.is_initialized():
         return
     if cfg.runtime.address:
-        ray.init(address=cfg.runtime.address, log_to_driver=True)
-    else:  # local mode: a new in-process Ray, never a cluster found here (README: what listens)
-        # torch's CPU allocator in the actors (which inherit this environment) uses huge pages for
-        # large tensors: ~20% on big learner batches (docs/performance.md)
-        os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
-        ray.init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
-                 dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
+        _ray_init(address=cfg.runtime.address, log_to_driver=True)
+        return
+    # local mode: a new in-process Ray, never a cluster found here (README: what listens).
+    # torch's CPU allocator in the actors (which inherit this environment) uses huge pages for
+    # large tensors: ~20% on big learner batches (docs/performance.md)
+    os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
+    # ray.init turns a node address of 127.0.0.1 into this machine's network address unless Ray is in
+    # its single-machine mode (the flag it reads at that moment; on Linux only `ray start` reads it
+    # otherwise): a local run has no other node to reach it
+    cluster_mode, ray_constants.ENABLE_RAY_CLUSTER = ray_constants.ENABLE_RAY_CLUSTER, False
+    try:
+        _ray_init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
+                  dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
+    finally:
+        ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
+
+
+def _ray_init(**kwargs) -> None:
+    """``ray.init``, keeping the CLI's stop handlers: Ray's Python side would set a SIGTERM handler that
+    exits at once with code 1, before a final checkpoint (kept out here: it is set through this one
+    function), and its C++ core one that aborts the process (replaced again after the start)."""
+    if not stopping.installed():
+        ray.init(**kwargs)
+        return
+    own = ray_utils.set_sigterm_handler
+    ray_utils.set_sigterm_handler = lambda handler: None
+    try:
+        ray.init(**kwargs)
+    finally:
+        ray_utils.set_sigterm_handler = own
+        stopping.install()
 
 
 def _on_this_node() -> NodeAffinitySchedulingStrategy:

@@ -11,12 +11,15 @@ from __future__ import annotations
 import json
 import logging
 import os
+import signal
+import sys
 from pathlib import Path
 
 import pandas as pd
 import ray
 from ray import tune
 
+from sami_ray import stopping
 from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
 from sami_ray.runtime.driver import init_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
@@ -106,27 +109,64 @@ def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict,
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
 
 
+def _stop_tune() -> None:
+    """A stop signal during the experiment: Tune's own graceful stop (it saves the experiment's state
+    one last time), which it also takes from SIGUSR1; before Tune listens, the usual interrupt."""
+    if not callable(signal.getsignal(signal.SIGUSR1)):
+        raise KeyboardInterrupt
+    os.kill(os.getpid(), signal.SIGUSR1)
+
+
+def unfinished_trials(results, early_stopping: bool) -> list[str]:
+    """The trials Tune holds as ended without an error whose run did not complete: its last report was
+    not the final one with status ``completed``, or its run directory, where this machine can see it,
+    has no completed summary.json. A scheduler that stops trials early (ASHA) ends runs on purpose."""
+    unfinished = []
+    for result in results:
+        if result.error is not None or early_stopping:
+            continue
+        metrics = result.metrics or {}
+        status = metrics.get("status") if metrics.get("final") else None
+        run_dir = Path(metrics["run_dir"]) if metrics.get("run_dir") else None
+        if run_dir is not None and run_dir.is_dir():
+            summary = run_dir / "summary.json"
+            status = json.loads(summary.read_text()).get("status") if summary.is_file() else None
+        if status != "completed":
+            unfinished.append(f"{run_dir or Path(result.path).name}: {status or 'no final summary'}")
+    return unfinished
+
+
 def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
     # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
     # run's own TensorBoard log and the index, at a cost on every report
     os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    # SIGINT and SIGTERM reach Tune as its SIGUSR1 (see _stop_tune), so both stop an experiment alike
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
     logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(not_the_result_files_warning)
     started_ray = not ray.is_initialized()
     init_ray(cfg)
     try:
-        results = _tuner(bases, exp, directory, param_space, search).fit()
+        with stopping.deferred_to(_stop_tune):
+            results = _tuner(bases, exp, directory, param_space, search).fit()
     finally:
         index = directory / INDEX_FILE
         if index.is_file():
             print(f"\n{index}\n" + summary_table(pd.read_parquet(index)))
-    errors = sum(1 for r in results if r.error is not None)
-    if errors:
-        print(f"sami-ray: error: {errors} of {len(results)} trials failed (see {directory})")
     if started_ray:
         ray.shutdown()
-    return 1 if errors else 0
+    if stopping.requested():
+        print(f"sami-ray: stopped; Tune saved the experiment: the same command continues it ({directory})",
+              file=sys.stderr)
+        return stopping.EXIT_CODE
+    errors = sum(1 for r in results if r.error is not None)
+    unfinished = unfinished_trials(results, search and exp.scheduler["type"] == "asha")
+    if errors:
+        print(f"sami-ray: error: {errors} of {len(results)} trials failed (see {directory})")
+    for trial in unfinished:
+        print(f"sami-ray: error: trial ended without a completed run: {trial}")
+    return 1 if errors or unfinished else 0
 
 
 def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",

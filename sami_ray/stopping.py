@@ -1,0 +1,97 @@
+"""How a command stops: SIGTERM (``kill``) and SIGINT (Ctrl-C) both ask for a clean stop.
+
+The first signal raises :class:`KeyboardInterrupt` in the main thread, which every long phase already
+turns into a clean ending (a training session writes its final checkpoint; a command prints one line
+and exits 130). Signals after the first are only recorded: the stop they asked for is under way, and a
+second exception raised inside its clean-up (a ``finally`` that waits for a child process) would leave
+that child behind. ``kill -9`` still ends a command at once.
+
+While a phase that has its own graceful stop runs (Ray Tune's experiment loop), :func:`deferred_to`
+hands the first signal to that phase instead of raising. Nothing here imports Ray (the runtime keeps
+``ray.init`` from replacing these handlers).
+"""
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from typing import Callable, Iterator
+
+EXIT_CODE = 130  # as a shell reports a command ended by Ctrl-C
+SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+_received: list[int] = []
+_defer_to: list[Callable[[], None]] = []
+
+
+def _on_signal(signum: int, frame) -> None:
+    _received.append(signum)
+    if len(_received) > 1:
+        return
+    if _defer_to:
+        _defer_to[-1]()
+        return
+    raise KeyboardInterrupt
+
+
+def install() -> None:
+    """Makes SIGTERM, and SIGINT unless it is ignored (a command started in the background with ``&``),
+    stop this process cleanly; called again, it puts the handlers back in the kernel after a library
+    replaced them below Python. Only the main thread can install handlers; elsewhere (a Tune trial's
+    thread) this does nothing."""
+    if threading.current_thread() is not threading.main_thread():
+        return
+    for sig in SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, _on_signal)
+
+
+@contextlib.contextmanager
+def handled() -> Iterator[None]:
+    """:func:`install` for the block, with a fresh record; the previous handlers are back after it."""
+    previous = {sig: signal.getsignal(sig) for sig in SIGNALS}
+    reset()
+    install()
+    try:
+        yield
+    finally:
+        if threading.current_thread() is threading.main_thread():
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+
+
+def installed() -> bool:
+    """Whether this process stops on SIGTERM through this module."""
+    return signal.getsignal(signal.SIGTERM) is _on_signal
+
+
+def requested() -> bool:
+    """Whether a stop signal has arrived since :func:`install` (or :func:`reset`)."""
+    return bool(_received)
+
+
+def reset() -> None:
+    _received.clear()
+
+
+@contextlib.contextmanager
+def deferred_to(stop: Callable[[], None]) -> Iterator[None]:
+    """Within the block the first signal calls ``stop()`` (which must return at once) instead of
+    raising; a signal that arrived before the block is passed on at its start."""
+    _defer_to.append(stop)
+    try:
+        if len(_received) == 1:
+            stop()
+        yield
+    finally:
+        _defer_to.pop()
+
+
+def quiet_exit() -> None:
+    """Ignores the stop signals for the rest of the process: the exit code already decided stands.
+    (While it shuts down, Python puts the default action back for every signal a Python function
+    handles, not for an ignored one; a SIGTERM then would end the process with -15 and no message.
+    Ignoring is process-wide, where blocking would hold for one thread only.)"""
+    if threading.current_thread() is threading.main_thread():
+        for sig in SIGNALS:
+            signal.signal(sig, signal.SIG_IGN)

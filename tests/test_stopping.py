@@ -1,0 +1,96 @@
+"""sami_ray.stopping on real signals, in a child process of its own: the first signal interrupts,
+later ones wait for the clean-up, a deferred phase gets the signal instead, and an exit code once
+decided stands against a late SIGTERM."""
+import signal
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+CHILD = textwrap.dedent("""
+    import os, signal, sys, time
+    from sami_ray import stopping
+
+    stopping.install()
+    mode = sys.argv[1]
+    try:
+        if mode == "deferred":
+            stopped = []
+            with stopping.deferred_to(lambda: stopped.append(True)):
+                print("ready", flush=True)
+                while not stopped:
+                    time.sleep(0.01)
+            print("deferred stop", flush=True)
+        else:
+            print("ready", flush=True)
+            while True:
+                time.sleep(0.01)
+    except KeyboardInterrupt:
+        print("interrupted", flush=True)
+        if mode == "cleanup":  # a second signal during the clean-up is recorded, not raised
+            print("cleaning", flush=True)
+            while len(stopping._received) < 2:
+                time.sleep(0.01)
+            print("clean-up done", flush=True)
+    print("requested", stopping.requested(), flush=True)
+    if mode == "late":  # the exit code is decided; a SIGTERM after it must not turn into a kill
+        stopping.quiet_exit()
+        if callable(signal.getsignal(signal.SIGTERM)):  # what Python's own shutdown does next
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        print("exiting", flush=True)
+        sys.stdin.readline()
+        sys.exit(7)
+    sys.exit(stopping.EXIT_CODE if stopping.requested() else 0)
+""")
+
+
+def _child(mode: str) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", CHILD, mode], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            text=True)
+    assert proc.stdout.readline().strip() == "ready"
+    return proc
+
+
+def _lines_until(proc: subprocess.Popen, last: str) -> list[str]:
+    lines = []
+    while not lines or lines[-1] != last:
+        line = proc.stdout.readline()
+        assert line, f"the child ended after {lines} before printing {last!r}"
+        lines.append(line.strip())
+    return lines
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_the_first_signal_interrupts_and_the_command_exits_130(sig):
+    proc = _child("plain")
+    proc.send_signal(sig)
+    assert proc.communicate(timeout=60)[0].split() == ["interrupted", "requested", "True"]
+    assert proc.returncode == 130
+
+
+def test_a_second_signal_does_not_interrupt_the_clean_up():
+    proc = _child("cleanup")
+    proc.send_signal(signal.SIGTERM)
+    assert _lines_until(proc, "cleaning") == ["interrupted", "cleaning"]
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert out.split() == ["clean-up", "done", "requested", "True"] and proc.returncode == 130
+
+
+def test_a_deferred_phase_takes_the_signal_instead_of_an_interrupt():
+    proc = _child("deferred")
+    proc.send_signal(signal.SIGTERM)
+    out, _ = proc.communicate(timeout=60)
+    assert out.split() == ["deferred", "stop", "requested", "True"] and proc.returncode == 130
+
+
+def test_a_signal_after_the_exit_code_is_decided_leaves_it_standing():
+    proc = _child("late")
+    proc.send_signal(signal.SIGTERM)  # a first stop: interrupted, then the exit code is decided
+    assert _lines_until(proc, "exiting")[-3:] == ["interrupted", "requested True", "exiting"]
+    proc.send_signal(signal.SIGTERM)  # now ignored: without quiet_exit this would end the child with -15
+    proc.stdin.write("\n")
+    proc.stdin.flush()
+    proc.communicate(timeout=60)
+    assert proc.returncode == 7
