@@ -212,3 +212,37 @@ def test_rendering_takes_egl_when_it_opens_else_osmesa_and_keeps_a_hand_set_back
         monkeypatch.setattr(render.subprocess, "run",
                             lambda args, code=code, **kw: subprocess.CompletedProcess(args, code))
         assert render.choose_gl() == backend and os.environ["PYOPENGL_PLATFORM"] == backend
+
+
+def test_a_stopped_evaluation_exits_130_writes_nothing_and_leaves_no_process(pendulum_run, tmp_path):
+    """``kill`` (SIGTERM) while the evaluation actors run: exit 130 with one line and no traceback, no
+    partial results in the run directory, and the command's own Ray gone with it."""
+    import signal
+
+    import psutil
+
+    from helpers import wait_for
+
+    run_dir = tmp_path / "run"
+    shutil.copytree(pendulum_run[0], run_dir, ignore=shutil.ignore_patterns("eval"))
+    err_file = tmp_path / "stderr.txt"
+    proc = subprocess.Popen([sys.executable, "-m", "sami_ray.cli", "eval", str(run_dir), "--episodes", "500",
+                             "--no-progress"], stdout=subprocess.DEVNULL, stderr=err_file.open("w"),
+                            start_new_session=True)
+
+    def evaluating() -> list:
+        try:
+            return [p for p in psutil.Process(proc.pid).children(recursive=True)
+                    if "EvalWorker" in " ".join(p.cmdline())]
+        except psutil.Error:
+            return []
+
+    wait_for(evaluating, 300, proc, "an evaluation actor")
+    started = psutil.Process(proc.pid).children(recursive=True)
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(timeout=180) == 130, err_file.read_text()[-3000:]
+    err = err_file.read_text()
+    assert "sami-ray: stopped (eval)" in err and "Traceback" not in err, err[-3000:]
+    assert not (run_dir / "eval").exists()
+    _, alive = psutil.wait_procs(started, timeout=60)
+    assert alive == [], alive

@@ -124,6 +124,7 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130  # stopped, not done
     first, second = _trial_dirs(root)
     assert not (second / "summary.json").exists()
     before = {p: p.stat().st_mtime_ns for p in first.rglob("*")}
@@ -135,6 +136,24 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     assert summary["learner"]["restored_from"]  # the unfinished trial resumed from its checkpoint
     index = pd.read_parquet(root / "sweep" / "index.parquet")
     assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]
+    # Tune holds both trials as done; a run directory without its summary is still not a finished run
+    (second / "summary.json").unlink()
+    again = subprocess.run(_sweep_cmd(grid, root), env=env, capture_output=True, text=True, timeout=300)
+    assert again.returncode == 1, again.stdout[-2000:] + again.stderr[-2000:]
+    assert f"trial ended without a completed run: {second}: no final summary" in again.stdout
+
+
+def _node_addresses(driver: subprocess.Popen) -> set[str]:
+    """The node addresses the raylets among the driver's descendants were started with."""
+    import psutil
+
+    found = set()
+    for p in psutil.Process(driver.pid).children(recursive=True):
+        try:
+            found |= {a.split("=", 1)[1] for a in p.cmdline() if a.startswith("--node_ip_address=")}
+        except psutil.Error:
+            pass
+    return found
 
 
 def _trial_processes(driver: subprocess.Popen) -> list:
@@ -166,6 +185,7 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
         _wait_for(lambda: _trial_dirs(root) and list((_trial_dirs(root)[0] / "checkpoints").glob("ckpt-*"))
                   and _trial_processes(proc), 420, proc)
         (trial,) = _trial_processes(proc)
+        assert _node_addresses(proc) == {"127.0.0.1"}  # the sweep's own Ray listens on loopback, as train's
         trial.kill()
         proc.wait(timeout=300)
     finally:
@@ -204,3 +224,32 @@ def test_shipped_search_file_validates():
     exp = read_search_file(ROOT / "configs" / "search" / "contrastive.yaml")
     assert set(exp.axes) == {"contrast.weight_coef", "contrast.temperature", "contrast.k"}
     assert check_all(load_bases(QUICKSTART, [], exp, None), exp, search_combinations(exp))
+
+
+def test_a_trial_counts_as_finished_only_with_a_completed_run(tmp_path):
+    """What the sweep checks after Tune's own status: the final report says ``completed`` and, where
+    this machine sees the run directory, so does its summary.json; an errored trial is counted apart,
+    and a scheduler that stops trials early (ASHA) ends runs on purpose."""
+    from ray.tune import Result
+
+    from sami_ray.runtime.sweep import unfinished_trials
+
+    def run_dir(name: str, status: str | None) -> str:
+        path = tmp_path / name
+        path.mkdir()
+        if status:
+            (path / "summary.json").write_text(json.dumps({"status": status}))
+        return str(path)
+
+    final = {"final": True, "status": "completed"}
+    results = [Result({**final, "run_dir": run_dir("done", "completed")}, None, None, "t/done"),
+               Result({**final, "run_dir": run_dir("no-summary", None)}, None, None, "t/no-summary"),
+               Result({**final, "run_dir": run_dir("stopped", "interrupted")}, None, None, "t/stopped"),
+               Result({"final": False, "run_dir": str(tmp_path / "elsewhere")}, None, None, "t/mid-run"),
+               Result({**final, "run_dir": str(tmp_path / "on-another-node")}, None, None, "t/remote"),
+               Result(None, None, None, "t/never-reported"),
+               Result({"final": False}, None, RuntimeError("boom"), "t/errored")]
+    assert unfinished_trials(results, early_stopping=False) == [
+        f"{tmp_path / 'no-summary'}: no final summary", f"{tmp_path / 'stopped'}: interrupted",
+        f"{tmp_path / 'elsewhere'}: no final summary", "never-reported: no final summary"]
+    assert unfinished_trials(results, early_stopping=True) == []

@@ -262,7 +262,8 @@ class Reproduction:
         process beside the sweep (no second Ray). False if it failed (tried again at the next poll)."""
         from sami_ray.eval.store import latest_eval_dir
 
-        if latest_eval_dir(run) is None:
+        latest = latest_eval_dir(run)
+        if latest is None or not (latest / "per_split.json").is_file():  # never, or stopped mid-write
             args = ["eval", str(run), "--episodes", str(EPISODES[self.budget]), "--no-progress"]
             args += ["--address", self.address] if self.address else ["--backend", "inprocess"]
             if run_child(cli(*args)) != 0:
@@ -353,13 +354,21 @@ VERDICT_RULES = {
 }
 
 
+def _git(args: list[str], repo: Path) -> int:
+    """One git command, always let finish: a stop that arrives meanwhile waits for it, since a killed
+    git leaves its index locked."""
+    child = subprocess.Popen(["git", *args], cwd=repo, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        return child.wait()
+    finally:
+        child.wait()
+
+
 def git_commit(out: Path, message: str, repo: Path = ROOT) -> None:
     """Commits the output folder alone (retrying while another git command holds the index)."""
     for _ in range(10):
-        add = subprocess.run(["git", "add", "--", str(out)], cwd=repo, capture_output=True, text=True)
-        done = add.returncode == 0 and subprocess.run(
-            ["git", "commit", "-q", "-m", message, "--", str(out)], cwd=repo, capture_output=True,
-            text=True).returncode in (0, 1)
+        done = _git(["add", "--", str(out)], repo) == 0 and _git(
+            ["commit", "-q", "-m", message, "--", str(out)], repo) in (0, 1)
         if done:
             return
         time.sleep(3)
