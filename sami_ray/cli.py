@@ -8,8 +8,9 @@ import sys
 from pathlib import Path
 
 from sami_ray.checkpoint import CheckpointError
-from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml, validate_runnable
+from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml
 from sami_ray.eval.runs import EvalError
+from sami_ray.preflight import check_runnable
 from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.tasks import FAMILIES, TaskError
 
@@ -71,7 +72,7 @@ def _train(args: argparse.Namespace) -> int:
     overrides = list(args.overrides) + ([f"runtime.address={args.address}"] if args.address else [])
     run_path = resolve_run_path(args.resume) if args.resume else None
     cfg = RunDir.load_config(run_path, overrides) if run_path else load_config(args.config, overrides)
-    validate_runnable(cfg, resume=run_path)
+    check_runnable(cfg, resume=run_path)
     if args.dry_run:
         print(to_yaml(cfg), end="")
         return 0

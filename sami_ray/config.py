@@ -3,8 +3,9 @@
 A YAML file in ``configs/`` gives any subset of the fields below; ``--set a.b=value`` overrides single
 fields. Every field carries its help text and its allowed range in ``metadata``; ``load_config`` rejects
 an unknown key, a wrong type, NaN or +-inf, or an out-of-range value with a one-line :class:`ConfigError`
-naming the field and what is allowed. :func:`validate_runnable` adds the checks that need the task sets,
-the environment's shapes or this machine. The resolved config is saved with every run and checkpoint.
+naming the field and what is allowed. The checks that need the task sets, the environment's shapes,
+this machine or a checkpoint are :func:`sami_ray.preflight.check_runnable`, called once by whoever starts
+a run. The resolved config is saved with every run and checkpoint.
 
 The allowed choices come from the code that implements them (samplers from ``ContrastSampler``, loss
 forms from ``LOSS_FORMS``, families from ``FAMILIES``, methods from ``METHOD_SAMPLER``), so a new one
@@ -349,24 +350,6 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     """Reads a YAML config (or the defaults), applies overrides and validates everything once."""
     data = read_yaml(path) if path is not None else {}
     return config_from_dict(merge_overrides(data, overrides or []))
-
-
-def validate_runnable(cfg: Config, resume: str | Path | None = None, learner_placed: bool = False) -> None:
-    """The checks a loaded config must still pass before a run (or a sweep's trial) starts.
-
-    ``load_config`` checks each field and the fields against each other; this adds what needs more
-    than the config: ``env.train_split`` and every ``env.eval_splits`` entry exist in the family's task
-    sets; the environment builds with a flat Box space; ``replay.capacity_bytes`` holds at least two
-    trajectories of ``max_episode_steps`` per task; ``runtime.device=cuda`` has a GPU on a local run;
-    ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), it has
-    a readable checkpoint whose network shapes match this config. ``learner_placed``: the learner's
-    resources are already reserved elsewhere (a Tune trial's placement-group bundle, on whichever node
-    holds it), so this machine's GPUs and resources are not asked. Raises a one-line ConfigError (or
-    TaskError for a broken task file); writes nothing and starts no Ray, so ``--dry-run`` runs it too.
-    """
-    from sami_ray.preflight import check_runnable  # builds an env and a learner: not needed to load
-
-    check_runnable(cfg, Path(resume) if resume is not None else None, learner_placed)
 
 
 def to_dict(cfg: Config) -> dict:

@@ -2,7 +2,9 @@
 shapes, the file system, this machine or a checkpoint. Every failure is one :class:`ConfigError` line.
 
 Nothing here writes a file or starts Ray, so ``sami-ray train --dry-run`` runs all of it. The entry point
-is :func:`sami_ray.config.validate_runnable`.
+is :func:`check_runnable`, called once at the start of each run by what starts it: the CLI (train,
+``--resume``, ``--dry-run``) and a Tune trial (:mod:`sami_ray.runtime.trial`), never by the config or the
+run directory below.
 """
 from __future__ import annotations
 
@@ -21,8 +23,19 @@ SHAPE_FIELDS = (("env", "expose_context"), ("sac", "hidden"),
                 ("encoder", "hidden"), ("encoder", "context_dim"), ("encoder", "key_projection"))
 
 
-def check_runnable(cfg: Config, resume: Path | None = None, learner_placed: bool = False) -> None:
-    """See :func:`sami_ray.config.validate_runnable`; cheapest checks first."""
+def check_runnable(cfg: Config, resume: str | Path | None = None, learner_placed: bool = False) -> None:
+    """The checks a loaded config must still pass before a run (or a sweep's trial) starts; cheapest first.
+
+    ``load_config`` checks each field and the fields against each other; this adds what needs more
+    than the config: ``env.train_split`` and every ``env.eval_splits`` entry exist in the family's task
+    sets; the environment builds with a flat Box space; ``replay.capacity_bytes`` holds at least two
+    trajectories of ``max_episode_steps`` per task; ``runtime.device=cuda`` has a GPU on a local run;
+    ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), it has
+    a readable checkpoint whose network shapes match this config. ``learner_placed``: the learner's
+    resources are already reserved elsewhere (a Tune trial's placement-group bundle, on whichever node
+    holds it), so this machine's GPUs and resources are not asked. Raises a one-line ConfigError (or
+    TaskError for a broken task file); writes nothing and starts no Ray, so ``--dry-run`` runs it too.
+    """
     _check_splits(cfg)
     env = _probe(cfg)
     _check_replay_fits(cfg, env)

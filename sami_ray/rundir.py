@@ -23,7 +23,7 @@ import time
 from pathlib import Path
 
 from sami_ray.checkpoint import PREFIX, clean_leftovers, set_aside_unreadable
-from sami_ray.config import Config, ConfigError, load_config, to_yaml, validate_runnable
+from sami_ray.config import Config, ConfigError, load_config, to_yaml
 
 LOCK = ".lock"
 
@@ -85,10 +85,9 @@ class RunDir:
         return fd
 
     @classmethod
-    def create(cls, cfg: Config, learner_placed: bool = False) -> "RunDir":
-        """Validates ``cfg`` (:func:`~sami_ray.config.validate_runnable`) before anything is written, then
-        makes and locks a new run directory and writes its config."""
-        validate_runnable(cfg, learner_placed=learner_placed)
+    def create(cls, cfg: Config) -> "RunDir":
+        """Makes and locks a new run directory and writes its config; ``cfg`` has passed
+        :func:`~sami_ray.preflight.check_runnable` (the caller that starts the run calls it)."""
         name = cfg.log.name or default_name(cfg)
         path = Path(cfg.log.root) / name
         refuse_if_used(path, name)
@@ -103,12 +102,11 @@ class RunDir:
         return cls(path, fd)
 
     @classmethod
-    def resume(cls, path: Path, cfg: Config | None = None, learner_placed: bool = False) -> "RunDir":
+    def resume(cls, path: Path) -> "RunDir":
         """Takes over a stopped or crashed run: its lock, then crash leftovers cleaned and unreadable newest
-        checkpoints set aside. With ``cfg``, first checks that it can run on this directory."""
+        checkpoints set aside. That the config can run on it is :func:`~sami_ray.preflight.check_runnable`'s
+        check with ``resume``, made by the caller before."""
         path = resolve_run_path(path)
-        if cfg is not None:
-            validate_runnable(cfg, resume=path, learner_placed=learner_placed)
         fd = cls._lock(path, f"--resume {path}")
         clean_leftovers(path)
         set_aside_unreadable(path)

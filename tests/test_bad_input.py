@@ -20,7 +20,7 @@ from sami_ray.config import Config
 
 # Fields whose empty value is meaningful (the default or documented): "" / [] are not bad there.
 EMPTY_OK = {"runtime.address", "log.name", "env.eval_splits", "env.crash_workers", "runtime.learner_resources"}
-# Values that pass the type and range checks but cannot run: found by validate_runnable.
+# Values that pass the type and range checks but cannot run: found by preflight.check_runnable.
 NOT_RUNNABLE = {
     "env.train_split": ["nope"],
     "env.eval_splits": ["[train, nope]", "['']"],

@@ -12,6 +12,7 @@ import pytest
 from sami_ray import checkpoint as ck
 from sami_ray import cli
 from sami_ray.config import ConfigError, load_config, to_yaml
+from sami_ray.preflight import check_runnable
 from sami_ray.rundir import RunDir, default_name
 
 SMALL = ["env.family=Pendulum", "algo.method=tesac", "sac.hidden=[16,16]", "encoder.hidden=8",
@@ -45,7 +46,7 @@ def test_resume_with_other_network_shapes_is_refused_before_anything_starts(tmp_
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "sac.hidden: [16, 16] -> [8]" in err[0] and "ckpt-000000000200" in err[0]
     with pytest.raises(ConfigError, match="encoder.hidden: 8 -> 4"):
-        RunDir.resume(path, load_config(path / "config.yaml", ["encoder.hidden=4"]))
+        check_runnable(load_config(path / "config.yaml", ["encoder.hidden=4"]), resume=path)
 
 
 @pytest.mark.parametrize("change, named", [("algo.method=satesac", "algo.method: 'tesac' -> 'satesac'"),
@@ -72,7 +73,8 @@ def test_unreadable_newest_checkpoint_falls_back_to_the_older_one_with_a_warning
     newest.write_bytes(b"" if damage == "empty" else newest.read_bytes()[:1000])
     with caplog.at_level(logging.WARNING, logger="sami_ray"):
         assert ck.load_checkpoint(path)[1] == {"env_steps": 100}
-        run = RunDir.resume(path, load_config(path / "config.yaml"))
+        check_runnable(load_config(path / "config.yaml"), resume=path)  # as `train --resume` does first
+        run = RunDir.resume(path)
     run.close()
     assert "ckpt-000000000200" in caplog.text and "unreadable" in caplog.text
     assert [p.name for p in ck.list_checkpoints(path)] == ["ckpt-000000000100"]  # every reader agrees
@@ -96,6 +98,21 @@ def test_resume_of_a_checkpoint_directory_is_refused_and_names_the_run(tmp_path,
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and f"--resume {path} " in err[0]
     assert sorted(p.name for p in ckpt.iterdir()) == before
+
+
+def test_train_and_resume_run_the_checks_before_a_run_once(tmp_path, monkeypatch, capsys):
+    """The command that starts a run checks it, once; the run directory below does not check again."""
+    from sami_ray import preflight
+
+    checked, real = [], preflight._check_splits  # the first of check_runnable's checks, whoever calls it
+    monkeypatch.setattr(preflight, "_check_splits", lambda cfg: (checked.append(cfg.log.name), real(cfg))[1])
+    run = SMALL + [f"log.root={tmp_path}", "log.name=r", "runtime.backend=inprocess", "log.progress=false",
+                   "eval.episodes=0", "algo.total_env_steps=200", "algo.learning_starts=200"]
+    assert cli.main(["train", *[a for item in run for a in ("--set", item)]]) == 0, capsys.readouterr().err
+    assert checked == ["r"]
+    assert cli.main(["train", "--resume", str(tmp_path / "r"), "--set", "algo.total_env_steps=400"]) == 0
+    assert checked == ["r", "r"]
+    assert ck.load_checkpoint(tmp_path / "r")[1]["env_steps"] == 400  # the resume did run
 
 
 def test_a_second_process_on_a_running_directory_is_refused(tmp_path):

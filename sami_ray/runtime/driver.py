@@ -167,6 +167,7 @@ class RayBackend:
 def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None,
         placement: Placement | None = None, on_checkpoint: OnCheckpoint | None = None) -> dict:
     """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json).
+    ``cfg`` has passed :func:`sami_ray.preflight.check_runnable`, as ``run_session`` needs.
 
     ``placement`` and ``on_checkpoint`` are for a caller that runs the driver inside something else (a
     Tune trial): where each actor goes, and what to do with each checkpoint (see ``run_session``)."""
@@ -177,4 +178,4 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = Non
     def ray_backend(cfg: Config, env: EnvSpec, run_dir: RunDir, tasks: dict) -> RayBackend:
         init_ray(cfg)
         return RayBackend(build_actors(cfg, env, run_dir, placement, tasks))
-    return run_session(cfg, resume, eval_episodes, ray_backend, on_checkpoint, learner_placed=placement is not None)
+    return run_session(cfg, resume, eval_episodes, ray_backend, on_checkpoint)

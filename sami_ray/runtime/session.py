@@ -51,16 +51,16 @@ OnCheckpoint = Callable[[Path, dict], None]
 
 def run_session(cfg: Config, resume: Path | None, eval_episodes: int | None,
                 make_backend: Callable[[Config, EnvSpec, RunDir, dict], object],
-                on_checkpoint: OnCheckpoint | None = None, learner_placed: bool = False) -> dict:
+                on_checkpoint: OnCheckpoint | None = None) -> dict:
     """Trains until ``total_env_steps``, then evaluates ``eval_episodes`` per task (None: ``eval.episodes``).
-    Returns the run summary (also written to summary.json). ``learner_placed``: the learner goes into a
-    bundle reserved for it (a Tune trial), so its device is checked there, not on this machine.
+    Returns the run summary (also written to summary.json). ``cfg`` has passed
+    :func:`sami_ray.preflight.check_runnable` (with ``resume``, on that run directory): the CLI or the
+    Tune trial that starts the run calls it once, before this.
 
     The run's task sets are read once here and saved in the run directory (a resume reads that copy);
     the backend gets them as data, so no process elsewhere reads task files."""
     eval_episodes = cfg.eval.episodes if eval_episodes is None else eval_episodes
-    run_dir = (RunDir.resume(resume, cfg, learner_placed) if resume  # validates cfg, locks the dir
-               else RunDir.create(cfg, learner_placed))
+    run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)  # locks the run directory
     try:
         counters, replay_position = _counters(run_dir, resume)
         tasks = freeze_task_sets(cfg.env.family, run_dir.path)

@@ -22,6 +22,7 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
 from sami_ray.checkpoint import list_checkpoints
 from sami_ray.config import Config, config_from_dict, learner_resources, merge_overrides, to_yaml
+from sami_ray.preflight import check_runnable
 from sami_ray.runtime.driver import Placement, run
 
 ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it
@@ -143,5 +144,7 @@ def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 
     run_dir = Path(cfg.log.root) / cfg.log.name
     resume = prepare_run_dir(run_dir, tune.get_checkpoint(), trial_id, cfg)
     _wait_for_previous_actors(cfg.log.name)
+    # the trial's one check before its run; its learner's bundle is reserved, so this node's GPUs are not asked
+    check_runnable(cfg, resume, learner_placed=True)
     run(cfg, resume=resume, eval_episodes=eval_episodes, placement=trial_placement(),
         on_checkpoint=CheckpointReporter(trial_id, run_dir))
