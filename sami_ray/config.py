@@ -7,9 +7,10 @@ naming the field and what is allowed. The checks that need the task sets, the en
 this machine or a checkpoint are :func:`sami_ray.preflight.check_runnable`, called once by whoever starts
 a run. The resolved config is saved with every run and checkpoint.
 
-The allowed choices come from the code that implements them (samplers from ``ContrastSampler``, loss
-forms from ``LOSS_FORMS``, families from ``FAMILIES``, methods from ``METHOD_SAMPLER``), so a new one
-is one edit where it is implemented.
+This module imports nothing above it (only ``fieldspec``, ``choices`` and the task families). The allowed
+choices come from where they are defined: samplers from ``ContrastSampler`` and loss forms from
+``LOSS_FORMS`` (``sami_ray.choices``, each checked against its implementation by the tests), families
+from ``FAMILIES``, methods from ``METHOD_SAMPLER``.
 """
 from __future__ import annotations
 
@@ -22,16 +23,14 @@ from typing import Any
 
 import yaml
 
+from sami_ray.choices import LOSS_FORMS, ContrastSampler
 from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
-from sami_ray.losses.contrastive import LOSS_FORMS as _LOSS_FUNCTIONS
-from sami_ray.replay.samplers import ContrastSampler
 
 # What a method is made of: its contrastive sampler (and an encoder unless it is plain SAC).
 METHOD_SAMPLER = {"sac": ContrastSampler.NONE, "tesac": ContrastSampler.NONE, "ccm": ContrastSampler.ENV_DIFF,
                   "satesac": ContrastSampler.ONE, "saccm": ContrastSampler.HALF}
 METHODS = tuple(METHOD_SAMPLER)
 SAMPLERS = tuple(s.value for s in ContrastSampler)
-LOSS_FORMS = tuple(_LOSS_FUNCTIONS)
 WEIGHT_RULES = ("return_gap", "constant")
 BATCH_MODES = ("window", "full")
 PRECISIONS = ("fp32", "bf16")

@@ -82,13 +82,14 @@ def test_base_files_are_overlaid_and_loops_are_refused(tmp_path):
         load_config(tmp_path / "a.yaml")
 
 
-def test_choices_come_from_the_code_that_implements_them():
+def test_every_allowed_choice_has_its_implementation():
+    """Sampler and loss-form names live below the config (sami_ray.choices); their code above it."""
     from sami_ray import config
     from sami_ray.losses.contrastive import LOSS_FORMS
-    from sami_ray.replay.samplers import ContrastSampler
+    from sami_ray.replay.samplers import CONTRAST_SAMPLERS
     from sami_ray.tasks import FAMILIES
 
-    assert config.SAMPLERS == tuple(s.value for s in ContrastSampler)
+    assert set(config.SAMPLERS) == {s.value for s in CONTRAST_SAMPLERS} | {"none"}  # none: no draw at all
     assert config.LOSS_FORMS == tuple(LOSS_FORMS)
     assert config.METHODS == tuple(config.METHOD_SAMPLER)
     for form in LOSS_FORMS:

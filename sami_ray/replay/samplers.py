@@ -15,20 +15,12 @@ the contrastive term for that step rather than failing:
 """
 from __future__ import annotations
 
-from enum import Enum
-
 import numpy as np
 
+from sami_ray.choices import ContrastSampler
 from sami_ray.replay.storage import TrajectoryStorage
 
 Draw = tuple[np.ndarray, np.ndarray] | None
-
-
-class ContrastSampler(str, Enum):
-    NONE = "none"
-    ENV_DIFF = "env_diff"
-    ONE = "one"
-    HALF = "half"
 
 
 def _choose(rng: np.random.Generator, slots: np.ndarray, n: int) -> np.ndarray:
