@@ -1,10 +1,12 @@
-"""The maths never imports Ray: only sami_ray.runtime may."""
+"""The maths never imports Ray: only sami_ray.runtime may. And the package's modules form layers: no
+import circle, and no module imports one from a higher layer (LAYERS below)."""
+import ast
 import subprocess
 import sys
 from pathlib import Path
 
-PURE = ["sami_ray.config", "sami_ray.tasks", "sami_ray.models", "sami_ray.losses.sac",
-        "sami_ray.losses.contrastive", "sami_ray.algo.learner", "sami_ray.algo.policy",
+PURE = ["sami_ray.choices", "sami_ray.config", "sami_ray.preflight", "sami_ray.tasks", "sami_ray.models",
+        "sami_ray.losses.sac", "sami_ray.losses.contrastive", "sami_ray.algo.learner", "sami_ray.algo.policy",
         "sami_ray.algo.rollout", "sami_ray.algo.specs", "sami_ray.replay", "sami_ray.eval.evaluate",
         "sami_ray.eval.targets", "sami_ray.eval.runs", "sami_ray.eval.store", "sami_ray.eval.stats",
         "sami_ray.eval.protocol", "sami_ray.eval.collect", "sami_ray.eval.report", "sami_ray.eval.figures",
@@ -25,3 +27,104 @@ def test_no_ray_import_outside_runtime():
     offenders = [str(p) for p in root.rglob("*.py") if ("runtime" not in p.parts or p.name in ray_free)
                  and any(line.strip().startswith(("import ray", "from ray")) for line in p.read_text().splitlines())]
     assert offenders == []
+
+
+# The package's rooms, lowest first. A module may import from its own room or a lower one, never a higher
+# one; the order is the one the code has (each room's imports, including those inside functions):
+#   base      ranges, types, fieldspec (what a config field allows), choices (names of samplers and loss
+#             forms, below both the config and their implementations), metrics: import nothing else
+#   tasks     the task families, features and task sets; the package itself registers them. They take
+#             plain values and never a Config, so the config may ask them which families exist
+#   config    the typed config: imports only the two rooms below
+#   parts     models, losses, the replay: built from a Config and the types
+#   algo      learner, policy, rollout, env specs: assembled from the parts
+#   run       checkpoint, run directory, preflight (the checks before a run: they build an env and a
+#             learner, read checkpoints and probe the run directory)
+#   eval      zero-shot evaluation and reports over run directories and checkpoints
+#   runtime   sessions, the Ray driver, Tune trials and sweeps: the one caller of preflight for a trial
+#   cli       the command line: the one caller of preflight for train, --resume and --dry-run
+LAYERS = [
+    ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.choices", "sami_ray.metrics"]),
+    ("tasks", ["sami_ray", "sami_ray.tasks"]),
+    ("config", ["sami_ray.config"]),
+    ("parts", ["sami_ray.models", "sami_ray.losses", "sami_ray.replay"]),
+    ("algo", ["sami_ray.algo"]),
+    ("run", ["sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.preflight"]),
+    ("eval", ["sami_ray.eval"]),
+    ("runtime", ["sami_ray.runtime"]),
+    ("cli", ["sami_ray.cli"]),
+]
+
+
+def _module_name(path: Path, root: Path) -> str:
+    parts = path.relative_to(root.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def _imported(node: ast.AST, package: str) -> list[str]:
+    if isinstance(node, ast.Import):
+        return [alias.name for alias in node.names]
+    if not isinstance(node, ast.ImportFrom):
+        return []
+    base = node.module or ""
+    if node.level:  # relative: from the package, less one level per extra dot
+        anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+        base = ".".join(anchor + ([base] if base else []))
+    return [base] + [f"{base}.{alias.name}" for alias in node.names]  # `from pkg import module` too
+
+
+def _import_graph() -> dict[str, set[str]]:
+    """module -> the package's modules it imports anywhere in its source (top level or in functions)."""
+    root = Path(__file__).resolve().parents[1] / "sami_ray"
+    files = {_module_name(p, root): p for p in root.rglob("*.py")}
+    graph = {}
+    for name, path in files.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        graph[name] = {target for node in ast.walk(ast.parse(path.read_text()))
+                       for target in _imported(node, package) if target in files and target != name}
+    return graph
+
+
+def _layer(module: str) -> int:
+    """The room of a module: the longest prefix named in LAYERS."""
+    matches = [(len(prefix), i) for i, (_, prefixes) in enumerate(LAYERS) for prefix in prefixes
+               if module == prefix or module.startswith(prefix + ".")]
+    assert matches, f"{module} is in no layer of LAYERS: place it there"
+    return max(matches)[1]
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str]:
+    """One import cycle as [a, b, ..., a], or [] when there is none (depth-first search)."""
+    state: dict[str, str] = {}
+    stack: list[str] = []
+
+    def visit(module: str) -> list[str]:
+        state[module] = "open"
+        stack.append(module)
+        for target in sorted(graph[module]):
+            if state.get(target) == "open":
+                return stack[stack.index(target):] + [target]
+            if target not in state and (found := visit(target)):
+                return found
+        state[module] = "done"
+        stack.pop()
+        return []
+    return next((found for module in sorted(graph) if module not in state and (found := visit(module))), [])
+
+
+def test_the_import_graph_sees_imports_inside_functions():
+    graph = _import_graph()
+    assert "sami_ray.runtime.driver" in graph["sami_ray.cli"]  # imported inside _start_run only
+    assert {"sami_ray.algo.learner", "sami_ray.checkpoint"} <= graph["sami_ray.preflight"]
+
+
+def test_no_import_cycle_between_modules():
+    cycle = _cycle(_import_graph())
+    assert cycle == [], " -> ".join(cycle)
+
+
+def test_no_module_imports_from_a_higher_layer():
+    graph = _import_graph()
+    climbs = sorted(f"{m} ({LAYERS[_layer(m)][0]}) imports {t} ({LAYERS[_layer(t)][0]})"
+                    for m, targets in graph.items() for t in targets if _layer(t) > _layer(m))
+    assert climbs == [], "\n".join(climbs)
