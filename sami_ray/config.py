@@ -3,12 +3,14 @@
 A YAML file in ``configs/`` gives any subset of the fields below; ``--set a.b=value`` overrides single
 fields. Every field carries its help text and its allowed range in ``metadata``; ``load_config`` rejects
 an unknown key, a wrong type, NaN or +-inf, or an out-of-range value with a one-line :class:`ConfigError`
-naming the field and what is allowed. :func:`validate_runnable` adds the checks that need the task sets,
-the environment's shapes or this machine. The resolved config is saved with every run and checkpoint.
+naming the field and what is allowed. The checks that need the task sets, the environment's shapes,
+this machine or a checkpoint are :func:`sami_ray.preflight.check_runnable`, called once by whoever starts
+a run. The resolved config is saved with every run and checkpoint.
 
-The allowed choices come from the code that implements them (samplers from ``ContrastSampler``, loss
-forms from ``LOSS_FORMS``, families from ``FAMILIES``, methods from ``METHOD_SAMPLER``), so a new one
-is one edit where it is implemented.
+This module imports nothing above it (only ``fieldspec``, ``choices`` and the task families). The allowed
+choices come from where they are defined: samplers from ``ContrastSampler`` and loss forms from
+``LOSS_FORMS`` (``sami_ray.choices``, each checked against its implementation by the tests), families
+from ``FAMILIES``, methods from ``METHOD_SAMPLER``.
 """
 from __future__ import annotations
 
@@ -21,16 +23,14 @@ from typing import Any
 
 import yaml
 
+from sami_ray.choices import LOSS_FORMS, ContrastSampler
 from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
-from sami_ray.losses.contrastive import LOSS_FORMS as _LOSS_FUNCTIONS
-from sami_ray.replay.samplers import ContrastSampler
 
 # What a method is made of: its contrastive sampler (and an encoder unless it is plain SAC).
 METHOD_SAMPLER = {"sac": ContrastSampler.NONE, "tesac": ContrastSampler.NONE, "ccm": ContrastSampler.ENV_DIFF,
                   "satesac": ContrastSampler.ONE, "saccm": ContrastSampler.HALF}
 METHODS = tuple(METHOD_SAMPLER)
 SAMPLERS = tuple(s.value for s in ContrastSampler)
-LOSS_FORMS = tuple(_LOSS_FUNCTIONS)
 WEIGHT_RULES = ("return_gap", "constant")
 BATCH_MODES = ("window", "full")
 PRECISIONS = ("fp32", "bf16")
@@ -349,24 +349,6 @@ def load_config(path: str | Path | None = None, overrides: list[str] | None = No
     """Reads a YAML config (or the defaults), applies overrides and validates everything once."""
     data = read_yaml(path) if path is not None else {}
     return config_from_dict(merge_overrides(data, overrides or []))
-
-
-def validate_runnable(cfg: Config, resume: str | Path | None = None, learner_placed: bool = False) -> None:
-    """The checks a loaded config must still pass before a run (or a sweep's trial) starts.
-
-    ``load_config`` checks each field and the fields against each other; this adds what needs more
-    than the config: ``env.train_split`` and every ``env.eval_splits`` entry exist in the family's task
-    sets; the environment builds with a flat Box space; ``replay.capacity_bytes`` holds at least two
-    trajectories of ``max_episode_steps`` per task; ``runtime.device=cuda`` has a GPU on a local run;
-    ``log.root`` is (or can become) a writable directory; and with ``resume`` (a run directory), it has
-    a readable checkpoint whose network shapes match this config. ``learner_placed``: the learner's
-    resources are already reserved elsewhere (a Tune trial's placement-group bundle, on whichever node
-    holds it), so this machine's GPUs and resources are not asked. Raises a one-line ConfigError (or
-    TaskError for a broken task file); writes nothing and starts no Ray, so ``--dry-run`` runs it too.
-    """
-    from sami_ray.preflight import check_runnable  # builds an env and a learner: not needed to load
-
-    check_runnable(cfg, Path(resume) if resume is not None else None, learner_placed)
 
 
 def to_dict(cfg: Config) -> dict:
