@@ -4,7 +4,8 @@
                        length, success, skill, context (the final-step context embedding), and the run's
                        method, family and seed
     per_task.json      mean / std / min / max return (and success and skill rates) per split and task
-    per_split.json     per split: the mean over its tasks of the per-task means, and episode counts
+    per_split.json     per split: the mean and sample std over its tasks of the per-task means
+                       (mean, task_std; success_rate, success_task_std for Fetch), and counts
 
 Evaluating a split again replaces that split's rows and keeps the others, so the standard splits,
 off-grid features and sweeps of one checkpoint live side by side. Every file is written atomically.
@@ -90,6 +91,7 @@ def summarize(rows: list[dict]) -> tuple[dict, dict]:
         rates = [t["success_rate"] for t in tasks.values() if "success_rate" in t]
         if rates:
             entry["success_rate"] = float(np.mean(rates))
+            entry["success_task_std"] = float(np.std(rates, ddof=1)) if len(rates) > 1 else 0.0
         per_split[split] = entry
     return per_task, per_split
 

@@ -66,6 +66,9 @@ class Reporter:
         self.tb.scalars(rates, env_steps)
         return rates
 
+    def elapsed(self) -> float:
+        return time.monotonic() - self.t0
+
     def steady(self) -> dict:
         if self.window is None:
             return {}

@@ -99,6 +99,7 @@ def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counte
     if status == "completed" and eval_episodes > 0:
         summary["eval"] = evaluate(cfg, backend, backend.get(backend.weights()), reporter, counters.env_steps,
                                    eval_episodes, Path(checkpoint))
+    summary["wall_s"] = reporter.elapsed()  # this session's, the final evaluation included
     reporter.close()
     run_dir.write_summary(summary)
     if checkpoint:
