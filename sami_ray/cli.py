@@ -3,12 +3,12 @@ Parsing only; no logic: each command's module is imported when it runs."""
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
 from sami_ray.checkpoint import CheckpointError
 from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml, validate_runnable
+from sami_ray.ending import json_text, stdout_for_json, train_ending
 from sami_ray.eval.runs import EvalError
 from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.tasks import FAMILIES, TaskError
@@ -26,6 +26,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--address", help="Ray address to join (same as --set runtime.address=...)")
     t.add_argument("--eval-episodes", type=int, default=None,
                    help="episodes per task in the final evaluation (default: eval.episodes, 100)")
+    t.add_argument("--json", action="store_true", help="print the full run summary as JSON (stdout: JSON only)")
     for name, flag, what in (("sweep", "--grid", "a grid of runs (configs/sweeps/*.yaml)"),
                              ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)")):
         e = sub.add_parser(name, help=f"{what}, scheduled by Ray Tune")
@@ -36,6 +37,7 @@ def _parser() -> argparse.ArgumentParser:
         e.add_argument("--name", default="", help="experiment directory under log.root; default: the file's "
                                                   "name. The same name again continues the experiment")
         e.add_argument("--address", help="Ray address to join, e.g. auto (same as --set runtime.address=...)")
+        e.add_argument("--json", action="store_true", help="print the index's rows as JSON (stdout: JSON only)")
     _eval_parsers(sub)
     sub.add_parser("envs", help="list the task families and their features")
     sub.add_parser("fields", help="list every config field with its help")
@@ -75,14 +77,14 @@ def _train(args: argparse.Namespace) -> int:
     if args.dry_run:
         print(to_yaml(cfg), end="")
         return 0
-    return _start_run(cfg, run_path, args.eval_episodes)
+    return _start_run(cfg, run_path, args.eval_episodes, args.json)
 
 
-def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int) -> int:
+def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int, as_json: bool) -> int:
     from sami_ray.runtime.driver import run  # imports Ray only when training
-    summary = run(cfg, resume=run_path, eval_episodes=eval_episodes)
-    print(json.dumps({k: summary[k] for k in ("run_dir", "status", "checkpoint", "counters", "steady", "eval")
-                      if k in summary}, indent=1, default=str))
+    with stdout_for_json(as_json) as out:
+        summary = run(cfg, resume=run_path, eval_episodes=eval_episodes)
+    print(json_text(summary) if as_json else train_ending(summary), file=out)
     if summary["status"].startswith(("stopped", "failed")):
         print(f"sami-ray: error: {summary['status']} (checkpoint {summary['checkpoint']})", file=sys.stderr)
         return 3 if summary["status"].startswith("stopped") else 4
@@ -92,7 +94,9 @@ def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int) -> int:
 def _experiment(args: argparse.Namespace) -> int:
     from sami_ray.runtime import sweep  # imports Ray and Tune only for these commands
     run = sweep.sweep if args.command == "sweep" else sweep.search
-    return run(args.config, args.experiment, args.overrides, args.name, args.address)
+    with stdout_for_json(args.json) as out:
+        return run(args.config, args.experiment, args.overrides, args.name, args.address,
+                   json_out=out if args.json else None)
 
 
 def _envs() -> int:

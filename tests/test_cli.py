@@ -68,9 +68,41 @@ def test_ctrl_c_writes_a_checkpoint_and_shuts_down(tmp_path):
         time.sleep(0.5)
     time.sleep(5)
     os.killpg(proc.pid, signal.SIGINT)  # what a terminal sends on Ctrl-C: the whole process group
-    _, err = proc.communicate(timeout=180)
+    out, err = proc.communicate(timeout=180)
     assert proc.returncode == 130, err[-2000:]
+    assert out.startswith("sami-ray train: interrupted\n") and f"sami-ray train --resume {tmp_path / 'r'}" in out
     summary = json.loads((tmp_path / "r/summary.json").read_text())
     assert summary["interrupted"] is True
     ckpt = Path(summary["checkpoint"])
     assert (ckpt / "learner.pt").is_file() and ckpt.name == f"ckpt-{summary['counters']['env_steps']:012d}"
+
+
+def test_train_ends_with_a_short_summary_and_prints_the_full_one_as_json_on_request(tmp_path):
+    """A tiny run (in process: seconds) ends with the few lines a person reads; its resume on Ray with
+    --json prints the whole summary, and nothing else (Ray's own lines go to stderr), on stdout."""
+    import json
+
+    tiny = ["--config", str(ROOT / "configs/quickstart.yaml"), "--eval-episodes", "1"] + sum(
+        (["--set", o] for o in ("algo.total_env_steps=600", "algo.learning_starts=200", "algo.train_every=100",
+                                "algo.gradient_steps=2", "sac.hidden=[16,16]", "encoder.hidden=8", "contrast.k=4",
+                                "log.progress=false", f"log.root={tmp_path}", "log.name=r")), [])
+    out = sami("train", *tiny, "--set", "runtime.backend=inprocess", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines, run = out.stdout.strip().splitlines(), tmp_path / "r"
+    assert lines[0] == "sami-ray train: completed" and len(lines) < 25, out.stdout
+    flat = "\n".join(" ".join(x.split()) for x in lines)  # the block's alignment aside
+    for needed in (f"run directory {run}\n", f"checkpoint {run}/checkpoints/ckpt-000000000600\n",
+                   "env steps 600\n", " env steps/s, ", "return (mean ± std over tasks)",
+                   f"tensorboard --logdir {run}/tb --host 127.0.0.1", f"sami-ray eval {run}\n",
+                   f"sami-ray report {run} --out report/"):
+        assert needed in flat, (needed, out.stdout)
+    assert [x.split()[0] for x in lines if x.split()[0] in ("train", "moderate", "extreme")] == [
+        "train", "moderate", "extreme"]
+    resumed = sami("train", "--resume", str(run), "--set", "algo.total_env_steps=800", "--set", "runtime.backend=ray",
+                   "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "Ray instance" in resumed.stderr
+    summary = json.loads(resumed.stdout)
+    assert summary == json.loads((run / "summary.json").read_text())
+    assert {"run_dir", "status", "checkpoint", "counters", "rates", "steady", "replay", "delivery", "learner",
+            "eval", "wall_s"} <= set(summary) and summary["counters"]["env_steps"] == 800

@@ -58,13 +58,23 @@ def test_results_do_not_depend_on_where_or_on_how_many_workers_they_run(pendulum
 
 
 def test_eval_in_process_gives_the_ray_workers_results(pendulum_run, capsys):
+    """... and the command ends with the per-split table, or with --json the results alone on stdout."""
     run_dir, _ = pendulum_run
     out = run_dir / "eval" / CKPT / "per_task.json"
+    capsys.readouterr()
     assert main(["eval", str(run_dir), "--split", "extreme", "--episodes", "2", "--no-progress"]) == 0
+    ending = capsys.readouterr().out.splitlines()
     on_ray = json.loads(out.read_text())["extreme"]
+    assert ending[0] == f"sami-ray eval: {run_dir}  {CKPT}" and len(ending) == 5, ending
+    mean = json.loads((out.parent / "per_split.json").read_text())["extreme"]["mean"]
+    assert ending[2].split()[:4] == ["extreme", "4", "2", f"{mean:.1f}"]
+    assert f"{out.parent}/ (per_split.json, episodes.parquet)" in ending[3]
     assert main(["eval", str(run_dir), "--split", "extreme", "--episodes", "2", "--no-progress",
-                 "--backend", "inprocess"]) == 0
+                 "--backend", "inprocess", "--json"]) == 0
+    printed = json.loads(capsys.readouterr().out)["runs"]
     assert json.loads(out.read_text())["extreme"] == on_ray
+    assert printed[0]["per_split"]["extreme"]["per_task"] == {t: v["return_mean"] for t, v in on_ray.items()}
+    assert printed[0]["eval_dir"] == str(out.parent)
     capsys.readouterr()
     assert main(["eval", str(run_dir), "--backend", "inprocess", "--address", "auto"]) == 2
     assert "--backend inprocess --address auto" in capsys.readouterr().err

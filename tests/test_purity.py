@@ -9,7 +9,7 @@ PURE = ["sami_ray.config", "sami_ray.tasks", "sami_ray.models", "sami_ray.losses
         "sami_ray.eval.targets", "sami_ray.eval.runs", "sami_ray.eval.store", "sami_ray.eval.stats",
         "sami_ray.eval.protocol", "sami_ray.eval.collect", "sami_ray.eval.report", "sami_ray.eval.figures",
         "sami_ray.eval.plots", "sami_ray.eval.render", "sami_ray.eval.commands",
-        "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.replay.durable_replay",
+        "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.ending", "sami_ray.replay.durable_replay",
         "sami_ray.runtime.schedule", "sami_ray.runtime.reporter", "sami_ray.runtime.dispatch",
         "sami_ray.runtime.parts", "sami_ray.runtime.session", "sami_ray.runtime.local"]
 

@@ -147,6 +147,7 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     done = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=800)
     assert done.returncode == 0, done.stderr[-3000:]
     assert {p: p.stat().st_mtime_ns for p in first} == first  # not evaluated again after the stop
+    assert "4 of 4 evaluated" in done.stdout  # its ending
     report = (out / "report.md").read_text()
     for variant in ("CCM (k=4)", "CCM (k=8)", "SaTESAC (k=4)", "SaTESAC (k=8)"):
         assert f"| {variant} (1 seed) |" in report
@@ -189,3 +190,16 @@ def test_a_partial_report_has_no_verdict_below_two_seeds_a_side():
     assert reproduce.too_few_seeds(_numbers({"tesac": [10, 10, 10]}, []), []) != ""  # no pair yet
     assert reproduce.too_few_seeds(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=2),
                                    PAIR) == ""
+
+
+def test_the_reproduction_ends_with_its_claim_runs_verdict_and_report(tmp_path, capsys):
+    rep = reproduce.Reproduction("small-k", "smoke", tmp_path / "runs", tmp_path / "out")
+    rep.out.mkdir()
+    reproduce.print_ending(rep)
+    assert "no run was evaluated" in capsys.readouterr().out
+    (rep.out / "report.md").write_text("# report\n")
+    rep._append_verdict("partly", "SaTESAC is ahead of CCM at K=4", 3, 4)
+    reproduce.print_ending(rep)
+    lines = [" ".join(x.split()) for x in capsys.readouterr().out.splitlines()]
+    assert lines == ["claim small-k (smoke budget)", "runs 3 of 4 evaluated",
+                     "verdict partly: SaTESAC is ahead of CCM at K=4", f"report {rep.out / 'report.md'}"]

@@ -92,18 +92,21 @@ def test_a_cuda_learner_needs_a_gpu_in_its_bundle(tmp_path, capsys):
 def test_a_trial_learner_runs_with_the_resource_its_bundle_reserved(tmp_path):
     """On a Ray whose node declares a custom `learner` resource (as cluster/aws.yaml's GPU node type
     does), a trial whose learner asks for it (runtime.learner_resources) runs: the trial process itself
-    holds none of it, its learner's bundle does."""
+    holds none of it, its learner's bundle does. With --json, stdout holds the index's rows alone (Tune's
+    progress goes to stderr)."""
     resources = {k: v for k, v in yaml.safe_load(SMOKE.read_text())["resources"].items() if k != "learner"}
     grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, resources=resources)
     root = tmp_path / "runs"
     script = ("import sys, ray; from sami_ray.cli import main; "
               "ray.init(num_cpus=2, resources={'learner': 1}, include_dashboard=False); "
-              f"sys.exit(main({_sweep_cmd(grid, root)[3:] + ['--set', 'runtime.learner_resources=[learner=1]']!r}))")
+              f"sys.exit(main({_sweep_cmd(grid, root)[3:] + ['--set', 'runtime.learner_resources=[learner=1]', '--json']!r}))")
     done = subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(ROOT)},
                           capture_output=True, text=True, timeout=280)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     (run,) = _trial_dirs(root)
     assert json.loads((run / "summary.json").read_text())["status"] == "completed"
+    (row,) = json.loads(done.stdout)
+    assert row["status"] == "TERMINATED" and row["run_dir"] == str(run) and "Trial status" in done.stderr
     assert yaml.safe_load((run / "config.yaml").read_text())["runtime"]["learner_resources"] == ["learner=1"]
 
 

@@ -392,8 +392,17 @@ def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float
                 git_commit(rep.out, f"Reproduction of the {rep.claim} claim ({rep.budget} budget): "
                                     f"{len(rep.evaluated)} of {total} runs, verdict so far {word}")
         if not running:
+            print_ending(rep)
             return len([r for r in finished if r not in rep.evaluated])
         time.sleep(poll_s)
+
+
+def print_ending(rep: Reproduction) -> None:
+    from sami_ray.ending import reproduce_ending
+
+    verdict = rep.out / "verdict.json"
+    print(reproduce_ending(json.loads(verdict.read_text()) if verdict.is_file() else None, rep.out / "report.md"),
+          flush=True)
 
 
 def main(argv: list[str] | None = None) -> int:

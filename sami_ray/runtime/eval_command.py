@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from sami_ray.ending import eval_ending, json_text, stdout_for_json
 from sami_ray.eval.runs import EvalError, Run, open_run, resolve_checkpoint
 from sami_ray.eval.targets import (SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target,
                                    task_file_target)
@@ -30,6 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="ray = evaluation actors; inprocess = every episode in this process, no Ray (beside "
                         "a running experiment on a small machine; the results are the same)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--json", action="store_true",
+                   help="print every run's per-split results as JSON (stdout: JSON only)")
 
 
 def _targets(run: Run, args: argparse.Namespace) -> dict[str, TaskSet]:
@@ -57,24 +60,29 @@ def eval_command(args: argparse.Namespace) -> int:
         raise EvalError(f"--backend inprocess --address {args.address}: the in-process backend joins no cluster")
     runs = [open_run(p) for p in args.run_dirs]
     plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
+    with stdout_for_json(args.json) as out:
+        evaluated = _evaluate(plan, runs[0], args)
+        plot = _plot_sweep(plan, args) if args.sweep_feature is not None else None
+    print(json_text({"runs": evaluated, **({"curve": str(plot)} if plot else {})}) if args.json
+          else eval_ending(evaluated, plot), file=out)
+    return 0
+
+
+def _evaluate(plan: list, first: Run, args: argparse.Namespace) -> list[dict]:
+    """Per run: its directory, the checkpoint, where the results went and the per-split results."""
     from sami_ray.eval.protocol import evaluate_checkpoint, run_in_process
     from sami_ray.runtime.evaluation import ray_runner
 
     if args.backend == "ray":
-        _init_ray(runs[0], args.address)
+        _init_ray(first, args.address)
     runner = ray_runner(args.workers) if args.backend == "ray" else run_in_process
-    for run, ckpt, targets in plan:
-        results = evaluate_checkpoint(run, ckpt, targets, args.episodes, runner, progress=not args.no_progress)
-        for split, r in results.items():
-            print(f"{run.path}  {ckpt.name}  {split}: mean return {r['mean']:.2f} over {r['tasks']} tasks "
-                  f"x {args.episodes} episodes" + (f", success {r['success_rate']:.2f}" if "success_rate" in r else ""))
-        print(f"  -> {run.path / 'eval' / ckpt.name}")
-    if args.sweep_feature is not None:
-        _plot_sweep(plan, args)
-    return 0
+    return [{"run_dir": str(run.path), "checkpoint": str(ckpt), "eval_dir": str(run.path / "eval" / ckpt.name),
+             "per_split": evaluate_checkpoint(run, ckpt, targets, args.episodes, runner,
+                                              progress=not args.no_progress)}
+            for run, ckpt, targets in plan]
 
 
-def _plot_sweep(plan: list, args: argparse.Namespace) -> None:
+def _plot_sweep(plan: list, args: argparse.Namespace) -> Path:
     from sami_ray.eval import plots, store
     from sami_ray.eval.targets import train_range
 
@@ -85,4 +93,4 @@ def _plot_sweep(plan: list, args: argparse.Namespace) -> None:
     default = (run0.path / "eval" / ckpt0.name if len(plan) == 1 else Path(".")) / f"sweep-{feature}.png"
     out = args.plot or default
     plots.generalisation_curve(rows, feature, train_range(run0.cfg, feature), out)
-    print(f"generalisation curve -> {out}")
+    return out

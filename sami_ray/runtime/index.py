@@ -11,10 +11,12 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TextIO
 
 import pandas as pd
 from ray import tune
 
+from sami_ray.ending import json_text, plain_rows, sweep_ending
 from sami_ray.runtime.trial import trial_config
 
 INDEX_FILE = "index.parquet"
@@ -56,6 +58,19 @@ def summary_table(frame: pd.DataFrame) -> str:
             cells.append(f"{vals.mean():9.1f} ± {std}" if len(vals) else f"{'-':>18s}")
         lines.append(f"{method:10s} {family:22s} {len(done):>3d}/{len(group):<2d} " + " ".join(cells))
     return "\n".join(lines)
+
+
+def print_ending(directory: Path, json_out: TextIO | None = None) -> None:
+    """The end of a sweep or search: the summary table and what to do next, or with ``json_out`` the
+    index's rows as JSON there (nothing where no trial has been indexed yet)."""
+    index = Path(directory) / INDEX_FILE
+    if not index.is_file():
+        return
+    frame = pd.read_parquet(index)
+    if json_out is not None:
+        print(json_text(plain_rows(frame.to_dict("records"))), file=json_out)
+        return
+    print(f"\n{summary_table(frame)}\n\n{sweep_ending(directory, index, frame.to_dict('records'))}")
 
 
 class IndexCallback(tune.Callback):

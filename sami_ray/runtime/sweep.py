@@ -12,8 +12,8 @@ import json
 import logging
 import os
 from pathlib import Path
+from typing import TextIO
 
-import pandas as pd
 import ray
 from ray import tune
 
@@ -21,7 +21,7 @@ from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrid
 from sami_ray.runtime.driver import init_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
-from sami_ray.runtime.index import INDEX_FILE, IndexCallback, summary_table
+from sami_ray.runtime.index import IndexCallback, print_ending
 from sami_ray.runtime.trial import train_trial, trial_resources
 
 log = logging.getLogger("sami_ray")
@@ -106,7 +106,8 @@ def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict,
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
 
 
-def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool) -> int:
+def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool,
+         json_out: TextIO | None = None) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
     # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
@@ -118,9 +119,7 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     try:
         results = _tuner(bases, exp, directory, param_space, search).fit()
     finally:
-        index = directory / INDEX_FILE
-        if index.is_file():
-            print(f"\n{index}\n" + summary_table(pd.read_parquet(index)))
+        print_ending(directory, json_out)
     errors = sum(1 for r in results if r.error is not None)
     if errors:
         print(f"sami-ray: error: {errors} of {len(results)} trials failed (see {directory})")
@@ -130,18 +129,18 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
 
 
 def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
-          address: str | None = None) -> int:
+          address: str | None = None, json_out: TextIO | None = None) -> int:
     exp = read_sweep_file(grid)
     bases = load_bases(config, overrides, exp, address)
     configs = check_all(bases, exp, grid_combinations(exp))
     log.info("%d trials validated", len(configs))
     axes = {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}
-    return _run(bases, exp, name or grid.stem, axes, False)
+    return _run(bases, exp, name or grid.stem, axes, False, json_out)
 
 
 def search(config: Path | None, space: Path, overrides: list[str], name: str = "",
-           address: str | None = None) -> int:
+           address: str | None = None, json_out: TextIO | None = None) -> int:
     exp = read_search_file(space)
     bases = load_bases(config, overrides, exp, address)
     check_all(bases, exp, search_combinations(exp))
-    return _run(bases, exp, name or space.stem, {k: _domain(v) for k, v in exp.axes.items()}, True)
+    return _run(bases, exp, name or space.stem, {k: _domain(v) for k, v in exp.axes.items()}, True, json_out)
