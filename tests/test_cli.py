@@ -66,8 +66,8 @@ def test_a_stop_signal_writes_a_checkpoint_and_shuts_down(tmp_path, how):
     proc = subprocess.Popen(
         [sys.executable, "-m", "sami_ray.cli", "train", "--config", str(ROOT / "configs/quickstart.yaml"),
          "--set", f"log.root={tmp_path}", "--set", "log.name=r", "--set", "log.progress=false",
-         "--set", "log.checkpoint_every=400", "--set", "algo.total_env_steps=1000000"],  # far more than it
-        cwd=tmp_path, start_new_session=True, stdout=subprocess.DEVNULL,    # can do before the signal
+         "--set", "log.checkpoint_every=400", "--set", "algo.total_env_steps=1000000"],  # more than it can do
+        cwd=tmp_path, start_new_session=True, stdout=(tmp_path / "stdout.txt").open("w"),
         stderr=(tmp_path / "stderr.txt").open("w"), preexec_fn=as_foreground_job)
     # training has started once the first periodic checkpoint is there
     wait_for(lambda: list(tmp_path.glob("r/checkpoints/ckpt-*")), 300, proc, "first checkpoint")
@@ -80,9 +80,42 @@ def test_a_stop_signal_writes_a_checkpoint_and_shuts_down(tmp_path, how):
     err = (tmp_path / "stderr.txt").read_text()
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err, err[-3000:]
+    out = (tmp_path / "stdout.txt").read_text()
+    assert out.startswith("sami-ray train: interrupted\n") and f"sami-ray train --resume {tmp_path / 'r'}" in out
     summary = json.loads((tmp_path / "r/summary.json").read_text())
     assert summary["interrupted"] is True
     ckpt = Path(summary["checkpoint"])
     assert (ckpt / "learner.pt").is_file() and ckpt.name == f"ckpt-{summary['counters']['env_steps']:012d}"
     _, alive = psutil.wait_procs(started, timeout=60)
     assert alive == [], alive
+
+
+def test_train_ends_with_a_short_summary_and_prints_the_full_one_as_json_on_request(tmp_path):
+    """A tiny run (in process: seconds) ends with the few lines a person reads; its resume on Ray with
+    --json prints the whole summary, and nothing else (Ray's own lines go to stderr), on stdout."""
+    import json
+
+    tiny = ["--config", str(ROOT / "configs/quickstart.yaml"), "--eval-episodes", "1"] + sum(
+        (["--set", o] for o in ("algo.total_env_steps=600", "algo.learning_starts=200", "algo.train_every=100",
+                                "algo.gradient_steps=2", "sac.hidden=[16,16]", "encoder.hidden=8", "contrast.k=4",
+                                "log.progress=false", f"log.root={tmp_path}", "log.name=r")), [])
+    out = sami("train", *tiny, "--set", "runtime.backend=inprocess", cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-3000:]
+    lines, run = out.stdout.strip().splitlines(), tmp_path / "r"
+    assert lines[0] == "sami-ray train: completed" and len(lines) < 25, out.stdout
+    flat = "\n".join(" ".join(x.split()) for x in lines)  # the block's alignment aside
+    for needed in (f"run directory {run}\n", f"checkpoint {run}/checkpoints/ckpt-000000000600\n",
+                   "env steps 600\n", " env steps/s, ", "return (mean ± std over tasks)",
+                   f"tensorboard --logdir {run}/tb --host 127.0.0.1", f"sami-ray eval {run}\n",
+                   f"sami-ray report {run} --out report/"):
+        assert needed in flat, (needed, out.stdout)
+    assert [x.split()[0] for x in lines if x.split()[0] in ("train", "moderate", "extreme")] == [
+        "train", "moderate", "extreme"]
+    resumed = sami("train", "--resume", str(run), "--set", "algo.total_env_steps=800", "--set", "runtime.backend=ray",
+                   "--json", cwd=tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "Ray instance" in resumed.stderr
+    summary = json.loads(resumed.stdout)
+    assert summary == json.loads((run / "summary.json").read_text())
+    assert {"run_dir", "status", "checkpoint", "counters", "rates", "steady", "replay", "delivery", "learner",
+            "eval", "wall_s"} <= set(summary) and summary["counters"]["env_steps"] == 800
