@@ -5,12 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from sami_ray.checkpoint import CheckpointError
 from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml, validate_runnable
 from sami_ray.eval.runs import EvalError
 from sami_ray.rundir import RunDir, resolve_run_path
+from sami_ray.runtime.results import job_log_root
 from sami_ray.tasks import FAMILIES, TaskError
 
 
@@ -70,7 +72,11 @@ def _train(args: argparse.Namespace) -> int:
     """Everything that can be checked is checked here, before Ray starts (so --dry-run checks it too)."""
     overrides = list(args.overrides) + ([f"runtime.address={args.address}"] if args.address else [])
     run_path = resolve_run_path(args.resume) if args.resume else None
-    cfg = RunDir.load_config(run_path, overrides) if run_path else load_config(args.config, overrides)
+    if run_path:
+        cfg = RunDir.load_config(run_path, overrides)
+    else:
+        cfg = load_config(args.config, overrides)
+        cfg = replace(cfg, log=replace(cfg.log, root=job_log_root(cfg.log.root)))  # inside a Ray job
     validate_runnable(cfg, resume=run_path)
     if args.dry_run:
         print(to_yaml(cfg), end="")

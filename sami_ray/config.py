@@ -147,7 +147,11 @@ class EvalConfig:
 
 @dataclass(frozen=True)
 class LogConfig:
-    root: str = _f("runs", "directory under which run directories are made", nonempty=True)
+    root: str = _f("runs", "directory under which run directories are made; inside a Ray job a relative "
+                           "root is taken under $SAMI_RAY_RESULTS (default ~/sami-ray-results)", nonempty=True)
+    storage: str = _f("", "sweeps and searches: an absolute path every node shares or a URI (s3://, gs://, "
+                          "file://) where Tune keeps the experiment (its checkpoints, index.parquet, each "
+                          "trial's results); empty = log.root")
     name: str = _f("", "run directory name, relative to log.root; empty = <family>-<method>-<time>-<random>")
     log_every_s: float = _f(10.0, "seconds between TensorBoard flushes of scalars", low=0.0, high=86400.0,
                             low_open=True)
@@ -294,6 +298,18 @@ def _check_log_paths(log: LogConfig) -> None:
         raise ConfigError(f"log.name={log.name!r} must be relative to log.root and contain no '..'")
     if any(len(part.encode()) > 255 for part in Path(log.root, log.name).parts):
         raise ConfigError(f"log.root/log.name: a path component is over 255 bytes ({short(log.name)})")
+    _check_storage(log.storage)
+
+
+_URI = re.compile(r"[a-z][a-z0-9+.\-]*://\S+")
+
+
+def _check_storage(storage: str) -> None:
+    """A relative path would mean a different place on every node, and inside a Ray job Ray's copy of
+    the working directory, which goes with the cluster."""
+    if storage and not (storage.startswith("/") or _URI.fullmatch(storage)) or len(storage) > 4096:
+        raise ConfigError(f"log.storage={short(storage)} is not allowed: expected empty, an absolute path or "
+                          f"a URI such as s3://bucket/dir or file:///abs/dir")
 
 
 _ADDRESS = re.compile(r"(auto|local|(ray://)?[A-Za-z0-9_.\-]{1,253}:[0-9]{1,5})")

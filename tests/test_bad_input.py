@@ -19,13 +19,14 @@ from sami_ray import cli
 from sami_ray.config import Config
 
 # Fields whose empty value is meaningful (the default or documented): "" / [] are not bad there.
-EMPTY_OK = {"runtime.address", "log.name", "env.eval_splits", "env.crash_workers", "runtime.learner_resources"}
+EMPTY_OK = {"runtime.address", "log.name", "log.storage", "env.eval_splits", "env.crash_workers", "runtime.learner_resources"}
 # Values that pass the type and range checks but cannot run: found by validate_runnable.
 NOT_RUNNABLE = {
     "env.train_split": ["nope"],
     "env.eval_splits": ["[train, nope]", "['']"],
     "log.root": ["/dev/null", "/proc/no-such-dir/runs"],
     "log.name": ["../escape", "/abs/run", "a/../../b", "'" + "x" * 300 + "'"],
+    "log.storage": ["shared/runs", "~/shared", "s3:/bucket"],
     "runtime.address": ["'not an address'", "http://host:1"],
     "replay.capacity_bytes": ["1048576"],  # under two HalfCheetah trajectories per task
 }

@@ -15,6 +15,7 @@ from pathlib import Path
 import pandas as pd
 from ray import tune
 
+from sami_ray.runtime.results import upload_file
 from sami_ray.runtime.trial import trial_config
 
 INDEX_FILE = "index.parquet"
@@ -59,10 +60,11 @@ def summary_table(frame: pd.DataFrame) -> str:
 
 
 class IndexCallback(tune.Callback):
-    """Rewrites the index from Tune's trial list each time a trial finishes or errors, and at the end."""
+    """Rewrites the index from Tune's trial list each time a trial finishes or errors, and at the end;
+    with ``stored`` (the experiment's URI on ``log.storage``) copies it there too."""
 
-    def __init__(self, directory: Path, bases: dict):
-        self.directory, self.bases = Path(directory), bases
+    def __init__(self, directory: Path, bases: dict, stored: str = ""):
+        self.directory, self.bases, self.stored = Path(directory), bases, stored
         self.trials: list = []
 
     def rows(self, finished=None, status: str = "") -> list[dict]:
@@ -71,7 +73,9 @@ class IndexCallback(tune.Callback):
 
     def _write(self, trials: list, finished=None, status: str = "") -> None:
         self.trials = trials
-        write_index(self.directory, self.rows(finished, status))
+        index = write_index(self.directory, self.rows(finished, status))
+        if self.stored:
+            upload_file(index, f"{self.stored}/{INDEX_FILE}")
 
     def on_trial_complete(self, iteration, trials, trial, **info):
         self._write(trials, trial, "TERMINATED")  # called before Tune sets the trial's status

@@ -2,7 +2,9 @@
 
 Every trial's config is validated before Ray starts. The experiment lives in ``<log.root>/<name>/``:
 Tune's state, ``trials/<family>-<method>-s<seed>-<trial id>/`` (one run directory per trial, the same
-layout as `sami-ray train`) and ``index.parquet``. Submitting the same name again continues the
+layout as `sami-ray train`) and ``index.parquet``. With ``log.storage`` Tune keeps its state and the
+checkpoints in ``<log.storage>/<name>/`` instead, beside a copy of the index and of each trial's result
+files (:mod:`sami_ray.runtime.results`). Submitting the same name again continues the
 experiment (``Tuner.restore``): finished trials are kept, unfinished and errored ones resume from their
 newest checkpoint.
 """
@@ -22,6 +24,7 @@ from sami_ray.runtime.driver import init_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import INDEX_FILE, IndexCallback, summary_table
+from sami_ray.runtime.results import RESULTS_LINE, experiment_uri, in_ray_job, job_log_root, job_submission_id
 from sami_ray.runtime.trial import train_trial, trial_resources
 
 log = logging.getLogger("sami_ray")
@@ -45,6 +48,8 @@ def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, a
     for key, path in [("", config), *[(f, Path(f)) for f in base_files(exp)]]:
         bases[key] = merge_overrides(read_yaml(path) if path else {}, extra)
         config_from_dict(bases[key])  # the base alone, for errors that name no trial
+    root = job_log_root(config_from_dict(bases[""]).log.root)  # where the experiment lives
+    bases[""] = merge_overrides(bases[""], [f"log.root={json.dumps(root)}"])
     return bases
 
 
@@ -81,26 +86,39 @@ def _searcher(exp: ExperimentFile):
     return OptunaSearch()
 
 
-def _trainable(bases: dict, exp: ExperimentFile, directory: Path):
+def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str):
     fn = tune.with_parameters(train_trial, bases=bases, runs_root=str(directory / TRIALS_DIR),
-                              eval_episodes=exp.eval_episodes)
+                              eval_episodes=exp.eval_episodes,
+                              results_uri=f"{stored}/{TRIALS_DIR}" if stored else "")
     resources, strategy = exp.resources, exp.placement_strategy
     # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
     return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources,
                                                                   strategy))
 
 
+def _stored(bases: dict, directory: Path) -> str:
+    """The experiment's URI on ``log.storage``, or "" (Tune keeps it in ``directory``); printed with the
+    run directories' place, first thing in a job's logs."""
+    storage = config_from_dict(bases[""]).log.storage
+    stored = experiment_uri(storage, directory.name) if storage else ""
+    print(f"{RESULTS_LINE}{stored or directory}\nsami-ray: run directories: {directory / TRIALS_DIR}"
+          + (f" (job {job_submission_id()})" if in_ray_job() else ""), flush=True)
+    return stored
+
+
 def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:
-    trainable = _trainable(bases, exp, directory)
-    if tune.Tuner.can_restore(str(directory)):
-        log.info("continuing %s", directory)
-        return tune.Tuner.restore(str(directory), trainable, resume_errored=True)
+    stored = _stored(bases, directory)
+    trainable = _trainable(bases, exp, directory, stored)
+    if tune.Tuner.can_restore(stored or str(directory)):
+        log.info("continuing %s", stored or directory)
+        return tune.Tuner.restore(stored or str(directory), trainable, resume_errored=True)
     tune_config = tune.TuneConfig(
         metric=exp.metric if search else None, mode=exp.mode if search else None,
         num_samples=exp.num_samples if search else 1, scheduler=_scheduler(exp) if search else None,
         search_alg=_searcher(exp) if search else None, max_concurrent_trials=exp.max_concurrent_trials or None)
-    run_config = tune.RunConfig(name=directory.name, storage_path=str(directory.parent),
-                                callbacks=[IndexCallback(directory, bases)], verbose=1,
+    storage = config_from_dict(bases[""]).log.storage or str(directory.parent)
+    run_config = tune.RunConfig(name=directory.name, storage_path=storage,
+                                callbacks=[IndexCallback(directory, bases, stored)], verbose=1,
                                 checkpoint_config=tune.CheckpointConfig(
                                     num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2))
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)

@@ -23,6 +23,7 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 from sami_ray.checkpoint import list_checkpoints
 from sami_ray.config import Config, config_from_dict, learner_resources, merge_overrides, to_yaml
 from sami_ray.runtime.driver import Placement, run
+from sami_ray.runtime.results import upload_run_results
 
 ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it
 EXPLOITS_FILE = "exploits.jsonl"  # one line per adopted checkpoint of another trial
@@ -89,13 +90,23 @@ def _metrics(info: dict, run_dir: Path) -> dict:
 
 
 class CheckpointReporter:
-    """The driver's ``on_checkpoint``: marks the checkpoint with its trial and reports it to Tune."""
+    """The driver's ``on_checkpoint``: marks the checkpoint with its trial and reports it to Tune. With
+    ``results_uri``, the run's result files go there before the final report (after which a scheduler
+    may stop the trial), or, for a run that ends without a checkpoint, by :meth:`upload` afterwards."""
 
-    def __init__(self, trial_id: str, run_dir: Path):
-        self.trial_id, self.run_dir = trial_id, run_dir
+    def __init__(self, trial_id: str, run_dir: Path, results_uri: str = ""):
+        self.trial_id, self.run_dir, self.results_uri = trial_id, run_dir, results_uri
+        self.uploaded = False
+
+    def upload(self) -> None:
+        if self.results_uri and not self.uploaded:
+            upload_run_results(self.run_dir, f"{self.results_uri}/{self.run_dir.name}")
+            self.uploaded = True
 
     def __call__(self, path: Path, info: dict) -> None:
         (path / ORIGIN_FILE).write_text(json.dumps({"trial_id": self.trial_id, "run_dir": str(self.run_dir)}))
+        if "status" in info:  # the final report: summary.json and the evaluation are written
+            self.upload()
         tune.report(_metrics(info, self.run_dir), checkpoint=tune.Checkpoint.from_directory(str(path)))
 
 
@@ -135,13 +146,15 @@ def _wait_for_previous_actors(run_name: str, timeout_s: float = 60.0) -> None:
         time.sleep(0.5)
 
 
-def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 1) -> None:
+def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 1, results_uri: str = "") -> None:
     """The Tune function trainable. ``config`` holds the trial's field values (``section.field``);
-    ``bases`` the base configs as data, so that no trial reads the submitter's files."""
+    ``bases`` the base configs as data, so that no trial reads the submitter's files; ``results_uri``
+    (on ``log.storage``) gets a copy of the run's result files when the run ends."""
     trial_id = tune.get_context().get_trial_id()
     cfg = trial_config(bases, config, Path(runs_root), trial_id)
     run_dir = Path(cfg.log.root) / cfg.log.name
     resume = prepare_run_dir(run_dir, tune.get_checkpoint(), trial_id, cfg)
     _wait_for_previous_actors(cfg.log.name)
-    run(cfg, resume=resume, eval_episodes=eval_episodes, placement=trial_placement(),
-        on_checkpoint=CheckpointReporter(trial_id, run_dir))
+    reporter = CheckpointReporter(trial_id, run_dir, results_uri)
+    run(cfg, resume=resume, eval_episodes=eval_episodes, placement=trial_placement(), on_checkpoint=reporter)
+    reporter.upload()
