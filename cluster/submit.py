@@ -8,6 +8,13 @@ The same as `ray job submit --address ... --working-dir . -- <command>`, through
 requirements (pyproject.toml) are installed for the job unless ``--no-requirements`` (the cluster's
 image already has them), and the entrypoint's own resources are reserved. Prints the submission id.
 Exit code: 0 SUCCEEDED, 1 FAILED, 3 STOPPED, 2 bad arguments.
+
+    python cluster/submit.py fetch raysubmit_... --to results/smoke        # where the job's logs say
+    python cluster/submit.py fetch s3://bucket/sami/smoke --to results/smoke
+
+copies a finished sweep's ``index.parquet`` and each trial's result files (``trials/<run>/``:
+summary.json, eval/, config.yaml, ...) from its ``log.storage`` (or a path this machine can read) to
+``--to``. Exit code 0, or 2 with a one-line error.
 """
 from __future__ import annotations
 
@@ -53,7 +60,35 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+def _fetch_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="submit.py fetch", description="copies a sweep's index and results here")
+    p.add_argument("source", help="a job's submission id, or the experiment's path or URI (log.storage/<name>)")
+    p.add_argument("--to", type=Path, required=True, help="the directory to copy into")
+    p.add_argument("--address", default="http://127.0.0.1:8265", help="the head's dashboard, for a job id")
+    return p
+
+
+def fetch(argv: list[str]) -> int:
+    from sami_ray.runtime.results import ResultsError, download_results, results_from_logs
+
+    args = _fetch_parser().parse_args(argv)
+    try:
+        source = args.source
+        if "://" not in source and not Path(source).exists():  # then a submission id
+            source = results_from_logs(JobSubmissionClient(args.address).get_job_logs(source))
+        copied = download_results(source, args.to)
+    except (ResultsError, OSError, RuntimeError) as err:
+        print(f"submit.py fetch: error: {str(err).splitlines()[0] if str(err) else type(err).__name__}",
+              file=sys.stderr)
+        return 2
+    print(f"{len(copied)} files from {source} to {args.to}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["fetch"]:
+        return fetch(argv[1:])
     args = _parser().parse_args(argv)
     command = args.entrypoint[1:] if args.entrypoint[:1] == ["--"] else args.entrypoint
     if not command:
