@@ -1,17 +1,20 @@
-"""A real head on loopback: a sweep submitted as a Ray job, `cluster/submit.py`, `train --address auto`,
-what the head listens on, and `ray stop`. The README's commands, on free ports."""
+"""A real head on loopback: a sweep submitted as a Ray job (its results outlive the head's temp dir),
+`cluster/submit.py` (and its `fetch`), `train --address auto`, what the head listens on, and `ray stop`.
+The README's commands, on free ports."""
 import json
+import shutil
 import subprocess
 import sys
 import time
 import urllib.error
 import urllib.request
+from pathlib import Path
 
 import pandas as pd
 import pytest
 
 from listening import check_against_readme, listening
-from ray_head import ROOT, loopback_head  # noqa: F401  (fixture)
+from ray_head import ROOT, LoopbackHead, can_unshare, loopback_head  # noqa: F401  (fixture)
 
 pytestmark = pytest.mark.timeout(400)
 TRIAL_FILES = ("config.yaml", "tasks.yaml", "train.log", "summary.json", "tb", "checkpoints", "replay")
@@ -33,28 +36,60 @@ def _nested_actor_groups(head) -> dict[str, set]:
     return groups
 
 
-def test_a_sweep_submitted_as_a_ray_job(loopback_head, tmp_path):
-    head = loopback_head
+def _submit_sweep(head, results: Path, storage: Path) -> subprocess.CompletedProcess:
+    """The README's smoke sweep as a job, with the default (relative) log.root, $SAMI_RAY_RESULTS set
+    for the job, and a local directory as the "shared" log.storage."""
+    env_vars = json.dumps({"env_vars": {"SAMI_RAY_RESULTS": str(results)}})
     sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--grid", "configs/sweeps/smoke.yaml",
-             "--set", f"log.root={tmp_path}"]
-    done = _ray(head, "job", "submit", "--address", head.address, "--submission-id", "smoke-sweep",
-                "--working-dir", ".", "--", *sweep)
-    assert "smoke-sweep" in done.stdout, done.stdout[-3000:] + done.stderr[-3000:]
-    from ray.job_submission import JobStatus, JobSubmissionClient
-    assert JobSubmissionClient(head.address).get_job_status("smoke-sweep") == JobStatus.SUCCEEDED, done.stdout[-3000:]
-    index = pd.read_parquet(tmp_path / "smoke" / "index.parquet")
+             "--set", f"log.storage=file://{storage}"]
+    return _ray(head, "job", "submit", "--address", head.address, "--submission-id", "smoke-sweep",
+                "--working-dir", ".", "--runtime-env-json", env_vars, "--", *sweep)
+
+
+def _check_kept(stored: Path, run_dirs: Path) -> None:
+    index = pd.read_parquet(stored / "index.parquet")
     assert list(index["status"]) == ["TERMINATED"] * 2 and sorted(index["seed"]) == [100, 101]
     assert index[["eval_train", "eval_extreme"]].notna().all().all()
-    for run_dir in index["run_dir"]:
-        assert all((tmp_path / "smoke" / "trials" / run_dir.split("/")[-1] / f).exists() for f in TRIAL_FILES)
-        assert json.loads((tmp_path / "smoke" / "trials" / run_dir.split("/")[-1] / "summary.json")
-                          .read_text())["status"] == "completed"
-    # each trial's replay, learner and worker ran in one placement group, its own
-    groups = _nested_actor_groups(head)
-    assert len(groups) == 2 and all(len(g) == 1 and None not in g for g in groups.values())
-    assert len(set.union(*groups.values())) == 2
-    assert "logs" in _ray(head, "job", "--help").stdout and _ray(head, "job", "logs", "--address", head.address,
-                                                                  "smoke-sweep").returncode == 0
+    for run in (Path(r).name for r in index["run_dir"]):
+        assert all((run_dirs / run / f).exists() for f in TRIAL_FILES), sorted(p.name for p in run_dirs.iterdir())
+        kept = stored / "trials" / run
+        assert json.loads((kept / "summary.json").read_text())["status"] == "completed"
+        assert (kept / "config.yaml").is_file() and list(kept.glob("eval/ckpt-*/per_split.json")), list(kept.iterdir())
+    tune_trials = [d for d in stored.iterdir() if d.name.startswith("train_trial")]
+    assert len(tune_trials) == 2 and all(list(d.glob("checkpoint_*/learner.pt")) for d in tune_trials)
+
+
+def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
+    """Every result is where the job said, after `ray stop` and the deletion of the head's temp dir
+    (which held the job's copy of the working directory)."""
+    if not can_unshare():
+        pytest.skip("needs unprivileged `unshare` (user and PID namespaces) to stop only this test's head")
+    head = LoopbackHead()
+    try:
+        done = _submit_sweep(head, tmp_path / "results", tmp_path / "shared")
+        from ray.job_submission import JobStatus, JobSubmissionClient
+        info = JobSubmissionClient(head.address).get_job_info("smoke-sweep")
+        logs = _ray(head, "job", "logs", "--address", head.address, "smoke-sweep").stdout
+        assert info.status == JobStatus.SUCCEEDED, f"{info.message}\n{logs[-3000:]}\n{done.stderr[-2000:]}"
+        assert f"sami-ray: experiment results: file://{tmp_path}/shared/smoke" in logs, logs[-3000:]
+        assert f"sami-ray: run directories: {tmp_path}/results/runs/smoke/trials (job smoke-sweep)" in logs
+        # each trial's replay, learner and worker ran in one placement group, its own
+        groups = _nested_actor_groups(head)
+        assert len(groups) == 2 and all(len(g) == 1 and None not in g for g in groups.values())
+        assert len(set.union(*groups.values())) == 2
+        fetched = subprocess.run([sys.executable, "cluster/submit.py", "fetch", "smoke-sweep", "--address",
+                                  head.address, "--to", str(tmp_path / "fetched")], env=head.env, cwd=ROOT,
+                                 capture_output=True, text=True, timeout=120)
+        assert fetched.returncode == 0, fetched.stderr
+        assert list(head.temp_dir.glob("session_*/runtime_resources/working_dir_files/_ray_pkg_*"))
+        assert head.stop()["left"] == []
+        shutil.rmtree(head.temp_dir)
+        _check_kept(tmp_path / "shared" / "smoke", tmp_path / "results" / "runs" / "smoke" / "trials")
+        fetched_files = {str(p.relative_to(tmp_path / "fetched")) for p in (tmp_path / "fetched").rglob("*")}
+        assert "index.parquet" in fetched_files and not any("checkpoint" in f for f in fetched_files)
+        assert len([f for f in fetched_files if f.endswith("/summary.json")]) == 2, sorted(fetched_files)
+    finally:
+        head.cleanup()
 
 
 def test_submit_py_reports_the_job_status(loopback_head):
