@@ -177,7 +177,8 @@ def _trial_processes(driver: subprocess.Popen) -> list:
 def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path):
     """The trial's process killed once it has checkpointed (as a lost node takes it): Tune books the trial
     as errored and the sweep exits 1; the same command again resumes it from that checkpoint."""
-    fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400}
+    # checkpoints at 600 and 1200 env steps: the kill lands between two reports to Tune, never during one
+    fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400, "log.checkpoint_every": 600}
     grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, set=fixed)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
     output = tmp_path / "first.out"  # a file, not a pipe: nobody reads while the sweep runs
@@ -185,7 +186,10 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
         proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
     try:
-        _wait_for(lambda: _trial_dirs(root) and list((_trial_dirs(root)[0] / "checkpoints").glob("ckpt-*"))
+        # Tune holds the first checkpoint: its copy in the experiment has every file
+        copied = {"learner.pt", "counters.json", "config.yaml", "metadata.json", "trial.json"}
+        _wait_for(lambda: any(copied <= {f.name for f in d.iterdir()}
+                              for d in (root / "sweep").glob("train_trial_*/checkpoint_000000"))
                   and _trial_processes(proc), 420, proc)
         (trial,) = _trial_processes(proc)
         assert _node_addresses(proc) == {"127.0.0.1"}  # the sweep's own Ray listens on loopback, as train's
