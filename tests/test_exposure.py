@@ -1,4 +1,5 @@
-"""A local-mode run listens where README.md says it does ("What listens"), with token auth on."""
+"""A local-mode run listens where README.md says it does ("What listens"), with token auth on: on
+loopback only."""
 import json
 import subprocess
 import sys
@@ -44,7 +45,8 @@ def test_a_local_mode_run_listens_where_the_readme_says(tmp_path):
     seen, token_auth = json.loads(line[len("LISTENING "):])
     seen = {tuple(x) for x in seen}
     assert token_auth is True
-    assert ("gcs_server", "all") in seen and ("drivers, workers and actors", "all") in seen
+    assert ("gcs_server", "loopback") in seen and ("drivers, workers and actors", "loopback") in seen
+    assert {where for _, where in seen} == {"loopback"}  # nothing reachable from another machine
     assert check_against_readme(seen, "local mode") == []
     stated = readme_statement()
     assert not stated["dashboard"]["local mode"] and not stated["Ray Client server"]["local mode"]
