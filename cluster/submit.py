@@ -4,15 +4,17 @@
     python cluster/submit.py --address http://127.0.0.1:8265 --no-requirements -- sami-ray tune ...
 
 The same as `ray job submit --address ... --working-dir . -- <command>`, through
-``ray.job_submission.JobSubmissionClient``: the working directory is uploaded, the project's pinned
-requirements (pyproject.toml) are installed for the job unless ``--no-requirements`` (the cluster's
-image already has them), and the entrypoint's own resources are reserved. Prints the submission id.
+``ray.job_submission.JobSubmissionClient``: the working directory is uploaded, the runtime lock
+(requirements/lock.txt, every package at an exact version with its hashes) is installed for the job
+unless ``--no-requirements`` (the cluster's image already has it), and the entrypoint's own resources
+are reserved. Prints the submission id.
 Exit code: 0 SUCCEEDED, 1 FAILED, 3 STOPPED, 2 bad arguments.
 """
 from __future__ import annotations
 
 import argparse
 import asyncio
+import re
 import shlex
 import sys
 import tomllib
@@ -23,15 +25,38 @@ from ray.job_submission import JobStatus, JobSubmissionClient
 EXIT_CODES = {JobStatus.SUCCEEDED: 0, JobStatus.FAILED: 1, JobStatus.STOPPED: 3}
 
 
-def pinned_requirements(pyproject: Path) -> list[str]:
-    return list(tomllib.loads(pyproject.read_text())["project"]["dependencies"])
+LOCK = Path("requirements") / "lock.txt"
+
+
+def locked_requirements(lock: Path) -> list[str]:
+    """One entry per locked package, its `--hash` options on the same line.
+
+    Ray keys its cached job environments by a hash of this list and drops repeated lines from it, so
+    the list carries no comments (a regenerated lock's `# via` notes leave the key as it was) and no
+    continuation lines for that de-duplication to split.
+    """
+    joined = re.sub(r"\\\n", " ", lock.read_text())
+    lines = (line.split(" #")[0].strip() for line in joined.splitlines())
+    return [" ".join(line.split()) for line in lines if line and not line.startswith("#")]
+
+
+def torch_pin(pyproject: Path) -> str:
+    (pin,) = [r for r in tomllib.loads(pyproject.read_text())["project"]["dependencies"]
+              if re.match(r"torch\b", r)]
+    return pin
+
+
+def pip_requirements(working_dir: Path) -> list[str]:
+    # torch stays out of the hashed lock so that each node keeps the build it has (CPU or CUDA): in
+    # hash-checking mode pip accepts this unhashed pin only as already installed, and refuses it otherwise
+    return locked_requirements(working_dir / LOCK) + [torch_pin(working_dir / "pyproject.toml")]
 
 
 def runtime_env(working_dir: Path, requirements: bool) -> dict:
     env: dict = {"working_dir": str(working_dir),
                  "excludes": ["runs/", ".venv/", "**/__pycache__/", ".git/"]}
     if requirements:
-        env["pip"] = pinned_requirements(working_dir / "pyproject.toml")
+        env["pip"] = pip_requirements(working_dir)
     return env
 
 
@@ -44,7 +69,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--address", default="http://127.0.0.1:8265", help="the head's dashboard (Jobs API)")
     p.add_argument("--working-dir", type=Path, default=Path("."), help="uploaded as the job's working directory")
-    p.add_argument("--no-requirements", action="store_true", help="do not install the pinned requirements")
+    p.add_argument("--no-requirements", action="store_true", help="do not install the runtime lock")
     p.add_argument("--entrypoint-num-cpus", type=float, default=1.0,
                    help="CPUs reserved for the command itself (the sweep's Tune driver)")
     p.add_argument("--submission-id", help="a name for the job (default: Ray's raysubmit_...)")
