@@ -1,5 +1,6 @@
-"""A short TESAC run on the cheap randomized-Pendulum family beats a uniformly random policy, with the
-learner in fp32 and in bf16 mixed precision."""
+"""A short TESAC run on the cheap randomized-Pendulum family beats a uniformly random policy. (The bf16
+learner's updates are checked against fp32 ones in tests/test_learner.py: a bf16 run here would only
+re-prove that, at five times the cost on a CPU without native bf16.)"""
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -32,7 +33,7 @@ def random_policy_return(split: str, seed: int = 100) -> float:
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("precision", ["fp32", "bf16"])  # bf16: mixed-precision learner (fp32 weights)
+@pytest.mark.parametrize("precision", ["fp32"])
 def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
     from sami_ray.runtime.driver import run
 

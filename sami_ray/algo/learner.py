@@ -8,6 +8,7 @@ No Ray here: the runtime wraps this class in an actor.
 """
 from __future__ import annotations
 
+import contextlib
 import copy
 import logging
 
@@ -104,12 +105,20 @@ class Learner:
         # bf16: forward passes under autocast (matmuls and the LSTM in bf16); the networks' outputs, the
         # losses, gradients and optimiser states stay fp32, and backward runs outside the autocast region.
         self.low_precision = cfg.runtime.learner_precision == "bf16"
-        if self.low_precision and self.device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported():
+        # oneDNN has no bf16 LSTM for a CPU without native bf16 ("could not create a primitive descriptor
+        # for the LSTM forward propagation primitive"): there the region runs on torch's own kernels
+        self.without_onednn = (self.low_precision and self.device.type == "cpu"
+                               and not torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        if self.without_onednn:
             log.warning("learner_precision=bf16 on a CPU without native bf16 (AVX512-BF16/AMX): the updates "
                         "will be slower than in fp32")
 
-    def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.low_precision)
+    def _autocast(self) -> contextlib.ExitStack:
+        region = contextlib.ExitStack()
+        region.enter_context(torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.low_precision))
+        if self.without_onednn:
+            region.enter_context(torch.backends.mkldnn.flags(enabled=False))
+        return region
 
     def to(self, device: torch.device) -> "Learner":
         for m in self._modules().values():
