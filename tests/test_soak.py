@@ -20,8 +20,10 @@ def test_the_soak_counts_passes_idle_and_loaded_and_fails_on_a_failure(tmp_path)
                            "--out", str(out)], capture_output=True, text=True, timeout=600)
     assert done.returncode == 1, done.stdout + done.stderr
     table = out.read_text()
-    assert "| `test_probe::test_passes` | 2 / 2 (0 s) | 2 / 2 (0 s) |" in table, table
-    assert "| `test_probe::test_fails` | 0 / 2 (0 s) | 0 / 2 (0 s) |" in table, table
+    rows = {line.split("`")[1].rsplit(".", 1)[-1]: line.split("|")[2:4] for line in table.splitlines()
+            if line.startswith("| `")}  # test ids are dotted from pytest's rootdir, which may vary
+    assert rows == {"test_probe::test_passes": [" 2 / 2 (0 s) ", " 2 / 2 (0 s) "],
+                    "test_probe::test_fails": [" 0 / 2 (0 s) ", " 0 / 2 (0 s) "]}, table
     assert "Failures: idle 2, loaded 2." in table and "the probe fails on purpose" in table
     results = json.loads(out.with_suffix(".json").read_text())
     assert set(results["conditions"]) == {"idle", "loaded"} and results["runs"] == 2
