@@ -72,13 +72,21 @@ def run_once(tests: list[str], keyword: str, junit: Path) -> dict[str, dict]:
     return outcomes
 
 
-def soak(tests: list[str], keyword: str, runs: int, loads: list[str]) -> dict:
+def write(results: dict, out: Path) -> None:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(markdown(results))
+    out.with_suffix(".json").write_text(json.dumps(results, indent=1))
+
+
+def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path) -> dict:
+    """Every run's outcomes are written to ``out`` as soon as it ends, so a soak cut short keeps them."""
     results: dict = {"runs": runs, "tests": tests, "keyword": keyword, "conditions": {}, "cores": os.cpu_count(),
                      "started": time.strftime("%Y-%m-%d %H:%M:%S")}
     with tempfile.TemporaryDirectory() as tmp:
         for load in loads:
             per_test: dict[str, list] = {}
             started = time.monotonic()
+            results["conditions"][load] = {"seconds": 0.0, "tests": per_test}
             for i in range(runs):
                 junit = Path(tmp) / f"{load}-{i}.xml"
                 if load == "loaded":
@@ -91,7 +99,8 @@ def soak(tests: list[str], keyword: str, runs: int, loads: list[str]) -> dict:
                 failed = sum(o["outcome"] == "failed" for o in outcomes.values())
                 print(f"soak: {load} run {i + 1}/{runs}: {len(outcomes) - failed} passed, {failed} failed",
                       flush=True)
-            results["conditions"][load] = {"seconds": round(time.monotonic() - started, 1), "tests": per_test}
+                results["conditions"][load]["seconds"] = round(time.monotonic() - started, 1)
+                write(results, out)
     return results
 
 
@@ -132,10 +141,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.runs < 1:
         p.error(f"--runs={args.runs}: allowed >= 1")
     loads = ["idle", "loaded"] if args.load == "both" else [args.load]
-    results = soak(args.tests, args.keyword, args.runs, loads)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(markdown(results))
-    args.out.with_suffix(".json").write_text(json.dumps(results, indent=1))
+    results = soak(args.tests, args.keyword, args.runs, loads, args.out)
     print(f"soak: {args.out}")
     failed = sum(o["outcome"] == "failed" for c in results["conditions"].values() for os_ in c["tests"].values()
                  for o in os_)
