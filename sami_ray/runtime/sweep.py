@@ -99,10 +99,9 @@ def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str):
                                                                   strategy))
 
 
-def _stored(bases: dict, directory: Path) -> str:
+def _stored(storage: str, directory: Path) -> str:
     """The experiment's URI on ``log.storage``, or "" (Tune keeps it in ``directory``); printed with the
     run directories' place, first thing in a job's logs."""
-    storage = config_from_dict(bases[""]).log.storage
     stored = experiment_uri(storage, directory.name) if storage else ""
     print(f"{RESULTS_LINE}{stored or directory}\nsami-ray: run directories: {directory / TRIALS_DIR}"
           + (f" (job {job_submission_id()})" if in_ray_job() else ""), flush=True)
@@ -110,17 +109,18 @@ def _stored(bases: dict, directory: Path) -> str:
 
 
 def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:
-    stored = _stored(bases, directory)
+    storage = config_from_dict(bases[""]).log.storage
+    stored = _stored(storage, directory)
+    experiment = stored or str(directory)  # where Tune keeps the experiment
     trainable = _trainable(bases, exp, directory, stored)
-    if tune.Tuner.can_restore(stored or str(directory)):
-        log.info("continuing %s", stored or directory)
-        return tune.Tuner.restore(stored or str(directory), trainable, resume_errored=True)
+    if tune.Tuner.can_restore(experiment):
+        log.info("continuing %s", experiment)
+        return tune.Tuner.restore(experiment, trainable, resume_errored=True)
     tune_config = tune.TuneConfig(
         metric=exp.metric if search else None, mode=exp.mode if search else None,
         num_samples=exp.num_samples if search else 1, scheduler=_scheduler(exp) if search else None,
         search_alg=_searcher(exp) if search else None, max_concurrent_trials=exp.max_concurrent_trials or None)
-    storage = config_from_dict(bases[""]).log.storage or str(directory.parent)
-    run_config = tune.RunConfig(name=directory.name, storage_path=storage,
+    run_config = tune.RunConfig(name=directory.name, storage_path=storage or str(directory.parent),
                                 callbacks=[IndexCallback(directory, bases, stored)], verbose=1,
                                 checkpoint_config=tune.CheckpointConfig(
                                     num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2))
