@@ -7,6 +7,7 @@ import pytest
 import yaml
 
 from helpers import as_foreground_job, wait_for
+from sami_ray.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -37,13 +38,21 @@ def test_every_shipped_config_validates():
     assert out.returncode == 0, out.stderr
 
 
-def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path):
-    for args in (["--set", "sac.tau=0"], ["--set", "env.family=Nope"], ["--set", "replay.window=abc"],
-                 ["--config", str(tmp_path / "missing.yaml")], ["--resume", str(tmp_path / "no-run")]):
-        out = sami("train", *args, "--set", f"log.root={tmp_path}/runs", cwd=tmp_path)
-        assert out.returncode == 2, (args, out.stderr)
-        lines = out.stderr.strip().splitlines()
-        assert len(lines) == 1 and lines[0].startswith("sami-ray: error: "), out.stderr
+def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, monkeypatch):
+    """The first case as a real command line (the exit status of the process), the others through the
+    same entry point in this process."""
+    monkeypatch.chdir(tmp_path)
+    for i, args in enumerate((["--set", "sac.tau=0"], ["--set", "env.family=Nope"], ["--set", "replay.window=abc"],
+                              ["--config", str(tmp_path / "missing.yaml")], ["--resume", str(tmp_path / "no-run")])):
+        argv = ["train", *args, "--set", f"log.root={tmp_path}/runs"]
+        if i == 0:
+            out = sami(*argv, cwd=tmp_path)
+            code, err = out.returncode, out.stderr
+        else:
+            code, err = main(argv), capsys.readouterr().err
+        assert code == 2, (args, err)
+        lines = err.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith("sami-ray: error: "), err
     assert not (tmp_path / "runs").exists()
 
 

@@ -164,7 +164,9 @@ def _sami(*args, cwd):
                           timeout=120)
 
 
-def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_run, tmp_path):
+def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_run, tmp_path, capsys, monkeypatch):
+    """The first case as a real command line (the exit status of the process), the others through the
+    same entry point in this process."""
     run_dir, _ = pendulum_run
     bare = tmp_path / "no-ckpt"
     bare.mkdir()
@@ -181,10 +183,15 @@ def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_r
         ("report", str(bare), "--out", str(tmp_path / "rep")): "has an evaluation yet",
     }
     before = sorted(p.relative_to(run_dir) for p in run_dir.rglob("*"))
-    for args, message in cases.items():
-        out = _sami(*args, cwd=tmp_path)
-        lines = out.stderr.strip().splitlines()
-        assert out.returncode == 2 and len(lines) == 1 and lines[0].startswith("sami-ray: error: "), (args, out.stderr)
+    monkeypatch.chdir(tmp_path)  # where a command would write its default outputs
+    for i, (args, message) in enumerate(cases.items()):
+        if i == 0:
+            out = _sami(*args, cwd=tmp_path)
+            code, err = out.returncode, out.stderr
+        else:
+            code, err = main(list(args)), capsys.readouterr().err
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1 and lines[0].startswith("sami-ray: error: "), (args, err)
         assert message in lines[0], (args, lines[0])
     assert sorted(p.relative_to(run_dir) for p in run_dir.rglob("*")) == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["no-ckpt"] and list(bare.iterdir()) == [bare / "config.yaml"]

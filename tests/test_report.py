@@ -144,7 +144,7 @@ def test_report_grouped_by_a_field_tests_each_pair_within_its_value(pendulum_run
         for seed in (0, 1):
             _copy_run(run_dir, runs / f"t{i}-{seed}", method, seed, shift + 7.0 * seed, k=k)
     out = report.build_report([runs], tmp_path / "report", reps=200, group_by="contrast.k",
-                              pairs=(("satesac", "ccm"),))
+                              pairs=(("satesac", "ccm"),), embeddings=False)
     text = out.read_text()
     rows = [line for line in text.splitlines() if line.startswith("| CCM (k=") or line.startswith("| SaTESAC (k=")]
     # variants in the paper's method order, then numerically by k (8 before 64)
@@ -156,6 +156,7 @@ def test_report_grouped_by_a_field_tests_each_pair_within_its_value(pendulum_run
     gap = numbers["table"]["satesac k=8"]["train"]["mean"] - numbers["table"]["ccm k=8"]["train"]["mean"]
     assert abs(gap - 50.0) < 1e-6  # the shifts given to the copies' returns
     assert (tmp_path / "report" / "heatmap_Pendulum_satesac_k8.png").is_file()
+    assert not list((tmp_path / "report").glob("embeddings_*")) and "final-step contexts" not in text
 
 
 def test_report_refuses_an_unknown_group_field_and_pair(pendulum_run, tmp_path):

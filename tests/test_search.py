@@ -10,8 +10,10 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = yaml.safe_load((ROOT / "configs" / "sweeps" / "smoke.yaml").read_text())
+# one episode per 200-step chunk: a training return at every checkpoint; each trial in its own process
+# (the schedulers act on trials: their nested actors are the sweep tests' subject)
 SET = {**TINY["set"], "algo.total_env_steps": 600, "env.eval_splits": ["extreme"],
-       "runtime.envs_per_worker": 1}  # one episode per 200-step chunk: a training return at every checkpoint
+       "runtime.envs_per_worker": 1, "runtime.backend": "inprocess"}
 
 
 def _search(tmp_path: Path, scheduler: dict, space: dict) -> pd.DataFrame:

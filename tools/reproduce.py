@@ -8,7 +8,8 @@ small K where CCM degrades), ``skills`` (SaCCM finds distinct skills on Fetch pu
 Budgets: ``small`` (a 2-core machine: about an hour each for generalisation and small-k, several
 hours for one-skill and skills, docs/results.md), ``paper`` (the reference
 scale, for a cluster with GPU learners), ``smoke`` (minutes: the small grid with one seed and tiny
-runs, to check the pipeline).
+runs, each trial in one process (``runtime.backend=inprocess``) and a report without embedding figures,
+to check the pipeline).
 
 Steps, all through the project's commands: ``sami-ray sweep --grid configs/reproduction/<claim>-<budget>.yaml``
 (a Tune experiment under ``<root>/<claim>-<budget>/``; the same command again continues it), then
@@ -40,12 +41,14 @@ ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = ROOT / "configs" / "reproduction"
 SIGNIFICANT = 0.05
 MIN_SEEDS = 2  # Welch's test needs two seeds a side: below that a partial report has no verdict yet
-# the smoke budget: the small grid, one seed, runs of seconds (episodes of 50 steps)
+# the smoke budget: the small grid, one seed, runs of seconds (episodes of 50 steps), each trial in its
+# own process (Ray's actor start-up would be most of a run this short)
 SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.train_every": 200,
              "algo.gradient_steps": 2, "env.max_episode_steps": 50, "sac.hidden": [16, 16],
              "encoder.hidden": 8, "contrast.window": 16, "replay.batch_trajectories": 4,
              "replay.window": 8, "replay.burn_in": 8, "replay.state_stride": 8, "runtime.envs_per_worker": 2,
-             "runtime.chunk_steps": 200, "log.checkpoint_every": 600}
+             "runtime.chunk_steps": 200, "log.checkpoint_every": 600,
+             "runtime.backend": "inprocess"}
 EPISODES = {"smoke": 1, "small": 10, "paper": 100}  # evaluation episodes per task
 POLL_S = {"smoke": 5.0, "small": 20.0, "paper": 60.0}  # how often finished runs are looked for
 BOOTSTRAP = {"smoke": 200, "small": 2000, "paper": 2000}  # replications of the report's CIs
@@ -281,6 +284,7 @@ class Reproduction:
                 f"{EPISODES[self.budget]} deterministic episodes per task).")
         args = ["report", *map(str, runs), "--out", str(self.out), "--note", note,
                 "--bootstrap", str(BOOTSTRAP[self.budget])]
+        args += ["--no-embeddings"] if self.budget == "smoke" else []  # UMAP's compile would be most of it
         args += ["--group-by", claim.group_by] if claim.group_by else []
         args += [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
         run_child(cli(*args), check=True)

@@ -22,6 +22,9 @@ def add_report_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pair", action="append", default=[], metavar="METHOD:BASE",
                    help="a pair to test, e.g. satesac:ccm (repeatable; default satesac:tesac and saccm:ccm; "
                         "with --group-by, within each value)")
+    p.add_argument("--no-embeddings", dest="embeddings", action="store_false",
+                   help="leave out the context-embedding figures (UMAP, t-SNE, PCA); UMAP's first fit in a "
+                        "process compiles for ~10-20 s")
 
 
 def _pairs(specs: list[str]) -> tuple:
@@ -41,7 +44,8 @@ def report_command(args: argparse.Namespace) -> int:
 
     if args.bootstrap < 100:
         raise EvalError(f"--bootstrap={args.bootstrap} is out of range: allowed 100 <= x")
-    path = build_report(args.paths, args.out, args.bootstrap, args.note, args.group_by, _pairs(args.pair))
+    path = build_report(args.paths, args.out, args.bootstrap, args.note, args.group_by, _pairs(args.pair),
+                        args.embeddings)
     print(f"report -> {path}")
     return 0
 

@@ -85,8 +85,8 @@ def _learning(runs: list[Run], out: Path, family: str) -> dict[str, Path]:
 
 
 def family_figures(df, runs: list[Run], out: Path, family: str, score: str, splits: list[str],
-                   iqm: dict, improvement: dict) -> dict[str, Path]:
-    """Title -> PNG of every figure for one family."""
+                   iqm: dict, improvement: dict, embeddings: bool = True) -> dict[str, Path]:
+    """Title -> PNG of every figure for one family (``embeddings`` False: without the context embeddings)."""
     figs = _learning(runs, out, family)
     std = df[df["split"].isin(splits)]
     if iqm:
@@ -102,7 +102,8 @@ def family_figures(df, runs: list[Run], out: Path, family: str, score: str, spli
             figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX):]} x {y_col[len(FEATURE_PREFIX):]} grid"] = \
                 plots.heatmaps(grid, xs, ys, x_col[len(FEATURE_PREFIX):], y_col[len(FEATURE_PREFIX):], out / name,
                                f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes")
-    for method in tqdm(sorted(std["method"].unique(), key=method_key), desc=f"{family} embeddings", unit="method"):
+    for method in tqdm(sorted(std["method"].unique(), key=method_key) if embeddings else [],
+                       desc=f"{family} embeddings", unit="method"):
         emb = _embedding(std, method, out, family)
         if emb:
             figs[emb[0]] = emb[1]

@@ -112,7 +112,8 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
     return lines
 
 
-def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS) -> tuple[list[str], dict]:
+def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS,
+                   embeddings: bool = True) -> tuple[list[str], dict]:
     family = df["family"].iloc[0]
     score = score_column(df)
     splits = collect.split_order(df["split"])
@@ -123,7 +124,7 @@ def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS) -> tu
         table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits, pairs)
         iqm, improvement = rliable_estimates(per_task, splits, reps, pairs)
         lines += [*_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
-    figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement)
+    figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement, embeddings)
     lines += [f"### {title}\n\n![{title}]({path.name})\n" for title, path in figs.items()]
     numbers = {"score": score, "splits": splits, "welch": welch_rows, "iqm": iqm, "improvement": improvement,
                "table": {m: {s: vars(c) for s, c in cells.items()} for m, cells in table.items()},
@@ -141,9 +142,10 @@ def _protocol_line(df) -> str:
 
 
 def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "", group_by: str = "",
-                 pairs=PAIRS) -> Path:
+                 pairs=PAIRS, embeddings: bool = True) -> Path:
     """The report of the runs under ``paths``; ``group_by`` splits methods by a config field (e.g.
-    ``contrast.k``), ``pairs`` are the (method, base) pairs tested, within each variant."""
+    ``contrast.k``), ``pairs`` are the (method, base) pairs tested, within each variant; ``embeddings``
+    False leaves out the context-embedding figures."""
     runs = collect.find_runs(paths, group_by)
     df, missing = collect.episodes_frame(runs)
     out.mkdir(parents=True, exist_ok=True)
@@ -154,7 +156,8 @@ def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "",
     lines += [f"Not evaluated (no eval/ yet): {', '.join(str(r.path) for r in missing)}." if missing else "", ""]
     numbers = {}
     for family, fdf in df.groupby("family"):
-        section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps, pairs)
+        section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps, pairs,
+                                                  embeddings)
         lines += section
     (out / "results.json").write_text(json.dumps(numbers, indent=1, default=float))
     path = out / "report.md"
