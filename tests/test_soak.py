@@ -1,5 +1,6 @@
 """tools/soak_tests.py on a small selection: every run of every test counted per condition, the
-burner started and stopped by the tool, exit 1 and the failure's first line when a test fails."""
+burner started and stopped by the tool, exit 1 and the failure's first line when a test fails, and a
+later call continuing the same soak with only its missing runs."""
 import json
 import subprocess
 import sys
@@ -10,24 +11,38 @@ import psutil
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _rows(table: str) -> dict:
+    # test ids are dotted from pytest's rootdir, which may vary
+    return {line.split("`")[1].rsplit(".", 1)[-1]: line.split("|")[2:4] for line in table.splitlines()
+            if line.startswith("| `")}
+
+
 def test_the_soak_counts_passes_idle_and_loaded_and_fails_on_a_failure(tmp_path):
     tests = tmp_path / "test_probe.py"
     tests.write_text("def test_passes():\n    assert True\n\n"
                      "def test_fails():\n    assert 1 == 2, 'the probe fails on purpose'\n")
     out = tmp_path / "soak.md"
     before = {p.pid for p in psutil.process_iter()}
-    done = subprocess.run([sys.executable, str(ROOT / "tools" / "soak_tests.py"), "--runs", "2", "--tests", str(tests),
-                           "--out", str(out)], capture_output=True, text=True, timeout=600)
+    command = [sys.executable, str(ROOT / "tools" / "soak_tests.py"), "--tests", str(tests), "--out", str(out)]
+    done = subprocess.run(command + ["--runs", "2"], capture_output=True, text=True, timeout=600)
     assert done.returncode == 1, done.stdout + done.stderr
     table = out.read_text()
-    rows = {line.split("`")[1].rsplit(".", 1)[-1]: line.split("|")[2:4] for line in table.splitlines()
-            if line.startswith("| `")}  # test ids are dotted from pytest's rootdir, which may vary
-    assert rows == {"test_probe::test_passes": [" 2 / 2 (0 s) ", " 2 / 2 (0 s) "],
-                    "test_probe::test_fails": [" 0 / 2 (0 s) ", " 0 / 2 (0 s) "]}, table
+    assert _rows(table) == {"test_probe::test_passes": [" 2 / 2 (0 s) ", " 2 / 2 (0 s) "],
+                            "test_probe::test_fails": [" 0 / 2 (0 s) ", " 0 / 2 (0 s) "]}, table
     assert "Failures: idle 2, loaded 2." in table and "the probe fails on purpose" in table
     results = json.loads(out.with_suffix(".json").read_text())
     assert set(results["conditions"]) == {"idle", "loaded"} and results["runs"] == 2
+    assert [len(c["runs"]) for c in results["conditions"].values()] == [2, 2]
+    assert all(r["passed"] == 1 and r["failed"] == 1 for c in results["conditions"].values() for r in c["runs"])
     assert _soak_processes(before) == []  # the burner processes ended with the tool
+    # a later call goes on with the same soak: one more run per condition, not three
+    more = subprocess.run(command + ["--runs", "3"], capture_output=True, text=True, timeout=600)
+    assert more.returncode == 1 and more.stdout.count("soak: ") == 3, more.stdout + more.stderr
+    assert _rows(out.read_text())["test_probe::test_passes"] == [" 3 / 3 (0 s) ", " 3 / 3 (0 s) "]
+    assert "Runs so far (of 3 each): idle 3, loaded 3." in out.read_text()
+    fresh = subprocess.run(command + ["--runs", "1", "--load", "idle", "--fresh"], capture_output=True, text=True,
+                           timeout=600)
+    assert fresh.returncode == 1 and _rows(out.read_text())["test_probe::test_fails"] == [" 0 / 1 (0 s) ", ""]
 
 
 def _soak_processes(before: set[int]) -> list:

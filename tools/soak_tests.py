@@ -1,14 +1,19 @@
 """Run the process-level tests many times, on an idle machine and beside a CPU burner, and count passes.
 
-    python tools/soak_tests.py                      # 10 runs idle, then 10 beside a burner on every core
+    python tools/soak_tests.py                      # up to 10 runs idle and 10 beside a burner on every core
+    python tools/soak_tests.py --stop-after 90      # start no run after 90 min; the next call goes on
     python tools/soak_tests.py --runs 2 --load loaded -k stop_signal
 
 The tests that start processes or Ray and wait on them (sweeps, searches, the reproduction, Ray Jobs,
 faults, resume, the CLI's signal handling) are the ones whose timing a slow or a busy machine can
 upset; each run of them here is one pytest session, as the README's test command runs them. The burner
-is one busy-looping process per core, started and stopped by this tool. The result goes to
-``results/bench/soak.md`` and ``soak.json``: per test and condition, passes out of runs, the median
-duration and, for a failure, the first line of its message.
+is one busy-looping process per core, started and stopped by this tool. Idle and loaded runs alternate.
+
+The result goes to ``results/bench/soak.md`` and ``soak.json`` after every run: per test and condition,
+passes out of runs, the median duration and, for a failure, the first line of its message; and per run
+its commit, start and outcome. A soak is a long job that may span sittings on different machines: a
+later call with the same tests continues the one in ``soak.json`` (``--fresh`` starts over) and runs
+only the missing runs.
 """
 from __future__ import annotations
 
@@ -72,60 +77,99 @@ def run_once(tests: list[str], keyword: str, junit: Path) -> dict[str, dict]:
     return outcomes
 
 
+def _commit() -> str:
+    """The checkout's commit, with ``+`` where it has uncommitted changes."""
+    def git(*args: str) -> str:
+        done = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
+        return done.stdout.strip() if done.returncode == 0 else ""
+    head = git("rev-parse", "--short", "HEAD") or "unknown"
+    return head + ("+" if git("status", "--porcelain", "--untracked-files=no") else "")
+
+
 def write(results: dict, out: Path) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(markdown(results))
     out.with_suffix(".json").write_text(json.dumps(results, indent=1))
 
 
-def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path) -> dict:
-    """Every run's outcomes are written to ``out`` as soon as it ends, so a soak cut short keeps them."""
-    results: dict = {"runs": runs, "tests": tests, "keyword": keyword, "conditions": {}, "cores": os.cpu_count(),
-                     "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+def load(out: Path, tests: list[str], keyword: str, runs: int, fresh: bool) -> dict:
+    """The soak to continue: the one in ``out``'s JSON if it ran the same tests, else a new one."""
+    path = out.with_suffix(".json")
+    if not fresh and path.is_file():
+        earlier = json.loads(path.read_text())
+        if earlier.get("tests") == tests and earlier.get("keyword") == keyword:
+            earlier["runs"] = runs
+            return earlier
+    return {"runs": runs, "tests": tests, "keyword": keyword, "conditions": {}, "cores": os.cpu_count(),
+            "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+
+
+def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path, fresh: bool = False,
+         stop_after_s: float = float("inf")) -> dict:
+    """Alternates idle and loaded runs until each condition has ``runs``; every run's outcomes are
+    written to ``out`` as soon as it ends, so a soak cut short keeps them."""
+    results = load(out, tests, keyword, runs, fresh)
+    for name in loads:
+        results["conditions"].setdefault(name, {"seconds": 0.0, "tests": {}, "runs": []})
+    began = time.monotonic()
     with tempfile.TemporaryDirectory() as tmp:
-        for load in loads:
-            per_test: dict[str, list] = {}
-            started = time.monotonic()
-            results["conditions"][load] = {"seconds": 0.0, "tests": per_test}
-            for i in range(runs):
-                junit = Path(tmp) / f"{load}-{i}.xml"
-                if load == "loaded":
+        while True:
+            todo = [n for n in loads if len(results["conditions"][n]["runs"]) < runs]
+            if not todo or time.monotonic() - began > stop_after_s:
+                break
+            for name in todo:
+                if time.monotonic() - began > stop_after_s:
+                    break
+                condition = results["conditions"][name]
+                junit = Path(tmp) / f"{name}-{len(condition['runs'])}.xml"
+                started, commit, t0 = time.strftime("%Y-%m-%d %H:%M:%S"), _commit(), time.monotonic()
+                if name == "loaded":
                     with Burner(os.cpu_count() or 2):
                         outcomes = run_once(tests, keyword, junit)
                 else:
                     outcomes = run_once(tests, keyword, junit)
+                seconds = round(time.monotonic() - t0, 1)
                 for test_id, o in outcomes.items():
-                    per_test.setdefault(test_id, []).append(o)
+                    condition["tests"].setdefault(test_id, []).append(o)
                 failed = sum(o["outcome"] == "failed" for o in outcomes.values())
-                print(f"soak: {load} run {i + 1}/{runs}: {len(outcomes) - failed} passed, {failed} failed",
-                      flush=True)
-                results["conditions"][load]["seconds"] = round(time.monotonic() - started, 1)
+                condition["runs"].append({"commit": commit, "started": started, "seconds": seconds,
+                                          "passed": sum(o["outcome"] == "passed" for o in outcomes.values()),
+                                          "failed": failed})
+                condition["seconds"] = round(condition["seconds"] + seconds, 1)
                 write(results, out)
+                print(f"soak: {name} run {len(condition['runs'])}/{runs}: {len(outcomes) - failed} passed, "
+                      f"{failed} failed ({seconds / 60:.1f} min)", flush=True)
     return results
 
 
 def markdown(results: dict) -> str:
     loads = list(results["conditions"])
     ids = sorted({t for c in results["conditions"].values() for t in c["tests"]})
-    lines = [f"# Soak of the process-level tests ({results['started']}, {results['cores']} cores)", "",
-             f"Each condition: {results['runs']} pytest sessions over {', '.join(results['tests'])}"
+    done = ", ".join(f"{name} {len(c['runs'])}" for name, c in results["conditions"].items())
+    lines = [f"# Soak of the process-level tests (from {results['started']}, {results['cores']} cores)", "",
+             f"Each run: one pytest session over {', '.join(results['tests'])}"
              + (f" (-k {results['keyword']})" if results["keyword"] else "") + "; `loaded` runs beside one "
-             "busy loop per core. Cells: passes / runs (median seconds).", "",
+             f"busy loop per core. Runs so far (of {results['runs']} each): {done}. "
+             "Cells: passes / runs (median seconds).", "",
              "| test | " + " | ".join(loads) + " |", "|---|" + "---|" * len(loads)]
     failures = []
     for test_id in ids:
         cells = []
-        for load in loads:
-            outcomes = results["conditions"][load]["tests"].get(test_id, [])
+        for name in loads:
+            outcomes = results["conditions"][name]["tests"].get(test_id, [])
             passed = sum(o["outcome"] == "passed" for o in outcomes)
             median = statistics.median(o["seconds"] for o in outcomes) if outcomes else 0.0
             cells.append(f"{passed} / {len(outcomes)} ({median:.0f} s)")
-            failures += [f"- {test_id} ({load}): {o['message']}" for o in outcomes if o["outcome"] == "failed"]
+            failures += [f"- {test_id} ({name}): {o['message']}" for o in outcomes if o["outcome"] == "failed"]
         lines.append(f"| `{test_id}` | " + " | ".join(cells) + " |")
-    totals = {load: sum(o["outcome"] == "failed" for os_ in c["tests"].values() for o in os_)
-              for load, c in results["conditions"].items()}
-    lines += ["", "Failures: " + ", ".join(f"{load} {n}" for load, n in totals.items()) + ". Wall time: "
-              + ", ".join(f"{load} {c['seconds'] / 60:.1f} min" for load, c in results["conditions"].items()) + "."]
+    totals = {name: sum(o["outcome"] == "failed" for os_ in c["tests"].values() for o in os_)
+              for name, c in results["conditions"].items()}
+    lines += ["", "Failures: " + ", ".join(f"{name} {n}" for name, n in totals.items()) + ". Wall time: "
+              + ", ".join(f"{name} {c['seconds'] / 60:.1f} min" for name, c in results["conditions"].items()) + "."]
+    lines += ["", "| run | condition | commit | started | minutes | passed | failed |", "|---|---|---|---|---|---|---|"]
+    for name, c in results["conditions"].items():
+        lines += [f"| {i + 1} | {name} | {r['commit']} | {r['started']} | {r['seconds'] / 60:.1f} | {r['passed']} | "
+                  f"{r['failed']} |" for i, r in enumerate(c.get("runs", []))]
     return "\n".join(lines + ([""] + failures if failures else [])) + "\n"
 
 
@@ -137,11 +181,17 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--tests", nargs="+", default=PROCESS_TESTS, help="pytest node ids (default: the "
                                                                       "process-level test files)")
     p.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "soak.md")
+    p.add_argument("--fresh", action="store_true", help="start over instead of continuing the soak in --out")
+    p.add_argument("--stop-after", type=float, default=0.0, metavar="MINUTES",
+                   help="start no new run after this many minutes (0 = no limit); a later call goes on")
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error(f"--runs={args.runs}: allowed >= 1")
+    if args.stop_after < 0:
+        p.error(f"--stop-after={args.stop_after}: allowed >= 0")
     loads = ["idle", "loaded"] if args.load == "both" else [args.load]
-    results = soak(args.tests, args.keyword, args.runs, loads, args.out)
+    results = soak(args.tests, args.keyword, args.runs, loads, args.out, args.fresh,
+                   args.stop_after * 60 if args.stop_after else float("inf"))
     print(f"soak: {args.out}")
     failed = sum(o["outcome"] == "failed" for c in results["conditions"].values() for os_ in c["tests"].values()
                  for o in os_)
