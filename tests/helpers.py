@@ -65,11 +65,14 @@ def poison_critic(run_dir) -> dict:
     return state
 
 
-def wait_for(predicate, timeout: float, proc=None, what: str = "", poll: float = 0.5):
+def wait_for(predicate, timeout: float, proc=None, what: str = "", poll: float = 0.5, seen=None):
     """Waits for an event (a file, a state): returns the predicate's first truthy value. Fails, saying
-    what it waited for, once ``timeout`` seconds pass (generous: a slow box must never reach it) or once
-    ``proc`` (a subprocess.Popen) has ended first."""
+    what it waited for and what ``seen()`` shows (e.g. the process's log), once ``timeout`` seconds pass
+    (generous: a slow box must never reach it) or once ``proc`` (a subprocess.Popen) has ended first."""
     import time
+
+    def saw() -> str:
+        return f"\n{seen()}" if seen else ""
 
     deadline = time.monotonic() + timeout
     while True:
@@ -77,6 +80,6 @@ def wait_for(predicate, timeout: float, proc=None, what: str = "", poll: float =
         if value:
             return value
         if proc is not None:
-            assert proc.poll() is None, f"the process ended (exit {proc.returncode}) before {what or predicate}"
-        assert time.monotonic() < deadline, f"no {what or predicate} after {timeout:.0f} s"
+            assert proc.poll() is None, f"the process ended (exit {proc.returncode}) before {what or predicate}{saw()}"
+        assert time.monotonic() < deadline, f"no {what or predicate} after {timeout:.0f} s{saw()}"
         time.sleep(poll)

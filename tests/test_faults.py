@@ -25,21 +25,39 @@ def tiny(tmp_path, name, steps=3000, workers=2, extra=()):
                                      f"log.root={tmp_path}", f"log.name={name}", *extra])
 
 
-def kill_when(actor_name: str, ready, no_restart: bool = False, timeout: float = 120.0) -> threading.Thread:
-    """Kills the named actor once ``ready()`` holds (polled from a side thread)."""
-    def go():
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+class Killer(threading.Thread):
+    """Kills the named actor once ``ready()`` holds (polled from this side thread, for up to ``timeout``
+    seconds). ``check()`` after the run fails with what it saw if the kill never happened."""
+
+    def __init__(self, actor_name: str, ready, no_restart: bool, timeout: float):
+        super().__init__(daemon=True)
+        self.actor_name, self.ready, self.no_restart, self.timeout = actor_name, ready, no_restart, timeout
+        self.killed, self.done, self.last_error, self.polls = False, False, "", 0
+
+    def run(self) -> None:
+        deadline = time.monotonic() + self.timeout
+        while time.monotonic() < deadline and not self.done:
+            self.polls += 1
             try:
-                if ready():
-                    ray.kill(ray.get_actor(actor_name), no_restart=no_restart)
+                if self.ready():
+                    ray.kill(ray.get_actor(self.actor_name), no_restart=self.no_restart)
+                    self.killed = True
                     return
-            except (ValueError, ray.exceptions.RayError):  # not created yet, or busy starting up
-                pass
+            except (ValueError, ray.exceptions.RayError) as e:  # not created yet, or busy starting up
+                self.last_error = f"{type(e).__name__}: {e}"[:300]
             time.sleep(0.2)
-    thread = threading.Thread(target=go, daemon=True)
-    thread.start()
-    return thread
+
+    def check(self) -> None:
+        self.done = True
+        self.join(5)
+        assert self.killed, (f"{self.actor_name} was never killed: its trigger did not hold in {self.polls} "
+                             f"polls over the run (last error: {self.last_error or 'none'})")
+
+
+def kill_when(actor_name: str, ready, no_restart: bool = False, timeout: float = 600.0) -> Killer:
+    killer = Killer(actor_name, ready, no_restart, timeout)
+    killer.start()
+    return killer
 
 
 def replay_inserted(run_name: str):
@@ -91,7 +109,7 @@ def test_env_crashes_in_step_cost_only_their_episodes(ray_session, tmp_path):
 def test_killed_rollout_worker_restarts_and_the_run_goes_on(ray_session, tmp_path):
     killer = kill_when("sami-ray/wkill/worker-1", replay_logged(tmp_path / "wkill"))
     c, _ = assert_complete_and_lossless(run_cfg(tiny(tmp_path, "wkill")), 3000)
-    killer.join(1)
+    killer.check()
     assert c["worker_failures"] >= 1
     # the other worker kept sampling with new weights while this one restarted (whether the restarted
     # one gets a chunk before the run ends depends on timing; its resync is tested in test_rollout.py)
@@ -103,7 +121,7 @@ def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     killer = kill_when("sami-ray/rkill/replay", replay_inserted("rkill"))
     # snapshots every 7 inserts: recovery goes through a snapshot plus the log after it
     summary = run_cfg(tiny(tmp_path, "rkill", extra=["replay.snapshot_every=7"]))
-    killer.join(1)
+    killer.check()
     _, d = assert_complete_and_lossless(summary, 3000)
     assert d["recovered_on_restart"] >= 10   # the restarted replay read its Arrow log back
     assert summary["replay"]["inserted_total"] == d["stored"]
@@ -125,7 +143,7 @@ def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
     killer = kill_when("sami-ray/lkill/learner", checkpoint_written)
     cfg = tiny(tmp_path, "lkill", steps=4000, extra=["log.checkpoint_every=1000", "log.keep_checkpoints=10"])
     c, _ = assert_complete_and_lossless(run_cfg(cfg), 4000)
-    killer.join(1)
+    killer.check()
     assert c["learner_restarts"] >= 1
     # the restarted learner loaded a checkpoint (not random weights): its counters and weights as loaded
     # are that checkpoint's

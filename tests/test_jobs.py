@@ -5,7 +5,6 @@ import json
 import shutil
 import subprocess
 import sys
-import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -13,6 +12,7 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from helpers import wait_for
 from listening import check_against_readme, listening
 from ray_head import ROOT, LoopbackHead, can_unshare, loopback_head  # noqa: F401  (fixture)
 
@@ -108,10 +108,8 @@ def test_submit_py_reports_the_job_status(loopback_head):
     stopped = subprocess.Popen(base[:-1] + ["--submission-id", "stop-me", "--", "python", "-c",
                                             "import time; print('started', flush=True); time.sleep(300)"],
                                env=head.env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 120
-    while "RUNNING" not in _ray(head, "job", "status", "--address", head.address, "stop-me").stdout:
-        assert time.monotonic() < deadline and stopped.poll() is None
-        time.sleep(1)
+    wait_for(lambda: "RUNNING" in _ray(head, "job", "status", "--address", head.address, "stop-me").stdout, 120,
+             stopped, "job stop-me RUNNING", poll=1)
     assert _ray(head, "job", "stop", "--address", head.address, "stop-me").returncode == 0
     out, _ = stopped.communicate(timeout=120)
     assert stopped.returncode == 3 and "STOPPED" in out, out

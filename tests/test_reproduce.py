@@ -112,16 +112,15 @@ def _stop_after_first_report(command: list[str], out: Path, cwd: Path) -> str:
     """Starts the command, and once a first run is in the report stops it as `kill` does (SIGTERM);
     returns its stderr after checking that it ended cleanly with every process it started."""
     import signal
-    import time
 
     import psutil
 
+    from helpers import wait_for
+
     with open(cwd / "stderr.txt", "w") as err:
         proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
-        deadline = time.monotonic() + 600
-        while not (out / "verdict.json").is_file():
-            assert proc.poll() is None and time.monotonic() < deadline, (cwd / "stderr.txt").read_text()[-3000:]
-            time.sleep(1)
+        wait_for((out / "verdict.json").is_file, 600, proc, "a first report (verdict.json)", poll=1,
+                 seen=lambda: (cwd / "stderr.txt").read_text()[-3000:])
         started = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=180) == 130

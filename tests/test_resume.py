@@ -66,8 +66,8 @@ def test_resume_after_kill_9_of_the_process_group_keeps_only_what_the_checkpoint
     the trajectories acknowledged after the checkpoint are dropped and their env steps collected again."""
     import os
     import signal
-    import time
 
+    from helpers import wait_for
     from sami_ray.runtime.driver import run
     from sami_ray.rundir import RunDir
 
@@ -77,10 +77,8 @@ def test_resume_after_kill_9_of_the_process_group_keeps_only_what_the_checkpoint
                              "--eval-episodes", "0"], start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     run_dir = tmp_path / "killed"
-    deadline = time.monotonic() + 240
-    while not _logged_beyond_checkpoint(run_dir):
-        assert proc.poll() is None and time.monotonic() < deadline, "the run ended before it could be killed"
-        time.sleep(0.2)
+    wait_for(lambda: _logged_beyond_checkpoint(run_dir), 240, proc, "a replay log beyond the first checkpoint",
+             poll=0.2)
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(30)
     assert not (run_dir / "summary.json").exists()

@@ -6,14 +6,13 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pandas as pd
 import pytest
 import yaml
 
-from helpers import as_foreground_job
+from helpers import as_foreground_job, wait_for
 from sami_ray.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -67,14 +66,6 @@ def _sweep_cmd(grid: Path, root: Path) -> list[str]:
             "--name", "sweep", "--set", f"log.root={root}"]
 
 
-def _wait_for(predicate, timeout: float, proc: subprocess.Popen):
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert proc.poll() is None, "the sweep ended before it could be interrupted"
-        assert time.monotonic() < deadline, "timed out"
-        time.sleep(0.5)
-
-
 def _trial_dirs(root: Path) -> list[Path]:
     return sorted((root / "sweep" / "trials").glob("pendulum-*"))
 
@@ -120,8 +111,9 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
                             stderr=subprocess.DEVNULL, start_new_session=True, preexec_fn=as_foreground_job)
     try:
         # stop it once the first trial has finished and the second has written a checkpoint
-        _wait_for(lambda: len(_trial_dirs(root)) == 2 and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))
-                  and (_trial_dirs(root)[0] / "summary.json").is_file(), 420, proc)
+        wait_for(lambda: len(_trial_dirs(root)) == 2 and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))
+                 and (_trial_dirs(root)[0] / "summary.json").is_file(), 420, proc,
+                 "a finished first trial and a checkpoint of the second")
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=120)
     finally:
@@ -188,9 +180,10 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     try:
         # Tune holds the first checkpoint: its copy in the experiment has every file
         copied = {"learner.pt", "counters.json", "config.yaml", "metadata.json", "trial.json"}
-        _wait_for(lambda: any(copied <= {f.name for f in d.iterdir()}
-                              for d in (root / "sweep").glob("train_trial_*/checkpoint_000000"))
-                  and _trial_processes(proc), 420, proc)
+        wait_for(lambda: any(copied <= {f.name for f in d.iterdir()}
+                             for d in (root / "sweep").glob("train_trial_*/checkpoint_000000"))
+                 and _trial_processes(proc), 420, proc, "Tune's complete copy of the first checkpoint",
+                 seen=lambda: output.read_text()[-3000:])
         (trial,) = _trial_processes(proc)
         assert _node_addresses(proc) == {"127.0.0.1"}  # the sweep's own Ray listens on loopback, as train's
         trial.kill()
