@@ -14,7 +14,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def sami(*args, cwd):
     return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=120)
+                          text=True, timeout=600)
 
 
 def test_dry_run_prints_the_resolved_config_and_starts_nothing(tmp_path):

@@ -59,6 +59,7 @@ def _check_kept(stored: Path, run_dirs: Path) -> None:
     assert len(tune_trials) == 2 and all(list(d.glob("checkpoint_*/learner.pt")) for d in tune_trials)
 
 
+@pytest.mark.timeout(900)  # ~50 s idle; several times that beside a CPU burner
 def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
     """Every result is where the job said, after `ray stop` and the deletion of the head's temp dir
     (which held the job's copy of the working directory)."""

@@ -72,7 +72,7 @@ def make_cluster(head_cpus: int):
 
 
 def remove_node_when_ready(c, workers: list, run_name: str, num_workers: int, seen: dict,
-                           timeout: float = 100.0) -> threading.Thread:
+                           timeout: float = 400.0) -> threading.Thread:
     """Once the replay holds >= 10 trajectories, removes a worker node that hosts a rollout worker;
     then watches where (whether) that worker comes back."""
     by_id = {n.node_id: n for n in workers}
@@ -122,7 +122,8 @@ def run_losing_a_node(tmp_path, head_cpus: int, name: str, steps: int = 4000, wo
         seconds = time.monotonic() - t0
         thread.join(2)
         alive = sum(nd["Alive"] for nd in ray.nodes())
-    assert "removed" in seen, "no worker node hosted a rollout worker: SPREAD placed none off the head"
+    assert "removed" in seen, ("no worker node was removed: none hosted a rollout worker (SPREAD placed none off "
+                               "the head) or the replay never held 10 trajectories while the run lasted")
     counters, delivery = assert_complete_and_lossless(summary, steps)
     assert alive == 2
     assert counters["worker_failures"] >= 1                      # the node's worker was booked as failed
@@ -137,7 +138,7 @@ def run_losing_a_node(tmp_path, head_cpus: int, name: str, steps: int = 4000, wo
     return summary, seen
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(600)  # ~30 s idle; several times that beside a CPU burner
 def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkeypatch):
     # 2 + 1 + 1 CPUs: learner 1, three workers 1 each. After the loss no node has a free CPU, so the
     # worker cannot be restarted: its calls fail until the dispatcher gives it up and goes on with two.
@@ -152,7 +153,7 @@ def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkey
     assert summary["counters"]["workers_lost"] == 1
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(600)  # ~30 s idle; several times that beside a CPU burner
 def test_worker_of_a_lost_node_restarts_on_another_node(tmp_path):
     # A head with a spare CPU: Ray restarts the lost worker there (max_restarts) and it samples again,
     # acting with weights newer than those of the moment its node died.
