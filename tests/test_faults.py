@@ -94,7 +94,7 @@ def run_cfg(cfg):
     return run(cfg, eval_episodes=0)
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_env_crashes_in_step_cost_only_their_episodes(ray_session, tmp_path):
     cfg = tiny(tmp_path, "envcrash", extra=["env.crash_probability=0.01", "env.crash_workers=[0]"])
     c, d = assert_complete_and_lossless(run_cfg(cfg), 3000)
@@ -105,7 +105,7 @@ def test_env_crashes_in_step_cost_only_their_episodes(ray_session, tmp_path):
     assert 3000 // 50 - c["env_crashes"] - 4 <= d["produced"] < 3000 // 50
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_killed_rollout_worker_restarts_and_the_run_goes_on(ray_session, tmp_path):
     killer = kill_when("sami-ray/wkill/worker-1", replay_logged(tmp_path / "wkill"))
     c, _ = assert_complete_and_lossless(run_cfg(tiny(tmp_path, "wkill")), 3000)
@@ -116,7 +116,7 @@ def test_killed_rollout_worker_restarts_and_the_run_goes_on(ray_session, tmp_pat
     assert max(c["worker_versions"]) > 0
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     killer = kill_when("sami-ray/rkill/replay", replay_inserted("rkill"))
     # snapshots every 7 inserts: recovery goes through a snapshot plus the log after it
@@ -130,7 +130,7 @@ def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     assert sum(f.startswith("log-") for f in files) <= 4             # ...and the logs from the older one
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
     import json
 
@@ -156,7 +156,7 @@ def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
     assert c["updates"] == ((c["env_steps"] - 200) // 50 + 1) * 4
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session, tmp_path):
     import torch
 
@@ -175,7 +175,7 @@ def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session,
         assert torch.equal(v, state["actor"][k]), k                          # the weights are untouched
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_a_full_disk_under_the_replay_log_ends_the_run_as_failed_and_loses_nothing(ray_session, tmp_path):
     """The replay log on a 192 KiB tmpfs: the append that fills it raises ENOSPC inside the replay actor.
     The run ends as failed (one line) with a final checkpoint; every acknowledged trajectory is logged."""

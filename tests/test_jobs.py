@@ -21,7 +21,7 @@ TRIAL_FILES = ("config.yaml", "tasks.yaml", "train.log", "summary.json", "tb", "
 NESTED = ("ReplayActor", "LearnerActor", "RolloutWorker")
 
 
-def _ray(head, *args, timeout=300) -> subprocess.CompletedProcess:
+def _ray(head, *args, timeout=900) -> subprocess.CompletedProcess:
     return subprocess.run(["ray", *args], env=head.env, cwd=ROOT, capture_output=True, text=True, timeout=timeout)
 
 

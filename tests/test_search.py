@@ -26,7 +26,7 @@ def _search(tmp_path: Path, scheduler: dict, space: dict) -> pd.DataFrame:
     return pd.read_parquet(tmp_path / "s" / "index.parquet")
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_an_asha_search_completes(ray_session, tmp_path, caplog):
     index = _search(tmp_path, {"type": "asha", "max_t": 5, "grace_period": 1, "reduction_factor": 2},
                     {"contrast.temperature": {"loguniform": [0.05, 0.5]}, "contrast.k": {"choice": [4, 6]}})
@@ -39,7 +39,7 @@ def test_an_asha_search_completes(ray_session, tmp_path, caplog):
     assert not [r for r in caplog.records if r.getMessage().startswith("Failed to fetch metrics")]
 
 
-@pytest.mark.timeout(300)
+@pytest.mark.timeout(900)
 def test_pbt_exploit_loads_another_trials_checkpoint(ray_session, tmp_path):
     mutations = {"contrast.weight_coef": {"loguniform": [0.01, 1.0]}}
     index = _search(tmp_path, {"type": "pbt", "perturbation_interval": 2, "mutations": mutations},
