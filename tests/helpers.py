@@ -65,6 +65,26 @@ def poison_critic(run_dir) -> dict:
     return state
 
 
+def sami(*args: str, cwd, timeout: float = 600) -> "subprocess.CompletedProcess":
+    """``sami-ray *args`` as a user runs it: its own process, output captured."""
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=timeout)
+
+
+def exit_and_stderr(argv: list[str], cwd, capsys, as_process: bool, timeout: float = 600) -> tuple[int, str]:
+    """(exit code, stderr) of ``sami-ray *argv``: as a real process, or through the same entry point in
+    this process (seconds cheaper: what bad-input cases beyond the first one need)."""
+    if as_process:
+        out = sami(*argv, cwd=cwd, timeout=timeout)
+        return out.returncode, out.stderr
+    from sami_ray.cli import main
+
+    return main(list(argv)), capsys.readouterr().err
+
+
 def wait_for(predicate, timeout: float, proc=None, what: str = "", poll: float = 0.5, seen=None):
     """Waits for an event (a file, a state): returns the predicate's first truthy value. Fails, saying
     what it waited for and what ``seen()`` shows (e.g. the process's log), once ``timeout`` seconds pass

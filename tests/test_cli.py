@@ -6,15 +6,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from helpers import as_foreground_job, wait_for
-from sami_ray.cli import main
+from helpers import as_foreground_job, exit_and_stderr, sami, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def sami(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True,
-                          text=True, timeout=600)
 
 
 def test_dry_run_prints_the_resolved_config_and_starts_nothing(tmp_path):
@@ -44,12 +38,8 @@ def test_bad_input_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys, monke
     monkeypatch.chdir(tmp_path)
     for i, args in enumerate((["--set", "sac.tau=0"], ["--set", "env.family=Nope"], ["--set", "replay.window=abc"],
                               ["--config", str(tmp_path / "missing.yaml")], ["--resume", str(tmp_path / "no-run")])):
-        argv = ["train", *args, "--set", f"log.root={tmp_path}/runs"]
-        if i == 0:
-            out = sami(*argv, cwd=tmp_path)
-            code, err = out.returncode, out.stderr
-        else:
-            code, err = main(argv), capsys.readouterr().err
+        code, err = exit_and_stderr(["train", *args, "--set", f"log.root={tmp_path}/runs"], tmp_path, capsys,
+                                    as_process=i == 0)
         assert code == 2, (args, err)
         lines = err.strip().splitlines()
         assert len(lines) == 1 and lines[0].startswith("sami-ray: error: "), err

@@ -9,6 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from helpers import exit_and_stderr
 from sami_ray.cli import main
 
 PENDULUM_MIN_STEP_REWARD = -(np.pi ** 2 + 0.1 * 8 ** 2 + 0.001 * 2 ** 2)  # Pendulum-v1's worst step
@@ -159,11 +160,6 @@ def test_render_writes_the_requested_frames_at_the_requested_size(pendulum_run, 
     assert _frames(single)[:2] == ((64, 48), 5)
 
 
-def _sami(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=120)
-
-
 def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_run, tmp_path, capsys, monkeypatch):
     """The first case as a real command line (the exit status of the process), the others through the
     same entry point in this process."""
@@ -185,11 +181,7 @@ def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_r
     before = sorted(p.relative_to(run_dir) for p in run_dir.rglob("*"))
     monkeypatch.chdir(tmp_path)  # where a command would write its default outputs
     for i, (args, message) in enumerate(cases.items()):
-        if i == 0:
-            out = _sami(*args, cwd=tmp_path)
-            code, err = out.returncode, out.stderr
-        else:
-            code, err = main(list(args)), capsys.readouterr().err
+        code, err = exit_and_stderr(list(args), tmp_path, capsys, as_process=i == 0, timeout=120)
         lines = err.strip().splitlines()
         assert code == 2 and len(lines) == 1 and lines[0].startswith("sami-ray: error: "), (args, err)
         assert message in lines[0], (args, lines[0])

@@ -102,10 +102,11 @@ def family_figures(df, runs: list[Run], out: Path, family: str, score: str, spli
             figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX):]} x {y_col[len(FEATURE_PREFIX):]} grid"] = \
                 plots.heatmaps(grid, xs, ys, x_col[len(FEATURE_PREFIX):], y_col[len(FEATURE_PREFIX):], out / name,
                                f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes")
-    for method in tqdm(sorted(std["method"].unique(), key=method_key) if embeddings else [],
-                       desc=f"{family} embeddings", unit="method"):
-        emb = _embedding(std, method, out, family)
-        if emb:
-            figs[emb[0]] = emb[1]
+    if embeddings:
+        for method in tqdm(sorted(std["method"].unique(), key=method_key), desc=f"{family} embeddings",
+                           unit="method"):
+            emb = _embedding(std, method, out, family)
+            if emb:
+                figs[emb[0]] = emb[1]
     figs.update(_sweeps(df, runs, out, family))
     return figs
