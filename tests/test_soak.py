@@ -18,8 +18,11 @@ def _rows(table: str) -> dict:
 
 
 def test_the_soak_counts_passes_idle_and_loaded_and_fails_on_a_failure(tmp_path):
-    tests = tmp_path / "test_probe.py"
-    tests.write_text("def test_passes():\n    assert True\n\n"
+    tests, seen = tmp_path / "test_probe.py", tmp_path / "niceness.txt"
+    tests.write_text("import os\n\n"
+                     "def test_passes():\n"
+                     f"    with open({str(seen)!r}, 'a') as f:\n"
+                     "        f.write(os.environ.get('RAY_worker_niceness', '-') + '\\n')\n\n"
                      "def test_fails():\n    assert 1 == 2, 'the probe fails on purpose'\n")
     out = tmp_path / "soak.md"
     before = {p.pid for p in psutil.process_iter()}
@@ -34,7 +37,12 @@ def test_the_soak_counts_passes_idle_and_loaded_and_fails_on_a_failure(tmp_path)
     assert set(results["conditions"]) == {"idle", "loaded"} and results["runs"] == 2
     assert [len(c["runs"]) for c in results["conditions"].values()] == [2, 2]
     assert all(r["passed"] == 1 and r["failed"] == 1 for c in results["conditions"].values() for r in c["runs"])
+    (failure, _) = next(v for k, v in results["conditions"]["loaded"]["tests"].items()
+                        if k.endswith("test_probe::test_fails"))
+    assert "assert 1 == 2" in failure["details"]  # the whole report, beyond the message's first line
     assert _soak_processes(before) == []  # the burner processes ended with the tool
+    # runs alternate; a loaded one gives Ray's workers the burner's priority, an idle one leaves Ray's default
+    assert seen.read_text().split() == ["-", "0", "-", "0"]
     # a later call goes on with the same soak: one more run per condition, not three
     more = subprocess.run(command + ["--runs", "3"], capture_output=True, text=True, timeout=600)
     assert more.returncode == 1 and more.stdout.count("soak: ") == 3, more.stdout + more.stderr

@@ -9,8 +9,14 @@ faults, resume, the CLI's signal handling) are the ones whose timing a slow or a
 upset; each run of them here is one pytest session, as the README's test command runs them. The burner
 is one busy-looping process per core, started and stopped by this tool. Idle and loaded runs alternate.
 
+In a loaded run Ray's worker processes run at the burner's priority (``RAY_worker_niceness=0``): Ray
+starts them at niceness 15, where a busy loop at niceness 0 leaves them about 3% of a core, a machine
+some 30 times slower than any this suite is meant for. At equal priority the burner takes about half of
+every process's CPU, as a machine half as fast would.
+
 The result goes to ``results/bench/soak.md`` and ``soak.json`` after every run: per test and condition,
-passes out of runs, the median duration and, for a failure, the first line of its message; and per run
+passes out of runs, the median duration and, for a failure, the first line of its message (the JSON
+keeps the end of its whole report, with the output the test saw); and per run
 its commit, start and outcome. A soak is a long job that may span sittings on different machines: a
 later call with the same tests continues the one in ``soak.json`` (``--fresh`` starts over) and runs
 only the missing runs.
@@ -31,6 +37,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 # the process-level tests: pytest node ids (files or single tests)
+DETAILS_CHARS = 6000  # of a failure's report kept in soak.json
+# what a loaded run's pytest session gets in its environment (see above)
+LOADED_ENV = {"RAY_worker_niceness": "0"}
 PROCESS_TESTS = ["tests/test_sweep.py", "tests/test_search.py", "tests/test_reproduce.py", "tests/test_jobs.py",
                  "tests/test_faults.py", "tests/test_resume.py", "tests/test_multinode.py",
                  "tests/test_cli.py", "tests/test_stopping.py"]
@@ -59,11 +68,11 @@ class Burner:
             p.join(timeout=30)
 
 
-def run_once(tests: list[str], keyword: str, junit: Path) -> dict[str, dict]:
+def run_once(tests: list[str], keyword: str, junit: Path, extra_env: dict | None = None) -> dict[str, dict]:
     """One pytest session over ``tests``; per test id: outcome, duration and the failure's first line."""
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={junit}", *tests]
     command += ["-k", keyword] if keyword else []
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    env = {**os.environ, **(extra_env or {}), "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     subprocess.run(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     outcomes = {}
     for case in ET.parse(junit).getroot().iter("testcase"):
@@ -74,6 +83,8 @@ def run_once(tests: list[str], keyword: str, junit: Path) -> dict[str, dict]:
         message = (failed.get("message") or "").strip().splitlines()[:1] if failed is not None else []
         outcomes[test_id] = {"outcome": outcome, "seconds": float(case.get("time", 0)),
                              "message": message[0][:200] if message else ""}
+        if failed is not None:  # the whole report, for the JSON: what the test saw (its output's tail)
+            outcomes[test_id]["details"] = (failed.text or "")[-DETAILS_CHARS:]
     return outcomes
 
 
@@ -125,7 +136,7 @@ def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path,
                 started, commit, t0 = time.strftime("%Y-%m-%d %H:%M:%S"), _commit(), time.monotonic()
                 if name == "loaded":
                     with Burner(os.cpu_count() or 2):
-                        outcomes = run_once(tests, keyword, junit)
+                        outcomes = run_once(tests, keyword, junit, LOADED_ENV)
                 else:
                     outcomes = run_once(tests, keyword, junit)
                 seconds = round(time.monotonic() - t0, 1)
@@ -142,6 +153,10 @@ def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path,
     return results
 
 
+def _env_text() -> str:
+    return ", ".join(f"`{k}={v}`" for k, v in LOADED_ENV.items())
+
+
 def markdown(results: dict) -> str:
     loads = list(results["conditions"])
     ids = sorted({t for c in results["conditions"].values() for t in c["tests"]})
@@ -149,7 +164,8 @@ def markdown(results: dict) -> str:
     lines = [f"# Soak of the process-level tests (from {results['started']}, {results['cores']} cores)", "",
              f"Each run: one pytest session over {', '.join(results['tests'])}"
              + (f" (-k {results['keyword']})" if results["keyword"] else "") + "; `loaded` runs beside one "
-             f"busy loop per core. Runs so far (of {results['runs']} each): {done}. "
+             f"busy loop per core, with Ray's workers at its priority ({_env_text()}; Ray's default "
+             f"niceness 15 would leave them about 3% of a core). Runs so far (of {results['runs']} each): {done}. "
              "Cells: passes / runs (median seconds).", "",
              "| test | " + " | ".join(loads) + " |", "|---|" + "---|" * len(loads)]
     failures = []
