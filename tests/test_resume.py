@@ -27,9 +27,12 @@ def test_stop_and_resume_reproduces_the_uninterrupted_counters(ray_session, tmp_
                                                   "log.name=full"]), eval_episodes=0)
     half = run(load_config(None, DETERMINISTIC + ["algo.total_env_steps=1200", f"log.root={tmp_path}",
                                                   "log.name=split"]), eval_episodes=0)
+    # a status first: a run that ended otherwise (a fault, a test timeout caught as one) says how
+    assert (full["status"], half["status"]) == ("completed", "completed")
     assert half["counters"]["env_steps"] == 1200
     cfg = RunDir.load_config(tmp_path / "split", ["algo.total_env_steps=2400"])
     resumed = run(cfg, resume=tmp_path / "split", eval_episodes=0)
+    assert resumed["status"] == "completed"
     for key in KEYS:
         assert resumed["counters"][key] == full["counters"][key], key
     assert resumed["replay"]["trajectories"] == full["replay"]["trajectories"] == 2400 // 200

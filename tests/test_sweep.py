@@ -151,25 +151,40 @@ def _node_addresses(driver: subprocess.Popen) -> set[str]:
     return found
 
 
-def _trial_processes(driver: subprocess.Popen) -> list:
-    """The Tune trial actors (function trainables) of this sweep: descendants of its driver only."""
+def _trial_processes(driver: subprocess.Popen, title: str = "ImplicitFunc") -> list:
+    """The Tune trial actors (function trainables) of this sweep: descendants of its driver only. Ray
+    titles an actor's process ``ray::<class>.<method>`` while it executes a method."""
     import psutil
 
     found = []
     for p in psutil.Process(driver.pid).children(recursive=True):
         try:
-            if "ImplicitFunc" in " ".join(p.cmdline()):
+            if title in " ".join(p.cmdline()):
                 found.append(p)
         except psutil.Error:
             pass
     return found
 
 
+def _alive(process) -> bool:
+    import psutil
+
+    try:
+        return process.is_running() and process.status() != psutil.STATUS_ZOMBIE
+    except psutil.Error:
+        return False
+
+
 @pytest.mark.timeout(600)
 def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path):
     """The trial's process killed once it has checkpointed (as a lost node takes it): Tune books the trial
-    as errored and the sweep exits 1; the same command again resumes it from that checkpoint."""
-    # checkpoints at 600 and 1200 env steps: the kill lands between two reports to Tune, never during one
+    as errored and the sweep exits 1; the same command again resumes it from that checkpoint.
+
+    The kill waits on events, not on the trial's speed: a function trial reports to Tune synchronously
+    (after each report it waits until Tune asks for the next result), so with the sweep's own process
+    (Tune's controller) paused while the trial computes its first result, the trial saves its first
+    checkpoint, reports it and waits, unable to finish, until it is killed."""
+    # checkpoints at 600 and 1200 env steps of 1400: the first is never the run's last report
     fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400, "log.checkpoint_every": 600}
     grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, set=fixed)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -177,18 +192,28 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     with output.open("w") as out:
         proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=out, stderr=subprocess.STDOUT,
                                 start_new_session=True)
+    paused = False
     try:
-        # Tune holds the first checkpoint: its copy in the experiment has every file
-        copied = {"learner.pt", "counters.json", "config.yaml", "metadata.json", "trial.json"}
-        wait_for(lambda: any(copied <= {f.name for f in d.iterdir()}
-                             for d in (root / "sweep").glob("train_trial_*/checkpoint_000000"))
-                 and _trial_processes(proc), 420, proc, "Tune's complete copy of the first checkpoint",
-                 seen=lambda: output.read_text()[-3000:])
-        (trial,) = _trial_processes(proc)
+        # Tune asked the trial for its first result (the trial process executes ``train``)
+        (trial,) = wait_for(lambda: _trial_processes(proc, "ImplicitFunc.train"), 420, proc,
+                            "the trial computing its first result", poll=0.05, seen=lambda: output.read_text()[-3000:])
         assert _node_addresses(proc) == {"127.0.0.1"}  # the sweep's own Ray listens on loopback, as train's
+        os.kill(proc.pid, signal.SIGSTOP)  # Tune's controller only; its Ray (raylet, GCS) and the trial go on
+        paused = True
+        # the first checkpoint's complete copy in the experiment, written by the trial before it reports
+        copied = {"learner.pt", "counters.json", "config.yaml", "metadata.json", "trial.json"}
+        wait_for(lambda: _alive(trial) and any(copied <= {f.name for f in d.iterdir()}
+                                               for d in (root / "sweep").glob("train_trial_*/checkpoint_000000")),
+                 420, None, "Tune's complete copy of the first checkpoint while the trial runs",
+                 seen=lambda: f"trial alive: {_alive(trial)}\n" + output.read_text()[-3000:])
         trial.kill()
+        trial.wait(timeout=60)
+        os.kill(proc.pid, signal.SIGCONT)
+        paused = False
         proc.wait(timeout=300)
     finally:
+        if paused:
+            os.kill(proc.pid, signal.SIGCONT)
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     first = output.read_text()
@@ -253,3 +278,23 @@ def test_a_trial_counts_as_finished_only_with_a_completed_run(tmp_path):
         f"{tmp_path / 'no-summary'}: no final summary", f"{tmp_path / 'stopped'}: interrupted",
         f"{tmp_path / 'elsewhere'}: no final summary", "never-reported: no final summary"]
     assert unfinished_trials(results, early_stopping=True) == []
+
+
+def test_a_rerun_forgets_tunes_decisions_for_saves_that_ended_with_the_last_run(tmp_path):
+    from sami_ray.runtime.sweep import forget_pending_decisions
+
+    state = {"trial_data": [["{\"trial_id\": \"a\"}", "{}"]], "stats": {"start_time": 1.5},
+             "runner_data": {"_cached_trial_decisions": {"a_00000": "STOP"}, "_queued_trial_decisions": {},
+                             "_iteration": 7, "payload": {"_type": "CLOUDPICKLE_FALLBACK", "value": "8005"}}}
+    newest = tmp_path / "experiment_state-2026-12-18_10-00-00.json"
+    newest.write_text(json.dumps(state))
+    untouched = tmp_path / "experiment_state-2026-12-18_09-00-00.json"
+    untouched.write_text(json.dumps({**state, "runner_data": {"_iteration": 3}}))
+    before = untouched.read_text()
+    assert forget_pending_decisions(str(tmp_path)) == ["a_00000"]
+    cleaned = json.loads(newest.read_text())
+    assert cleaned["runner_data"] == {**state["runner_data"], "_cached_trial_decisions": {}}
+    assert cleaned["trial_data"] == state["trial_data"] and cleaned["stats"] == state["stats"]
+    assert untouched.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        [newest.name, untouched.name])  # no temporary file left
+    assert forget_pending_decisions(str(tmp_path)) == []

@@ -115,6 +115,7 @@ def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict,
     trainable = _trainable(bases, exp, directory, stored)
     if tune.Tuner.can_restore(experiment):
         log.info("continuing %s", experiment)
+        forget_pending_decisions(experiment)
         return tune.Tuner.restore(experiment, trainable, resume_errored=True)
     tune_config = tune.TuneConfig(
         metric=exp.metric if search else None, mode=exp.mode if search else None,
@@ -125,6 +126,46 @@ def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict,
                                 checkpoint_config=tune.CheckpointConfig(
                                     num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2))
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
+
+
+# Tune's experiment state: what its controller remembers to do with a trial once its checkpoint is saved
+STATE_FILES, PENDING_DECISIONS = "experiment_state-*.json", ("_cached_trial_decisions", "_queued_trial_decisions")
+
+
+def forget_pending_decisions(experiment: str) -> list[str]:
+    """Clears, in every saved experiment state of ``experiment`` (a path or a URI), the decisions Tune
+    keeps for trials whose checkpoint save was in flight; returns the trials that had one.
+
+    A trial lost between a result and Tune's save of its checkpoint (its node died) leaves a STOP
+    there, and Tune restores it: the resumed trial was then stopped right after its first checkpoint
+    and counted as finished, its run never completed (Ray 2.61). A restarted experiment has no save in
+    flight, so no such decision can still be meant."""
+    import fnmatch
+
+    import pyarrow.fs
+
+    fs, path = pyarrow.fs.FileSystem.from_uri(experiment if "://" in experiment else str(Path(experiment).resolve()))
+    forgotten = []
+    for info in fs.get_file_info(pyarrow.fs.FileSelector(path)):
+        if info.type != pyarrow.fs.FileType.File or not fnmatch.fnmatch(info.base_name, STATE_FILES):
+            continue
+        with fs.open_input_stream(info.path) as f:
+            state = json.loads(f.readall())
+        runner = state.get("runner_data", {})
+        pending = sorted({t for key in PENDING_DECISIONS for t in runner.get(key) or {}})
+        if not pending:
+            continue
+        forgotten += pending
+        for key in PENDING_DECISIONS:
+            runner[key] = {}
+        tmp = f"{os.path.dirname(info.path)}/.{info.base_name}.tmp"
+        with fs.open_output_stream(tmp) as f:
+            f.write(json.dumps(state).encode())
+        fs.move(tmp, info.path)  # in one step: Tune never reads half a state
+    if forgotten:
+        log.info("forgot Tune's pending decisions for %s (their checkpoint saves ended with the last run)",
+                 ", ".join(sorted(set(forgotten))))
+    return forgotten
 
 
 def _stop_tune() -> None:
