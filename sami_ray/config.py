@@ -138,11 +138,16 @@ class RuntimeConfig:
                                 choices=PRECISIONS)
 
 
+EVAL_WIDTH_MAX = 1024
+
+
 @dataclass(frozen=True)
 class EvalConfig:
     episodes: int = _f(100, "episodes per task in the run's final zero-shot evaluation (the paper's 100); "
                             "0 = none", low=0)
     workers: int = _f(0, "evaluation worker actors; 0 = one per CPU of the cluster", low=0)
+    width: int = _f(16, "episodes each evaluation worker runs in lockstep, one policy call per step for "
+                        "all (speed only: an episode's result does not depend on it)", low=1, high=EVAL_WIDTH_MAX)
 
 
 @dataclass(frozen=True)

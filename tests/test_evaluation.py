@@ -45,17 +45,34 @@ def test_eval_writes_episodes_and_summaries(pendulum_run):
 
 
 def test_results_do_not_depend_on_where_or_on_how_many_workers_they_run(pendulum_run):
-    from sami_ray.eval.runs import open_run, resolve_checkpoint
+    import dataclasses
+
+    from sami_ray.eval.evaluate import episode_jobs, eval_seed
+    from sami_ray.eval.protocol import evaluate_checkpoint, run_in_process
+    from sami_ray.eval.runs import acting_weights, open_run, resolve_checkpoint, run_env
     from sami_ray.eval.targets import run_splits
-    from sami_ray.eval.protocol import evaluate_checkpoint
-    from sami_ray.runtime.evaluation import ray_runner
+    from sami_ray.runtime.evaluation import ray_runner, run_parallel
 
     run = open_run(pendulum_run[0])
-    ckpt, splits = resolve_checkpoint(run), run_splits(run.cfg, ["extreme"])
+    ckpt, splits = resolve_checkpoint(run), run_splits(run.cfg, ["train", "extreme"])
     here = evaluate_checkpoint(run, ckpt, splits, 2, progress=False)  # in this process, no Ray
     one = evaluate_checkpoint(run, ckpt, splits, 2, ray_runner(workers=1), progress=False)
     two = evaluate_checkpoint(run, ckpt, splits, 2, ray_runner(workers=2), progress=False)
     assert here["extreme"]["per_task"] == one["extreme"]["per_task"] == two["extreme"]["per_task"]
+    # episode by episode, at other lockstep widths too
+    jobs = episode_jobs({s: len(t) for s, t in splits.items()}, 2, eval_seed(run.seed))
+    args = (run_env(run), acting_weights(ckpt), splits, jobs)
+
+    def episodes(results):
+        return sorted((r.split, r.task_id, r.episode, r.episode_return, r.length, r.context) for r in results)
+
+    def at_width(width):
+        return dataclasses.replace(run.cfg, eval=dataclasses.replace(run.cfg.eval, width=width))
+    alone = episodes(run_in_process(at_width(1), *args, False))
+    assert len(alone) == (9 + 4) * 2
+    assert episodes(run_in_process(at_width(32), *args, False)) == alone
+    assert episodes(run_parallel(at_width(7), *args, workers=1, progress=False)) == alone
+    assert episodes(run_parallel(at_width(3), *args, workers=2, progress=False)) == alone
 
 
 def test_eval_in_process_gives_the_ray_workers_results(pendulum_run, capsys):
@@ -71,7 +88,7 @@ def test_eval_in_process_gives_the_ray_workers_results(pendulum_run, capsys):
     assert ending[2].split()[:4] == ["extreme", "4", "2", f"{mean:.1f}"]
     assert f"{out.parent}/ (per_split.json, episodes.parquet)" in ending[3]
     assert main(["eval", str(run_dir), "--split", "extreme", "--episodes", "2", "--no-progress",
-                 "--backend", "inprocess", "--json"]) == 0
+                 "--backend", "inprocess", "--json", "--width", "3"]) == 0
     printed = json.loads(capsys.readouterr().out)["runs"]
     assert json.loads(out.read_text())["extreme"] == on_ray
     assert printed[0]["per_split"]["extreme"]["per_task"] == {t: v["return_mean"] for t, v in on_ray.items()}
@@ -174,6 +191,7 @@ def test_bad_inputs_are_one_line_errors_with_exit_2_and_write_nothing(pendulum_r
         ("eval", str(run_dir), "--features", "mass=20"): "out of range",
         ("eval", str(run_dir), "--sweep-feature", "length=0:3:5"): "out of range",
         ("eval", str(run_dir), "--checkpoint", "77"): "has checkpoints at env steps 1200",
+        ("eval", str(run_dir), "--width", "2000"): "0 <= width <= 1024",
         ("render", str(bare), "--out", str(tmp_path / "v.mp4")): "no checkpoints",
         ("render", str(run_dir), "--split", "extreme", "--task", "4", "--out", str(tmp_path / "v.mp4")): "tasks 0..3",
         ("report", str(bare), "--out", str(tmp_path / "rep")): "has an evaluation yet",

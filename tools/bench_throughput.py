@@ -3,6 +3,9 @@
 Measures, on the same machine and in the same process tree:
   bare-env        gymnasium HalfCheetah-v5, random actions, one process
   rollout-worker  our environment loop: M task envs + batched policy inference (encoder + actor)
+  bare-vector-env W task envs of HalfCheetah or Hopper stepped in turn, random actions, one process
+  evaluation      the evaluation's lockstep on the same W envs: deterministic episodes, one policy call
+                  per step for all W (W = 16, the default eval.width, and 1: one episode at a time)
   bare-update     one learner update in a plain single-process loop on a pre-made batch of tensors
   learner-actor   the learner actor pulling batches from the replay actor (prefetch) in a real Ray run
   sami-ray-<m>    the whole system (driver, workers, replay, learner) for method m and a schedule,
@@ -94,6 +97,51 @@ def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> 
     return row("rollout-worker", "-", steps / t.wall, None, method=method, envs=envs,
                cpu_steps_per_s=round(steps / t.cpu, 1),
                notes=f"{envs} HalfCheetah task envs, one batched encoder+actor call per step, 1 thread")
+
+
+def _eval_setup(family: str, width: int):
+    """The SaTESAC -cpu policy (untrained: speed, not skill) and ``width`` evaluation envs of ``family``."""
+    from sami_ray.eval.targets import make_target_env, run_splits
+
+    torch.manual_seed(0)
+    cfg = config("satesac", extra=[f"env.family={family}"])
+    task_set = run_splits(cfg, ["train"])["train"]
+    return cfg, Policy(cfg, probe_env(cfg)), [make_target_env(cfg, task_set) for _ in range(width)], task_set
+
+
+def bench_bare_vector_env(family: str, width: int, steps: int) -> dict:
+    """``width`` of the evaluation's task envs stepped in turn with random actions, no policy: the most
+    an evaluation of that width can reach in one process."""
+    _, _, envs, task_set = _eval_setup(family, width)
+    for i, env in enumerate(envs):
+        env.reset(seed=i, options={"task_id": i % len(task_set)})
+    rng = np.random.default_rng(0)
+    rounds = -(-steps // width)
+    actions = rng.uniform(-1, 1, (rounds, width, envs[0].action_space.shape[0])).astype(np.float32)
+    with Timer() as t:
+        for row_actions in actions:
+            for env, a in zip(envs, row_actions):
+                _, _, term, trunc, _ = env.step(a)
+                if term or trunc:
+                    env.reset()
+    return row("bare-vector-env", family, rounds * width / t.wall, None, envs=width,
+               cpu_steps_per_s=round(rounds * width / t.cpu, 1),
+               notes=f"{width} {family} task envs (the evaluation's wrappers), random actions, one process")
+
+
+def bench_evaluation(family: str, width: int, episodes: int) -> dict:
+    """The evaluation's lockstep: ``episodes`` deterministic episodes, ``width`` at a time, 1 thread."""
+    from sami_ray.eval.evaluate import episode_jobs, run_lockstep
+
+    _, policy, envs, task_set = _eval_setup(family, width)
+    jobs = episode_jobs({"train": len(task_set)}, -(-episodes // len(task_set)), 100)[:episodes]
+    with Timer() as t:
+        results = run_lockstep(policy, envs, jobs)
+    steps = sum(r.length for r in results)
+    return row("evaluation", family, steps / t.wall, None, method="satesac", envs=width,
+               cpu_steps_per_s=round(steps / t.cpu, 1), episodes=len(results),
+               notes=f"{len(results)} {family} episodes, {width} in lockstep, SaTESAC -cpu policy (untrained), "
+                     f"1 thread")
 
 
 def _random_trajectories(cfg: Config, steps: int) -> tuple[list, Learner]:
@@ -294,6 +342,26 @@ def phase_sampling(b: Bench) -> None:
     b.rows += [mean_rows(v) for v in sampling.values() if v]
 
 
+# (family, lockstep width) of the evaluation rows: the default width, and one episode at a time
+EVAL_ROWS = [(family, width) for family in ("HalfCheetah", "Hopper") for width in (16, 1)]
+
+
+def phase_evaluation(b: Bench) -> None:
+    """The evaluation's lockstep against the same envs stepped bare, interleaved over rounds."""
+    if not b.wants("evaluation"):
+        return
+    measured: dict = {}
+    for _ in range(1 if b.quick else 3):
+        for family, width in EVAL_ROWS:
+            episodes = width if b.quick else 2 * width
+            if width > 1:
+                measured.setdefault(("bare", family, width), []).extend(
+                    guarded(bench_bare_vector_env, family, width, (200 if b.quick else 1000) * episodes))
+            measured.setdefault(("eval", family, width), []).extend(
+                guarded(bench_evaluation, family, width, episodes))
+    b.rows += [mean_rows(v) for v in measured.values() if v]
+
+
 def _paired(b: Bench, method: str) -> bool:
     """sac's bare-update and learner-actor rows are measured interleaved (phase_learner_pair)."""
     return method == "sac" and b.wants("bare-update", "learner-actor")
@@ -362,16 +430,17 @@ def phase_start_ray(b: Bench) -> None:
 
 
 # In order: what needs no Ray, then Ray started once for everything that does.
-PHASES = [phase_sampling, phase_bare_update, phase_start_ray, phase_learner_pair, phase_learner_actor,
+PHASES = [phase_sampling, phase_evaluation, phase_bare_update, phase_start_ray, phase_learner_pair, phase_learner_actor,
           phase_sac_against_peers, phase_cpu_preset, phase_manipulation]
 
 
 def parse_args(argv: list[str] | None = None) -> Bench:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--systems", default="bare-env,rollout-worker,bare-update,learner-actor,sami-ray,sb3-sac,"
-                                        "rllib-sac,sami-ray-cpu-preset",
+    p.add_argument("--systems", default="bare-env,rollout-worker,evaluation,bare-update,learner-actor,sami-ray,"
+                                        "sb3-sac,rllib-sac,sami-ray-cpu-preset",
                    help="sami-ray-cpu-preset: TESAC and SaTESAC with the CPU preset on HalfCheetah at utd1 "
-                        "and reference")
+                        "and reference; evaluation: the lockstep and the bare vectorised envs, HalfCheetah "
+                        "and Hopper")
     p.add_argument("--methods", default="sac,tesac,satesac",
                    help="sac runs at utd1 and reference (HalfCheetah); tesac and satesac at reference-manipulation")
     p.add_argument("--quick", action="store_true", help="small step counts (a smoke test of the tool)")

@@ -29,6 +29,8 @@ TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
      "env_steps_per_s", 0.5),
     ("rollout-worker (16 envs) / bare-env", ("rollout-worker", "-", "satesac", 16), ("bare-env", "-"),
      "env_steps_per_s", 0.5),
+    *[(f"evaluation (16 wide) / bare-vector-env (16 envs), {family}", ("evaluation", family, "satesac", 16),
+       ("bare-vector-env", family, "", 16), "env_steps_per_s", 0.5) for family in ("HalfCheetah", "Hopper")],
 ]
 
 

@@ -1,6 +1,8 @@
 """The environment loop: M task environments stepped together with one batched policy call.
 
-Episodes run across ``collect`` calls; a finished episode becomes one ``Trajectory``. New weights are
+:class:`Lockstep` is the step every episode takes, in training and in evaluation alike: one policy call
+for all M environments, then each environment's step. :class:`EnvLoop` is training's use of it:
+episodes run across ``collect`` calls; a finished episode becomes one ``Trajectory``. New weights are
 picked up at an episode boundary (the next time any environment finishes an episode), and every
 trajectory is stamped with the oldest weight version that acted in it. An environment that raises in
 ``step`` or ``reset`` is rebuilt, and only its in-flight episode is lost.
@@ -40,12 +42,79 @@ class EpisodeStats:
     info: dict
 
 
+Outcome = tuple  # (obs as float32, reward, terminated, truncated, info) of one environment's step
+
+
+class Lockstep:
+    """The acting state of M environments stepped together: their observations, previous actions,
+    encoder states and episode-start flags, one row each, and the step that moves them all.
+
+    With ``block`` the policy is always called on ``block`` rows at a time, the rows past M padded: a
+    row's numbers then never depend on how many environments run beside it or what they do (a matrix
+    product of a fixed shape treats each row alike; one of another shape may round differently).
+    Without it, one call on exactly M rows (training: the fewest operations)."""
+
+    def __init__(self, policy: Policy, envs: list[gym.Env], block: int = 0):
+        self.policy, self.envs = policy, envs
+        n = len(envs)
+        self.rows = -(-n // block) * block if block else n
+        self.block = block or self.rows
+        self.obs = np.zeros((self.rows,) + envs[0].observation_space.shape, np.float32)
+        self.prev_action = np.zeros((self.rows, policy.act_dim), np.float32)
+        self.state = self.state_before = policy.initial_state(self.rows)
+        self.episode_start = np.ones(self.rows, bool)
+        self.active = [True] * n   # an inactive environment is not stepped (its row is padding)
+
+    def begin(self, i: int, obs: np.ndarray) -> None:
+        """Environment ``i`` starts an episode at ``obs``: a zero state and a_{-1} = 0."""
+        self.obs[i] = obs
+        self.episode_start[i] = True
+        self.prev_action[i] = 0.0
+
+    def act(self, deterministic: bool = False) -> np.ndarray:
+        """One policy call per block for every row; the state moves on, ``state_before`` keeps the old one."""
+        self.state_before = self.state
+        if self.block == self.rows:
+            action, self.state = self.policy.act(self.obs, self.prev_action, self.state, self.episode_start,
+                                                 deterministic)
+        else:
+            parts = [self.policy.act(self.obs[b:b + self.block], self.prev_action[b:b + self.block],
+                                     self.state[b:b + self.block], self.episode_start[b:b + self.block],
+                                     deterministic) for b in range(0, self.rows, self.block)]
+            action = np.concatenate([a for a, _ in parts])
+            self.state = np.concatenate([h for _, h in parts])
+        self.episode_start[:] = False
+        return action
+
+    def step(self, action: np.ndarray) -> list[Outcome | Exception | None]:
+        """Steps every active environment with its row of ``action``: per environment its outcome, the
+        exception it raised (its row is left as it was), or None where it is inactive."""
+        self.prev_action[:] = action  # rows of environments that begin an episode are zeroed there
+        outcomes: list[Outcome | Exception | None] = []
+        # Hot path (~15 us of Python per env step against ~80 us of simulation): each row of the
+        # fresh ``action`` array is kept as a view, and each observation is converted once.
+        for i, env in enumerate(self.envs):
+            if not self.active[i]:
+                outcomes.append(None)
+                continue
+            try:
+                obs, reward, terminated, truncated, info = env.step(action[i])
+            except Exception as err:  # noqa: BLE001 - the caller decides what a failure costs
+                outcomes.append(err)
+                continue
+            obs = np.asarray(obs, np.float32)
+            self.obs[i] = obs
+            outcomes.append((obs, reward, terminated, truncated, info))
+        return outcomes
+
+
 class EnvLoop:
     def __init__(self, make_env: Callable[[int], gym.Env], num_envs: int, policy: Policy,
                  state_stride: int, seed: int, worker_id: int = 0):
         self.make_env = make_env
         self.envs = [make_env(i) for i in range(num_envs)]
         self.policy, self.stride, self.worker_id = policy, state_stride, worker_id
+        self.acting = Lockstep(policy, self.envs)
         self.rng = np.random.default_rng(seed)
         self.uid_rng = np.random.default_rng()  # ids must differ across restarts, so not from the seed
         self.env_crashes = 0
@@ -58,17 +127,12 @@ class EnvLoop:
         self._reset_all(seed)
 
     def _reset_all(self, seed: int) -> None:
-        n = len(self.envs)
-        self.obs = np.zeros((n,) + self.envs[0].observation_space.shape, np.float32)
-        self.eps = [_Episode() for _ in range(n)]
+        self.eps = [_Episode() for _ in self.envs]
         for i, env in enumerate(self.envs):
             self._begin(i, *env.reset(seed=seed * 1000 + self.worker_id * 100 + i))
-        self.prev_action = np.zeros((n, self.act_dim), np.float32)
-        self.state = self.policy.initial_state(n)
-        self.episode_start = np.ones(n, bool)
 
     def _begin(self, i: int, obs: np.ndarray, info: dict) -> None:
-        self.obs[i] = obs
+        self.acting.begin(i, obs)
         self.eps[i] = _Episode(obs=[np.asarray(obs, np.float32)], task_id=int(info.get("task_id", 0)),
                                version=self.policy.version)
 
@@ -91,31 +155,24 @@ class EnvLoop:
 
     def _collect(self, num_steps: int, random_actions: bool) -> tuple[list[Trajectory], list[EpisodeStats]]:
         trajs, stats = [], []
-        recurrent = bool(self.policy.hidden)
+        recurrent, acting = bool(self.policy.hidden), self.acting
         for _ in range(-(-num_steps // len(self.envs))):
-            state_before = self.state
-            action, self.state = self.policy.act(self.obs, self.prev_action, self.state, self.episode_start)
+            action = acting.act()
             if random_actions:
                 action = self.rng.uniform(self.act_low, self.act_high, action.shape).astype(np.float32)
-            self.episode_start[:] = False
-            self.prev_action[:] = action  # rows of envs that restart below are zeroed there
+            state_before = acting.state_before
             finished = False
-            # Hot path (~15 us of Python per env step against ~80 us of simulation): each row of the
-            # fresh ``action`` array is kept as a view, and each observation is converted once.
-            for i, env in enumerate(self.envs):
+            for i, outcome in enumerate(acting.step(action)):
                 ep = self.eps[i]
                 if recurrent and len(ep.actions) % self.stride == 0:
                     ep.states.append(state_before[i] if ep.actions else np.zeros_like(state_before[i]))
-                try:
-                    obs, reward, terminated, truncated, info = env.step(action[i])
-                except Exception as err:  # noqa: BLE001 - any simulator failure costs only this episode
-                    self._rebuild(i, err)
+                if isinstance(outcome, Exception):  # any simulator failure costs only this episode
+                    self._rebuild(i, outcome)
                     continue
-                obs = np.asarray(obs, np.float32)
+                obs, reward, terminated, truncated, info = outcome
                 ep.actions.append(action[i])
                 ep.rewards.append(float(reward))
                 ep.obs.append(obs)
-                self.obs[i] = obs
                 if terminated or truncated:
                     trajs.append(self._finish(ep, bool(terminated)))
                     stats.append(EpisodeStats(ep.task_id, float(np.sum(ep.rewards)), len(ep.rewards), info))
@@ -131,9 +188,6 @@ class EnvLoop:
             self._begin(i, *self.envs[i].reset())
         except Exception as err:  # noqa: BLE001
             self._rebuild(i, err)
-            return
-        self.episode_start[i] = True
-        self.prev_action[i] = 0.0
 
     def _rebuild(self, i: int, err: Exception) -> None:
         """Replaces a crashed environment; its in-flight episode is dropped."""
@@ -144,11 +198,9 @@ class EnvLoop:
             self.envs[i].close()
         except Exception:  # noqa: BLE001 - a broken env may fail to close too
             pass
-        self.envs[i] = self.make_env(i)
+        self.envs[i] = self.make_env(i)   # the same list the lockstep steps
         seed = int(self.rng.integers(2**31))
         self._begin(i, *self.envs[i].reset(seed=seed))
-        self.episode_start[i] = True
-        self.prev_action[i] = 0.0
 
     def _finish(self, ep: _Episode, terminated: bool) -> Trajectory:
         self.episodes_done += 1

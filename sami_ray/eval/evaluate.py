@@ -1,20 +1,33 @@
-"""Deterministic zero-shot evaluation, one episode at a time: the maths every evaluation runs.
+"""Deterministic zero-shot evaluation: the maths every evaluation runs.
 
 An episode starts from a zero LSTM state and a_{-1} = 0, and the context encoder is updated online
 from the first state on, exactly as in training; the actor takes the mean action. Every episode has
 its own seed, derived from (base seed, split, task, episode index), so a result does not depend on
 which worker ran it or in which order.
+
+Episodes run ``width`` at a time in lockstep (training's :class:`~sami_ray.algo.rollout.Lockstep`):
+one policy call per step for all of them, always on blocks of :data:`ACT_BLOCK` rows (finished
+episodes' rows padded), and a finished episode's environment takes the next episode at once. An
+episode's numbers therefore depend neither on its batch-mates nor on the width, the number of workers
+or the backend: each is computed in rows of the same shape, on one thread.
 """
 from __future__ import annotations
 
+import contextlib
 import zlib
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterable
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from sami_ray.algo.policy import Policy
+from sami_ray.algo.rollout import Lockstep
+
+# Rows of every evaluation policy call. 16 rows of the small -cpu networks cost about what one row
+# does (the call's fixed overhead dominates), so a narrow evaluation (render: one episode) loses little.
+ACT_BLOCK = 16
 
 
 @dataclass(frozen=True)
@@ -55,41 +68,102 @@ def episode_jobs(splits: dict[str, int], episodes: int, base_seed: int) -> list[
             for split, n in splits.items() for t in range(n) for e in range(episodes)]
 
 
-def run_episode(policy: Policy, env: gym.Env, job: EpisodeJob,
-                on_step: Callable[[gym.Env, dict], None] | None = None) -> EpisodeResult:
-    """One deterministic episode of task ``job.task_id``; ``on_step(env, info)`` sees every state (render)."""
-    obs, info = env.reset(seed=job.seed, options={"task_id": job.task_id})
-    features = dict(info.get("features", {}))
-    if on_step is not None:
-        on_step(env, info)
-    state, prev = policy.initial_state(1), np.zeros((1, policy.act_dim), np.float32)
-    start, total, length, done = np.ones(1, bool), 0.0, 0, False
-    while not done:
-        action, state = policy.act(np.asarray(obs, np.float32)[None], prev, state, start, True)
-        obs, reward, terminated, truncated, info = env.step(action[0])
-        prev, start = action.astype(np.float32), np.zeros(1, bool)
-        total, length, done = total + float(reward), length + 1, terminated or truncated
+@dataclass
+class _Running:
+    """An episode in progress in one environment of the lockstep."""
+    job: EpisodeJob
+    features: dict[str, Any]
+    total: float = 0.0
+    length: int = 0
+
+
+@contextlib.contextmanager
+def one_thread() -> Iterator[None]:
+    """torch on one thread for the block: a matrix product split over threads may round differently."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(threads)
+
+
+def run_lockstep(policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob],
+                 on_step: Callable[[int, gym.Env, dict], None] | None = None,
+                 on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
+    """Every episode of ``jobs``, ``len(envs)`` at a time (all jobs of the environments' split), in
+    the order they finish. ``on_step(slot, env, info)`` sees every state (render); ``on_result`` each
+    finished episode (progress)."""
+    queue, results = iter(jobs), []
+    acting = Lockstep(policy, envs, ACT_BLOCK)
+    running: list[_Running | None] = [None] * len(envs)
+
+    def start(i: int) -> None:
+        job = next(queue, None)
+        acting.active[i] = job is not None
+        if job is None:
+            running[i] = None
+            return
+        obs, info = envs[i].reset(seed=job.seed, options={"task_id": job.task_id})
+        acting.begin(i, np.asarray(obs, np.float32))
+        running[i] = _Running(job, dict(info.get("features", {})))
         if on_step is not None:
-            on_step(env, info)
-    context = policy.context(np.asarray(obs, np.float32)[None], prev, state)[0]
-    success = info.get("is_success")
-    return EpisodeResult(job.split, job.task_id, job.episode, job.seed, total, length, features,
-                         None if success is None else bool(success), info.get("skill"),
+            on_step(i, envs[i], info)
+
+    with one_thread(), torch.inference_mode():
+        for i in range(len(envs)):
+            start(i)
+        while any(acting.active):
+            action = acting.act(deterministic=True)
+            for i, outcome in enumerate(acting.step(action)):
+                if outcome is None:
+                    continue
+                if isinstance(outcome, Exception):  # an evaluation has no episode to spare
+                    raise outcome
+                obs, reward, terminated, truncated, info = outcome
+                episode = running[i]
+                episode.total, episode.length = episode.total + float(reward), episode.length + 1
+                if on_step is not None:
+                    on_step(i, envs[i], info)
+                if terminated or truncated:
+                    results.append(_result(policy, acting, i, episode, info))
+                    if on_result is not None:
+                        on_result(results[-1])
+                    start(i)
+    return results
+
+
+def _result(policy: Policy, acting: Lockstep, i: int, episode: _Running, info: dict) -> EpisodeResult:
+    """The finished episode in row ``i``, with the encoder's context after its last state."""
+    context = policy.context(acting.obs[i:i + 1], acting.prev_action[i:i + 1], acting.state[i:i + 1])[0]
+    success, job = info.get("is_success"), episode.job
+    return EpisodeResult(job.split, job.task_id, job.episode, job.seed, episode.total, episode.length,
+                         episode.features, None if success is None else bool(success), info.get("skill"),
                          [float(x) for x in context])
 
 
 class EpisodeRunner:
-    """A policy and one environment per split (built on first use by ``make_env(split)``), reused for
-    every episode it runs: what an evaluation worker holds."""
+    """A policy and ``width`` environments per split (built on first use by ``make_env(split)``),
+    reused for every episode it runs: what an evaluation worker holds."""
 
-    def __init__(self, policy: Policy, make_env: Callable[[str], gym.Env]):
-        self.policy, self.make_env = policy, make_env
-        self.envs: dict[str, gym.Env] = {}
+    def __init__(self, policy: Policy, make_env: Callable[[str], gym.Env], width: int):
+        self.policy, self.make_env, self.width = policy, make_env, width
+        self.envs: dict[str, list[gym.Env]] = {}
 
-    def run(self, jobs: Iterable[EpisodeJob]) -> list[EpisodeResult]:
-        out = []
-        for job in jobs:
-            if job.split not in self.envs:
-                self.envs[job.split] = self.make_env(job.split)
-            out.append(run_episode(self.policy, self.envs[job.split], job))
-        return out
+    def run(self, jobs: Sequence[EpisodeJob], on_result: Callable[[EpisodeResult], None] | None = None
+            ) -> list[EpisodeResult]:
+        """Every job, split by split; results in the jobs' order."""
+        out: list[EpisodeResult] = []
+        for split in dict.fromkeys(job.split for job in jobs):
+            mine = [job for job in jobs if job.split == split]
+            envs = self.envs.setdefault(split, [])
+            envs += [self.make_env(split) for _ in range(min(self.width, len(mine)) - len(envs))]
+            out += run_lockstep(self.policy, envs[:len(mine)], mine, on_result=on_result)
+        order = {(job.split, job.task_id, job.episode): n for n, job in enumerate(jobs)}
+        return sorted(out, key=lambda r: order[(r.split, r.task_id, r.episode)])
+
+    def close(self) -> None:
+        for envs in self.envs.values():
+            for env in envs:
+                env.close()
+        self.envs.clear()

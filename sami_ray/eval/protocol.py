@@ -25,11 +25,15 @@ JobRunner = Callable[[Config, EnvSpec, tuple[int, Weights], dict[str, TaskSet], 
 
 def run_in_process(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
                    jobs: list[EpisodeJob], progress: bool) -> list[EpisodeResult]:
-    """Every job here, one after another (no Ray: the in-process backend's final evaluation)."""
+    """Every job here, ``eval.width`` at a time (no Ray: the in-process backend's final evaluation)."""
     policy = Policy(cfg, env)
     policy.load_weights(*weights)
-    runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]))
-    return runner.run(tqdm(jobs, desc="eval", unit="episode", disable=not progress, dynamic_ncols=True))
+    runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]), cfg.eval.width)
+    with tqdm(total=len(jobs), desc="eval", unit="episode", disable=not progress, dynamic_ncols=True) as bar:
+        try:
+            return runner.run(jobs, on_result=lambda _: bar.update())
+        finally:
+            runner.close()
 
 
 def evaluate_checkpoint(run: Run, ckpt: Path, task_sets: dict[str, TaskSet], episodes: int,

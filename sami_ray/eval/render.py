@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sami_ray.algo.policy import Policy
-from sami_ray.eval.evaluate import EpisodeJob, episode_seed, eval_seed, run_episode
+from sami_ray.eval.evaluate import EpisodeJob, episode_seed, eval_seed, run_lockstep
 from sami_ray.eval.runs import EvalError, Run, acting_weights, run_env
 from sami_ray.eval.targets import make_target_env
 from sami_ray.tasks.tasksets import TaskSet
@@ -114,12 +114,12 @@ def record(policy: Policy, env, job: EpisodeJob, tile_size: tuple[int, int], max
     """Frames of one episode: the reset state and each step's (at most ``max_steps`` steps; 0 = all)."""
     frames: list[np.ndarray] = []
 
-    def on_step(env, info: dict) -> None:
+    def on_step(_: int, env, info: dict) -> None:
         if not max_steps or len(frames) <= max_steps:
             text = caption(info.get("features", {}), info.get("skill"), job.task_id)
             frames.append(annotate(env.render(), text, tile_size))
 
-    run_episode(policy, env, job, on_step)
+    run_lockstep(policy, [env], [job], on_step)  # the evaluation's episode, as the evaluation runs it
     return frames
 
 

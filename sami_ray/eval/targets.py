@@ -11,8 +11,8 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from sami_ray.config import Config
-from sami_ray.tasks.env import TaskEnv
+from sami_ray.config import Config, terminate_when_unhealthy
+from sami_ray.tasks.env import task_set_env
 from sami_ray.tasks.families import get_family
 from sami_ray.tasks.features import TaskError
 from sami_ray.tasks.tasksets import (RUN_TASKS_FILE, Task, TaskSet, load_task_sets, parse_task_sets,
@@ -115,7 +115,8 @@ def train_range(cfg: Config, feature: str) -> tuple[float, float]:
 
 
 def make_target_env(cfg: Config, task_set: TaskSet, render_mode: str | None = None) -> gym.Env:
-    """TimeLimit(TaskEnv(base)) on any task set of the run's family, built like the run's own envs."""
-    fam = get_family(cfg.env.family)
-    env = TaskEnv(fam.make_base(render_mode=render_mode), fam, task_set, cfg.env.expose_context)
-    return gym.wrappers.TimeLimit(env, cfg.env.max_episode_steps or fam.max_episode_steps)
+    """TimeLimit(TaskEnv(base)) on any task set of the run's family, built like the run's own envs
+    (episode length, the context in the observation, early termination)."""
+    return task_set_env(get_family(cfg.env.family), task_set, max_episode_steps=cfg.env.max_episode_steps or None,
+                        expose_context=cfg.env.expose_context, render_mode=render_mode,
+                        terminate_when_unhealthy=terminate_when_unhealthy(cfg))

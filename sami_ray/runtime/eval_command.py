@@ -6,6 +6,7 @@ import argparse
 import dataclasses
 from pathlib import Path
 
+from sami_ray.config import EVAL_WIDTH_MAX as WIDTH_MAX
 from sami_ray.ending import eval_ending, json_text, stdout_for_json
 from sami_ray.eval.runs import EvalError, Run, open_run, resolve_checkpoint
 from sami_ray.eval.targets import (SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target,
@@ -26,6 +27,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--plot", type=Path, help="the sweep's figure (default: <run>/eval/<ckpt>/sweep-<feature>.png "
                                              "for one run, sweep-<feature>.png here for several)")
     p.add_argument("--workers", type=int, default=0, help="evaluation actors; 0 = one per CPU")
+    p.add_argument("--width", type=int, default=0,
+                   help="episodes per worker in lockstep (speed only); 0 = the run's eval.width")
     p.add_argument("--address", default="", help="Ray address to join; empty = start Ray in-process")
     p.add_argument("--backend", choices=("ray", "inprocess"), default="ray",
                    help="ray = evaluation actors; inprocess = every episode in this process, no Ray (beside "
@@ -46,6 +49,14 @@ def _targets(run: Run, args: argparse.Namespace) -> dict[str, TaskSet]:
     return run_splits(run.cfg, names, run.path)
 
 
+def _with_width(run: Run, width: int) -> Run:
+    """The run with its config's ``eval.width`` replaced by ``--width`` (0 keeps it)."""
+    if not width:
+        return run
+    return dataclasses.replace(run, cfg=dataclasses.replace(run.cfg, eval=dataclasses.replace(run.cfg.eval,
+                                                                                          width=width)))
+
+
 def _init_ray(run: Run, address: str) -> None:
     from sami_ray.runtime.driver import init_ray
 
@@ -54,11 +65,12 @@ def _init_ray(run: Run, address: str) -> None:
 
 
 def eval_command(args: argparse.Namespace) -> int:
-    if args.episodes < 1 or args.workers < 0:
-        raise EvalError(f"--episodes={args.episodes} --workers={args.workers}: allowed episodes >= 1, workers >= 0")
+    if args.episodes < 1 or args.workers < 0 or not 0 <= args.width <= WIDTH_MAX:
+        raise EvalError(f"--episodes={args.episodes} --workers={args.workers} --width={args.width}: allowed "
+                        f"episodes >= 1, workers >= 0, 0 <= width <= {WIDTH_MAX}")
     if args.backend == "inprocess" and args.address:
         raise EvalError(f"--backend inprocess --address {args.address}: the in-process backend joins no cluster")
-    runs = [open_run(p) for p in args.run_dirs]
+    runs = [_with_width(open_run(p), args.width) for p in args.run_dirs]
     plan = [(run, resolve_checkpoint(run, args.checkpoint), _targets(run, args)) for run in runs]
     with stdout_for_json(args.json) as out:
         evaluated = _evaluate(plan, runs[0], args)

@@ -2,8 +2,9 @@
 
 The per-episode maths is :mod:`sami_ray.eval.evaluate` and the protocol (jobs, files, summaries)
 :mod:`sami_ray.eval.protocol`; this module only fans the episodes of every (split, task, episode) out
-to ``workers`` actors in small chunks and keeps each actor two chunks ahead. Each episode has its own
-seed, so the results do not depend on the number of workers.
+to ``workers`` actors in chunks of up to ``eval.width`` episodes (each actor runs a chunk in lockstep)
+and keeps each actor two chunks ahead. Each episode has its own seed and is computed alike at any
+width, so the results do not depend on the number of workers.
 """
 from __future__ import annotations
 
@@ -32,7 +33,7 @@ class EvalWorker:
         _limit_threads(1)
         policy = Policy(cfg, env)
         policy.load_weights(*weights)
-        self.runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]))
+        self.runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]), cfg.eval.width)
 
     def run(self, jobs: list[EpisodeJob]) -> list[EpisodeResult]:
         return self.runner.run(jobs)
@@ -48,7 +49,8 @@ def run_parallel(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_s
                  progress: bool = True) -> list[EpisodeResult]:
     """Every job, on ``workers`` actors; results sorted by (split, task, episode)."""
     n = max(1, min(workers, len(jobs)))
-    size = max(1, min(20, -(-len(jobs) // (n * CHUNKS_PER_WORKER))))
+    # a chunk fills an actor's lockstep, unless there are too few episodes to balance the actors
+    size = max(1, min(cfg.eval.width, -(-len(jobs) // (n * CHUNKS_PER_WORKER))))
     chunks = iter([jobs[i:i + size] for i in range(0, len(jobs), size)])
     weights_ref = ray.put(weights)
     actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref)

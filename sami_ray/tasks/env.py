@@ -116,6 +116,14 @@ def make_task_env(family: str, split: str = "train", *, task_file: str | None = 
         sets = load_task_sets(fam.name, fam.features(), task_file)
     if split not in sets:
         raise TaskError(f"unknown split {split!r} for {fam.name}: choose one of {', '.join(sets)}")
+    return task_set_env(fam, sets[split], max_episode_steps=max_episode_steps, expose_context=expose_context,
+                        render_mode=render_mode, terminate_when_unhealthy=terminate_when_unhealthy)
+
+
+def task_set_env(fam: TaskFamily, task_set: TaskSet, *, max_episode_steps: int | None = None,
+                 expose_context: bool = False, render_mode: str | None = None,
+                 terminate_when_unhealthy: bool | None = None) -> gym.Env:
+    """TimeLimit(TaskEnv(base env)) on one task set: every task env, of training or evaluation, is this."""
     base = fam.make_base(render_mode=render_mode, terminate_when_unhealthy=terminate_when_unhealthy)
-    env = TaskEnv(base, fam, sets[split], expose_context)
+    env = TaskEnv(base, fam, task_set, expose_context)
     return gym.wrappers.TimeLimit(env, max_episode_steps or fam.max_episode_steps)
