@@ -48,10 +48,11 @@ class LoopbackHead:
         t = self.tmp
         script = (f"{head_command(self.ports, self.temp_dir)} > {t}/start.log 2>&1; touch {t}/started; "
                   f"while [ ! -e {t}/stop ]; do sleep 0.3; done; ray stop > {t}/stop.log 2>&1; "
-                  # processes that are already exiting get 30 s to be gone: multiprocessing's resource
+                  # processes that are already exiting get 120 s to be gone: multiprocessing's resource
                   # tracker, and the dashboard's forkserver, end only after the last process that used
-                  # them has died, which on a loaded 2-core host took over 10 s
-                  f"for i in $(seq 150); do ps -eo pid=,stat=,etimes=,args= | grep -v -e ' ps -eo' -e ' sleep ' -e ' grep '"
+                  # them has died, which on a loaded 2-core host took over 10 s, and a worker beside a
+                  # CPU burner was still tearing its memory down (running, its command line gone) 30 s on
+                  f"for i in $(seq 600); do ps -eo pid=,stat=,etimes=,args= | grep -v -e ' ps -eo' -e ' sleep ' -e ' grep '"
                   f" -e ' seq ' > {t}/after_stop.txt; [ $(wc -l < {t}/after_stop.txt) -le 1 ] && break; "
                   f"sleep 0.2; done; "
                   f"python -c 'import ray; ray.init(address=\"local\", num_cpus=1, include_dashboard=False, "
@@ -71,7 +72,7 @@ class LoopbackHead:
     def stop(self) -> dict:
         """`ray stop` in the head's namespace; what was left, and how the next `ray.init` went."""
         (self.tmp / "stop").touch()
-        self.proc.wait(timeout=180)
+        self.proc.wait(timeout=600)  # `ray stop`, up to 120 s for exiting processes, one `ray.init`
         left = [line for line in (self.tmp / "after_stop.txt").read_text().splitlines()
                 if "ps -eo" not in line and not line.strip().startswith("1 ")]
         return {"left": left, "next_init_rc": int((self.tmp / "next_init.rc").read_text()),
