@@ -88,13 +88,15 @@ def run_once(tests: list[str], keyword: str, junit: Path, extra_env: dict | None
     return outcomes
 
 
-def _commit() -> str:
-    """The checkout's commit, with ``+`` where it has uncommitted changes."""
+def _commit(own: list[Path]) -> str:
+    """The checkout's commit, with ``+`` where it has uncommitted changes other than the soak's own
+    result files ``own`` (which it rewrites after every run)."""
     def git(*args: str) -> str:
         done = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
         return done.stdout.strip() if done.returncode == 0 else ""
     head = git("rev-parse", "--short", "HEAD") or "unknown"
-    return head + ("+" if git("status", "--porcelain", "--untracked-files=no") else "")
+    mine = [f":(exclude){p.resolve()}" for p in own]
+    return head + ("+" if git("status", "--porcelain", "--untracked-files=no", "--", ".", *mine) else "")
 
 
 def write(results: dict, out: Path) -> None:
@@ -133,7 +135,8 @@ def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path,
                     break
                 condition = results["conditions"][name]
                 junit = Path(tmp) / f"{name}-{len(condition['runs'])}.xml"
-                started, commit, t0 = time.strftime("%Y-%m-%d %H:%M:%S"), _commit(), time.monotonic()
+                started, commit, t0 = (time.strftime("%Y-%m-%d %H:%M:%S"), _commit([out, out.with_suffix(".json")]),
+                                        time.monotonic())
                 if name == "loaded":
                     with Burner(os.cpu_count() or 2):
                         outcomes = run_once(tests, keyword, junit, LOADED_ENV)
