@@ -1,8 +1,14 @@
 import os
+import signal
 
 import pytest
 
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
+# A suite started in the background of a script (`... &`) inherits SIGINT ignored, and so would every
+# command it starts; sami-ray rightly keeps an ignored SIGINT ignored, and the Ctrl-C tests would hang.
+# With a handler here, the commands the tests start get the default again (exec resets handled signals).
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session")
