@@ -38,14 +38,10 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 import torch  # noqa: E402
 
 from bench_configs import config, manipulation_tasks_dir  # noqa: E402
+from bench_throughput import _premade_batch as premade_batch  # noqa: E402
 from benchlib import RESULTS, ROOT, machine, machine_line, markdown_table, today, write_results  # noqa: E402
 from sami_ray import metrics as M  # noqa: E402
-from sami_ray.algo.learner import Learner  # noqa: E402
-from sami_ray.algo.policy import Policy  # noqa: E402
-from sami_ray.algo.rollout import EnvLoop  # noqa: E402
-from sami_ray.algo.specs import env_factory, probe_env  # noqa: E402
 from sami_ray.config import Config  # noqa: E402
-from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 
 METHODS = ("tesac", "satesac")
 PRECISIONS = ("fp32", "tf32", "bf16")
@@ -72,18 +68,6 @@ def set_tf32(on: bool) -> None:
     torch.backends.cudnn.allow_tf32 = on
 
 
-def premade_batch(cfg: Config, device: str, data_steps: int):
-    """A learner on ``device`` and one replay batch of random-action trajectories, as tensors there."""
-    env = probe_env(cfg)
-    learner = Learner(cfg, env, device)
-    loop = EnvLoop(env_factory(cfg), 4, Policy(cfg, env), cfg.replay.state_stride, seed=0)
-    trajs, _ = loop.collect(data_steps, random_actions=True)
-    replay = TrajectoryReplay(cfg, env)
-    for traj in trajs:
-        replay.add(traj)
-    return learner, learner.to_device(replay.sample())
-
-
 def _sync(device: str) -> None:
     if device == "cuda":
         torch.cuda.synchronize()
@@ -93,7 +77,7 @@ def bench_update(scale: str, method: str, precision: str, mode: str, device: str
     """One learner row: updates/s of ``mode`` (eager, compiled, cudagraphs) after its warm-up (and compile)."""
     set_tf32(precision == "tf32")
     cfg = scale_config(scale, method, precision, dry)
-    learner, batch = premade_batch(cfg, device, 600 if dry else (3000 if scale == "full-batch" else 8000))
+    learner, _, _, batch = premade_batch(cfg, 600 if dry else (3000 if scale == "full-batch" else 8000), device)
     update = learner.update
     if mode != "eager":
         backend = "eager" if dry else "inductor"

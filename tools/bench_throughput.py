@@ -144,16 +144,18 @@ def bench_evaluation(family: str, width: int, episodes: int) -> dict:
                      f"1 thread")
 
 
-def _random_trajectories(cfg: Config, steps: int) -> tuple[list, Learner]:
-    learner = Learner(cfg, probe_env(cfg))
+def _random_trajectories(cfg: Config, steps: int, device: str = "cpu") -> tuple[list, Learner]:
+    learner = Learner(cfg, probe_env(cfg), device)
     loop = EnvLoop(env_factory(cfg), 4, Policy.from_learner(learner), cfg.replay.state_stride, seed=0)
     trajs, _ = loop.collect(steps, random_actions=True)
     return trajs, learner
 
 
-def _premade_batch(cfg: Config, data_steps: int) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
-    """A learner, random-action trajectories, one replay batch of them (numpy) and that batch as tensors."""
-    trajs, learner = _random_trajectories(cfg, data_steps)
+def _premade_batch(cfg: Config, data_steps: int, device: str = "cpu"
+                   ) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
+    """A learner on ``device``, random-action trajectories, one replay batch of them (numpy) and that
+    batch as tensors there."""
+    trajs, learner = _random_trajectories(cfg, data_steps, device)
     replay = TrajectoryReplay(cfg, probe_env(cfg))
     for traj in trajs:
         replay.add(traj)
