@@ -106,7 +106,7 @@ def train_ending(summary: dict) -> str:
 
 def _rates(summary: dict) -> tuple[str, str]:
     steady, whole = summary.get("steady") or {}, summary.get("rates") or {}
-    if steady.get("env_steps", 0) > 0:  # a run too short to reach the steady regime has none
+    if steady:  # a run too short to reach the steady regime has none
         return "steady rates", f"{sig(steady['env_steps_per_s'])} env steps/s, {sig(steady['updates_per_s'])} updates/s"
     return ("rates (whole run)", f"{sig(whole.get('perf/env_steps_per_s'))} env steps/s, "
                                  f"{sig(whole.get('perf/updates_per_s'))} updates/s")

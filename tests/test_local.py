@@ -61,6 +61,24 @@ def test_in_process_run_keeps_the_schedule_and_its_steady_rates_agree(tmp_path):
     assert ratio == pytest.approx(steady["updates"] / steady["env_steps"])
 
 
+def test_a_steady_window_without_env_steps_is_no_steady_rate(tmp_path):
+    """A run that catches up at its last sampled chunk has a window of zero env steps: it reports no
+    steady rates (the whole run's stand in), not a rate of 0."""
+    from sami_ray.runtime.reporter import Reporter
+
+    reporter = Reporter(pendulum(tmp_path, "steady"), tmp_path, 0, 0)
+    try:
+        reporter.booked(400, 0, caught_up=False)
+        assert reporter.steady() == {}
+        reporter.booked(800, 40, caught_up=True)
+        reporter.booked(800, 80, caught_up=True)  # the final drain: updates, no env steps
+        assert reporter.steady() == {}
+        reporter.booked(1000, 100, caught_up=True)
+        assert reporter.steady()["env_steps"] == 200 and reporter.steady()["updates"] == 60
+    finally:
+        reporter.close()
+
+
 def test_the_driver_keeps_at_most_a_ring_of_acknowledged_uids():
     from sami_ray.runtime.dispatch import Counters, Dispatcher
 

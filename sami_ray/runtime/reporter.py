@@ -70,7 +70,9 @@ class Reporter:
         return time.monotonic() - self.t0
 
     def steady(self) -> dict:
-        if self.window is None:
+        """The rates between the first caught-up booking and the last one that brought env steps; empty
+        where the run never got that far or no env steps came after it (a run too short to measure)."""
+        if self.window is None or self.last[1] <= self.window[1]:
             return {}
         (t0, steps0, updates0), (t1, steps1, updates1) = self.window, self.last
         dt = max(t1 - t0, 1e-9)
