@@ -73,6 +73,23 @@ def test_iqm_and_improvement_match_rliable_on_fixed_numbers():
     assert p == pytest.approx(metrics.probability_of_improvement(x, y)) and p_low <= p <= p_high
 
 
+@pytest.mark.parametrize("runs_x, runs_y, tasks, levels", [(3, 3, 4, 0), (5, 2, 7, 3), (1, 4, 1, 2), (6, 6, 3, 0)])
+def test_probability_of_improvement_is_rliables_number(runs_x, runs_y, tasks, levels):
+    """Continuous scores, ties (few levels), unequal run counts and a task whose columns are equal."""
+    from rliable import metrics
+
+    rng = np.random.default_rng(runs_x * 100 + tasks)
+    draw = (lambda n: rng.integers(0, levels, (n, tasks)).astype(float)) if levels else (
+        lambda n: rng.normal(size=(n, tasks)))
+    x, y = draw(runs_x), draw(runs_y)
+    if runs_x == runs_y:
+        y[:, 0] = x[:, 0]  # rliable's special case: equal columns are 0.5
+    assert stats.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y),
+                                                                   rel=1e-12, abs=1e-12)
+    x[0, 0] = np.nan
+    assert np.isnan(stats.probability_of_improvement(x, y)) and np.isnan(metrics.probability_of_improvement(x, y))
+
+
 def test_fetch_heatmap_counts_success_and_skills_per_cell(tmp_path):
     cells = [(0.1, 1.0, True, "push"), (0.1, 1.0, False, "push"), (0.1, 1.0, True, "pick&place"),
              (30.0, 30.0, False, "roll"), (1.0, 30.0, True, "pick&place")]

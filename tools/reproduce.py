@@ -50,7 +50,7 @@ SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.tr
              "runtime.chunk_steps": 200, "log.checkpoint_every": 600,
              "runtime.backend": "inprocess"}
 EPISODES = {"smoke": 1, "small": 10, "paper": 100}  # evaluation episodes per task
-POLL_S = {"smoke": 5.0, "small": 20.0, "paper": 60.0}  # how often finished runs are looked for
+POLL_S = {"smoke": 1.0, "small": 20.0, "paper": 60.0}  # how often finished runs are looked for
 BOOTSTRAP = {"smoke": 200, "small": 2000, "paper": 2000}  # replications of the report's CIs
 
 

@@ -5,7 +5,8 @@
 - Welch's two-sample t-test between each Sa-method and its base (``scipy.stats.ttest_ind``,
   ``equal_var=False``);
 - the interquartile mean over runs x tasks with stratified-bootstrap confidence intervals, and the
-  probability of improvement, both from ``rliable``.
+  probability of improvement, both by ``rliable``'s bootstrap (the probability itself computed here,
+  checked against ``rliable.metrics.probability_of_improvement`` in the tests).
 """
 from __future__ import annotations
 
@@ -121,11 +122,22 @@ def iqm_intervals(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
     return {k: (float(point[k][0]), float(interval[k][0, 0]), float(interval[k][1, 0])) for k in scores}
 
 
+def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
+    """rliable's probability of improvement, the same number in one array operation: per task, the
+    Mann-Whitney U of x's runs over y's divided by their product (P(X > Y) + P(X = Y) / 2), averaged
+    over tasks. rliable makes one scipy call per task, which inside a bootstrap of 2000 replications
+    made most of a report's time; a NaN anywhere gives NaN, as there."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    if np.isnan(x).any() or np.isnan(y).any():
+        return float("nan")
+    pairs_x, pairs_y = x[:, None, :], y[None, :, :]
+    per_task = (pairs_x > pairs_y).mean(axis=(0, 1)) + 0.5 * (pairs_x == pairs_y).mean(axis=(0, 1))
+    return float(per_task.mean())
+
+
 def improvement_probability(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
                             ) -> tuple[float, float, float]:
     """P(X > Y) (rliable's probability of improvement) with its bootstrap CI; x, y are (runs x tasks)."""
-    from rliable import metrics
-
-    point, interval = _bootstrap({"x,y": (x, y)}, lambda a, b: np.array([metrics.probability_of_improvement(a, b)]),
+    point, interval = _bootstrap({"x,y": (x, y)}, lambda a, b: np.array([probability_of_improvement(a, b)]),
                                  reps, seed)
     return float(point["x,y"][0]), float(interval["x,y"][0, 0]), float(interval["x,y"][1, 0])
