@@ -13,7 +13,9 @@ hands the first signal to that phase instead of raising. Nothing here imports Ra
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
+import sys
 import threading
 from typing import Callable, Iterator
 
@@ -95,3 +97,26 @@ def quiet_exit() -> None:
     if threading.current_thread() is threading.main_thread():
         for sig in SIGNALS:
             signal.signal(sig, signal.SIG_IGN)
+
+
+def exit_when_an_exit_is_swallowed() -> None:
+    """Makes a ``SystemExit`` that Python would swallow end the process as it asked. A signal handler
+    that raises it (Ray's, on the SIGTERM with which a raylet ends a worker whose actor is done) can
+    land while a weakref callback or a ``__del__`` runs; Python then prints "Exception ignored ...
+    Traceback" (on the driver's console, in a run that went well) and the process lives on until
+    SIGKILL. Process-wide, so it may be set from any thread (a Tune trial's function runs in one)."""
+    if getattr(sys.unraisablehook, "exits_on_swallowed_exit", False):
+        return
+    previous = sys.unraisablehook
+
+    def hook(unraisable) -> None:
+        if isinstance(unraisable.exc_value, SystemExit):
+            code = unraisable.exc_value.code
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
+            os._exit(code if isinstance(code, int) else 1)
+        previous(unraisable)
+
+    hook.exits_on_swallowed_exit = True
+    sys.unraisablehook = hook

@@ -94,3 +94,38 @@ def test_a_signal_after_the_exit_code_is_decided_leaves_it_standing():
     proc.stdin.flush()
     proc.communicate(timeout=60)
     assert proc.returncode == 7
+
+
+SWALLOWED = textwrap.dedent("""
+    import os, signal, sys, weakref
+    from sami_ray import stopping
+
+    def rays_handler(signum, frame):  # what a Ray worker's SIGTERM handler does
+        raise SystemExit(1)
+
+    signal.signal(signal.SIGTERM, rays_handler)
+    if sys.argv[1] == "hooked":
+        stopping.exit_when_an_exit_is_swallowed()
+
+    class Thing:
+        pass
+
+    def callback(_ref):  # the signal lands while a weakref callback runs, whose exceptions Python swallows
+        os.kill(os.getpid(), signal.SIGTERM)
+        for _ in range(100_000):
+            pass
+
+    thing = Thing()
+    ref = weakref.ref(thing, callback)
+    del thing
+    print("lived on", flush=True)
+""")
+
+
+@pytest.mark.parametrize("mode", ["plain", "hooked"])
+def test_an_exit_that_python_would_swallow_ends_the_process_without_a_traceback(mode):
+    done = subprocess.run([sys.executable, "-c", SWALLOWED, mode], capture_output=True, text=True, timeout=120)
+    if mode == "plain":  # the failure it prevents: a printed traceback and a process that lives on
+        assert "Traceback" in done.stderr and "lived on" in done.stdout and done.returncode == 0
+    else:
+        assert (done.returncode, done.stdout, done.stderr) == (1, "", "")

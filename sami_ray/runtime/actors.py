@@ -18,6 +18,7 @@ from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.replay.durable import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
 from sami_ray.runtime.parts import LearnerPart, RolloutPart
+from sami_ray.stopping import exit_when_an_exit_is_swallowed
 
 # Batches per replay round trip: the fetch (submit, get) costs ~0.3 ms, ~3% of a small SAC update.
 PREFETCH_BATCHES = 4
@@ -31,9 +32,13 @@ def _replay_handle(replay: ReplayRef) -> ray.actor.ActorHandle:
     return ray.get_actor(replay) if isinstance(replay, str) else replay
 
 
-def _limit_threads(n: int) -> None:
-    torch.set_num_threads(n)
-    os.environ["OMP_NUM_THREADS"] = str(n)
+def setup_actor_process(threads: int | None) -> None:
+    """What every actor's process needs first: its thread budget (None: torch's default) and an exit
+    that Ray's SIGTERM cannot turn into a printed traceback (see ``stopping``)."""
+    exit_when_an_exit_is_swallowed()
+    if threads is not None:
+        torch.set_num_threads(threads)
+        os.environ["OMP_NUM_THREADS"] = str(threads)
 
 
 @ray.remote
@@ -42,6 +47,7 @@ class ReplayActor:
 
     def __init__(self, cfg: Config, env: EnvSpec, log_dir: str | None = None, fsync: bool = False,
                  snapshot_every: int = 0):
+        setup_actor_process(None)
         self.part = DurableReplay(TrajectoryReplay(cfg, env), TrajectoryLog(log_dir, fsync) if log_dir else None,
                                   snapshot_every)
 
@@ -68,7 +74,7 @@ class RolloutWorker:
 
     def __init__(self, cfg: Config, env: EnvSpec, worker_id: int, replay: ReplayRef,
                  tasks: dict | None = None):
-        _limit_threads(1)
+        setup_actor_process(1)
         self.part = RolloutPart(cfg, env, worker_id, tasks)
         self.replay, self.max_inflight = _replay_handle(replay), cfg.runtime.max_inflight_inserts
         self.inflight: dict[ray.ObjectRef, int] = {}  # insert -> trajectory uid
@@ -104,7 +110,7 @@ class LearnerActor:
 
     def __init__(self, cfg: Config, env: EnvSpec, replay: ReplayRef, threads: int, device: str,
                  run_dir: str | None = None, max_consecutive_skips: int = 100):
-        _limit_threads(threads)
+        setup_actor_process(threads)
         self.part = LearnerPart(cfg, env, device, run_dir, max_consecutive_skips)
         self.replay = _replay_handle(replay)
         self.batches: deque = deque()                   # fetched, not yet trained on

@@ -18,7 +18,7 @@ from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner
 from sami_ray.eval.protocol import JobRunner
 from sami_ray.eval.runs import Weights
 from sami_ray.eval.targets import make_target_env
-from sami_ray.runtime.actors import _limit_threads
+from sami_ray.runtime.actors import setup_actor_process
 from sami_ray.tasks.tasksets import TaskSet
 
 CHUNKS_PER_WORKER = 8   # enough chunks to balance uneven episode lengths (early success ends Fetch)
@@ -30,7 +30,7 @@ class EvalWorker:
     """A thin shell around :class:`~sami_ray.eval.evaluate.EpisodeRunner`."""
 
     def __init__(self, cfg: Config, env: EnvSpec, task_sets: dict[str, TaskSet], weights: tuple):
-        _limit_threads(1)
+        setup_actor_process(1)
         policy = Policy(cfg, env)
         policy.load_weights(*weights)
         self.runner = EpisodeRunner(policy, lambda split: make_target_env(cfg, task_sets[split]), cfg.eval.width)
