@@ -1,10 +1,11 @@
 """How a command stops: SIGTERM (``kill``) and SIGINT (Ctrl-C) both ask for a clean stop.
 
-The first signal raises :class:`KeyboardInterrupt` in the main thread, which every long phase already
-turns into a clean ending (a training session writes its final checkpoint; a command prints one line
-and exits 130). Signals after the first are only recorded: the stop they asked for is under way, and a
-second exception raised inside its clean-up (a ``finally`` that waits for a child process) would leave
-that child behind. ``kill -9`` still ends a command at once.
+The first signal raises :class:`StopRequested` (a ``KeyboardInterrupt``) in the main thread, which
+every long phase already turns into a clean ending (a training session writes its final checkpoint; a
+command prints one line and exits 130); where Python would swallow it (it landed in a weakref
+callback), it is raised again. Signals after the first are only recorded: the stop they asked for is
+under way, and a second exception raised inside its clean-up (a ``finally`` that waits for a child
+process) would leave that child behind. ``kill -9`` still ends a command at once.
 
 While a phase that has its own graceful stop runs (Ray Tune's experiment loop), :func:`deferred_to`
 hands the first signal to that phase instead of raising. Nothing here imports Ray (the runtime keeps
@@ -12,6 +13,7 @@ hands the first signal to that phase instead of raising. Nothing here imports Ra
 """
 from __future__ import annotations
 
+import _thread
 import contextlib
 import os
 import signal
@@ -26,6 +28,10 @@ _received: list[int] = []
 _defer_to: list[Callable[[], None]] = []
 
 
+class StopRequested(KeyboardInterrupt):
+    """The first stop signal, as the interrupt every long phase turns into a clean ending."""
+
+
 def _on_signal(signum: int, frame) -> None:
     _received.append(signum)
     if len(_received) > 1:
@@ -33,7 +39,7 @@ def _on_signal(signum: int, frame) -> None:
     if _defer_to:
         _defer_to[-1]()
         return
-    raise KeyboardInterrupt
+    raise StopRequested
 
 
 def install() -> None:
@@ -43,6 +49,7 @@ def install() -> None:
     thread) this does nothing."""
     if threading.current_thread() is not threading.main_thread():
         return
+    guard_swallowed_stops()
     for sig in SIGNALS:
         if signal.getsignal(sig) is not signal.SIG_IGN:
             signal.signal(sig, _on_signal)
@@ -99,24 +106,32 @@ def quiet_exit() -> None:
             signal.signal(sig, signal.SIG_IGN)
 
 
-def exit_when_an_exit_is_swallowed() -> None:
-    """Makes a ``SystemExit`` that Python would swallow end the process as it asked. A signal handler
-    that raises it (Ray's, on the SIGTERM with which a raylet ends a worker whose actor is done) can
-    land while a weakref callback or a ``__del__`` runs; Python then prints "Exception ignored ...
-    Traceback" (on the driver's console, in a run that went well) and the process lives on until
-    SIGKILL. Process-wide, so it may be set from any thread (a Tune trial's function runs in one)."""
-    if getattr(sys.unraisablehook, "exits_on_swallowed_exit", False):
+def _on_unraisable(unraisable) -> None:
+    """Python swallows an exception raised where it cannot propagate (a weakref callback, a ``__del__``)
+    and prints "Exception ignored ... Traceback"; a signal handler's exception lands there by chance.
+    A swallowed ``SystemExit`` (Ray's SIGTERM handler in a worker) ends the process as it asked; a
+    swallowed first stop is asked for again, so the command still stops cleanly."""
+    error = unraisable.exc_value
+    if isinstance(error, SystemExit):
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(error.code if isinstance(error.code, int) else 1)
+    if isinstance(error, StopRequested) and _received:
+        # asked again from another thread, a moment on: by then the main thread has left this hook (an
+        # exception raised inside the hook itself would be swallowed for good); if it lands in another
+        # callback, this hook asks again
+        threading.Timer(0.01, _thread.interrupt_main, (_received.pop(),)).start()
         return
-    previous = sys.unraisablehook
+    _previous_unraisable[0](unraisable)
 
-    def hook(unraisable) -> None:
-        if isinstance(unraisable.exc_value, SystemExit):
-            code = unraisable.exc_value.code
-            for stream in (sys.stdout, sys.stderr):
-                with contextlib.suppress(Exception):
-                    stream.flush()
-            os._exit(code if isinstance(code, int) else 1)
-        previous(unraisable)
 
-    hook.exits_on_swallowed_exit = True
-    sys.unraisablehook = hook
+_previous_unraisable: list = []
+
+
+def guard_swallowed_stops() -> None:
+    """Installs :func:`_on_unraisable` (once; process-wide, so any thread may call it, as a Tune trial's
+    function and a Ray actor's constructor do)."""
+    if sys.unraisablehook is not _on_unraisable:
+        _previous_unraisable[:] = [sys.unraisablehook]
+        sys.unraisablehook = _on_unraisable

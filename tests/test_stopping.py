@@ -97,15 +97,18 @@ def test_a_signal_after_the_exit_code_is_decided_leaves_it_standing():
 
 
 SWALLOWED = textwrap.dedent("""
-    import os, signal, sys, weakref
+    import os, signal, sys, time, weakref
     from sami_ray import stopping
 
     def rays_handler(signum, frame):  # what a Ray worker's SIGTERM handler does
         raise SystemExit(1)
 
-    signal.signal(signal.SIGTERM, rays_handler)
+    if sys.argv[1] == "command":  # a command's own stop: its first signal must not be lost either
+        stopping.install()
+    else:
+        signal.signal(signal.SIGTERM, rays_handler)
     if sys.argv[1] == "hooked":
-        stopping.exit_when_an_exit_is_swallowed()
+        stopping.guard_swallowed_stops()
 
     class Thing:
         pass
@@ -115,17 +118,28 @@ SWALLOWED = textwrap.dedent("""
         for _ in range(100_000):
             pass
 
-    thing = Thing()
-    ref = weakref.ref(thing, callback)
-    del thing
-    print("lived on", flush=True)
+    try:
+        thing = Thing()
+        ref = weakref.ref(thing, callback)
+        del thing
+        # a command's long phase: a lost stop would leave it running to its end
+        give_up = time.monotonic() + (60 if sys.argv[1] == "command" else 0)
+        while time.monotonic() < give_up:
+            time.sleep(0.01)
+        print("lived on", flush=True)
+    except KeyboardInterrupt:
+        print("stopped", flush=True)
+        sys.exit(stopping.EXIT_CODE)
 """)
 
 
-@pytest.mark.parametrize("mode", ["plain", "hooked"])
-def test_an_exit_that_python_would_swallow_ends_the_process_without_a_traceback(mode):
+@pytest.mark.parametrize("mode", ["plain", "hooked", "command"])
+def test_a_stop_that_python_would_swallow_still_stops_without_a_traceback(mode):
+    """A Ray worker's SystemExit ends the process; a command's first stop is raised again, in its code."""
     done = subprocess.run([sys.executable, "-c", SWALLOWED, mode], capture_output=True, text=True, timeout=120)
     if mode == "plain":  # the failure it prevents: a printed traceback and a process that lives on
         assert "Traceback" in done.stderr and "lived on" in done.stdout and done.returncode == 0
-    else:
+    elif mode == "hooked":
         assert (done.returncode, done.stdout, done.stderr) == (1, "", "")
+    else:
+        assert (done.returncode, done.stdout, done.stderr) == (130, "stopped\n", "")

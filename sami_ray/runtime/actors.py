@@ -18,7 +18,7 @@ from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.replay.durable import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
 from sami_ray.runtime.parts import LearnerPart, RolloutPart
-from sami_ray.stopping import exit_when_an_exit_is_swallowed
+from sami_ray.stopping import guard_swallowed_stops
 
 # Batches per replay round trip: the fetch (submit, get) costs ~0.3 ms, ~3% of a small SAC update.
 PREFETCH_BATCHES = 4
@@ -35,7 +35,7 @@ def _replay_handle(replay: ReplayRef) -> ray.actor.ActorHandle:
 def setup_actor_process(threads: int | None) -> None:
     """What every actor's process needs first: its thread budget (None: torch's default) and an exit
     that Ray's SIGTERM cannot turn into a printed traceback (see ``stopping``)."""
-    exit_when_an_exit_is_swallowed()
+    guard_swallowed_stops()
     if threads is not None:
         torch.set_num_threads(threads)
         os.environ["OMP_NUM_THREADS"] = str(threads)

@@ -25,7 +25,7 @@ from sami_ray.config import Config, config_from_dict, learner_resources, merge_o
 from sami_ray.preflight import check_runnable
 from sami_ray.runtime.driver import Placement, run
 from sami_ray.runtime.results import upload_run_results
-from sami_ray.stopping import exit_when_an_exit_is_swallowed
+from sami_ray.stopping import guard_swallowed_stops
 
 ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it
 EXPLOITS_FILE = "exploits.jsonl"  # one line per adopted checkpoint of another trial
@@ -152,7 +152,7 @@ def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 
     """The Tune function trainable. ``config`` holds the trial's field values (``section.field``);
     ``bases`` the base configs as data, so that no trial reads the submitter's files; ``results_uri``
     (on ``log.storage``) gets a copy of the run's result files when the run ends."""
-    exit_when_an_exit_is_swallowed()  # Ray ends a finished trial's process with SIGTERM
+    guard_swallowed_stops()  # Ray ends a finished trial's process with SIGTERM
     trial_id = tune.get_context().get_trial_id()
     cfg = trial_config(bases, config, Path(runs_root), trial_id)
     run_dir = Path(cfg.log.root) / cfg.log.name
