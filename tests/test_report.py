@@ -36,8 +36,8 @@ def png(path) -> Image.Image:
     return img
 
 
-def test_table_and_welch_match_numpy_and_scipy_on_fixed_numbers():
-    from scipy.stats import ttest_ind
+def test_table_and_tests_match_numpy_and_scipy_on_fixed_numbers():
+    from scipy.stats import ttest_ind, ttest_rel
 
     df = fixed_episodes()
     per_task = report.per_task_scores(df, "return")
@@ -47,16 +47,60 @@ def test_table_and_welch_match_numpy_and_scipy_on_fixed_numbers():
     for m in ("tesac", "satesac"):
         assert table[m]["train"].mean == pytest.approx(np.mean(seed_scores[m]))
         assert table[m]["train"].std == pytest.approx(np.std(seed_scores[m], ddof=1))
-    (row,) = report.welch_tests(per_task, ["train"])
+    seeds = {f"{m}-{s}": s for m in ("tesac", "satesac") for s in range(3)}
+    (row,) = report.pair_tests(per_task, ["train"], seeds)
     expected = ttest_ind(seed_scores["satesac"], seed_scores["tesac"], equal_var=False)
     assert row["pair"] == "SaTESAC vs TESAC" and row["n"] == [3, 3]
     assert row["t"] == pytest.approx(expected.statistic) and row["p"] == pytest.approx(expected.pvalue)
+    pairs = ttest_rel(seed_scores["satesac"], seed_scores["tesac"])  # seed s against seed s
+    assert row["paired"]["t"] == pytest.approx(pairs.statistic) and row["paired"]["n"] == 3
+    assert row["difference"] == pytest.approx(np.mean(seed_scores["satesac"]) - np.mean(seed_scores["tesac"]))
+    assert row["detectable"] > 0 and row["paired"]["detectable"] >= 0
     assert str(stats.mean_std([1.0, 2.0, 3.0, 4.0])) == "2.50 ± 1.29"
     assert np.isnan(stats.welch([1.0], [2.0, 3.0]).t)
     # from the table's summaries (mean, sample std, seeds): the same test
     summary = stats.welch_from_summaries(table["satesac"]["train"], table["tesac"]["train"])
     assert summary.t == pytest.approx(expected.statistic) and summary.p == pytest.approx(expected.pvalue)
     assert np.isnan(stats.welch_from_summaries(stats.mean_std([1.0]), stats.mean_std([2.0, 3.0])).p)
+
+
+def test_the_paired_test_pairs_by_seed_and_needs_two_common_seeds():
+    from scipy.stats import ttest_rel
+
+    a, b = {100: 5.0, 101: 7.0, 102: 4.0, 103: 9.0}, {102: 3.0, 100: 4.5, 101: 5.0, 104: 1.0}
+    expected = ttest_rel([5.0, 7.0, 4.0], [4.5, 5.0, 3.0])  # seeds 100-102, in seed order
+    got = stats.paired(a, b)
+    assert (got.t, got.p, got.n) == (pytest.approx(expected.statistic), pytest.approx(expected.pvalue), 3)
+    assert np.isnan(stats.paired({100: 1.0, 101: 2.0}, {101: 0.0}).t) and stats.paired({100: 1.0}, {101: 0.0}).n == 0
+    assert stats.paired({1: 2.0, 2: 3.5}, {1: 1.0, 2: 2.5}).t == np.inf  # the same gain on every seed
+
+
+@pytest.mark.parametrize("n, sd", [(5, 1.0), (5, 300.0), (10, 2.5), (3, 1.0)])
+def test_the_detectable_difference_is_found_with_80_percent_power(n, sd):
+    """A simulation, independent of the noncentral t: two-sided tests at p < 0.05 on normal samples whose
+    true difference is the detectable one reject in ~80% of 20,000 draws."""
+    from scipy.stats import ttest_ind, ttest_rel
+
+    rng = np.random.default_rng(n)
+    draws = (20_000, n)
+    two_sample = stats.detectable_difference(sd * np.sqrt(2 / n), 2 * n - 2)  # equal spreads and sizes
+    rejected = ttest_ind(rng.normal(two_sample, sd, draws), rng.normal(0, sd, draws), axis=1).pvalue < 0.05
+    assert rejected.mean() == pytest.approx(0.8, abs=0.015)
+    base = rng.normal(0, sd, draws)
+    paired_delta = stats.detectable_difference(sd / np.sqrt(n), n - 1)  # per-seed differences of spread sd
+    rejected = ttest_rel(base + rng.normal(paired_delta, sd, draws), base, axis=1).pvalue < 0.05
+    assert rejected.mean() == pytest.approx(0.8, abs=0.015)
+    # Welch's from samples: equal sample spreads and sizes give Welch's degrees of freedom 2n - 2
+    sample = rng.normal(0, sd, n)
+    assert stats.welch_detectable(sample, sample + 10) == pytest.approx(
+        stats.detectable_difference(sample.std(ddof=1) * np.sqrt(2 / n), 2 * n - 2))
+    paired_spread = {s: v for s, v in enumerate(sample)}
+    assert stats.paired_detectable(paired_spread, {s: 0.0 for s in range(n)}) == pytest.approx(
+        stats.detectable_difference(sample.std(ddof=1) / np.sqrt(n), n - 1))
+    # large samples: the normal approximation (z_0.975 + z_0.8) x se
+    assert stats.detectable_difference(1.0, 1e6) == pytest.approx(1.959964 + 0.841621, rel=1e-4)
+    assert stats.detectable_difference(0.0, 4) == 0.0 and np.isnan(stats.detectable_difference(1.0, float("nan")))
+    assert np.isnan(stats.welch_detectable([1.0], [2.0, 3.0])) and np.isnan(stats.paired_detectable({1: 1.0}, {1: 0.0}))
 
 
 def test_iqm_and_improvement_match_rliable_on_fixed_numbers():

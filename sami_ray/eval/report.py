@@ -1,7 +1,7 @@
 """`sami-ray report`: the paper's tables, tests and figures from evaluated runs, as one Markdown file.
 
-Per family: a table of mean ± sample std over seeds per method and split, Welch's t-test of each
-Sa-method against its base, rliable's IQM with stratified-bootstrap CIs and probability of
+Per family: a table of mean ± sample std over seeds per method and split, Welch's and the paired
+t-test of each Sa-method against its base with the difference each could detect, rliable's IQM with stratified-bootstrap CIs and probability of
 improvement, and the figures (learning curves, feature-grid heatmaps, context embeddings,
 generalisation curves of feature sweeps). ``results.json`` holds every number of the report.
 """
@@ -40,16 +40,22 @@ def split_table(per_task, splits: list[str]) -> dict[str, dict[str, stats.MeanSt
     return out
 
 
-def welch_tests(per_task, splits: list[str], pairs=PAIRS) -> list[dict]:
+def pair_tests(per_task, splits: list[str], seeds: dict[str, int], pairs=PAIRS) -> list[dict]:
+    """Each (Sa-method, base) pair per split: Welch's test over their runs, the paired test over the seeds
+    both ran (``seeds``: run -> seed), and the difference each could detect (80% power, p < 0.05)."""
     per_run = per_task.groupby(["method", "run", "split"]).mean()
     rows = []
     for sa, base in variant_pairs(per_run.index.get_level_values("method"), pairs):
         for split in splits:
-            a = per_run.xs((sa, split), level=("method", "split")).values
-            b = per_run.xs((base, split), level=("method", "split")).values
-            w = stats.welch(a, b)
+            a, b = (per_run.xs((m, split), level=("method", "split")) for m in (sa, base))
+            by_seed_a, by_seed_b = ({seeds[run]: float(v) for run, v in x.items()} for x in (a, b))
+            w, pt = stats.welch(a.values, b.values), stats.paired(by_seed_a, by_seed_b)
             rows.append({"pair": f"{label(sa)} vs {label(base)}", "methods": [sa, base], "split": split,
-                         "t": w.t, "p": w.p, "n": [w.n_a, w.n_b], "text": str(w)})
+                         "t": w.t, "p": w.p, "n": [w.n_a, w.n_b], "text": str(w),
+                         "difference": float(a.mean() - b.mean()),
+                         "detectable": stats.welch_detectable(a.values, b.values),
+                         "paired": {"t": pt.t, "p": pt.p, "n": pt.n, "text": str(pt),
+                                    "detectable": stats.paired_detectable(by_seed_a, by_seed_b)}})
     return rows
 
 
@@ -92,9 +98,14 @@ def _num(x: float, digits: int) -> str:
 def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]:
     lines = []
     if welch_rows:
-        lines += ["Welch's t-test (scipy.stats.ttest_ind, equal_var=False) over seeds:", "",
-                  "| pair | split | t | p | seeds |", "|---|---|---|---|---|"]
-        lines += [f"| {r['pair']} | {r['split']} | {_num(r['t'], 2)} | {_num(r['p'], 3)} | {r['n'][0]} vs {r['n'][1]} |"
+        lines += ["Tests over seeds: Welch's (scipy.stats.ttest_ind, equal_var=False) and the paired t-test over "
+                  "the seeds both ran (scipy.stats.ttest_rel); *detectable*: the smallest true difference each "
+                  "test finds with 80% power at p < 0.05, given the measured spread.", "",
+                  "| pair | split | difference | Welch t | p | detectable | paired t | p | detectable | seeds |",
+                  "|---|---|---|---|---|---|---|---|---|---|"]
+        lines += [f"| {r['pair']} | {r['split']} | {_num(r['difference'], 2)} | {_num(r['t'], 2)} | {_num(r['p'], 3)} | "
+                  f"{_num(r['detectable'], 2)} | {_num(r['paired']['t'], 2)} | {_num(r['paired']['p'], 3)} | "
+                  f"{_num(r['paired']['detectable'], 2)} | {r['n'][0]} vs {r['n'][1]} ({r['paired']['n']} paired) |"
                   for r in welch_rows]
         lines.append("")
     if iqm:
@@ -121,7 +132,8 @@ def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS,
     lines = [f"## {family}", ""]
     if splits:  # evaluations of whole splits, not only of custom values or sweeps
         per_task = per_task_scores(df[df["split"].isin(splits)], score)
-        table, welch_rows = split_table(per_task, splits), welch_tests(per_task, splits, pairs)
+        seeds = dict(zip(df["run"], df["run_seed"].astype(int)))
+        table, welch_rows = split_table(per_task, splits), pair_tests(per_task, splits, seeds, pairs)
         iqm, improvement = rliable_estimates(per_task, splits, reps, pairs)
         lines += [*_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
     figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement, embeddings)

@@ -3,7 +3,11 @@
 - mean ± sample std (ddof 1) over seeds of each run's split score (the mean over the split's tasks of
   the per-task mean return, or success rate where the family reports success);
 - Welch's two-sample t-test between each Sa-method and its base (``scipy.stats.ttest_ind``,
-  ``equal_var=False``);
+  ``equal_var=False``), and beside it the paired t-test over the seeds both ran
+  (``scipy.stats.ttest_rel``, the test the paper's authors ran);
+- for each test, the smallest true difference it detects with 80% power at p < 0.05 given the measured
+  spread (from the noncentral t distribution), so that "no significant gap" says whether the seeds
+  could have shown one;
 - the interquartile mean over runs x tasks with stratified-bootstrap confidence intervals, and the
   probability of improvement, both by ``rliable``'s bootstrap (the probability itself computed here,
   checked against ``rliable.metrics.probability_of_improvement`` in the tests).
@@ -102,6 +106,78 @@ def welch_from_summaries(a: MeanStd, b: MeanStd) -> Welch:
         return Welch(float("nan"), float("nan"), a.n, b.n)
     res = ttest_ind_from_stats(a.mean, a.std, a.n, b.mean, b.std, b.n, equal_var=False)
     return Welch(float(res.statistic), float(res.pvalue), a.n, b.n)
+
+
+@dataclass(frozen=True)
+class Paired:
+    t: float
+    p: float
+    n: int  # seeds both sides ran
+
+    def __str__(self) -> str:
+        if math.isnan(self.t):
+            return "n/a (needs 2 common seeds)"
+        return f"t = {self.t:.2f}, p = {self.p:.3f}"
+
+
+def paired(a: dict[int, float], b: dict[int, float]) -> Paired:
+    """The paired t-test of a against b over the seeds both have (seed -> score); NaN below 2 pairs.
+    (Equal differences on every seed give scipy's infinite t.)"""
+    from scipy.stats import ttest_rel
+
+    seeds = sorted(set(a) & set(b))
+    if len(seeds) < 2:
+        return Paired(float("nan"), float("nan"), len(seeds))
+    with warnings.catch_warnings():  # scipy's notice that nearly equal differences lose precision
+        warnings.simplefilter("ignore", RuntimeWarning)
+        res = ttest_rel([a[s] for s in seeds], [b[s] for s in seeds])
+    return Paired(float(res.statistic), float(res.pvalue), len(seeds))
+
+
+def detectable_difference(se: float, df: float, alpha: float = 0.05, power: float = 0.8) -> float:
+    """The smallest true difference that a two-sided t-test at level ``alpha`` detects with ``power``,
+    for a test whose statistic is (difference / ``se``) with ``df`` degrees of freedom: the root of the
+    power function on the noncentral t. NaN where the spread or the degrees of freedom are unknown."""
+    from scipy.optimize import brentq
+    from scipy.stats import nct, t
+
+    if not (np.isfinite(se) and np.isfinite(df) and se >= 0 and df > 0):
+        return float("nan")
+    if se == 0:
+        return 0.0
+    critical = t.ppf(1 - alpha / 2, df)
+
+    def power_at(delta: float) -> float:
+        # scipy's noncentral t gives NaN far in a tail: there the upper tail is 1 and the lower one 0
+        upper, lower = nct.sf(critical, df, delta / se), nct.cdf(-critical, df, delta / se)
+        return float(np.nan_to_num(upper, nan=1.0) + np.nan_to_num(lower, nan=0.0))
+
+    high = se * (critical + t.ppf(power, df) + 1)
+    while power_at(high) < power:
+        high *= 2
+    return float(brentq(lambda d: power_at(d) - power, 0.0, high, xtol=se * 1e-9))
+
+
+def welch_detectable(a, b, alpha: float = 0.05, power: float = 0.8) -> float:
+    """:func:`detectable_difference` of Welch's test between samples shaped like a and b (their sample
+    variances and sizes; Welch-Satterthwaite degrees of freedom)."""
+    a, b = np.asarray(list(a), float), np.asarray(list(b), float)
+    if len(a) < 2 or len(b) < 2:
+        return float("nan")
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    if va + vb == 0:
+        return 0.0
+    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    return detectable_difference(math.sqrt(va + vb), df, alpha, power)
+
+
+def paired_detectable(a: dict[int, float], b: dict[int, float], alpha: float = 0.05, power: float = 0.8) -> float:
+    """:func:`detectable_difference` of the paired test over the seeds both have."""
+    seeds = sorted(set(a) & set(b))
+    if len(seeds) < 2:
+        return float("nan")
+    diffs = np.array([a[s] - b[s] for s in seeds], float)
+    return detectable_difference(diffs.std(ddof=1) / math.sqrt(len(seeds)), len(seeds) - 1, alpha, power)
 
 
 def _bootstrap(score_dict: dict, func, reps: int, seed: int) -> tuple[dict, dict]:
