@@ -70,7 +70,7 @@ def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
     from sami_ray.runtime.sweep import load_bases
 
     for claim in reproduce.CLAIMS:
-        for budget in ("small", "paper"):
+        for budget in ("small", "medium", "paper"):
             exp = read_sweep_file(reproduce.SWEEPS / f"{claim}-{budget}.yaml")
             cwd = os.getcwd()
             os.chdir(ROOT)  # base files are named relative to the checkout
@@ -82,6 +82,12 @@ def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
             assert exp.eval_episodes == 0  # evaluated by `sami-ray eval` afterwards
             if budget == "small":
                 assert max(c.algo.total_env_steps for c in configs) <= 100_000
+            if budget == "medium":  # 5 seeds a cell, and the trend's checkpoints are kept
+                steps = {c.algo.total_env_steps for c in configs}
+                assert steps == {400_000} and {c.algo.seed for c in configs} == {100, 101, 102, 103, 104}
+                assert all(set(reproduce.TREND_STEPS["medium"]) <= set(range(c.log.checkpoint_every, 400_001,
+                                                                             c.log.checkpoint_every))
+                           and c.log.keep_checkpoints * c.log.checkpoint_every >= 400_000 for c in configs)
             assert {c.env.family for c in configs} >= {reproduce.CLAIMS[claim].family}
 
 
@@ -132,8 +138,9 @@ def _stop_after_first_report(command: list[str], out: Path, cwd: Path) -> str:
 @pytest.mark.slow
 @pytest.mark.timeout(1200)
 def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
-    """The whole pipeline on the small-k grid (two methods x two K, one seed, tiny runs): sweep, one
-    evaluation per finished run, the report grouped by K with its verdict. Stopped with SIGTERM after
+    """The whole pipeline on the small-k grid (two methods x two K, one seed, tiny runs): sweep, the
+    evaluation of each finished run's final and trend checkpoints, the report grouped by K with the gap
+    over training and its verdict. Stopped with SIGTERM after
     its first report, the same command again continues the experiment; once done, a third time
     evaluates nothing twice."""
     out, root = tmp_path / "out", tmp_path / "runs"
@@ -160,7 +167,12 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     configs = sorted(p.name for p in (out / "configs").iterdir())
     assert "small-k-smoke.yaml" in configs and len(configs) == 5
     episodes = sorted(root.glob("small-k-smoke/trials/*/eval/*/episodes.parquet"))
-    assert len(episodes) == 4
+    assert len(episodes) == 8  # each run's final checkpoint (1200) and its trend checkpoint (600)
+    gaps = json.loads((out / "trend.json").read_text())
+    assert {(r["pair"], r["env_steps"]) for r in gaps} == {
+        (f"SaTESAC (k={k}) - CCM (k={k})", steps) for k in (4, 8) for steps in (600, 1200)}
+    assert "## The gap over training" in report and (out / "trend.png").is_file()
+    assert report.index("## The gap over training") < report.index("## CrippledHalfCheetah")  # the headline
     stamps = [p.stat().st_mtime_ns for p in episodes]
     again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr[-3000:]

@@ -6,7 +6,8 @@ Claims: ``generalisation`` (the Sa-methods beat their bases zero-shot, most on t
 ``one-skill`` (no loss on Hopper, where one skill suffices), ``small-k`` (SaTESAC keeps its return at
 small K where CCM degrades), ``skills`` (SaCCM finds distinct skills on Fetch push-or-pick).
 Budgets: ``small`` (a 2-core machine: about an hour each for generalisation and small-k, several
-hours for one-skill and skills, docs/results.md), ``paper`` (the reference
+hours for one-skill and skills, docs/results.md), ``medium`` (400,000 env steps a run, 5 seeds; its
+100k and 200k checkpoints evaluated too, with fewer episodes, for the gap's trend), ``paper`` (the reference
 scale, for a cluster with GPU learners), ``smoke`` (minutes: the small grid with one seed and tiny
 runs, each trial in one process (``runtime.backend=inprocess``) and a report without embedding figures,
 to check the pipeline).
@@ -49,9 +50,13 @@ SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.tr
              "replay.window": 8, "replay.burn_in": 8, "replay.state_stride": 8, "runtime.envs_per_worker": 2,
              "runtime.chunk_steps": 200, "log.checkpoint_every": 600,
              "runtime.backend": "inprocess"}
-EPISODES = {"smoke": 1, "small": 10, "paper": 100}  # evaluation episodes per task
-POLL_S = {"smoke": 1.0, "small": 20.0, "paper": 60.0}  # how often finished runs are looked for
-BOOTSTRAP = {"smoke": 200, "small": 2000, "paper": 2000}  # replications of the report's CIs
+BUDGETS = ("smoke", "small", "medium", "paper")
+EPISODES = {"smoke": 1, "small": 10, "medium": 100, "paper": 100}  # evaluation episodes per task
+# earlier checkpoints evaluated too (env steps), with fewer episodes: the gap's trend over training
+TREND_STEPS = {"smoke": (600,), "medium": (100_000, 200_000)}
+TREND_EPISODES = {"smoke": 1, "medium": 20}
+POLL_S = {"smoke": 1.0, "small": 20.0, "medium": 60.0, "paper": 60.0}  # how often finished runs are looked for
+BOOTSTRAP = {"smoke": 200, "small": 2000, "medium": 2000, "paper": 2000}  # replications of the report's CIs
 
 
 @dataclass(frozen=True)
@@ -261,16 +266,23 @@ class Reproduction:
         return runs
 
     def evaluate(self, run: Path) -> bool:
-        """``sami-ray eval`` of a finished run (once): on the cluster it joins, else in this machine's one
-        process beside the sweep (no second Ray). False if it failed (tried again at the next poll)."""
-        from sami_ray.eval.store import latest_eval_dir
+        """``sami-ray eval`` of a finished run's final checkpoint, then of its trend checkpoints, each
+        once: on the cluster it joins, else in this machine's one process beside the sweep (no second
+        Ray). False if one failed (tried again at the next poll)."""
+        from sami_ray.checkpoint import PREFIX, list_checkpoints
 
-        latest = latest_eval_dir(run)
-        if latest is None or not (latest / "per_split.json").is_file():  # never, or stopped mid-write
-            args = ["eval", str(run), "--episodes", str(EPISODES[self.budget]), "--no-progress"]
+        final = list_checkpoints(run)[-1]
+        wanted = [(final.name, "latest", EPISODES[self.budget])] + [
+            (f"{PREFIX}{steps:012d}", str(steps), TREND_EPISODES[self.budget])
+            for steps in TREND_STEPS.get(self.budget, ())]
+        for name, checkpoint, episodes in wanted:
+            if (run / "eval" / name / "per_split.json").is_file():
+                continue  # evaluated already (a stop mid-write leaves no per_split.json)
+            args = ["eval", str(run), "--checkpoint", checkpoint, "--episodes", str(episodes), "--no-progress"]
             args += ["--address", self.address] if self.address else ["--backend", "inprocess"]
             if run_child(cli(*args)) != 0:
-                print(f"reproduce: evaluating {run} failed; trying again at the next poll", file=sys.stderr)
+                print(f"reproduce: evaluating {run} ({checkpoint}) failed; trying again at the next poll",
+                      file=sys.stderr)
                 return False
         self.evaluated.add(run)
         return True
@@ -288,6 +300,8 @@ class Reproduction:
         args += ["--group-by", claim.group_by] if claim.group_by else []
         args += [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
         run_child(cli(*args), check=True)
+        if TREND_STEPS.get(self.budget):
+            self.publish_trend(runs)
         frame = self.index(runs)
         frame.to_parquet(self.out / "index.parquet", index=False)
         for run in runs:
@@ -295,6 +309,22 @@ class Reproduction:
         word, why = self.verdict()
         self._append_verdict(word, why, len(runs), total)
         return word
+
+    def publish_trend(self, runs: list[Path]) -> None:
+        """trend.json, trend.png and the report's headline section: the gap at every evaluated budget."""
+        from sami_ray.eval import collect, plots, trend
+
+        claim = CLAIMS[self.claim]
+        rows = trend.trend(trend.run_scores(collect.find_runs(runs, claim.group_by)), claim.pairs,
+                           BOOTSTRAP[self.budget])
+        (self.out / "trend.json").write_text(json.dumps(rows, indent=1))
+        if not rows:
+            return
+        figure = plots.gap_trend(rows, self.out / "trend.png")
+        report = self.out / "report.md"
+        head, sep, body = report.read_text().partition("\n## ")  # before the first family's section
+        section = "\n".join(trend.trend_markdown(rows, figure.name))
+        report.write_text(head + "\n" + section + sep + body)
 
     def index(self, runs: list[Path]) -> pd.DataFrame:
         from sami_ray.config import load_config
@@ -435,7 +465,7 @@ def main(argv: list[str] | None = None) -> int:
     phase as the sweep does: what finished is kept, exit code 130."""
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--claim", required=True, choices=sorted(CLAIMS))
-    p.add_argument("--budget", default="small", choices=("small", "paper", "smoke"))
+    p.add_argument("--budget", default="small", choices=BUDGETS)
     p.add_argument("--address", default="", help="Ray address to join (e.g. auto); empty = Ray in-process")
     p.add_argument("--root", type=Path, default=ROOT / "runs" / "reproduction",
                    help="where the sweep's runs go (default runs/reproduction)")

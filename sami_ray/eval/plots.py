@@ -1,6 +1,7 @@
 """Figures that read without the text: one PNG each, titled, axes labelled, legends naming methods.
 
-Learning curves with seed bands, generalisation curves along one feature (training range shaded),
+Learning curves with seed bands, generalisation curves along one feature (training range shaded), the
+gap between a Sa-method and its base over training,
 feature-grid heatmaps (Fetch's mass x friction), rliable's interval plots, and context embeddings.
 Needs the ``report`` extra (matplotlib, rliable, scikit-learn, umap-learn).
 
@@ -138,6 +139,24 @@ def improvement_plot(probabilities: dict[str, tuple[float, float, float]], out: 
     plot_utils.plot_probability_of_improvement(point, interval, ax=ax)
     ax.set_title("Probability of improvement (per split)")
     return _save(fig, out, tight=True)
+
+
+def gap_trend(rows: list[dict], out: Path) -> Path:
+    """The gap's trend (``trend.trend`` rows), one panel per pair: the difference against env steps, a line and CI band per split."""
+    plt = _pyplot()
+    pairs = list(dict.fromkeys(r["pair"] for r in rows))
+    fig, axes = plt.subplots(1, len(pairs), figsize=(6.4 * len(pairs), 4.2), squeeze=False)
+    for ax, pair in zip(axes[0], pairs):
+        mine = [r for r in rows if r["pair"] == pair]
+        for split in dict.fromkeys(r["split"] for r in mine):
+            points = sorted((r["env_steps"], r["difference"], r["low"], r["high"]) for r in mine if r["split"] == split)
+            x, y, low, high = map(np.array, zip(*points))
+            ax.plot(x, y, marker="o", label=split)
+            ax.fill_between(x, low, high, alpha=0.2)
+        ax.axhline(0.0, color="grey", linewidth=0.8)
+        ax.set(title=pair, xlabel="env steps", ylabel="difference of mean zero-shot score")
+        ax.legend(title="split")
+    return _save(fig, out)
 
 
 # ---- context embeddings ---------------------------------------------------------------------------
