@@ -72,31 +72,44 @@ def experiment_uri(storage: str, name: str) -> str:
     return f"{storage.rstrip('/')}/{name}"
 
 
-def _fs(uri: str):
+def filesystem(uri: str):
+    """(pyarrow filesystem, path) of a URI or a local path; a one-line error naming ``log.storage``."""
     import pyarrow.fs
 
     try:
-        return pyarrow.fs.FileSystem.from_uri(uri)
+        return pyarrow.fs.FileSystem.from_uri(uri if "://" in uri else str(Path(uri).resolve()))
     except (pyarrow.ArrowInvalid, pyarrow.ArrowNotImplementedError, OSError) as err:
         raise ResultsError(f"log.storage={uri!r}: {str(err).splitlines()[0]}") from None
+
+
+def _beside(path: str) -> str:
+    """The temporary name a file is written under before it replaces ``path`` in one step."""
+    return f"{os.path.dirname(path)}/.{os.path.basename(path)}.tmp"
+
+
+def write_bytes(fs, path: str, data: bytes) -> None:
+    """Replaces the file at ``path`` on ``fs`` in one step (a reader never sees half)."""
+    with fs.open_output_stream(_beside(path)) as f:
+        f.write(data)
+    fs.move(_beside(path), path)
 
 
 def upload_file(local: Path, uri: str) -> None:
     """Copies one file to ``uri``, replacing what is there in one step (a reader never sees half)."""
     import pyarrow.fs
 
-    fs, path = _fs(uri)
+    fs, path = filesystem(uri)
     fs.create_dir(os.path.dirname(path), recursive=True)
-    tmp = f"{os.path.dirname(path)}/.{os.path.basename(path)}.tmp"
-    pyarrow.fs.copy_files(str(local), tmp, source_filesystem=pyarrow.fs.LocalFileSystem(), destination_filesystem=fs)
-    fs.move(tmp, path)
+    pyarrow.fs.copy_files(str(local), _beside(path), source_filesystem=pyarrow.fs.LocalFileSystem(),
+                          destination_filesystem=fs)
+    fs.move(_beside(path), path)
 
 
 def upload_run_results(run_dir: Path, uri: str) -> None:
     """A run directory's small result files (:data:`RESULT_FILES`) to ``uri``."""
     import pyarrow.fs
 
-    fs, path = _fs(uri)
+    fs, path = filesystem(uri)
     fs.create_dir(path, recursive=True)
     for name in RESULT_FILES:
         if (run_dir / name).exists():
@@ -109,7 +122,7 @@ def download_results(uri: str, target: Path) -> list[str]:
     ``target``; returns the files copied. Tune's checkpoints and the runs' replay stay where they are."""
     import pyarrow.fs
 
-    fs, path = _fs(uri if "://" in uri else os.path.abspath(uri))
+    fs, path = filesystem(uri)
     if fs.get_file_info(f"{path}/index.parquet").type != pyarrow.fs.FileType.File:
         raise ResultsError(f"{uri}: no index.parquet there (is it the experiment's directory, and reachable "
                            f"from this machine?)")

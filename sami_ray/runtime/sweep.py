@@ -27,7 +27,8 @@ from sami_ray.runtime.driver import init_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import IndexCallback, print_ending
-from sami_ray.runtime.results import RESULTS_LINE, experiment_uri, in_ray_job, job_log_root, job_submission_id
+from sami_ray.runtime.results import (RESULTS_LINE, experiment_uri, filesystem, in_ray_job, job_log_root,
+                                      job_submission_id, write_bytes)
 from sami_ray.runtime.trial import train_trial, trial_resources
 
 log = logging.getLogger("sami_ray")
@@ -144,7 +145,7 @@ def forget_pending_decisions(experiment: str) -> list[str]:
 
     import pyarrow.fs
 
-    fs, path = pyarrow.fs.FileSystem.from_uri(experiment if "://" in experiment else str(Path(experiment).resolve()))
+    fs, path = filesystem(experiment)
     forgotten = []
     for info in fs.get_file_info(pyarrow.fs.FileSelector(path)):
         if info.type != pyarrow.fs.FileType.File or not fnmatch.fnmatch(info.base_name, STATE_FILES):
@@ -158,10 +159,7 @@ def forget_pending_decisions(experiment: str) -> list[str]:
         forgotten += pending
         for key in PENDING_DECISIONS:
             runner[key] = {}
-        tmp = f"{os.path.dirname(info.path)}/.{info.base_name}.tmp"
-        with fs.open_output_stream(tmp) as f:
-            f.write(json.dumps(state).encode())
-        fs.move(tmp, info.path)  # in one step: Tune never reads half a state
+        write_bytes(fs, info.path, json.dumps(state).encode())  # in one step: Tune never reads half a state
     if forgotten:
         log.info("forgot Tune's pending decisions for %s (their checkpoint saves ended with the last run)",
                  ", ".join(sorted(set(forgotten))))
