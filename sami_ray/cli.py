@@ -42,6 +42,10 @@ def _parser() -> argparse.ArgumentParser:
                                                   "name. The same name again continues the experiment")
         e.add_argument("--address", help="Ray address to join, e.g. auto (same as --set runtime.address=...)")
         e.add_argument("--json", action="store_true", help="print the index's rows as JSON (stdout: JSON only)")
+        if name == "sweep":
+            e.add_argument("--reuse", type=Path, help="a folder of completed run directories: a trial whose "
+                                                      "config matches one (but for log and runtime) copies it "
+                                                      "instead of training")
     _eval_parsers(sub)
     sub.add_parser("envs", help="list the task families and their features")
     sub.add_parser("fields", help="list every config field with its help")
@@ -101,10 +105,11 @@ def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int, as_json: 
 
 def _experiment(args: argparse.Namespace) -> int:
     from sami_ray.runtime import sweep  # imports Ray and Tune only for these commands
+    reuse = {"reuse": args.reuse} if args.command == "sweep" else {}
     run = sweep.sweep if args.command == "sweep" else sweep.search
     with stdout_for_json(args.json) as out:
         return run(args.config, args.experiment, args.overrides, args.name, args.address,
-                   json_out=out if args.json else None)
+                   json_out=out if args.json else None, **reuse)
 
 
 def _envs() -> int:

@@ -2,6 +2,7 @@
 import importlib.util
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -140,9 +141,9 @@ def _stop_after_first_report(command: list[str], out: Path, cwd: Path) -> str:
 def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     """The whole pipeline on the small-k grid (two methods x two K, one seed, tiny runs): sweep, the
     evaluation of each finished run's final and trend checkpoints, the report grouped by K with the gap
-    over training and its verdict. Stopped with SIGTERM after
-    its first report, the same command again continues the experiment; once done, a third time
-    evaluates nothing twice."""
+    over training and its verdict. Stopped with SIGTERM after its first report, the same command again
+    continues the experiment. On a machine without the run directories and with two runs' results kept
+    in the output folder, it trains only the two others and evaluates nothing twice."""
     out, root = tmp_path / "out", tmp_path / "runs"
     command = [sys.executable, str(ROOT / "tools" / "reproduce.py"), "--claim", "small-k", "--budget", "smoke",
                "--root", str(root), "--out", str(out)]
@@ -173,11 +174,22 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
         (f"SaTESAC (k={k}) - CCM (k={k})", steps) for k in (4, 8) for steps in (600, 1200)}
     assert "## The gap over training" in report and (out / "trend.png").is_file()
     assert report.index("## The gap over training") < report.index("## CrippledHalfCheetah")  # the headline
-    stamps = [p.stat().st_mtime_ns for p in episodes]
-    again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    # another sitting: no run directories, and the results of two runs kept (committed) in the output
+    kept = sorted((out / "runs").iterdir())
+    assert [p.name for p in kept] == sorted(Path(json.loads((r / "summary.json").read_text())["run_dir"]).name
+                                            for r in root.glob("small-k-smoke/trials/*"))
+    assert not list((out / "runs").glob("*/checkpoints")) and not list((out / "runs").glob("*/replay"))
+    shutil.rmtree(root)
+    for gone in kept[2:]:
+        shutil.rmtree(gone)
+    stamps = {p.relative_to(out): p.stat().st_mtime_ns for p in (out / "runs").glob("*/eval/*/episodes.parquet")}
+    again = subprocess.run(command, cwd=tmp_path, capture_output=True, text=True, timeout=800)
     assert again.returncode == 0, again.stderr[-3000:]
-    assert [p.stat().st_mtime_ns for p in episodes] == stamps  # nothing evaluated twice
-    assert json.loads((out / "verdict.json").read_text())["runs"] == 4
+    trials = list(root.glob("small-k-smoke/trials/*"))
+    trained = sorted(t for t in trials if (t / "checkpoints").is_dir())
+    assert len(trials) == 4 and len(trained) == 2  # the two kept runs were copied in, not trained
+    assert {p: (out / p).stat().st_mtime_ns for p in stamps} == stamps  # not evaluated again
+    assert len(list((out / "runs").iterdir())) == 4 and json.loads((out / "verdict.json").read_text())["runs"] == 4
 
 
 def test_skill_rates_per_method_and_feature_cell():

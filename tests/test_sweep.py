@@ -280,6 +280,32 @@ def test_a_trial_counts_as_finished_only_with_a_completed_run(tmp_path):
     assert unfinished_trials(results, early_stopping=True) == []
 
 
+def test_a_trial_reuses_only_a_completed_run_of_its_own_config(tmp_path):
+    from sami_ray.config import load_config, to_yaml
+    from sami_ray.runtime.trial import completed_run_like
+
+    def kept(name: str, status: str, *overrides: str) -> Path:
+        run = tmp_path / "kept" / name
+        run.mkdir(parents=True)
+        (run / "config.yaml").write_text(to_yaml(load_config(None, ["algo.seed=101", *overrides])))
+        (run / "summary.json").write_text(json.dumps({"status": status}))
+        return run
+
+    kept("a-stopped", "interrupted")
+    kept("b-other-k", "completed", "contrast.k=8")
+    match = kept("c-same", "completed", "log.name=elsewhere", "runtime.num_workers=2")  # where and how: ignored
+    trial = load_config(None, ["algo.seed=101", "log.name=trial", "log.root=/somewhere"])
+    assert completed_run_like(trial, tmp_path / "kept") == match
+    assert completed_run_like(load_config(None, ["algo.seed=102"]), tmp_path / "kept") is None
+    assert completed_run_like(trial, tmp_path / "nothing-here") is None
+
+
+def test_reuse_must_be_a_folder(tmp_path, capsys):
+    grid = _grid_file(tmp_path)
+    assert main(["sweep", "--grid", str(grid), "--reuse", str(tmp_path / "missing")]) == 2
+    assert "--reuse" in capsys.readouterr().err
+
+
 def test_a_rerun_forgets_tunes_decisions_for_saves_that_ended_with_the_last_run(tmp_path):
     from sami_ray.runtime.sweep import forget_pending_decisions
 

@@ -269,9 +269,9 @@ class Reproduction:
         """``sami-ray eval`` of a finished run's final checkpoint, then of its trend checkpoints, each
         once: on the cluster it joins, else in this machine's one process beside the sweep (no second
         Ray). False if one failed (tried again at the next poll)."""
-        from sami_ray.checkpoint import PREFIX, list_checkpoints
+        from sami_ray.checkpoint import PREFIX
 
-        final = list_checkpoints(run)[-1]
+        final = Path(json.loads((run / "summary.json").read_text())["checkpoint"])  # also of a kept copy
         wanted = [(final.name, "latest", EPISODES[self.budget])] + [
             (f"{PREFIX}{steps:012d}", str(steps), TREND_EPISODES[self.budget])
             for steps in TREND_STEPS.get(self.budget, ())]
@@ -287,10 +287,32 @@ class Reproduction:
         self.evaluated.add(run)
         return True
 
+    @property
+    def kept(self) -> Path:
+        """``out/runs/``: each evaluated run's small files, committed with the report; a later sitting
+        (even on another machine, without the run directories) reuses them instead of training again."""
+        return self.out / "runs"
+
+    def keep(self, run: Path) -> Path:
+        """Copies a run's small result files (config, summary, evaluations, TensorBoard scalars, log;
+        no checkpoint or replay) to ``out/runs/<run>/``; returns the copy."""
+        from sami_ray.runtime.results import RESULT_FILES
+
+        # named as the run that trained it: a run reused in a later sitting keeps its one copy
+        copy = self.kept / Path(json.loads((run / "summary.json").read_text())["run_dir"]).name
+        for name in (*RESULT_FILES, "tb"):
+            source = run / name
+            if source.is_dir():
+                shutil.copytree(source, copy / name, dirs_exist_ok=True)
+            elif source.is_file():
+                copy.mkdir(parents=True, exist_ok=True)
+                shutil.copy2(source, copy / name)
+        return copy
+
     def publish(self, total: int) -> str:
         """report.md, index.parquet and configs/ for the runs evaluated so far; returns the verdict."""
         claim = CLAIMS[self.claim]
-        runs = sorted(self.evaluated)
+        runs = sorted(self.keep(run) for run in self.evaluated)
         note = (f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{self.budget}`: "
                 f"`configs/{self.name}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
                 f"{EPISODES[self.budget]} deterministic episodes per task).")
@@ -358,7 +380,7 @@ class Reproduction:
             return VERDICTS[self.claim](numbers, pairs)
         from sami_ray.eval import collect
 
-        episodes, _ = collect.episodes_frame(collect.find_runs(sorted(self.evaluated)))
+        episodes, _ = collect.episodes_frame(collect.find_runs(sorted(map(self.keep, self.evaluated))))
         rates = skill_rates(episodes)
         rates.to_csv(self.out / "skill_rates.csv", index=False)
         return verdict_skills(numbers, pairs, rates)
@@ -418,8 +440,9 @@ def total_trials(grid: Path) -> int:
 def run(rep: Reproduction, poll_s: float = 20.0) -> int:
     grid = sweep_file(rep.claim, rep.budget, rep.out)
     total = total_trials(grid)
+    rep.kept.mkdir(parents=True, exist_ok=True)
     command = cli("sweep", "--grid", str(grid), "--name", rep.name, "--set", f"log.root={rep.root}",
-                  *(["--address", rep.address] if rep.address else []))
+                  "--reuse", str(rep.kept), *(["--address", rep.address] if rep.address else []))
     print("reproduce: " + " ".join(command[2:]), flush=True)
     sweep = subprocess.Popen(command, cwd=ROOT, env=_env())
     try:

@@ -90,10 +90,11 @@ def _searcher(exp: ExperimentFile):
     return OptunaSearch()
 
 
-def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str):
+def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str, reuse: Path | None = None):
     fn = tune.with_parameters(train_trial, bases=bases, runs_root=str(directory / TRIALS_DIR),
                               eval_episodes=exp.eval_episodes,
-                              results_uri=f"{stored}/{TRIALS_DIR}" if stored else "")
+                              results_uri=f"{stored}/{TRIALS_DIR}" if stored else "",
+                              reuse_root=str(reuse.resolve()) if reuse else "")
     resources, strategy = exp.resources, exp.placement_strategy
     # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
     return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources,
@@ -109,11 +110,12 @@ def _stored(storage: str, directory: Path) -> str:
     return stored
 
 
-def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool) -> tune.Tuner:
+def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool,
+           reuse: Path | None = None) -> tune.Tuner:
     storage = config_from_dict(bases[""]).log.storage
     stored = _stored(storage, directory)
     experiment = stored or str(directory)  # where Tune keeps the experiment
-    trainable = _trainable(bases, exp, directory, stored)
+    trainable = _trainable(bases, exp, directory, stored, reuse)
     if tune.Tuner.can_restore(experiment):
         log.info("continuing %s", experiment)
         forget_pending_decisions(experiment)
@@ -194,7 +196,7 @@ def unfinished_trials(results, early_stopping: bool) -> list[str]:
 
 
 def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool,
-         json_out: TextIO | None = None) -> int:
+         json_out: TextIO | None = None, reuse: Path | None = None) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
     # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
@@ -207,7 +209,7 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     init_ray(cfg)
     try:
         with stopping.deferred_to(_stop_tune):
-            results = _tuner(bases, exp, directory, param_space, search).fit()
+            results = _tuner(bases, exp, directory, param_space, search, reuse).fit()
     finally:
         print_ending(directory, json_out)
     if started_ray:
@@ -226,13 +228,17 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
 
 
 def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
-          address: str | None = None, json_out: TextIO | None = None) -> int:
+          address: str | None = None, json_out: TextIO | None = None, reuse: Path | None = None) -> int:
+    """A grid of runs; with ``reuse`` (a folder of completed run directories, as ``tools/reproduce.py``
+    keeps them), a trial whose run is there is copied in, not trained."""
+    if reuse is not None and not reuse.is_dir():
+        raise ConfigError(f"--reuse {reuse}: not a folder (of completed run directories)")
     exp = read_sweep_file(grid)
     bases = load_bases(config, overrides, exp, address)
     configs = check_all(bases, exp, grid_combinations(exp))
     log.info("%d trials validated", len(configs))
     axes = {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}
-    return _run(bases, exp, name or grid.stem, axes, False, json_out)
+    return _run(bases, exp, name or grid.stem, axes, False, json_out, reuse)
 
 
 def search(config: Path | None, space: Path, overrides: list[str], name: str = "",

@@ -21,7 +21,7 @@ from ray.util.placement_group import get_current_placement_group
 from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
 from sami_ray.checkpoint import list_checkpoints
-from sami_ray.config import Config, config_from_dict, learner_resources, merge_overrides, to_yaml
+from sami_ray.config import Config, config_from_dict, learner_resources, load_config, merge_overrides, to_dict, to_yaml
 from sami_ray.preflight import check_runnable
 from sami_ray.runtime.driver import Placement, run
 from sami_ray.runtime.results import upload_run_results
@@ -83,7 +83,7 @@ def _metrics(info: dict, run_dir: Path) -> dict:
     c = info["counters"]
     out = {"env_steps": c["env_steps"], "updates": c["updates"], "episodes": c["episodes"],
            "run_dir": str(run_dir), "final": "status" in info}
-    out["return_recent"] = info["return_recent"]  # mean of the last 20 episodes' returns
+    out["return_recent"] = info.get("return_recent", float("nan"))  # mean of the last 20 episodes' returns
     if "status" in info:
         out["status"] = info["status"]
     for split, result in info.get("eval", {}).items():
@@ -140,6 +140,23 @@ def prepare_run_dir(run_dir: Path, checkpoint: tune.Checkpoint | None, trial_id:
     return None
 
 
+def _what_runs(cfg: Config) -> dict:
+    """The config without the sections that say where and how a run ran (log, runtime), not what."""
+    return {k: v for k, v in to_dict(cfg).items() if k not in ("log", "runtime")}
+
+
+def completed_run_like(cfg: Config, reuse_root: Path) -> Path | None:
+    """A completed run directory right under ``reuse_root`` whose config is this trial's in every
+    section but log and runtime (a changed default or base file makes it another run)."""
+    want = _what_runs(cfg)
+    for config_file in sorted(reuse_root.glob("*/config.yaml")):
+        summary = config_file.parent / "summary.json"
+        if summary.is_file() and json.loads(summary.read_text()).get("status") == "completed":
+            if _what_runs(load_config(config_file)) == want:
+                return config_file.parent
+    return None
+
+
 def _wait_for_previous_actors(run_name: str, timeout_s: float = 60.0) -> None:
     """A restarted trial reuses its run's actor names: wait until the stopped trial's actors are gone."""
     deadline = time.monotonic() + timeout_s
@@ -148,14 +165,23 @@ def _wait_for_previous_actors(run_name: str, timeout_s: float = 60.0) -> None:
         time.sleep(0.5)
 
 
-def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 1, results_uri: str = "") -> None:
+def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 1, results_uri: str = "",
+                reuse_root: str = "") -> None:
     """The Tune function trainable. ``config`` holds the trial's field values (``section.field``);
     ``bases`` the base configs as data, so that no trial reads the submitter's files; ``results_uri``
-    (on ``log.storage``) gets a copy of the run's result files when the run ends."""
+    (on ``log.storage``) gets a copy of the run's result files when the run ends; a completed run
+    under ``reuse_root`` with this trial's config is copied in and reported instead of trained."""
     guard_swallowed_stops()  # Ray ends a finished trial's process with SIGTERM
     trial_id = tune.get_context().get_trial_id()
     cfg = trial_config(bases, config, Path(runs_root), trial_id)
     run_dir = Path(cfg.log.root) / cfg.log.name
+    reused = completed_run_like(cfg, Path(reuse_root)) if reuse_root and not list_checkpoints(run_dir) else None
+    if reused is not None:
+        shutil.copytree(reused, run_dir, dirs_exist_ok=True)
+        CheckpointReporter(trial_id, run_dir, results_uri).upload()
+        summary = json.loads((run_dir / "summary.json").read_text())
+        tune.report({**_metrics(summary, run_dir), "reused_from": str(reused)})
+        return
     resume = prepare_run_dir(run_dir, tune.get_checkpoint(), trial_id, cfg)
     _wait_for_previous_actors(cfg.log.name)
     # the trial's one check before its run; its learner's bundle is reserved, so this node's GPUs are not asked
