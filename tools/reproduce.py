@@ -16,9 +16,11 @@ Steps, all through the project's commands: ``sami-ray sweep --grid configs/repro
 (a Tune experiment under ``<root>/<claim>-<budget>/``; the same command again continues it), then
 ``sami-ray eval`` of each run as soon as it finishes, then ``sami-ray report``. The output folder
 (default ``results/reproduction/<claim>/``) holds report.md (tables, tests, figures and the claim's
-verdict), index.parquet (one row per run with its zero-shot scores) and configs/ (the sweep file
-and every run's config). It is rewritten after each finished run, and with ``--commit`` committed to
-git each time, so nothing finished is lost if the machine goes away mid-sweep.
+verdict), index.parquet (one row per run with its zero-shot scores), configs/ (the sweep file
+and every run's config) and runs/ (each evaluated run's small files, no checkpoint or replay). It is
+rewritten after each finished run, and with ``--commit`` committed to git each time, so nothing
+finished is lost if the machine goes away mid-sweep; in a later sitting the sweep copies the kept runs
+in (``sami-ray sweep --reuse``) and trains only the missing ones.
 """
 from __future__ import annotations
 
