@@ -92,12 +92,17 @@ def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
             assert {c.env.family for c in configs} >= {reproduce.CLAIMS[claim].family}
 
 
-def test_the_kept_runs_are_not_ignored_by_git():
-    """``--commit`` adds the output folder through git: the kept runs must not match an ignore rule."""
-    kept = "results/reproduction/generalisation/runs/run-s100/eval/ckpt-000000400000/per_split.json"
-    done = subprocess.run(["git", "check-ignore", "-q", "--no-index", kept], cwd=ROOT)
-    assert done.returncode == 1  # 1: not ignored
-    assert subprocess.run(["git", "check-ignore", "-q", "--no-index", "runs/x/config.yaml"], cwd=ROOT).returncode == 0
+def test_the_kept_runs_are_not_ignored_by_git(tmp_path):
+    """``--commit`` adds the output folder through git: the kept runs must match no rule of the
+    project's .gitignore (checked in a repository of its own, which holds only that file)."""
+    subprocess.run(["git", "init", "-q"], cwd=tmp_path, check=True)
+    shutil.copy(ROOT / ".gitignore", tmp_path / ".gitignore")
+
+    def ignored(path: str) -> bool:
+        return subprocess.run(["git", "check-ignore", "-q", "--no-index", path], cwd=tmp_path).returncode == 0
+
+    assert not ignored("results/reproduction/generalisation/runs/run-s100/eval/ckpt-000000400000/per_split.json")
+    assert ignored("runs/reproduction/generalisation-medium/trials/run-s100/config.yaml")  # the sweep's own
 
 
 def test_git_commit_commits_the_output_folder_alone(tmp_path, monkeypatch):
