@@ -330,7 +330,7 @@ class Reproduction:
         frame.to_parquet(self.out / "index.parquet", index=False)
         for run in runs:
             shutil.copy(run / "config.yaml", self.out / "configs" / f"{run.name}.yaml")
-        word, why = self.verdict()
+        word, why = self.verdict(runs)
         self._append_verdict(word, why, len(runs), total)
         return word
 
@@ -367,7 +367,7 @@ class Reproduction:
             rows.append(row)
         return pd.DataFrame(rows)
 
-    def verdict(self) -> tuple[str, str]:
+    def verdict(self, runs: list[Path]) -> tuple[str, str]:
         from sami_ray.eval.stats import variant_pairs
 
         claim = CLAIMS[self.claim]
@@ -382,7 +382,7 @@ class Reproduction:
             return VERDICTS[self.claim](numbers, pairs)
         from sami_ray.eval import collect
 
-        episodes, _ = collect.episodes_frame(collect.find_runs(sorted(map(self.keep, self.evaluated))))
+        episodes, _ = collect.episodes_frame(collect.find_runs(runs))
         rates = skill_rates(episodes)
         rates.to_csv(self.out / "skill_rates.csv", index=False)
         return verdict_skills(numbers, pairs, rates)
