@@ -26,10 +26,34 @@ import yaml
 from sami_ray.choices import LOSS_FORMS, ContrastSampler
 from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
 
-# What a method is made of: its contrastive sampler (and an encoder unless it is plain SAC).
-METHOD_SAMPLER = {"sac": ContrastSampler.NONE, "tesac": ContrastSampler.NONE, "ccm": ContrastSampler.ENV_DIFF,
-                  "satesac": ContrastSampler.ONE, "saccm": ContrastSampler.HALF}
-METHODS = tuple(METHOD_SAMPLER)
+
+
+@dataclass(frozen=True)
+class MethodParts:
+    """What a method is made of: its contrastive sampler, its context encoder and what that reads.
+
+    ``encoder``: none (plain SAC); lstm (one LSTM context encoder, trained by the TD loss and the optional
+    contrastive term); lstm_per_network (an LSTM of the actor's and one of the critic's, each trained by
+    its network's SAC loss, RL²-style); gaussian (PEARL's per-transition Gaussian factors, multiplied into
+    a posterior over z). ``inputs``: the encoder's input per step (``sami_ray.encoder_inputs``).
+    """
+
+    sampler: ContrastSampler
+    encoder: str
+    inputs: str = "action_obs"
+
+
+METHOD_PARTS = {
+    "sac": MethodParts(ContrastSampler.NONE, "none"),
+    "tesac": MethodParts(ContrastSampler.NONE, "lstm"),
+    "ccm": MethodParts(ContrastSampler.ENV_DIFF, "lstm"),
+    "satesac": MethodParts(ContrastSampler.ONE, "lstm"),
+    "saccm": MethodParts(ContrastSampler.HALF, "lstm"),
+    "rnn_sac": MethodParts(ContrastSampler.NONE, "lstm_per_network", "action_reward_obs"),
+    "pearl": MethodParts(ContrastSampler.NONE, "gaussian", "transition"),
+}
+METHOD_SAMPLER = {m: parts.sampler for m, parts in METHOD_PARTS.items()}
+METHODS = tuple(METHOD_PARTS)
 SAMPLERS = tuple(s.value for s in ContrastSampler)
 WEIGHT_RULES = ("return_gap", "constant")
 BATCH_MODES = ("window", "full")
@@ -81,6 +105,15 @@ class EncoderConfig:
     momentum_tau: float = _f(0.05, "Polyak rate of the momentum (key) encoder", low=0.0, high=1.0, low_open=True)
     lr: float = _f(1e-3, "Adam learning rate of the encoder", low=0.0, high=1.0, low_open=True)
     key_projection: bool = _f(False, "bias-free Linear(D, D) on the contrastive keys")
+
+
+@dataclass(frozen=True)
+class PEARLConfig:
+    latent_dim: int = _f(5, "algo.method=pearl: size of the latent task variable z", low=1, high=SIZE_MAX)
+    hidden: tuple[int, ...] = _f((200, 200, 200), "algo.method=pearl: MLP hidden sizes of the factor network",
+                                 items={"low": 1, "high": SIZE_MAX}, nonempty=True)
+    kl_lambda: float = _f(0.1, "algo.method=pearl: weight of KL(q(z|c) || N(0, I)) in the encoder's loss",
+                          low=0.0, high=1e3)
 
 
 @dataclass(frozen=True)
@@ -172,6 +205,7 @@ class Config:
     sac: SACConfig = field(default_factory=SACConfig)
     encoder: EncoderConfig = field(default_factory=EncoderConfig)
     contrast: ContrastConfig = field(default_factory=ContrastConfig)
+    pearl: PEARLConfig = field(default_factory=PEARLConfig)
     replay: ReplayConfig = field(default_factory=ReplayConfig)
     runtime: RuntimeConfig = field(default_factory=RuntimeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
@@ -179,8 +213,12 @@ class Config:
 
 
 # ---- what a method is made of ---------------------------------------------------------------------
+def method_parts(cfg: Config) -> MethodParts:
+    return METHOD_PARTS[cfg.algo.method]
+
+
 def uses_encoder(cfg: Config) -> bool:
-    return cfg.algo.method != "sac"
+    return method_parts(cfg).encoder != "none"
 
 
 def contrast_sampler(cfg: Config) -> str:
@@ -188,8 +226,16 @@ def contrast_sampler(cfg: Config) -> str:
 
 
 def encoder_hidden(cfg: Config) -> int:
-    """The LSTM size of the context encoder; 0 = no encoder (plain SAC)."""
-    return cfg.encoder.hidden if uses_encoder(cfg) else 0
+    """The width of the acting encoder's recurrent state, stored with every trajectory: the LSTM's hidden
+    size, or PEARL's latent size (its running sums); 0 = no encoder (plain SAC)."""
+    kind = method_parts(cfg).encoder
+    return {"none": 0, "gaussian": cfg.pearl.latent_dim}.get(kind, cfg.encoder.hidden)
+
+
+def context_dim(cfg: Config) -> int:
+    """The size of the context the actor and critic read beside s_t: c_t, or PEARL's z; 0 = none."""
+    kind = method_parts(cfg).encoder
+    return {"none": 0, "gaussian": cfg.pearl.latent_dim}.get(kind, cfg.encoder.context_dim)
 
 
 def contrast_negatives(cfg: Config) -> int:
@@ -255,8 +301,10 @@ def merge_overrides(data: dict, overrides: list[str]) -> dict:
 
 
 def _validate_cross_fields(cfg: Config) -> None:
-    from sami_ray.tasks.families import FAMILIES  # pure module; the families are the allowed values
+    from sami_ray.tasks.families import FAMILIES, missing_extra  # pure module; the families are the allowed values
 
+    if missing_extra(cfg.env.family):
+        raise ConfigError(missing_extra(cfg.env.family))
     if cfg.env.family not in FAMILIES:
         raise ConfigError(f"env.family={cfg.env.family!r} is not allowed: choose one of "
                           f"{', '.join(sorted(FAMILIES))}")
@@ -273,8 +321,9 @@ def _validate_cross_fields(cfg: Config) -> None:
     if contrast_sampler(cfg) != "none" and not 1 <= n_neg <= cfg.contrast.k - 1:
         raise ConfigError(f"contrast.k={cfg.contrast.k} with contrast.negative_ratio="
                           f"{cfg.contrast.negative_ratio} leaves no positives or no negatives")
-    if contrast_sampler(cfg) != "none" and not uses_encoder(cfg):
-        raise ConfigError("contrast.sampler needs an encoder: algo.method=sac has none (use tesac or none)")
+    if contrast_sampler(cfg) != "none" and method_parts(cfg).encoder != "lstm":
+        raise ConfigError(f"contrast.sampler needs the LSTM context encoder: algo.method={cfg.algo.method} has "
+                          f"none (use tesac, or contrast.sampler=none)")
     _check_log_paths(cfg.log)
     _check_address(cfg.runtime.address)
     learner_resources(cfg)

@@ -54,10 +54,11 @@ class SequenceBatch(NamedTuple):
 
     Sequence b covers trajectory steps [seq_start_b, seq_start_b + S) with S = burn_in + W + 1;
     its window of W transitions starts ``offset[b]`` steps into the sequence. ``inputs`` are the encoder
-    inputs (a_{t-1}, s_t); ``init_h``/``init_c`` the stored LSTM state at ``seq_start``.
+    inputs (``sami_ray.inputs``; (a_{t-1}, s_t) for the reference); ``init_h``/``init_c`` the stored encoder
+    state at ``seq_start`` (the LSTM's (h, c), PEARL's running sums).
     """
 
-    inputs: torch.Tensor      # [B, S, A + O]
+    inputs: torch.Tensor      # [B, S, input_dim]
     init_h: torch.Tensor      # [1, B, H] (H = 0 without encoder)
     init_c: torch.Tensor      # [1, B, H]
     offset: torch.Tensor      # [B] long

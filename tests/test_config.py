@@ -25,7 +25,7 @@ def test_defaults_are_the_reference_hyper_parameters():
     (["log.progress=3"], "log.progress: expected true or false"),
     (["algo.seed"], "expected section.field=value"),
     (["replay.burn_in=10"], "must be a multiple of replay.state_stride"),
-    (["algo.method=sac", "contrast.sampler=one"], "contrast.sampler needs an encoder"),
+    (["algo.method=sac", "contrast.sampler=one"], "contrast.sampler needs the LSTM context encoder"),
 ])
 def test_bad_values_are_one_line_errors_naming_the_field(override, fragment):
     with pytest.raises(ConfigError) as err:
@@ -56,13 +56,27 @@ def test_malformed_yaml_and_missing_file(tmp_path):
 @pytest.mark.parametrize("method, encoder, sampler, rule", [
     ("sac", False, "none", "return_gap"), ("tesac", True, "none", "return_gap"),
     ("ccm", True, "env_diff", "constant"), ("satesac", True, "one", "return_gap"),
-    ("saccm", True, "half", "return_gap"),
+    ("saccm", True, "half", "return_gap"), ("rnn_sac", True, "none", "return_gap"),
+    ("pearl", True, "none", "return_gap"),
 ])
 def test_a_method_is_a_combination_of_parts(method, encoder, sampler, rule):
     cfg = load_config(None, [f"algo.method={method}"])
     assert uses_encoder(cfg) is encoder
     assert contrast_sampler(cfg) == sampler
     assert contrast_weight_rule(cfg) == rule
+
+
+def test_every_method_names_an_encoder_and_input_rows_that_exist():
+    from sami_ray import config
+    from sami_ray.inputs import INPUT_KINDS
+
+    kinds = {parts.encoder for parts in config.METHOD_PARTS.values()}
+    assert kinds == {"none", "lstm", "lstm_per_network", "gaussian"}
+    assert all(parts.inputs in INPUT_KINDS for parts in config.METHOD_PARTS.values())
+    pearl = load_config(None, ["algo.method=pearl", "pearl.latent_dim=7"])
+    assert config.context_dim(pearl) == config.encoder_hidden(pearl) == 7   # z and its running sums
+    with pytest.raises(ConfigError, match="contrast.sampler needs the LSTM context encoder"):
+        load_config(None, ["algo.method=pearl", "contrast.sampler=one"])
 
 
 def test_config_is_frozen():

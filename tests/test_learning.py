@@ -1,6 +1,7 @@
-"""A short TESAC run on the cheap randomized-Pendulum family beats a uniformly random policy. (The bf16
-learner's updates are checked against fp32 ones in tests/test_learner.py: a bf16 run here would only
-re-prove that, at five times the cost on a CPU without native bf16.)"""
+"""A short TESAC run, and one of each baseline (PEARL, the recurrent SAC), on the cheap randomized-Pendulum
+family beats a uniformly random policy. (The bf16 learner's updates are checked against fp32 ones in
+tests/test_learner.py: a bf16 run here would only re-prove that, at five times the cost on a CPU without
+native bf16.)"""
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -45,3 +46,21 @@ def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
     print(f"{precision}: random {baseline:.1f}  trained {trained:.1f}")
     assert baseline < -900          # sanity: the random baseline does not swing the pole up
     assert trained > baseline + 400  # a clear margin: the trained policy swings up and balances
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize("method", ["pearl", "rnn_sac"])
+def test_the_baselines_beat_random_on_pendulum_tasks(tmp_path, method):
+    """PEARL and the recurrent SAC at TESAC's budget, in process (the Ray runtime is the same session,
+    the test above): measured here, -474 and -303 against the random policy's -1324."""
+    from sami_ray.runtime.driver import run
+
+    baseline = random_policy_return("train")
+    cfg = load_config(None, QUICK_TESAC + [f"algo.method={method}", "runtime.backend=inprocess",
+                                           f"log.root={tmp_path}", f"log.name={method}"])
+    summary = run(cfg, eval_episodes=2)
+    trained = summary["eval"]["train"]["mean"]
+    print(f"{method}: random {baseline:.1f}  trained {trained:.1f}")
+    assert summary["status"] == "completed" and ("kl" in summary["learner"]) == (method == "pearl")
+    assert trained > baseline + 400

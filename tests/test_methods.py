@@ -15,7 +15,8 @@ TINY_PENDULUM = [
 
 @pytest.mark.timeout(300)
 @pytest.mark.parametrize("method, form", [("sac", "nce"), ("tesac", "nce"), ("ccm", "infonce"),
-                                          ("satesac", "nce"), ("saccm", "infonce"), ("satesac", "infonce")])
+                                          ("satesac", "nce"), ("saccm", "infonce"), ("satesac", "infonce"),
+                                          ("rnn_sac", "nce"), ("pearl", "nce")])
 def test_method_trains_end_to_end(tmp_path, method, form):
     from sami_ray.runtime.driver import run
 
@@ -28,3 +29,4 @@ def test_method_trains_end_to_end(tmp_path, method, form):
     assert all(v == v for v in metrics.values() if isinstance(v, float))   # no NaN
     assert ("encoder_td" in metrics) == (method != "sac")
     assert ("contrastive" in metrics) == (method in ("ccm", "satesac", "saccm"))
+    assert ("kl" in metrics) == (method == "pearl")

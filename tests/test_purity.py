@@ -32,7 +32,8 @@ def test_no_ray_import_outside_runtime():
 # The package's rooms, lowest first. A module may import from its own room or a lower one, never a higher
 # one; the order is the one the code has (each room's imports, including those inside functions):
 #   base      ranges, types, fieldspec (what a config field allows), choices (names of samplers and loss
-#             forms, below both the config and their implementations), metrics: import nothing else
+#             forms, below both the config and their implementations), metrics, inputs (the encoder's
+#             input rows, built alike by the policy and the replay): import nothing else
 #   tasks     the task families, features and task sets; the package itself registers them. They take
 #             plain values and never a Config, so the config may ask them which families exist
 #   config    the typed config: imports only the two rooms below
@@ -44,7 +45,8 @@ def test_no_ray_import_outside_runtime():
 #   runtime   sessions, the Ray driver, Tune trials and sweeps: the one caller of preflight for a trial
 #   cli       the command line: the one caller of preflight for train, --resume and --dry-run
 LAYERS = [
-    ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.choices", "sami_ray.metrics"]),
+    ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.choices", "sami_ray.metrics",
+              "sami_ray.inputs"]),
     ("tasks", ["sami_ray", "sami_ray.tasks"]),
     ("config", ["sami_ray.config"]),
     ("parts", ["sami_ray.models", "sami_ray.losses", "sami_ray.replay"]),

@@ -1,8 +1,9 @@
-# Claim (b) at the reference scale: the four methods on Hopper, seeds 100-104 (20 runs).
+# Claim (b) at the reference scale: the four methods, PEARL and a recurrent SAC on Hopper, seeds
+# 100-104 (30 runs).
 #   python tools/reproduce.py --claim one-skill --budget paper --address auto
 grid:
   base: [configs/suite/hopper.yaml]
-  algo.method: [tesac, satesac, ccm, saccm]
+  algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]
   algo.seed: [100, 101, 102, 103, 104]
 set:
   runtime.device: cuda

@@ -1,5 +1,6 @@
-# The paper's MuJoCo grid: 10 task families x 4 methods x seeds 100-104 = 200 runs at the reference
-# scale (configs/suite/<family>.yaml). Submit it to a cluster (README "Sweeps, searches and clusters"):
+# The paper's MuJoCo grid: 10 task families x 6 methods (the paper's four, PEARL and a recurrent SAC)
+# x seeds 100-104 = 300 runs at the reference scale (configs/suite/<family>.yaml). Submit it to a
+# cluster (README "Sweeps, searches and clusters"):
 #   ray job submit --address http://127.0.0.1:8265 --working-dir . -- \
 #     sami-ray sweep --grid configs/sweeps/paper-mujoco.yaml --address auto
 grid:
@@ -14,7 +15,7 @@ grid:
     - configs/suite/crippledwalker.yaml
     - configs/suite/crippledant.yaml
     - configs/suite/crippledhopper.yaml
-  algo.method: [tesac, satesac, ccm, saccm]
+  algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]
   algo.seed: [100, 101, 102, 103, 104]
 set:
   runtime.device: cuda

@@ -4,6 +4,11 @@ One ``update`` is one gradient step in the reference order (see ``Learner.update
 contrastive step on the encoder, alpha, the TD step of the critic and the encoder, the actor on the
 updated critic, then Polyak. The encoder has one Adam for both of its gradients. The contexts c_t come
 from the online encoder, c'_{t+1} for the TD target from its momentum copy.
+
+The baselines differ only in where the contexts come from (``MethodParts.encoder``, ``_method_inputs``):
+PEARL's z is sampled from its posterior, the critic's gradient reaches the encoder through it and a KL
+term joins the TD loss; the recurrent SAC's actor and critic each read their own LSTM, each trained by its
+network's loss.
 No Ray here: the runtime wraps this class in an actor.
 """
 from __future__ import annotations
@@ -17,10 +22,14 @@ import torch
 from torch import nn
 
 from sami_ray.algo.optim import adam, optimiser_step, polyak_
+from typing import NamedTuple
+
+from sami_ray.inputs import input_dim
 from sami_ray.losses.contrastive import contrastive_weight, encoder_contrastive_loss
+from sami_ray.losses.latent import kl_to_standard_normal, sample_latent
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
-from sami_ray.models import ContextEncoder, TanhGaussianActor, TwinQ
-from sami_ray.config import Config, contrast_weight_rule, encoder_hidden
+from sami_ray.models import ContextEncoder, GaussianFactorEncoder, TanhGaussianActor, TwinQ
+from sami_ray.config import Config, context_dim, contrast_weight_rule, method_parts
 from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch, SequenceBatch
 
 log = logging.getLogger("sami_ray")
@@ -31,22 +40,44 @@ def target_entropy(cfg: Config, env: EnvSpec) -> float:
     return -cfg.sac.target_entropy_scale * env.act_dim
 
 
-def context_dim(cfg: Config) -> int:
-    return cfg.encoder.context_dim if encoder_hidden(cfg) else 0
-
-
 def make_actor(cfg: Config, env: EnvSpec) -> TanhGaussianActor:
     """The policy on (s_t, c_t): built the same way by the learner and by every rollout worker."""
     return TanhGaussianActor(env.obs_dim + context_dim(cfg), env.act_dim, cfg.sac.hidden,
                              torch.tensor(env.action_low), torch.tensor(env.action_high))
 
 
-def make_encoder(cfg: Config, env: EnvSpec) -> ContextEncoder | None:
-    """The context encoder on (a_{t-1}, s_t), or None for plain SAC."""
-    if not encoder_hidden(cfg):
+Encoder = ContextEncoder | GaussianFactorEncoder
+
+
+def make_encoder(cfg: Config, env: EnvSpec) -> Encoder | None:
+    """The acting context encoder of ``cfg``'s method (the actor's, for the recurrent SAC), or None for
+    plain SAC."""
+    parts = method_parts(cfg)
+    in_dim = input_dim(parts.inputs, env.obs_dim, env.act_dim)
+    if parts.encoder == "none":
         return None
-    return ContextEncoder(env.act_dim + env.obs_dim, cfg.encoder.hidden, cfg.encoder.context_dim,
-                          cfg.encoder.key_projection)
+    if parts.encoder == "gaussian":
+        return GaussianFactorEncoder(in_dim, cfg.pearl.hidden, cfg.pearl.latent_dim)
+    return ContextEncoder(in_dim, cfg.encoder.hidden, cfg.encoder.context_dim, cfg.encoder.key_projection)
+
+
+class SACInputs(NamedTuple):
+    """What the SAC losses read over the valid transitions [N, O + D]: the critic's (s_t, c_t) and its
+    target's (s_{t+1}, c'_{t+1}), the actor's on both, and PEARL's KL(q(z | c) || N(0, I)) or None."""
+
+    critic: torch.Tensor
+    critic_next: torch.Tensor
+    actor: torch.Tensor
+    actor_next: torch.Tensor
+    kl: torch.Tensor | None = None
+
+
+def _window_steps(out: torch.Tensor, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
+    """An encoder's outputs [B, S, D] at each window's steps t and t + 1: [B, W, D] each."""
+    W = b.actions.shape[1]
+    idx = (b.offset[:, None] + torch.arange(W + 1, device=b.offset.device))[..., None]
+    steps = out.gather(1, idx.expand(-1, -1, out.shape[-1]))
+    return steps[:, :W], steps[:, 1:]
 
 
 def _as_tensor(x, device: torch.device) -> torch.Tensor:
@@ -77,14 +108,20 @@ class Learner:
         self.cfg, self.env, self.device = cfg, env, torch.device(device)
         self.sac, self.contrast = cfg.sac, cfg.contrast
         self.weight_rule, self.target_entropy = contrast_weight_rule(cfg), target_entropy(cfg, env)
-        self.context_dim = context_dim(cfg)
+        self.context_dim, self.kind = context_dim(cfg), method_parts(cfg).encoder
         self.actor = make_actor(cfg, env)
         self.critic = TwinQ(env.obs_dim + self.context_dim, env.act_dim, cfg.sac.hidden)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
         self.encoder = make_encoder(cfg, env)
+        # the momentum copy: the TD target's contexts and the contrastive keys (the LSTM context encoder)
         self.encoder_target: ContextEncoder | None = None
-        if self.encoder is not None:
+        if self.kind == "lstm":
             self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
+        # the recurrent SAC's critic LSTM and its target, Polyak-averaged with the critic's tau
+        self.critic_encoder = self.critic_encoder_target = None
+        if self.kind == "lstm_per_network":
+            self.critic_encoder = make_encoder(cfg, env)
+            self.critic_encoder_target = copy.deepcopy(self.critic_encoder).requires_grad_(False)
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.sac.init_alpha))))
         self.to(self.device)
         if self.device.type == "cpu":
@@ -99,6 +136,8 @@ class Learner:
         self.actor_opt = adam(self.actor.parameters(), cfg.sac.lr)
         self.alpha_opt = adam([self.log_alpha], cfg.sac.lr)
         self.encoder_opt = adam(self.encoder.parameters(), cfg.encoder.lr) if self.encoder else None
+        self.critic_encoder_opt = (adam(self.critic_encoder.parameters(), cfg.encoder.lr)
+                                   if self.critic_encoder else None)
         self.version = 0
         self.updates = 0
         self.skipped_updates = 0
@@ -127,43 +166,64 @@ class Learner:
         return self
 
     def _modules(self) -> dict[str, nn.Module]:
-        mods = {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target}
-        if self.encoder is not None:
-            mods.update(encoder=self.encoder, encoder_target=self.encoder_target)
-        return mods
+        mods = {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
+                "encoder": self.encoder, "encoder_target": self.encoder_target,
+                "critic_encoder": self.critic_encoder, "critic_encoder_target": self.critic_encoder_target}
+        return {k: m for k, m in mods.items() if m is not None}
 
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"critic_opt": self.critic_opt, "actor_opt": self.actor_opt, "alpha_opt": self.alpha_opt}
-        if self.encoder_opt is not None:
-            opts["encoder_opt"] = self.encoder_opt
-        return opts
+        opts = {"critic_opt": self.critic_opt, "actor_opt": self.actor_opt, "alpha_opt": self.alpha_opt,
+                "encoder_opt": self.encoder_opt, "critic_encoder_opt": self.critic_encoder_opt}
+        return {k: o for k, o in opts.items() if o is not None}
 
     # ---- the maths of one gradient step ---------------------------------------------------------
     def _contexts(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(c_t online [B, W, D], c'_{t+1} momentum [B, W, D]) gathered from the encoder sequences."""
-        W = b.actions.shape[1]
         state = (b.init_h, b.init_c)
         online, _ = self.encoder(b.inputs, state)                       # [B, S, D]
         with torch.no_grad():
             momentum, _ = self.encoder_target(b.inputs, state)          # [B, S, D]
-        idx = (b.offset[:, None] + torch.arange(W + 1, device=b.offset.device))[..., None]
-        idx = idx.expand(-1, -1, self.context_dim)
-        return online.gather(1, idx[:, :W]), momentum.gather(1, idx[:, 1:])
+        return _window_steps(online, b)[0], _window_steps(momentum, b)[1]
 
-    def _sac_inputs(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """(s_t, c_t) and (s_{t+1}, c'_{t+1}) of the valid transitions: [N, O + D] each."""
+    def _method_inputs(self, b: SequenceBatch) -> SACInputs:
+        """The SAC losses' inputs for this method, over the valid transitions."""
         m = b.mask                                                       # [B, W] valid steps only
         obs, next_obs = b.obs[:, :-1][m], b.obs[:, 1:][m]                # [N, O]
-        if self.encoder is None:                                         # plain SAC: no context
-            return obs, next_obs
-        ctx, next_ctx = self._contexts(b)                                # [B, W, D]
-        return torch.cat([obs, ctx[m]], -1), torch.cat([next_obs, next_ctx[m]], -1)
+        if self.kind == "none":                                          # plain SAC: no context
+            return SACInputs(obs, next_obs, obs, next_obs)
+        if self.kind == "lstm":
+            ctx, next_ctx = self._contexts(b)                            # [B, W, D]
+            x, x_next = torch.cat([obs, ctx[m]], -1), torch.cat([next_obs, next_ctx[m]], -1)
+            return SACInputs(x, x_next, x.detach(), x_next)
+        if self.kind == "gaussian":
+            # q(z | transitions up to t) at every step in one pass; z_{t+1} for the target from the same
+            # pass, detached (PEARL's target reads the task's z without a gradient)
+            posterior, next_posterior = _window_steps(self.encoder(b.inputs, (b.init_h, b.init_c))[0], b)
+            posterior = posterior[m]                                     # [N, 2L]
+            z, z_next = sample_latent(posterior), sample_latent(next_posterior[m].detach())
+            x, x_next = torch.cat([obs, z], -1), torch.cat([next_obs, z_next], -1)
+            return SACInputs(x, x_next, x.detach(), x_next, kl_to_standard_normal(posterior).mean())
+        # the recurrent SAC: the actor's LSTM from the acting-time state stored with the sequence, the
+        # critic's (whose acting-time state nobody computed) from zeros, warmed up by the burn-in
+        ctx_pi, next_ctx_pi = _window_steps(self.encoder(b.inputs, (b.init_h, b.init_c))[0], b)
+        ctx_q = _window_steps(self.critic_encoder(b.inputs)[0], b)[0]
+        with torch.no_grad():
+            next_ctx_q = _window_steps(self.critic_encoder_target(b.inputs)[0], b)[1]
+        return SACInputs(torch.cat([obs, ctx_q[m]], -1), torch.cat([next_obs, next_ctx_q[m]], -1),
+                         torch.cat([obs, ctx_pi[m]], -1), torch.cat([next_obs, next_ctx_pi[m].detach()], -1))
+
+    def _sac_inputs(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
+        """(s_t, c_t) and (s_{t+1}, c'_{t+1}) of the critic over the valid transitions: [N, O + D] each."""
+        inputs = self._method_inputs(b)
+        return inputs.critic, inputs.critic_next
 
     def _critic_loss(self, b: SequenceBatch, x: torch.Tensor, x_next: torch.Tensor,
-                     alpha: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """The TD loss (through the encoder: TESAC trains it this way) and Q [E, N]."""
+                     alpha: torch.Tensor, actor_next: torch.Tensor | None = None
+                     ) -> tuple[torch.Tensor, torch.Tensor]:
+        """The TD loss (through the encoder: TESAC trains it this way) and Q [E, N]; the target's next
+        action from the actor on ``actor_next`` (default: the critic's ``x_next``)."""
         with torch.no_grad():
-            next_a, next_logp = self.actor(x_next)
+            next_a, next_logp = self.actor(x_next if actor_next is None else actor_next)
             y = td_target(b.rewards[b.mask], b.terminated[b.mask], self.critic_target(x_next, next_a),
                           next_logp, alpha, self.sac.gamma)
         q = self.critic(x, b.actions[b.mask])
@@ -227,37 +287,49 @@ class Learner:
         """alpha, then critic + encoder on the TD loss, then the actor on the updated critic; None (and no
         further step) at the first non-finite loss."""
         with self._autocast():
-            x, x_next = self._sac_inputs(rl)
-            a_pi, logp = self.actor(x.detach())  # the actor and entropy losses never reach the encoder
+            inputs = self._method_inputs(rl)
+            # the actor and entropy losses reach an encoder only where it is the actor's own (recurrent SAC)
+            a_pi, logp = self.actor(inputs.actor)
         alpha = self.log_alpha.detach().exp()
         loss_alpha = alpha_loss(self.log_alpha, logp, self.target_entropy)
         with self._autocast():
-            loss_critic, q = self._critic_loss(rl, x, x_next, alpha)
-        if not _all_finite(loss_alpha, loss_critic):
+            loss_critic, q = self._critic_loss(rl, inputs.critic, inputs.critic_next, alpha, inputs.actor_next)
+        # PEARL's encoder steps on the TD loss and the weighted KL together, as the reference's does
+        loss_td = loss_critic if inputs.kl is None else loss_critic + self.cfg.pearl.kl_lambda * inputs.kl
+        if not _all_finite(loss_alpha, loss_td):
             return None
         optimiser_step(loss_alpha, self.alpha_opt)
-        optimiser_step(loss_critic, self.critic_opt, *self._encoder_opt())
+        optimiser_step(loss_td, self.critic_opt, *self._td_encoder_opt())
         with self._autocast():
-            q_pi = self.critic(x.detach(), a_pi, frozen=True)  # [E, N] updated critic, no weight grads
+            q_pi = self.critic(inputs.critic.detach(), a_pi, frozen=True)  # [E, N] updated critic, no weight grads
         loss_actor = actor_loss(q_pi, logp, alpha)
         if not torch.isfinite(loss_actor):
             return None
-        optimiser_step(loss_actor, self.actor_opt)
+        optimiser_step(loss_actor, self.actor_opt, *self._actor_encoder_opt())
         metrics = {"critic": float(loss_critic.detach()), "actor": float(loss_actor.detach()),
                    "alpha": float(loss_alpha.detach()), "q": float(q.detach().mean()),
                    "entropy": float(-logp.detach().mean()),
                    "alpha_value": float(self.log_alpha.detach().exp())}
-        if self.encoder is not None:
-            metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the encoder (TESAC)
+        if self.kind != "none":
+            metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the (critic's) encoder
+        if inputs.kl is not None:
+            metrics["kl"] = float(inputs.kl.detach())
         return metrics
 
-    def _encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
-        return () if self.encoder_opt is None else (self.encoder_opt,)
+    def _td_encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
+        """The encoder the TD loss trains with the critic: the shared one, or the critic's own."""
+        opt = self.critic_encoder_opt if self.kind == "lstm_per_network" else self.encoder_opt
+        return () if opt is None else (opt,)
+
+    def _actor_encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
+        return (self.encoder_opt,) if self.kind == "lstm_per_network" else ()
 
     def _polyak(self) -> None:
         polyak_(self.critic_target, self.critic, self.sac.tau)
-        if self.encoder is not None:
+        if self.encoder_target is not None:
             polyak_(self.encoder_target, self.encoder, self.cfg.encoder.momentum_tau)
+        if self.critic_encoder_target is not None:
+            polyak_(self.critic_encoder_target, self.critic_encoder, self.sac.tau)
 
     # ---- weights and state -----------------------------------------------------------------------
     def acting_weights(self) -> dict[str, dict[str, np.ndarray]]:

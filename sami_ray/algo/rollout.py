@@ -61,26 +61,47 @@ class Lockstep:
         self.block = block or self.rows
         self.obs = np.zeros((self.rows,) + envs[0].observation_space.shape, np.float32)
         self.prev_action = np.zeros((self.rows, policy.act_dim), np.float32)
+        # the previous reward and observation, kept only for an encoder that reads them
+        self.prev_reward = np.zeros(self.rows, np.float32) if policy.needs_reward else None
+        self.prev_obs = np.zeros_like(self.obs) if policy.needs_prev_obs else None
         self.state = self.state_before = policy.initial_state(self.rows)
         self.episode_start = np.ones(self.rows, bool)
         self.active = [True] * n   # an inactive environment is not stepped (its row is padding)
 
     def begin(self, i: int, obs: np.ndarray) -> None:
-        """Environment ``i`` starts an episode at ``obs``: a zero state and a_{-1} = 0."""
+        """Environment ``i`` starts an episode at ``obs``: a zero state and a_{-1} = 0 (r_{-1} = 0, s_{-1} = 0)."""
         self.obs[i] = obs
         self.episode_start[i] = True
         self.prev_action[i] = 0.0
+        for previous in (self.prev_reward, self.prev_obs):
+            if previous is not None:
+                previous[i] = 0.0
+
+    def _rows(self, b: int, e: int) -> tuple:
+        """The policy's arguments for rows [b, e) beside the state: obs, prev_action, and what it reads."""
+        return (self.obs[b:e], self.prev_action[b:e],
+                None if self.prev_reward is None else self.prev_reward[b:e],
+                None if self.prev_obs is None else self.prev_obs[b:e])
+
+    def context(self, i: int) -> np.ndarray:
+        """Row ``i``'s context once its encoder has read the newest step (an episode's last): [D]."""
+        obs, prev_action, prev_reward, prev_obs = self._rows(i, i + 1)
+        return self.policy.context(obs, prev_action, self.state[i:i + 1], prev_reward, prev_obs)[0]
 
     def act(self, deterministic: bool = False) -> np.ndarray:
         """One policy call per block for every row; the state moves on, ``state_before`` keeps the old one."""
         self.state_before = self.state
         if self.block == self.rows:
-            action, self.state = self.policy.act(self.obs, self.prev_action, self.state, self.episode_start,
-                                                 deterministic)
+            obs, prev_action, prev_reward, prev_obs = self._rows(0, self.rows)
+            action, self.state = self.policy.act(obs, prev_action, self.state, self.episode_start,
+                                                 deterministic, prev_reward, prev_obs)
         else:
-            parts = [self.policy.act(self.obs[b:b + self.block], self.prev_action[b:b + self.block],
-                                     self.state[b:b + self.block], self.episode_start[b:b + self.block],
-                                     deterministic) for b in range(0, self.rows, self.block)]
+            parts = []
+            for b in range(0, self.rows, self.block):
+                obs, prev_action, prev_reward, prev_obs = self._rows(b, b + self.block)
+                parts.append(self.policy.act(obs, prev_action, self.state[b:b + self.block],
+                                             self.episode_start[b:b + self.block], deterministic, prev_reward,
+                                             prev_obs))
             action = np.concatenate([a for a, _ in parts])
             self.state = np.concatenate([h for _, h in parts])
         self.episode_start[:] = False
@@ -90,6 +111,8 @@ class Lockstep:
         """Steps every active environment with its row of ``action``: per environment its outcome, the
         exception it raised (its row is left as it was), or None where it is inactive."""
         self.prev_action[:] = action  # rows of environments that begin an episode are zeroed there
+        if self.prev_obs is not None:
+            self.prev_obs[:] = self.obs
         outcomes: list[Outcome | Exception | None] = []
         # Hot path (~15 us of Python per env step against ~80 us of simulation): each row of the
         # fresh ``action`` array is kept as a view, and each observation is converted once.
@@ -104,6 +127,8 @@ class Lockstep:
                 continue
             obs = np.asarray(obs, np.float32)
             self.obs[i] = obs
+            if self.prev_reward is not None:
+                self.prev_reward[i] = reward
             outcomes.append((obs, reward, terminated, truncated, info))
         return outcomes
 

@@ -20,8 +20,9 @@ def add_report_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--group-by", default="", metavar="SECTION.FIELD",
                    help="split each method's runs by a config field, e.g. contrast.k (SaTESAC (k=8), ...)")
     p.add_argument("--pair", action="append", default=[], metavar="METHOD:BASE",
-                   help="a pair to test, e.g. satesac:ccm (repeatable; default satesac:tesac and saccm:ccm; "
-                        "with --group-by, within each value)")
+                   help="a pair to test, e.g. satesac:ccm (repeatable; default each Sa-method against its "
+                        "base, PEARL and RNN-SAC: satesac:tesac, saccm:ccm, satesac:pearl, ...; with "
+                        "--group-by, within each value)")
     p.add_argument("--no-embeddings", dest="embeddings", action="store_false",
                    help="leave out the context-embedding figures (UMAP, t-SNE, PCA); UMAP's first fit in a "
                         "process compiles for ~10-20 s")

@@ -126,16 +126,16 @@ def run_lockstep(policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob]
                 if on_step is not None:
                     on_step(i, envs[i], info)
                 if terminated or truncated:
-                    results.append(_result(policy, acting, i, episode, info))
+                    results.append(_result(acting, i, episode, info))
                     if on_result is not None:
                         on_result(results[-1])
                     start(i)
     return results
 
 
-def _result(policy: Policy, acting: Lockstep, i: int, episode: _Running, info: dict) -> EpisodeResult:
+def _result(acting: Lockstep, i: int, episode: _Running, info: dict) -> EpisodeResult:
     """The finished episode in row ``i``, with the encoder's context after its last state."""
-    context = policy.context(acting.obs[i:i + 1], acting.prev_action[i:i + 1], acting.state[i:i + 1])[0]
+    context = acting.context(i)
     success, job = info.get("is_success"), episode.job
     return EpisodeResult(job.split, job.task_id, job.episode, job.seed, episode.total, episode.length,
                          episode.features, None if success is None else bool(success), info.get("skill"),

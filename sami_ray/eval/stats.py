@@ -20,10 +20,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Each Sa-method against the method it adds SaNCE to.
-PAIRS = (("satesac", "tesac"), ("saccm", "ccm"))
-LABELS = {"sac": "SAC", "tesac": "TESAC", "ccm": "CCM", "satesac": "SaTESAC", "saccm": "SaCCM"}
-METHOD_ORDER = ("sac", "tesac", "ccm", "satesac", "saccm")
+# Each Sa-method against the method it adds SaNCE to, then against the other baselines of the paper's tables
+# and its reviewers (PEARL, a recurrent SAC); a report tests the pairs whose two methods it has runs of.
+PAIRS = (("satesac", "tesac"), ("saccm", "ccm"), ("satesac", "pearl"), ("saccm", "pearl"),
+         ("satesac", "rnn_sac"), ("saccm", "rnn_sac"))
+LABELS = {"sac": "SAC", "tesac": "TESAC", "ccm": "CCM", "satesac": "SaTESAC", "saccm": "SaCCM",
+          "pearl": "PEARL", "rnn_sac": "RNN-SAC"}
+METHOD_ORDER = ("sac", "rnn_sac", "pearl", "tesac", "ccm", "satesac", "saccm")
 
 
 def label(method: str) -> str:

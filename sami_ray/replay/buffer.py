@@ -5,7 +5,8 @@ import numpy as np
 
 from sami_ray.replay.samplers import ContrastSampler, sample_contrast, window_starts
 from sami_ray.replay.storage import TrajectoryStorage, trajectory_bytes
-from sami_ray.config import Config, contrast_negatives, contrast_sampler, encoder_hidden
+from sami_ray.config import Config, contrast_negatives, contrast_sampler, encoder_hidden, method_parts
+from sami_ray.inputs import encoder_inputs, uses_previous_obs, uses_previous_reward
 from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch, SequenceBatch, Trajectory
 
 
@@ -33,6 +34,7 @@ class TrajectoryReplay:
         self.storage = TrajectoryStorage(env.num_tasks, effective_capacity(cfg, env), env.max_episode_steps,
                                          env.obs_dim, env.act_dim, hidden, stride)
         self.stride = stride
+        self.inputs = method_parts(cfg).inputs
         self.rng = np.random.default_rng(cfg.algo.seed + 1 if seed is None else seed)
         self.contrast_strategy = ContrastSampler(contrast_sampler(cfg))
         self.contrast_k, self.contrast_negatives = cfg.contrast.k, contrast_negatives(cfg)
@@ -98,8 +100,11 @@ class TrajectoryReplay:
             obs_seq = s.obs[rows, np.minimum(p, s.max_len)] * (p <= length)[..., None]
             prev = p - 1
             prev_valid = (prev >= 0) & (prev < length)
-            prev_act = s.actions[rows, np.clip(prev, 0, s.max_len - 1)] * prev_valid[..., None]
-            inputs = np.concatenate([prev_act, obs_seq], axis=-1)
+            prev_step = np.clip(prev, 0, s.max_len - 1)
+            prev_act = s.actions[rows, prev_step] * prev_valid[..., None]
+            prev_rew = s.rewards[rows, prev_step] * prev_valid if uses_previous_reward(self.inputs) else None
+            prev_obs = s.obs[rows, prev_step] * prev_valid[..., None] if uses_previous_obs(self.inputs) else None
+            inputs = encoder_inputs(self.inputs, obs_seq, prev_act, prev_rew, prev_obs, prev_valid)
             state = s.states[slots, seq_start // s.state_stride]         # [B, 2, H]
             init_h, init_c = state[None, :, 0], state[None, :, 1]
         else:

@@ -1,0 +1,5 @@
+# Ant, pearl, reference scale
+# Written by tools/make_suite_configs.py.
+base: ant.yaml
+algo:
+  method: pearl

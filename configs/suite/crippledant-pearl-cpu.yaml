@@ -1,0 +1,5 @@
+# CrippledAnt, pearl, 2-core machine
+# Written by tools/make_suite_configs.py.
+base: crippledant-cpu.yaml
+algo:
+  method: pearl

@@ -1,0 +1,5 @@
+# Fetch, pearl, 2-core machine
+# Written by tools/make_suite_configs.py.
+base: fetch-cpu.yaml
+algo:
+  method: pearl

@@ -1,0 +1,5 @@
+# HalfCheetah, pearl, reference scale
+# Written by tools/make_suite_configs.py.
+base: halfcheetah.yaml
+algo:
+  method: pearl

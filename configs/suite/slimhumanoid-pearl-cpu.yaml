@@ -1,0 +1,5 @@
+# SlimHumanoid, pearl, 2-core machine
+# Written by tools/make_suite_configs.py.
+base: slimhumanoid-cpu.yaml
+algo:
+  method: pearl
