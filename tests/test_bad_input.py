@@ -130,3 +130,19 @@ def test_real_command_line_refuses_before_ray_starts(override, tmp_path):
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and override.split("=")[0] in lines[0], out.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_family_whose_extra_is_missing_names_the_extra(tmp_path, monkeypatch, capsys, no_training):
+    """Without the panda extra, PandaPushOrPick is not registered; naming it says which extra to install
+    (here the extra's absence is made by dropping the family, installed or not)."""
+    from sami_ray.tasks import families
+
+    monkeypatch.delitem(families.FAMILIES, "PandaPushOrPick", raising=False)
+    monkeypatch.chdir(tmp_path)
+    code = cli.main(["train", "--set", "env.family=PandaPushOrPick", "--set", f"log.root={tmp_path}/runs"])
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(lines) == 1, lines
+    assert "env.family=PandaPushOrPick needs the panda extra" in lines[0] and '.[panda]' in lines[0], lines[0]
+    with pytest.raises(families.TaskError, match="needs the panda extra"):
+        families.get_family("PandaPushOrPick")
+    assert list(tmp_path.iterdir()) == []

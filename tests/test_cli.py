@@ -21,13 +21,16 @@ def test_dry_run_prints_the_resolved_config_and_starts_nothing(tmp_path):
 
 
 def test_every_shipped_config_validates():
-    from sami_ray.config import load_config
+    from sami_ray.config import load_config, read_yaml
+    from sami_ray.tasks.families import missing_extra
 
     top = sorted((ROOT / "configs").glob("*.yaml"))
     suite = sorted((ROOT / "configs" / "suite").glob("*.yaml"))
-    assert len(suite) >= 11 * 12  # every family: reference + cpu bases, and 5 methods at both scales
+    assert len(suite) >= 11 * 16  # every family: reference + cpu bases, and 7 methods at both scales
     for path in top + suite:
-        load_config(path)
+        # a family whose extra is not installed here (its configs are refused with the extra's name)
+        if not missing_extra(read_yaml(path).get("env", {}).get("family", "")):
+            load_config(path)
     out = sami("train", "--config", str(top[0]), "--dry-run", cwd=ROOT)
     assert out.returncode == 0, out.stderr
 

@@ -17,7 +17,9 @@ def _requirements() -> list[str]:
 
 
 def test_every_dependency_is_pinned_exactly():
-    loose = [r for r in _requirements() if not re.fullmatch(r"[A-Za-z0-9_.\-\[\],]+==[0-9][0-9A-Za-z.+]*", r)]
+    # an exact pin, optionally for some platforms only (an environment marker after ";")
+    loose = [r for r in _requirements()
+             if not re.fullmatch(r"[A-Za-z0-9_.\-\[\],]+==[0-9][0-9A-Za-z.+]*(; [a-z_]+ == '[^']+'( and [a-z_]+ == '[^']+')*)?", r)]
     assert not loose, loose
 
 
@@ -41,7 +43,7 @@ def _name(requirement: str) -> str:
 def _pins(extras: list[str]) -> dict[str, str]:
     project = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
     groups = [project["dependencies"]] + [project["optional-dependencies"][e] for e in extras]
-    return {_name(r): r.split("==")[1] for group in groups for r in group}
+    return {_name(r): r.split("==")[1].split(";")[0] for group in groups for r in group}
 
 
 def _locked(lock: str) -> dict[str, str]:

@@ -22,7 +22,7 @@ from sami_ray.tasks import FAMILIES, load_task_sets
 ROOT = Path(__file__).resolve().parents[1]
 
 OUT = ROOT / "configs" / "suite"
-MANIPULATION = {"Fetch"}
+MANIPULATION = {"Fetch", "PandaPushOrPick"}
 KEY_PROJECTION = {"Ant", "CrippledAnt"}  # the reference's "bilinear" keys are on in its Ant config
 
 

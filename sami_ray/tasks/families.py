@@ -13,6 +13,7 @@ Walker, Ant) and 5 (Humanoid), contact costs as gymnasium. Ant keeps gymnasium's
 """
 from __future__ import annotations
 
+import importlib.util
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -95,6 +96,33 @@ def _fetch_base(render_mode: str | None = None, **kwargs: Any) -> gym.Env:
     return FetchTableEnv(render_mode=render_mode, **kwargs)
 
 
+def _panda() -> dict[str, ContextFeature]:
+    from sami_ray.tasks.panda import cube_dynamics, set_cube_mass, set_table_friction, table_friction
+    return {"friction": ContextFeature("friction", 1.0, "the table's lateral friction (PyBullet; the cube's "
+                                       "stays 1)", table_friction, set_table_friction, low=0.0, high=1000.0,
+                                       low_open=True),
+            "mass": ContextFeature("mass", 1.0, "the cube's mass in kg (inertia scaled alike)", cube_dynamics,
+                                   set_cube_mass, low=0.0, high=1000.0, low_open=True)}
+
+
+def _panda_base(render_mode: str | None = None, **kwargs: Any) -> gym.Env:
+    from sami_ray.tasks.panda import make_panda_env
+    return make_panda_env(render_mode=render_mode, **kwargs)
+
+
+# Families whose simulator comes with an optional extra: family -> (extra, its packages). Such a family is
+# registered only where its extra is installed; elsewhere naming it is a one-line error naming the extra.
+OPTIONAL_FAMILIES = {"PandaPushOrPick": ("panda", "panda-gym 3.0.7 and pybullet")}
+
+
+def missing_extra(family: str) -> str | None:
+    """The one-line error for a family whose extra is not installed, or None."""
+    if family not in OPTIONAL_FAMILIES or family in FAMILIES:
+        return None
+    extra, packages = OPTIONAL_FAMILIES[family]
+    return f"env.family={family} needs the {extra} extra ({packages}): pip install -e \".[{extra}]\""
+
+
 FAMILIES: dict[str, TaskFamily] = {}
 
 
@@ -139,11 +167,16 @@ register_family(TaskFamily("CrippledWalker", "Walker2d-v5", 2000, _crippled(6, _
 register_family(TaskFamily("Fetch", "FetchPickAndPlace-v4", 50, _fetch, base_factory=_fetch_base,
                            description="Fetch pick-and-place, goal on the table: cube mass (kg) and "
                                        "cube/table sliding friction"))
+if importlib.util.find_spec("panda_gym") is not None:
+    register_family(TaskFamily("PandaPushOrPick", "PandaPickAndPlace-v3", 50, _panda,
+                               base_factory=_panda_base, description="Panda (panda-gym, PyBullet) pick-and-place, goal on the table: "
+                                           "cube mass (kg) and table lateral friction"))
 register_family(TaskFamily("Pendulum", "Pendulum-v1", 200, _pendulum,
                            description="cheap test family: Pendulum-v1 with pole mass and length scaled"))
 
 
 def get_family(name: str) -> TaskFamily:
     if name not in FAMILIES:
-        raise TaskError(f"unknown task family {name!r}: choose one of {', '.join(sorted(FAMILIES))}")
+        raise TaskError(missing_extra(name) or f"unknown task family {name!r}: choose one of "
+                                               f"{', '.join(sorted(FAMILIES))}")
     return FAMILIES[name]

@@ -12,6 +12,7 @@ from sami_ray.tasks.env import TaskEnv
 from sami_ray.tasks.tasksets import parse_task_sets
 
 from .fetch_scripts import strike
+from .panda_scripts import push as panda_push, run as panda_run
 
 SCALES = [0.3, 0.75, 1.0, 1.6, 2.5]
 MUJOCO_SCALED = ["HalfCheetah", "Hopper", "Walker", "SlimHumanoid", "HumanoidStandup"]
@@ -92,7 +93,7 @@ def expected_model(family: str, pristine, values: dict) -> dict[str, np.ndarray]
 
 
 def drift_task(family: str) -> dict:
-    if family == "Fetch":
+    if family in ("Fetch", "PandaPushOrPick"):
         return {"friction": [0.1, 1.0, 5.0, 30.0], "mass": [0.5, 1.0, 2.0, 10.0, 30.0]}
     if family == "Pendulum":
         return {"mass": SCALES, "length": SCALES}
@@ -119,6 +120,13 @@ def test_no_drift_over_resets(family):
         if family == "Pendulum":
             assert base.m == pristine_env.m * vals["mass"] and base.l == pristine_env.l * vals["length"]
             continue
+        if family == "PandaPushOrPick":   # PyBullet's own values (1 kg pristine cube)
+            from sami_ray.tasks.panda import cube_dynamics, table_friction
+            mass, inertia = cube_dynamics(base)
+            pristine_inertia = np.asarray(cube_dynamics(pristine_env)[1])
+            assert mass == vals["mass"] and table_friction(base) == vals["friction"], (i, vals)
+            np.testing.assert_allclose(inertia, pristine_inertia * vals["mass"], rtol=1e-12)
+            continue
         for field, want in expected_model(family, pristine_env.model, vals).items():
             np.testing.assert_allclose(getattr(base.model, field), want, rtol=1e-12, atol=0,
                                        err_msg=f"{family} {field} after {i + 1} resets, {vals}")
@@ -144,6 +152,8 @@ def feature_cases():
         for name in T.get_family(family).features():
             if family == "Fetch":
                 pair = {"mass": (2.0, 30.0), "friction": (1.0, 30.0)}[name]
+            elif family == "PandaPushOrPick":
+                pair = {"mass": (1.0, 30.0), "friction": (0.1, 30.0)}[name]
             elif name == "cripple":
                 pair = ([], [0])
             else:
@@ -160,6 +170,9 @@ def test_trajectories_depend_on_features(family, feature, pair):
         # random actions rarely touch the cube: a scripted strike (actions follow the observation)
         runs = [strike(env, tid, seed=5).observations for tid in (0, 1, 2)]
         again = strike(other, 0, seed=5).observations
+    elif family == "PandaPushOrPick":  # the same for the Panda: a scripted push through the cube
+        runs = [panda_run(env, tid, 5, panda_push)[1] for tid in (0, 1, 2)]
+        again = panda_run(other, 0, 5, panda_push)[1]
     else:
         rng = np.random.default_rng(0)
         actions = [rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)

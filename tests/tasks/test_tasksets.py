@@ -70,13 +70,16 @@ EXPECTED = {
         "extreme": grid(friction=[0.1, 1.0, 5.0, 10.0, 30.0], mass=[30.0])
                    | grid(friction=[30.0], mass=[1.0, 5.0, 10.0, 30.0])},
 }
+OPTIONAL = {"PandaPushOrPick": "Fetch"}   # registered only with its extra; the paper's task sets, as Fetch
+EXPECTED.update({f: EXPECTED[like] for f, like in OPTIONAL.items() if f in T.FAMILIES})
 EPISODE_STEPS = {"HalfCheetah": 1000, "SlimHumanoid": 1000, "CrippledHalfCheetah": 1000,
                  "CrippledHopper": 1000, "Ant": 2000, "Hopper": 2000, "Walker": 2000,
-                 "HumanoidStandup": 2000, "CrippledAnt": 2000, "CrippledWalker": 2000, "Fetch": 50}
+                 "HumanoidStandup": 2000, "CrippledAnt": 2000, "CrippledWalker": 2000, "Fetch": 50,
+                 "PandaPushOrPick": 50}
 BASE = {"HalfCheetah": "HalfCheetah-v5", "Ant": "Ant-v5", "Hopper": "Hopper-v5", "Walker": "Walker2d-v5",
         "SlimHumanoid": "Humanoid-v5", "HumanoidStandup": "HumanoidStandup-v5",
         "CrippledHalfCheetah": "HalfCheetah-v5", "CrippledAnt": "Ant-v5", "CrippledHopper": "Hopper-v5",
-        "CrippledWalker": "Walker2d-v5", "Fetch": "FetchPickAndPlace-v4"}
+        "CrippledWalker": "Walker2d-v5", "Fetch": "FetchPickAndPlace-v4", "PandaPushOrPick": "PandaPickAndPlace-v3"}
 
 
 def as_set(task_set) -> set:

@@ -1,0 +1,5 @@
+# PandaPushOrPick, ccm, reference scale
+# Written by tools/make_suite_configs.py.
+base: pandapushorpick.yaml
+algo:
+  method: ccm
