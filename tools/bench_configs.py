@@ -23,6 +23,10 @@ METHOD_PRESETS = {
               "replay.burn_in=16"],
     "satesac": ["algo.method=satesac", "encoder.hidden=64", "replay.batch_trajectories=16",
                 "replay.window=16", "replay.burn_in=16", "contrast.k=16", "contrast.window=32"],
+    # the baselines on TESAC's batch: PEARL's factor MLP at its reference size, the two LSTMs at 64
+    "pearl": ["algo.method=pearl", "replay.batch_trajectories=16", "replay.window=16", "replay.burn_in=16"],
+    "rnn_sac": ["algo.method=rnn_sac", "encoder.hidden=64", "replay.batch_trajectories=16", "replay.window=16",
+                "replay.burn_in=16"],
 }
 # The reference code's manipulation batch, on our Fetch task restricted to 4 training tasks.
 MANIPULATION = ["env.family=Fetch", f"env.train_split={'train4'}", "sac.hidden=[512,512,512]",

@@ -306,6 +306,7 @@ class Bench:
     manipulation_threads: int
     precisions: list[str]
     out: Path
+    cpu_preset_methods: list[str] = field(default_factory=lambda: ["tesac", "satesac", "pearl", "rnn_sac"])
     rows: list[dict] = field(default_factory=list)
 
     def wants(self, *systems: str) -> bool:
@@ -413,7 +414,7 @@ def phase_cpu_preset(b: Bench) -> None:
     if not b.wants("sami-ray-cpu-preset"):
         return
     for schedule in ("utd1", "reference"):
-        for method in ("tesac", "satesac"):
+        for method in b.cpu_preset_methods:
             b.rows += guarded(bench_system, method, schedule, b.system_steps(schedule), STARTS, b.threads)
         write(b.rows, b.out)
 
@@ -440,11 +441,14 @@ def parse_args(argv: list[str] | None = None) -> Bench:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--systems", default="bare-env,rollout-worker,evaluation,bare-update,learner-actor,sami-ray,"
                                         "sb3-sac,rllib-sac,sami-ray-cpu-preset",
-                   help="sami-ray-cpu-preset: TESAC and SaTESAC with the CPU preset on HalfCheetah at utd1 "
-                        "and reference; evaluation: the lockstep and the bare vectorised envs, HalfCheetah "
+                   help="sami-ray-cpu-preset: --cpu-preset-methods with the CPU preset on HalfCheetah at "
+                        "utd1 and reference; evaluation: the lockstep and the bare vectorised envs, HalfCheetah "
                         "and Hopper")
     p.add_argument("--methods", default="sac,tesac,satesac",
                    help="sac runs at utd1 and reference (HalfCheetah); tesac and satesac at reference-manipulation")
+    p.add_argument("--cpu-preset-methods", default="tesac,satesac,pearl,rnn_sac",
+                   help="the methods of the sami-ray-cpu-preset rows (the paper's TESAC and SaTESAC, the "
+                        "baselines PEARL and the recurrent SAC)")
     p.add_argument("--quick", action="store_true", help="small step counts (a smoke test of the tool)")
     p.add_argument("--threads", type=int, default=1, help="torch threads of every learner (ours and peers)")
     p.add_argument("--manipulation-threads", type=int, default=0,
@@ -454,7 +458,8 @@ def parse_args(argv: list[str] | None = None) -> Bench:
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
     a = p.parse_args(argv)
     return Bench(a.systems.split(","), a.methods.split(","), a.quick, a.threads,
-                 a.manipulation_threads or a.threads, a.manipulation_precisions.split(","), a.out)
+                 a.manipulation_threads or a.threads, a.manipulation_precisions.split(","), a.out,
+                 a.cpu_preset_methods.split(","))
 
 
 def main(argv: list[str] | None = None) -> None:
