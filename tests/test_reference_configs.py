@@ -1,14 +1,26 @@
-"""The reference-scale configs follow the reference schedule (spec section 5), counted over all tasks."""
+"""The reference-scale configs follow the reference schedule (spec section 5), counted over all tasks; the
+manipulation families' configs follow the reference's manipulation schedule."""
 from pathlib import Path
 
 import pytest
 
-from sami_ray.config import load_config
+from sami_ray.config import load_config, read_yaml
 from sami_ray.tasks import get_family, load_task_sets
+from sami_ray.tasks.families import missing_extra
 
 ROOT = Path(__file__).resolve().parents[1]
-REFERENCE = sorted(p for p in (ROOT / "configs" / "suite").glob("*.yaml")
-                   if not p.stem.endswith("-cpu") and not p.stem.startswith("fetch"))
+MANIPULATION = ("fetch", "pandapushorpick")
+SUITE = [p for p in sorted((ROOT / "configs" / "suite").glob("*.yaml"))
+         if not p.stem.endswith("-cpu") and not missing_extra(read_yaml(p)["env"]["family"])]
+REFERENCE = [p for p in SUITE if not p.stem.startswith(MANIPULATION)]
+
+
+@pytest.mark.parametrize("path", [p for p in SUITE if p.stem.startswith(MANIPULATION)], ids=lambda p: p.stem)
+def test_manipulation_configs_use_the_reference_manipulation_schedule(path):
+    cfg = load_config(path)
+    assert (cfg.algo.train_every, cfg.algo.gradient_steps, cfg.contrast.k, cfg.contrast.weight_coef) == \
+        (512, 16, 256, 0.01)
+    assert cfg.replay.batch_mode == "full" and cfg.replay.batch_trajectories == 256
 
 
 @pytest.mark.parametrize("path", REFERENCE + [ROOT / "configs" / "halfcheetah-satesac.yaml"],
