@@ -230,7 +230,8 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     assert list(pd.read_parquet(root / "sweep" / "index.parquet")["status"]) == ["TERMINATED"]
 
 
-@pytest.mark.parametrize("name, trials", [("paper-mujoco", 200), ("paper-fetch", 20), ("smoke", 2)])
+@pytest.mark.parametrize("name, trials", [("paper-mujoco", 300), ("paper-fetch", 30), ("smoke", 2),
+                                          ("methods-pendulum", 21)])
 def test_shipped_grids_validate_every_trial(name, trials, monkeypatch):
     from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
     from sami_ray.runtime.sweep import load_bases
