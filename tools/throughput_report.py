@@ -125,6 +125,8 @@ def write(rows: list[dict], out: Path) -> None:
     old = json.loads(out.read_text()) if out.exists() else []
     fresh = {_key(r) for r in rows}
     merged = [r for r in old if _key(r) not in fresh] + rows
+    if not merged:   # nothing measured yet (a phase with none of its systems asked for)
+        return
     add_ratios(merged)
     m = merged[-1]["machine"]
     table = markdown_table(
