@@ -53,7 +53,8 @@ class LoopbackHead:
                   # them has died, which on a loaded 2-core host took over 10 s, and a worker beside a
                   # CPU burner was still tearing its memory down (running, its command line gone) 30 s on
                   f"for i in $(seq 600); do ps -eo pid=,stat=,etimes=,args= | grep -v -e ' ps -eo' -e ' sleep ' -e ' grep '"
-                  f" -e ' seq ' > {t}/after_stop.txt; [ $(wc -l < {t}/after_stop.txt) -le 1 ] && break; "
+                  # (this script's own line, pid 1, is dropped by the first pattern: its text holds it)
+                  f" -e ' seq ' | grep -v '^ *1 ' > {t}/after_stop.txt; [ ! -s {t}/after_stop.txt ] && break; "
                   f"sleep 0.2; done; "
                   f"python -c 'import ray; ray.init(address=\"local\", num_cpus=1, include_dashboard=False, "
                   f"_temp_dir=\"{self.temp_dir}\"); ray.shutdown()' > {t}/next_init.log 2>&1; "
