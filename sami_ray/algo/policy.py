@@ -94,21 +94,12 @@ class Policy:
             z, state = self._posterior_step(obs, prev_action, state, episode_start, deterministic, prev_reward,
                                             prev_obs)
             return self.actor.act(torch.cat([obs_t, z], -1), deterministic, self._actor_operands).numpy(), state
-        if self.inputs == "action_obs":
-            # the encoder's input and recurrent rows side by side, glued in numpy (cheaper than torch.cat
-            # of small tensors); a_{-1} = 0 and a zero state at an episode start
-            x_and_h, c = np.concatenate([prev_action, obs, state[:, 0]], 1, dtype=np.float32), state[:, 1]
-            if episode_start.any():
-                x_and_h[episode_start, :self.act_dim] = 0.0
-                x_and_h[episode_start, self.act_dim + obs.shape[1]:] = 0.0
-                c = np.where(episode_start[:, None], np.float32(0.0), c)
-        else:
-            state, prev_action, prev_reward, prev_obs = _zero_at_starts(episode_start, state, prev_action,
-                                                                        prev_reward, prev_obs)
-            x_and_h = encoder_inputs(self.inputs, obs, prev_action, prev_reward, prev_obs, ~episode_start,
-                                     state[:, 0])
-            c = state[:, 1]
-        h, c = self.encoder.cell(torch.from_numpy(x_and_h), _float_tensor(c), self._cell_weight)
+        # the encoder's input and recurrent rows side by side, glued in numpy in one copy (cheaper than
+        # torch.cat of small tensors); previous values zero and a zero state at an episode start
+        state, prev_action, prev_reward, prev_obs = _zero_at_starts(episode_start, state, prev_action,
+                                                                    prev_reward, prev_obs)
+        x_and_h = encoder_inputs(self.inputs, obs, prev_action, prev_reward, prev_obs, ~episode_start, state[:, 0])
+        h, c = self.encoder.cell(torch.from_numpy(x_and_h), _float_tensor(state[:, 1]), self._cell_weight)
         # the actor's first layer has the context head folded in: it reads (s_t, relu(h_t))
         action = self.actor.act(torch.cat([obs_t, h.relu()], -1), deterministic, self._actor_operands)
         return action.numpy(), torch.stack([h, c], 1).numpy()
