@@ -50,15 +50,18 @@ def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("method", ["pearl", "rnn_sac"])
-def test_the_baselines_beat_random_on_pendulum_tasks(tmp_path, method):
-    """PEARL and the recurrent SAC at TESAC's budget, in process (the Ray runtime is the same session,
-    the test above): measured here, -474 and -303 against the random policy's -1324."""
+@pytest.mark.parametrize("method, env_steps", [("pearl", 6000), ("rnn_sac", 4000)])
+def test_the_baselines_beat_random_on_pendulum_tasks(tmp_path, method, env_steps):
+    """PEARL and the recurrent SAC in process (the Ray runtime is the same session, the test above), each
+    at the smallest budget of 3000, 4000 and 6000 env steps where it clears the margin by about as much
+    as the other: measured here, PEARL -1198, -862 and -474, the recurrent SAC -724, -450 and -303,
+    against the random policy's -1324."""
     from sami_ray.runtime.driver import run
 
     baseline = random_policy_return("train")
     cfg = load_config(None, QUICK_TESAC + [f"algo.method={method}", "runtime.backend=inprocess",
-                                           f"log.root={tmp_path}", f"log.name={method}"])
+                                           f"algo.total_env_steps={env_steps}", f"log.root={tmp_path}",
+                                           f"log.name={method}"])
     summary = run(cfg, eval_episodes=2)
     trained = summary["eval"]["train"]["mean"]
     print(f"{method}: random {baseline:.1f}  trained {trained:.1f}")

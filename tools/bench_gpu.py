@@ -18,8 +18,10 @@ minutes on the -cpu preset and is stopped with a signal, as a user would; its ra
 summary. Rows that would not fit in ``--budget`` are written as skipped, so one call never runs over.
 
 The dry run keeps the plan (every row, both compile modes, the system run) but runs on the CPU with small
-batches, few updates, torch.compile's ``eager`` backend (tracing without code generation) and a
-20-second system run; it writes wherever ``--out`` says (default: a temporary folder).
+batches, few updates, torch.compile's ``eager`` backend (tracing without code generation) and a system
+run stopped as soon as it has written its first checkpoint (600 env steps, 200 of them trained on): an
+event, so that a slow machine still reaches it; it writes wherever ``--out`` says (default: a temporary
+folder).
 """
 from __future__ import annotations
 
@@ -52,7 +54,8 @@ COMPILED = [("full-batch", m, p, mode) for mode in ("compiled", "cudagraphs") fo
 SYSTEM_S = 120            # the whole-system run
 # what one row is expected to cost at most (a row that would not fit in the budget left is skipped)
 EAGER_ROW_S, COMPILED_ROW_S, SYSTEM_ROW_S = 20, 75, SYSTEM_S + 60
-DRY = {"updates": 2, "warmup": 1, "system_s": 20,
+# the dry system run: stopped at its first checkpoint, or failed after ``system_s`` without one
+DRY = {"updates": 2, "warmup": 1, "system_s": 300,
        "shrink": ["replay.batch_trajectories=4", "contrast.k=4", "sac.hidden=[32,32]", "encoder.hidden=16"]}
 
 
@@ -101,19 +104,22 @@ def bench_update(scale: str, method: str, precision: str, mode: str, device: str
 
 
 def bench_system(device: str, seconds: float, dry: bool, out_dir: Path) -> dict:
-    """``sami-ray train`` on the -cpu preset with the learner on ``device`` for ``seconds``, then SIGINT."""
+    """``sami-ray train`` on the -cpu preset with the learner on ``device`` for ``seconds`` (a dry run: until
+    its first checkpoint, at most ``seconds``), then SIGINT."""
     overrides = ["algo.total_env_steps=100000000", "log.progress=false", f"log.root={out_dir}", "log.name=system",
                  f"runtime.device={device}", "env.eval_splits=[]"] + (
-        ["algo.learning_starts=400", "runtime.chunk_steps=200", "sac.hidden=[32,32]", "encoder.hidden=16"]
-        if dry else [])
+        ["algo.learning_starts=400", "runtime.chunk_steps=200", "sac.hidden=[32,32]", "encoder.hidden=16",
+         "log.checkpoint_every=600"] if dry else [])
     command = [sys.executable, "-m", "sami_ray.cli", "train", "--config",
                str(ROOT / "configs" / "halfcheetah-satesac-cpu.yaml"), "--eval-episodes", "0",
                *sum((["--set", o] for o in overrides), [])]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
     proc = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    started = time.monotonic()
+    started, checkpoints = time.monotonic(), out_dir / "system" / "checkpoints"
     while proc.poll() is None and time.monotonic() - started < seconds:
-        time.sleep(1)
+        if dry and any(checkpoints.glob("ckpt-*")):
+            break
+        time.sleep(0.5 if dry else 1)
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=300)
@@ -185,7 +191,8 @@ def markdown(rows: list[dict], m: dict, device: str, dry: bool, seconds: float) 
             "Learner rows: `Learner.update` on one pre-made batch on the device (eager; compiled with "
             "inductor; compiled with CUDA graphs), fp32 with TF32 off, TF32, bf16 autocast. The system row: "
             f"`sami-ray train` on the HalfCheetah -cpu preset with the learner on the device for "
-            f"{DRY['system_s'] if dry else SYSTEM_S} s, stopped by SIGINT; its rates are the run's steady state.",
+            f"{'its first checkpoint' if dry else f'{SYSTEM_S} s'}, stopped by SIGINT; its rates are the run's "
+            "steady state.",
             ""] + table
 
 
