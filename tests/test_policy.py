@@ -1,4 +1,4 @@
-"""The acting path (fused functional ops) computes exactly what the training modules compute."""
+"""The acting step (numpy, on copies of the weights) computes what the training modules compute."""
 import numpy as np
 import pytest
 import torch
@@ -31,7 +31,7 @@ def test_act_equals_encoder_and_actor_modules_over_episodes_with_resets(determin
     got, expected = [], []
     with torch.no_grad():
         for t in range(T):
-            torch.manual_seed(t)
+            policy.rng = np.random.default_rng(t)
             action, state = policy.act(obs[t], prev, state, starts[t], deterministic)
             got.append(action)
             prev = action
@@ -47,20 +47,20 @@ def test_act_equals_encoder_and_actor_modules_over_episodes_with_resets(determin
                 seq = torch.as_tensor(np.concatenate([prev_seq, obs[b:e, i]], -1))[None]
                 ctx[b:e, i] = policy.encoder(seq)[0][0].numpy()
         for t in range(T):
-            torch.manual_seed(t)
+            noise = torch.from_numpy(np.random.default_rng(t).standard_normal((n, A), np.float32))
             x = torch.as_tensor(np.concatenate([obs[t], ctx[t]], -1))
-            expected.append(policy.actor(x, deterministic)[0].numpy())
+            expected.append(policy.actor(x, deterministic, noise)[0].numpy())
     np.testing.assert_allclose(np.stack(got), np.stack(expected), atol=1e-5)
 
 
 def test_act_without_encoder_equals_actor_module():
     policy = _policy("sac")
     obs = np.random.default_rng(1).normal(size=(5, 3)).astype(np.float32)
-    torch.manual_seed(3)
+    policy.rng = np.random.default_rng(3)
     action, state = policy.act(obs, np.zeros((5, 1), np.float32), policy.initial_state(5), np.zeros(5, bool))
-    torch.manual_seed(3)
+    noise = torch.from_numpy(np.random.default_rng(3).standard_normal((5, 1), np.float32))
     with torch.no_grad():
-        expected = policy.actor(torch.as_tensor(obs))[0].numpy()
+        expected = policy.actor(torch.as_tensor(obs), False, noise)[0].numpy()
     np.testing.assert_allclose(action, expected, atol=1e-6)
     assert state.shape == (5, 2, 0)
 

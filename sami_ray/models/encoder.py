@@ -32,27 +32,6 @@ class ContextEncoder(nn.Module):
         out, state = self.lstm(seq, state)
         return self.head(torch.relu(out)).float(), state  # fp32 contexts, also under bf16 autocast
 
-    def cell_operands(self) -> torch.Tensor:
-        """W^T for ``cell``: W = [W_ih | W_hh] in one matrix, so the four gates take one matmul, with the g
-        gate's rows doubled because tanh(x) = 2 sigmoid(2x) - 1 lets one sigmoid serve all four gates. A
-        copy: take it again after every change of the weights."""
-        hidden = self.hidden_size
-        w = torch.cat([self.lstm.weight_ih_l0, self.lstm.weight_hh_l0], 1).detach().clone()  # [4H, in + H]
-        w[2 * hidden:3 * hidden] *= 2
-        return w.t().contiguous()
-
-    def cell(self, x_and_h: torch.Tensor, c: torch.Tensor, w_t: torch.Tensor | None = None
-             ) -> tuple[torch.Tensor, torch.Tensor]:
-        """One step of the LSTM for n environments at once: x_and_h [n, in + H] = (a_{t-1}, s_t, h) side
-        by side, c [n, H] -> the new (h, c); the context is ``head(relu(h))``. The cell ``nn.LSTM`` runs
-        (bias-free, gates i, f, g, o) in as few operators as it takes, because acting calls it once per
-        env step, where each operator's dispatch costs as much as its maths; a caller that acts often
-        passes ``cell_operands()`` taken once per weight change. Verified equal to ``forward`` in the tests."""
-        gates = torch.mm(x_and_h, self.cell_operands() if w_t is None else w_t).sigmoid_()
-        i, f, g2, o = gates.chunk(4, 1)                 # g2 = sigmoid(2 g): tanh(g) = 2 g2 - 1
-        c = torch.addcmul(torch.addcmul(-i, f, c), i, g2, value=2.0)   # f c + i tanh(g)
-        return o * c.tanh(), c
-
     def keys(self, contexts: torch.Tensor) -> torch.Tensor:
         return contexts if self.key_projection is None else self.key_projection(contexts).float()
 

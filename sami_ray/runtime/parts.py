@@ -77,9 +77,10 @@ class RolloutPart:
 
     def __init__(self, cfg: Config, env: EnvSpec, worker_id: int, tasks: dict | None = None):
         """``tasks``: the run's task-set document (none: read the task files here)."""
-        torch.manual_seed(cfg.algo.seed + 7919 * (worker_id + 1))
+        acting_seed = cfg.algo.seed + 7919 * (worker_id + 1)
+        torch.manual_seed(acting_seed)   # PEARL's posterior draws are torch's
         self.loop = EnvLoop(env_factory(cfg, worker_id=worker_id, tasks=tasks), cfg.runtime.envs_per_worker,
-                            Policy(cfg, env), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
+                            Policy(cfg, env, seed=acting_seed), cfg.replay.state_stride, seed=cfg.algo.seed + worker_id,
                             worker_id=worker_id)
         # a restart re-runs this constructor: the driver tells a restarted worker by a changed id, even
         # when it died between two calls and so no call of it failed
