@@ -143,3 +143,46 @@ def test_a_stop_that_python_would_swallow_still_stops_without_a_traceback(mode):
         assert (done.returncode, done.stdout, done.stderr) == (1, "", "")
     else:
         assert (done.returncode, done.stdout, done.stderr) == (130, "stopped\n", "")
+
+
+BUSY_RAY = textwrap.dedent("""
+    import os, sys, time
+    import ray
+    from sami_ray.runtime.driver import shutdown_ray
+
+    class Slow:
+        def __del__(self):
+            time.sleep(1.0)   # where Python swallows an exception: a signal landing here is printed
+
+    @ray.remote(num_cpus=0)
+    class Busy:
+        def spin(self, marker):
+            open(marker, "w").close()
+            while True:
+                Slow()   # its finalizer runs at once: the actor is nearly always inside one
+
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    print(ray._private.worker._global_node.get_session_dir_path(), flush=True)
+    Busy.remote().spin.remote(sys.argv[2])
+    while not os.path.exists(sys.argv[2]):
+        time.sleep(0.05)
+    shutdown_ray(after_a_stop=sys.argv[1] == "stop")
+""")
+
+
+@pytest.mark.timeout(300)
+@pytest.mark.parametrize("mode", ["plain", "stop"])
+def test_after_a_stop_the_local_ray_ends_without_a_worker_traceback(mode, tmp_path):
+    """Ray's shutdown ends its workers with SIGTERM, whose handler raises SystemExit wherever a worker is:
+    inside a finalizer Python prints it ("Exception ignored ... Traceback", which a sweep's output showed
+    when a stop caught a trial still importing). After a stop the workers are killed first."""
+    from pathlib import Path
+
+    done = subprocess.run([sys.executable, "-c", BUSY_RAY, mode, str(tmp_path / "busy")], capture_output=True,
+                          text=True, timeout=240)
+    assert done.returncode == 0 and (tmp_path / "busy").exists(), done.stderr[-3000:]
+    logs = "".join(p.read_text() for p in (Path(done.stdout.splitlines()[0]) / "logs").glob("worker-*.err"))
+    if mode == "plain":  # the failure it prevents
+        assert "Exception ignored" in logs and "SystemExit" in logs, logs[-3000:]
+    else:
+        assert "Traceback" not in logs, logs[-3000:]

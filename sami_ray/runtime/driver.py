@@ -9,6 +9,7 @@ With ``runtime.backend=inprocess`` the same session runs without Ray (:mod:`sami
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import time
 from dataclasses import dataclass
@@ -66,6 +67,23 @@ def init_ray(cfg: Config) -> None:
                   dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
+
+
+def shutdown_ray(after_a_stop: bool) -> None:
+    """Ends the Ray this process started. After a stop signal its worker processes are killed first:
+    Ray's own shutdown ends them with SIGTERM, whose handler in a Ray worker raises ``SystemExit``
+    wherever that worker is, and one still importing its code (a trial Tune had just started) printed
+    "Exception ignored ... Traceback" into the command's output. Whatever they hold is already saved
+    (checkpoints, the replay's log, Tune's experiment state), as after ``kill -9``."""
+    if after_a_stop:
+        import psutil
+
+        for proc in psutil.Process().children(recursive=True):
+            with contextlib.suppress(psutil.Error):
+                title = " ".join(proc.cmdline())
+                if title.startswith("ray::") or "default_worker.py" in title:
+                    proc.kill()
+    ray.shutdown()
 
 
 def _ray_init(**kwargs) -> None:

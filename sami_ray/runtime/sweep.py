@@ -23,7 +23,7 @@ from ray import tune
 
 from sami_ray import stopping
 from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
-from sami_ray.runtime.driver import init_ray
+from sami_ray.runtime.driver import init_ray, shutdown_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import IndexCallback, print_ending
@@ -213,7 +213,7 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     finally:
         print_ending(directory, json_out)
     if started_ray:
-        ray.shutdown()
+        shutdown_ray(after_a_stop=stopping.requested())
     if stopping.requested():
         print(f"sami-ray: stopped; Tune saved the experiment: the same command continues it ({directory})",
               file=sys.stderr)
