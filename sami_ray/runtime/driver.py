@@ -9,6 +9,7 @@ With ``runtime.backend=inprocess`` the same session runs without Ray (:mod:`sami
 """
 from __future__ import annotations
 
+import atexit
 import contextlib
 import os
 import time
@@ -67,6 +68,13 @@ def init_ray(cfg: Config) -> None:
                   dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
+    # this process owns the local Ray: at its exit after a stop, its workers go first (``shutdown_ray``)
+    atexit.register(_end_local_ray)
+
+
+def _end_local_ray() -> None:
+    if ray.is_initialized():
+        shutdown_ray(after_a_stop=stopping.requested())
 
 
 def shutdown_ray(after_a_stop: bool) -> None:
