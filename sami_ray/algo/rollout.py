@@ -16,7 +16,6 @@ import logging
 
 import gymnasium as gym
 import numpy as np
-import torch
 
 from sami_ray.algo.policy import Policy
 from sami_ray.types import Trajectory
@@ -175,10 +174,6 @@ class EnvLoop:
     def collect(self, num_steps: int, random_actions: bool = False
                 ) -> tuple[list[Trajectory], list[EpisodeStats]]:
         """Steps every env ``ceil(num_steps / M)`` times; returns the episodes that finished."""
-        with torch.inference_mode():  # once for the whole loop, not once per policy call
-            return self._collect(num_steps, random_actions)
-
-    def _collect(self, num_steps: int, random_actions: bool) -> tuple[list[Trajectory], list[EpisodeStats]]:
         trajs, stats = [], []
         recurrent, acting = bool(self.policy.hidden), self.acting
         for _ in range(-(-num_steps // len(self.envs))):

@@ -68,7 +68,9 @@ def init_ray(cfg: Config) -> None:
                   dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
-    # this process owns the local Ray: at its exit after a stop, its workers go first (``shutdown_ray``)
+    # this process owns the local Ray: at its exit after a stop, its workers go first (``shutdown_ray``);
+    # registered once however often the process starts one
+    atexit.unregister(_end_local_ray)
     atexit.register(_end_local_ray)
 
 
