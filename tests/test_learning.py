@@ -50,12 +50,12 @@ def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("method, env_steps", [("pearl", 6000), ("rnn_sac", 4000)])
+@pytest.mark.parametrize("method, env_steps", [("pearl", 9000), ("rnn_sac", 4000)])
 def test_the_baselines_beat_random_on_pendulum_tasks(tmp_path, method, env_steps):
     """PEARL and the recurrent SAC in process (the Ray runtime is the same session, the test above), each
-    at the smallest budget of 3000, 4000 and 6000 env steps where it clears the margin by about as much
-    as the other: measured here, PEARL -1198, -862 and -474, the recurrent SAC -724, -450 and -303,
-    against the random policy's -1324."""
+    at a budget where seeds 1, 2 and 3 all clear the margin (the run is deterministic; seed 1 is the
+    test). Measured here against the random policy's -1324: PEARL -1105, -948, -744 at 6000 env steps and
+    -221, -349, -647 at 9000; the recurrent SAC -467, -774, -589 at 4000."""
     from sami_ray.runtime.driver import run
 
     baseline = random_policy_return("train")
