@@ -146,7 +146,7 @@ def test_a_stop_that_python_would_swallow_still_stops_without_a_traceback(mode):
 
 
 BUSY_RAY = textwrap.dedent("""
-    import os, sys, time
+    import glob, os, signal, sys, time
     import ray
     from sami_ray.runtime.driver import shutdown_ray
 
@@ -157,15 +157,26 @@ BUSY_RAY = textwrap.dedent("""
     @ray.remote(num_cpus=0)
     class Busy:
         def spin(self, marker):
-            open(marker, "w").close()
+            with open(marker + ".tmp", "w") as f:
+                f.write(str(os.getpid()))
+            os.rename(marker + ".tmp", marker)
             while True:
                 Slow()   # its finalizer runs at once: the actor is nearly always inside one
 
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
-    print(ray._private.worker._global_node.get_session_dir_path(), flush=True)
+    session = ray._private.worker._global_node.get_session_dir_path()
+    print(session, flush=True)
     Busy.remote().spin.remote(sys.argv[2])
     while not os.path.exists(sys.argv[2]):
         time.sleep(0.05)
+    if sys.argv[1] == "plain":
+        # the SIGTERM that Ray's shutdown sends its workers, sent here so that it reaches the worker before
+        # the raylet goes (which would end the worker another way); wait for what the worker prints
+        os.kill(int(open(sys.argv[2]).read()), signal.SIGTERM)
+        give_up = time.monotonic() + 120
+        while time.monotonic() < give_up and not any(
+                "SystemExit" in open(p).read() for p in glob.glob(os.path.join(session, "logs", "worker-*.err"))):
+            time.sleep(0.05)
     shutdown_ray(after_a_stop=sys.argv[1] == "stop")
 """)
 
@@ -175,7 +186,8 @@ BUSY_RAY = textwrap.dedent("""
 def test_after_a_stop_the_local_ray_ends_without_a_worker_traceback(mode, tmp_path):
     """Ray's shutdown ends its workers with SIGTERM, whose handler raises SystemExit wherever a worker is:
     inside a finalizer Python prints it ("Exception ignored ... Traceback", which a sweep's output showed
-    when a stop caught a trial still importing). After a stop the workers are killed first."""
+    when a stop caught a trial still importing; "plain" shows it with that SIGTERM sent directly). After a
+    stop the workers are killed first."""
     from pathlib import Path
 
     done = subprocess.run([sys.executable, "-c", BUSY_RAY, mode, str(tmp_path / "busy")], capture_output=True,
