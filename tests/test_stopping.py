@@ -147,7 +147,7 @@ def test_a_stop_that_python_would_swallow_still_stops_without_a_traceback(mode):
 
 BUSY_RAY = textwrap.dedent("""
     import glob, os, signal, sys, time
-    import ray
+    import psutil, ray
     from sami_ray.runtime.driver import shutdown_ray
 
     class Slow:
@@ -163,31 +163,40 @@ BUSY_RAY = textwrap.dedent("""
             while True:
                 Slow()   # its finalizer runs at once: the actor is nearly always inside one
 
-    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    if sys.argv[1] == "guarded":   # the local Ray of a sami-ray command
+        from sami_ray.config import load_config
+        from sami_ray.runtime.driver import init_ray
+        init_ray(load_config(None, ["runtime.num_cpus=1"]))
+    else:
+        ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     session = ray._private.worker._global_node.get_session_dir_path()
     print(session, flush=True)
     Busy.remote().spin.remote(sys.argv[2])
     while not os.path.exists(sys.argv[2]):
         time.sleep(0.05)
-    if sys.argv[1] == "plain":
-        # the SIGTERM that Ray's shutdown sends its workers, sent here so that it reaches the worker before
-        # the raylet goes (which would end the worker another way); wait for what the worker prints
-        os.kill(int(open(sys.argv[2]).read()), signal.SIGTERM)
+    if sys.argv[1] in ("plain", "guarded"):
+        # the SIGTERM that Ray sends a worker it ends (at shutdown, or a trial's Tune stops), sent here so
+        # that it reaches the worker before the raylet goes (which would end the worker another way); wait
+        # for what the worker prints, or for its end
+        pid = int(open(sys.argv[2]).read())
+        os.kill(pid, signal.SIGTERM)
         give_up = time.monotonic() + 120
-        while time.monotonic() < give_up and not any(
+        while time.monotonic() < give_up and psutil.pid_exists(pid) and not any(
                 "SystemExit" in open(p).read() for p in glob.glob(os.path.join(session, "logs", "worker-*.err"))):
             time.sleep(0.05)
+        print("worker", "ended" if not psutil.pid_exists(pid) else "lives", flush=True)
     shutdown_ray(after_a_stop=sys.argv[1] == "stop")
 """)
 
 
 @pytest.mark.timeout(300)
-@pytest.mark.parametrize("mode", ["plain", "stop"])
+@pytest.mark.parametrize("mode", ["plain", "stop", "guarded"])
 def test_after_a_stop_the_local_ray_ends_without_a_worker_traceback(mode, tmp_path):
     """Ray's shutdown ends its workers with SIGTERM, whose handler raises SystemExit wherever a worker is:
     inside a finalizer Python prints it ("Exception ignored ... Traceback", which a sweep's output showed
     when a stop caught a trial still importing; "plain" shows it with that SIGTERM sent directly). After a
-    stop the workers are killed first."""
+    stop the workers are killed first; and a worker of a command's local Ray that gets that SIGTERM anyway
+    (a trial Tune ends, before the trial's code has run) ends at once, printing nothing."""
     from pathlib import Path
 
     done = subprocess.run([sys.executable, "-c", BUSY_RAY, mode, str(tmp_path / "busy")], capture_output=True,
@@ -198,3 +207,5 @@ def test_after_a_stop_the_local_ray_ends_without_a_worker_traceback(mode, tmp_pa
         assert "Exception ignored" in logs and "SystemExit" in logs, logs[-3000:]
     else:
         assert "Traceback" not in logs, logs[-3000:]
+    if mode == "guarded":
+        assert "worker ended" in done.stdout.splitlines(), done.stdout[-3000:]

@@ -38,6 +38,7 @@ Placement = Callable[[str, int], dict]
 # a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
 WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
 RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
+WORKER_SETUP_HOOK = "sami_ray.stopping.guard_swallowed_stops"   # run by each worker of a local Ray at its start
 
 
 @dataclass
@@ -64,8 +65,11 @@ def init_ray(cfg: Config) -> None:
     # otherwise): a local run has no other node to reach it
     cluster_mode, ray_constants.ENABLE_RAY_CLUSTER = ray_constants.ENABLE_RAY_CLUSTER, False
     try:
+        # every worker guards against a stop's SIGTERM from its start, not only once our code runs in it:
+        # a trial still importing when a stop came printed Ray's SystemExit as "Exception ignored ..."
         _ray_init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
-                  dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True)
+                  dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True,
+                  runtime_env={"worker_process_setup_hook": WORKER_SETUP_HOOK})
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
     # this process owns the local Ray: at its exit after a stop, its workers go first (``shutdown_ray``);
