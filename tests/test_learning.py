@@ -50,16 +50,19 @@ def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
 
 @pytest.mark.slow
 @pytest.mark.timeout(600)
-@pytest.mark.parametrize("method, env_steps", [("pearl", 9000), ("rnn_sac", 4000)])
+@pytest.mark.parametrize("method, env_steps", [("pearl", 6000), ("rnn_sac", 4000)])
 def test_the_baselines_beat_random_on_pendulum_tasks(tmp_path, method, env_steps):
     """PEARL and the recurrent SAC in process (the Ray runtime is the same session, the test above), each
     at a budget where seeds 1, 2 and 3 all clear the margin (the run is deterministic; seed 1 is the
-    test). Measured here against the random policy's -1324: PEARL -1105, -948, -744 at 6000 env steps and
-    -221, -349, -647 at 9000; the recurrent SAC -467, -774, -589 at 4000."""
+    test), PEARL's factor network at the size of the other networks here. Measured against the random
+    policy's -1324: PEARL -394, -368, -427 at 6000 env steps (with the reference's 200x3 factor network
+    -1105, -948, -744, and -221, -349, -647 at 9000, at twice the time); the recurrent SAC -467, -774,
+    -589 at 4000."""
     from sami_ray.runtime.driver import run
 
     baseline = random_policy_return("train")
-    cfg = load_config(None, QUICK_TESAC + [f"algo.method={method}", "runtime.backend=inprocess",
+    cfg = load_config(None, QUICK_TESAC + ["pearl.hidden=[64,64]", f"algo.method={method}",
+                                           "runtime.backend=inprocess",
                                            f"algo.total_env_steps={env_steps}", f"log.root={tmp_path}",
                                            f"log.name={method}"])
     summary = run(cfg, eval_episodes=2)

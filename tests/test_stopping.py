@@ -181,8 +181,9 @@ BUSY_RAY = textwrap.dedent("""
         pid = int(open(sys.argv[2]).read())
         os.kill(pid, signal.SIGTERM)
         give_up = time.monotonic() + 120
+        logs = os.path.join(session, "logs", "worker-*.err")
         while time.monotonic() < give_up and psutil.pid_exists(pid) and not any(
-                "SystemExit" in open(p).read() for p in glob.glob(os.path.join(session, "logs", "worker-*.err"))):
+                "SystemExit" in open(p).read() for p in glob.glob(logs)):
             time.sleep(0.05)
         print("worker", "ended" if not psutil.pid_exists(pid) else "lives", flush=True)
     shutdown_ray(after_a_stop=sys.argv[1] == "stop")
