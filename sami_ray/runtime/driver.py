@@ -38,7 +38,8 @@ Placement = Callable[[str, int], dict]
 # a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
 WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
 RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
-WORKER_SETUP_HOOK = "sami_ray.stopping.guard_swallowed_stops"   # each local Ray worker runs it first
+# each worker of a local Ray runs it first (Ray imports it by its dotted path)
+WORKER_SETUP_HOOK = f"{stopping.__name__}.{stopping.guard_swallowed_stops.__name__}"
 
 
 @dataclass
