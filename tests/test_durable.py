@@ -189,6 +189,8 @@ KILLER = textwrap.dedent("""
         setattr(cls, name, wrapper)
     if where == "append":
         kill_on(durable.TrajectoryLog, "_write")
+    elif where == "prune":                                  # the snapshot renamed, the old files not deleted
+        kill_on(durable.TrajectoryLog, "drop_older_than")
     else:
         kill_on(durable.SnapshotWriter, "write" if where == "snapshot" else "commit")
     for t in trajs(40):
@@ -198,7 +200,7 @@ KILLER = textwrap.dedent("""
 
 
 @pytest.mark.parametrize("where,after", [("append", 9), ("append", 23), ("snapshot", 2), ("snapshot", 9),
-                                         ("commit", 3)])
+                                         ("commit", 3), ("prune", 3)])
 def test_a_sigkill_mid_append_or_mid_snapshot_loses_nothing_acknowledged(tmp_path, where, after):
     script = KILLER.format(tests=str(ROOT / "tests"), root=str(ROOT), path=str(tmp_path / "replay"))
     out = subprocess.run([sys.executable, "-c", script, where, str(after)], capture_output=True, text=True,
@@ -209,12 +211,15 @@ def test_a_sigkill_mid_append_or_mid_snapshot_loses_nothing_acknowledged(tmp_pat
     # a kill inside the snapshot step comes after the record was logged (not yet acknowledged: the
     # worker re-sends it, and the replay drops the duplicate by its uid); mid-append it is torn
     logged = len(acked) + (where != "append")
+    left = len(list((tmp_path / "replay").glob("snapshot-*.arrow")))
+    assert left == 3 if where == "prune" else left <= 2     # the third generation, killed before its deletion
     back = durable_replay(tmp_path / "replay", capacity=4)
     expected = durable_replay(tmp_path / "expected", capacity=4)
     for t in trajs(logged):
         expected.add(t)
     assert ring(back) == ring(expected) and back.inserted_total == logged
     assert not list((tmp_path / "replay").glob("*.tmp"))
+    assert len(list((tmp_path / "replay").glob("snapshot-*.arrow"))) <= 2  # reopened: two generations again
 
 
 def test_a_record_with_damaged_bytes_is_skipped_and_counted(tmp_path):

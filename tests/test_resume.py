@@ -59,7 +59,10 @@ def _logged_beyond_checkpoint(run_dir) -> bool:
         return False
     position = json.loads((found[-1] / "counters.json").read_text())["replay_position"]
     with tempfile.TemporaryDirectory() as tmp:   # a copy: opening a log removes its unfinished snapshots
-        shutil.copytree(run_dir / "replay", f"{tmp}/replay")
+        try:
+            shutil.copytree(run_dir / "replay", f"{tmp}/replay")
+        except (shutil.Error, FileNotFoundError):   # a file the running replay deleted while it was copied
+            return False
         return any(seq >= position for seq, _ in TrajectoryLog(f"{tmp}/replay").recover())
 
 

@@ -11,7 +11,8 @@ renamed into place when complete (:class:`SnapshotWriter`); then the files older
 snapshot are deleted, so two generations stay on disk and a damaged newest snapshot falls back to the
 one before it plus the log after that. ``recover`` reads the newest readable snapshot and the log
 segments from it on; a record torn by a crash mid-write was never acknowledged and is dropped.
-Leftover ``*.tmp`` files of a crash are removed at start. Data is Arrow, never pickle.
+Leftover ``*.tmp`` files of a crash are removed at start, and so is a third generation that a crash
+between a snapshot's rename and the deletions left. Data is Arrow, never pickle.
 """
 from __future__ import annotations
 
@@ -106,8 +107,7 @@ class SnapshotWriter:
             os.fsync(fh.fileno())
         os.replace(self.tmp, self.final)
         self.owner.sync_dir()
-        snaps = [n for kind, n in self.owner.files() if kind == "snapshot"]
-        self.owner.drop_older_than(snaps[-2] if len(snaps) >= 2 else 0)
+        self.owner.drop_older_than(self.owner.previous_snapshot())
 
 
 class TrajectoryLog:
@@ -118,6 +118,9 @@ class TrajectoryLog:
         for stale in self.root.glob("*.tmp"):   # a snapshot a crash left unfinished
             log.warning("replay: removing %s, left unfinished by a crash", stale.name)
             stale.unlink()
+        # a crash between a snapshot's rename and the deletions after it left a third generation
+        if self.files() and self.files()[0][1] < self.previous_snapshot():
+            self.drop_older_than(self.previous_snapshot())
         # appends always go to a fresh segment: never after a possibly torn tail
         self.segment = max([n for _, n in self.files()], default=-1) + 1
         self.inserted_before = 0     # acknowledged inserts that the snapshot read back accounts for
@@ -219,6 +222,11 @@ class TrajectoryLog:
         self.close()
         self.segment += 1
         return SnapshotWriter(self, self.segment, inserted)
+
+    def previous_snapshot(self) -> int:
+        """The number of the snapshot before the newest one (0 if there is none): older files are stale."""
+        snaps = [n for kind, n in self.files() if kind == "snapshot"]
+        return snaps[-2] if len(snaps) >= 2 else 0
 
     def drop_older_than(self, n: int) -> None:
         """Deletes every snapshot and log segment numbered below ``n``."""
