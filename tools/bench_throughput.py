@@ -160,6 +160,8 @@ def _premade_batch(cfg: Config, data_steps: int, device: str = "cpu"
     for traj in trajs:
         replay.add(traj)
     b = replay.sample()
+    if b is None:
+        raise ValueError(f"{data_steps} random-action env steps fill no {cfg.algo.method} batch")
     return learner, trajs, b, learner.to_device(b)
 
 

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-import time
 from collections import defaultdict
 from pathlib import Path
 
@@ -22,6 +21,7 @@ import torch  # noqa: E402
 
 from bench_configs import METHOD_PRESETS, config  # noqa: E402
 from bench_throughput import _premade_batch as premade_batch  # noqa: E402
+from benchlib import Timer  # noqa: E402
 
 CATEGORIES = {
     "matmul": {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::addmv", "aten::mv"},
@@ -32,10 +32,10 @@ CATEGORIES = {
 
 
 def cpu_ms_per_update(update, batch, n: int) -> float:
-    start = time.thread_time()
-    for _ in range(n):
-        update(batch)
-    return 1e3 * (time.thread_time() - start) / n
+    with Timer() as t:
+        for _ in range(n):
+            update(batch)
+    return 1e3 * t.cpu / n
 
 
 def operator_profile(update, batch, n: int) -> dict:
@@ -65,10 +65,10 @@ def lstm_rates(lstm: torch.nn.LSTM, sequences: int, steps: int, n: int = 200) ->
                 lstm(x)[0].sum().backward()
         for _ in range(20):
             step()
-        start = time.thread_time()
-        for _ in range(n):
-            step()
-        ms = 1e3 * (time.thread_time() - start) / n
+        with Timer() as t:
+            for _ in range(n):
+                step()
+        ms = 1e3 * t.cpu / n
         out[label] = {"ms": round(ms, 3), "gflop_per_s": round(2 * passes * mac / ms / 1e6, 1)}
     return out
 
@@ -77,10 +77,10 @@ def matmul_rate(rows: int, n: int = 2000) -> float:
     a, w = torch.randn(rows, 256), torch.randn(256, 256)
     for _ in range(50):
         a @ w
-    start = time.thread_time()
-    for _ in range(n):
-        a @ w
-    return round(2 * rows * 256 * 256 * n / (time.thread_time() - start) / 1e9, 1)
+    with Timer() as t:
+        for _ in range(n):
+            a @ w
+    return round(2 * rows * 256 * 256 * n / t.cpu / 1e9, 1)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,8 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     cfg = config(args.method, "reference")
     try:
         learner, _, _, batch = premade_batch(cfg, args.data_steps)
-    except AttributeError:   # the replay could not fill one batch: it sampled None
-        p.error(f"--data-steps {args.data_steps} holds too few trajectories for one {args.method} batch")
+    except ValueError as err:
+        p.error(f"--data-steps: {err}")
     cpu_ms_per_update(learner.update, batch, 30)   # warm-up
     rounds = [round(cpu_ms_per_update(learner.update, batch, args.updates), 2) for _ in range(3)]
     result = {"method": args.method, "ms_per_update_rounds": rounds,

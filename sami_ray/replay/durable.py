@@ -119,8 +119,9 @@ class TrajectoryLog:
             log.warning("replay: removing %s, left unfinished by a crash", stale.name)
             stale.unlink()
         # a crash between a snapshot's rename and the deletions after it left a third generation
-        if self.files() and self.files()[0][1] < self.previous_snapshot():
-            self.drop_older_than(self.previous_snapshot())
+        stale_below = self.previous_snapshot()
+        if any(n < stale_below for _, n in self.files()):
+            self.drop_older_than(stale_below)
         # appends always go to a fresh segment: never after a possibly torn tail
         self.segment = max([n for _, n in self.files()], default=-1) + 1
         self.inserted_before = 0     # acknowledged inserts that the snapshot read back accounts for
