@@ -46,6 +46,24 @@ def test_an_episode_gives_the_same_numbers_at_any_width():
         assert _episodes(cfg, policy, task_sets, jobs, width) == narrow, f"width {width}"
 
 
+def test_an_episode_keeps_its_row_position_whatever_the_width(monkeypatch):
+    # A product's rounding may depend on the row position within the block (OpenBLAS tiles 16 rows
+    # into kernels of several widths on some CPUs); here the policy's actions do so on purpose, by far
+    # more than rounding would, and an episode's numbers must still not depend on the width.
+    cfg, policy, task_sets, jobs = _setup(HOPPER)
+    act = policy.act
+
+    def act_by_position(obs, *args):
+        action, state = act(obs, *args)
+        return action + 1e-3 * (np.arange(len(obs)) % ACT_BLOCK)[:, None], state
+
+    monkeypatch.setattr(policy, "act", act_by_position)
+    narrow = _episodes(cfg, policy, task_sets, jobs, 1)
+    assert len({job.row for job in jobs}) == ACT_BLOCK  # the jobs take every position
+    for width in (7, 32):
+        assert _episodes(cfg, policy, task_sets, jobs, width) == narrow, f"width {width}"
+
+
 def test_the_numbers_do_not_depend_on_torchs_threads():
     cfg, policy, task_sets, jobs = _setup(HOPPER)
     threads = torch.get_num_threads()

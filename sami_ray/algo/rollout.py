@@ -45,27 +45,55 @@ Outcome = tuple  # (obs as float32, reward, terminated, truncated, info) of one 
 
 
 class Lockstep:
-    """The acting state of M environments stepped together: their observations, previous actions,
+    """The acting state of M rows stepped together: their environments, observations, previous actions,
     encoder states and episode-start flags, one row each, and the step that moves them all.
 
-    With ``block`` the policy is always called on ``block`` rows at a time, the rows past M padded: a
-    row's numbers then never depend on how many environments run beside it or what they do (a matrix
-    product of a fixed shape treats each row alike; one of another shape may round differently).
-    Without it, one call on exactly M rows (training: the fewest operations)."""
+    With ``block`` the policy is always called on ``block`` rows at a time, and a row may be empty
+    (``None``: padding) and be given an environment later (:meth:`place`). A matrix product of a fixed
+    shape computes each row position by the same operations whatever the other rows hold, but two
+    positions may round differently (BLAS kernels split a block of rows into tiles of several widths):
+    evaluation therefore keeps each episode at a row position of its own (``EpisodeJob.row``). Without
+    ``block``, one call on exactly M rows (training: the fewest operations)."""
 
-    def __init__(self, policy: Policy, envs: list[gym.Env], block: int = 0):
-        self.policy, self.envs = policy, envs
-        n = len(envs)
+    def __init__(self, policy: Policy, envs: list[gym.Env | None], block: int = 0,
+                 obs_shape: tuple[int, ...] | None = None):
+        self.policy, self.envs = policy, list(envs)
+        n = len(self.envs)
         self.rows = -(-n // block) * block if block else n
         self.block = block or self.rows
-        self.obs = np.zeros((self.rows,) + envs[0].observation_space.shape, np.float32)
+        self.envs += [None] * (self.rows - n)
+        if obs_shape is None:
+            obs_shape = next(env for env in self.envs if env is not None).observation_space.shape
+        self.obs = np.zeros((self.rows,) + tuple(obs_shape), np.float32)
         self.prev_action = np.zeros((self.rows, policy.act_dim), np.float32)
         # the previous reward and observation, kept only for an encoder that reads them
         self.prev_reward = np.zeros(self.rows, np.float32) if policy.needs_reward else None
         self.prev_obs = np.zeros_like(self.obs) if policy.needs_prev_obs else None
         self.state = self.state_before = policy.initial_state(self.rows)
         self.episode_start = np.ones(self.rows, bool)
-        self.active = [True] * n   # an inactive environment is not stepped (its row is padding)
+        # an inactive row is not stepped (padding, or an environment that has no episode to run)
+        self.active = [env is not None for env in self.envs]
+
+    def add_block(self) -> None:
+        """``block`` more rows, empty."""
+        grow = self.block
+
+        def more(a: np.ndarray) -> np.ndarray:
+            return np.concatenate([a, np.zeros((grow,) + a.shape[1:], a.dtype)])
+
+        self.obs, self.prev_action = more(self.obs), more(self.prev_action)
+        self.prev_reward = None if self.prev_reward is None else more(self.prev_reward)
+        self.prev_obs = None if self.prev_obs is None else more(self.prev_obs)
+        self.state = np.concatenate([self.state, self.policy.initial_state(grow)])
+        self.state_before = self.state
+        self.episode_start = np.concatenate([self.episode_start, np.ones(grow, bool)])
+        self.envs += [None] * grow
+        self.active += [False] * grow
+        self.rows += grow
+
+    def place(self, i: int, env: gym.Env | None) -> None:
+        """Row ``i`` steps ``env`` from now on (``None``: the row becomes padding)."""
+        self.envs[i], self.active[i] = env, env is not None
 
     def begin(self, i: int, obs: np.ndarray) -> None:
         """Environment ``i`` starts an episode at ``obs``: a zero state and a_{-1} = 0 (r_{-1} = 0, s_{-1} = 0)."""

@@ -6,16 +6,19 @@ its own seed, derived from (base seed, split, task, episode index), so a result 
 which worker ran it or in which order.
 
 Episodes run ``width`` at a time in lockstep (training's :class:`~sami_ray.algo.rollout.Lockstep`):
-one policy call per step for all of them, always on blocks of :data:`ACT_BLOCK` rows (finished
-episodes' rows padded), and a finished episode's environment takes the next episode at once. An
-episode's numbers therefore depend neither on its batch-mates nor on the width, the number of workers
-or the backend: each is computed in rows of the same shape, on one thread.
+one policy call per step and block of :data:`ACT_BLOCK` rows (rows without an episode padded), and a
+finished episode's environment takes the next episode at once. Each episode runs at the row position
+its job names (``EpisodeJob.row``, from the job alone), so its numbers depend neither on its
+batch-mates nor on the width, the number of workers or the backend: they are computed by products of
+one shape, at one position, on one thread.
 """
 from __future__ import annotations
 
 import contextlib
 import zlib
+from collections import deque
 from dataclasses import dataclass, field
+from itertools import islice
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 import gymnasium as gym
@@ -28,6 +31,9 @@ from sami_ray.algo.rollout import Lockstep
 # Rows of every evaluation policy call. 16 rows of the small -cpu networks cost about what one row
 # does (the call's fixed overhead dominates), so a narrow evaluation (render: one episode) loses little.
 ACT_BLOCK = 16
+# How far down the queue a free environment looks for an episode whose row position is free before
+# the lockstep takes another block of rows.
+_LOOKAHEAD = 2 * ACT_BLOCK
 
 
 @dataclass(frozen=True)
@@ -36,6 +42,7 @@ class EpisodeJob:
     task_id: int
     episode: int
     seed: int
+    row: int = 0  # the row position in a block of ACT_BLOCK rows that the episode runs at
 
 
 @dataclass
@@ -62,9 +69,15 @@ def episode_seed(base: int, split: str, task_id: int, episode: int) -> int:
     return int(np.random.SeedSequence([base, zlib.crc32(split.encode()), task_id, episode]).generate_state(1)[0])
 
 
+def episode_row(task_id: int, episode: int, episodes: int) -> int:
+    """The row position of episode ``episode`` of task ``task_id`` in an evaluation of ``episodes`` per
+    task: consecutive jobs take consecutive positions, so a lockstep of up to ACT_BLOCK of them fills one block."""
+    return (task_id * episodes + episode) % ACT_BLOCK
+
+
 def episode_jobs(splits: dict[str, int], episodes: int, base_seed: int) -> list[EpisodeJob]:
     """Every (split, task, episode) of ``splits`` (split name -> number of tasks)."""
-    return [EpisodeJob(split, t, e, episode_seed(base_seed, split, t, e))
+    return [EpisodeJob(split, t, e, episode_seed(base_seed, split, t, e), episode_row(t, e, episodes))
             for split, n in splits.items() for t in range(n) for e in range(episodes)]
 
 
@@ -92,28 +105,37 @@ def run_lockstep(policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob]
                  on_step: Callable[[int, gym.Env, dict], None] | None = None,
                  on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
     """Every episode of ``jobs``, ``len(envs)`` at a time (all jobs of the environments' split), in
-    the order they finish. ``on_step(slot, env, info)`` sees every state (render); ``on_result`` each
+    the order they finish. ``on_step(row, env, info)`` sees every state (render); ``on_result`` each
     finished episode (progress)."""
-    queue, results = iter(jobs), []
-    acting = Lockstep(policy, envs, ACT_BLOCK)
-    running: list[_Running | None] = [None] * len(envs)
+    queue, results, idle = deque(jobs), [], list(envs)
+    acting = Lockstep(policy, [None] * len(envs), ACT_BLOCK, envs[0].observation_space.shape)
+    running: dict[int, _Running] = {}
 
-    def start(i: int) -> None:
-        job = next(queue, None)
-        acting.active[i] = job is not None
-        if job is None:
-            running[i] = None
-            return
-        obs, info = envs[i].reset(seed=job.seed, options={"task_id": job.task_id})
-        acting.begin(i, np.asarray(obs, np.float32))
-        running[i] = _Running(job, dict(info.get("features", {})))
-        if on_step is not None:
-            on_step(i, envs[i], info)
+    def free_row(job: EpisodeJob) -> int | None:
+        return next((i for i in range(job.row, acting.rows, ACT_BLOCK) if acting.envs[i] is None), None)
+
+    def start_episodes() -> None:
+        """Gives each idle environment the first queued episode whose row position is free."""
+        while idle and queue:
+            pick = next(((k, row) for k, job in enumerate(islice(queue, _LOOKAHEAD))
+                         if (row := free_row(job)) is not None), None)
+            if pick is None:
+                acting.add_block()
+                continue
+            k, i = pick
+            job = queue[k]
+            del queue[k]
+            env = idle.pop()
+            obs, info = env.reset(seed=job.seed, options={"task_id": job.task_id})
+            acting.place(i, env)
+            acting.begin(i, np.asarray(obs, np.float32))
+            running[i] = _Running(job, dict(info.get("features", {})))
+            if on_step is not None:
+                on_step(i, env, info)
 
     with one_thread(), torch.inference_mode():
-        for i in range(len(envs)):
-            start(i)
-        while any(acting.active):
+        start_episodes()
+        while running:
             action = acting.act(deterministic=True)
             for i, outcome in enumerate(acting.step(action)):
                 if outcome is None:
@@ -124,12 +146,14 @@ def run_lockstep(policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob]
                 episode = running[i]
                 episode.total, episode.length = episode.total + float(reward), episode.length + 1
                 if on_step is not None:
-                    on_step(i, envs[i], info)
+                    on_step(i, acting.envs[i], info)
                 if terminated or truncated:
-                    results.append(_result(acting, i, episode, info))
+                    results.append(_result(acting, i, running.pop(i), info))
+                    idle.append(acting.envs[i])
+                    acting.place(i, None)
                     if on_result is not None:
                         on_result(results[-1])
-                    start(i)
+            start_episodes()
     return results
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from tqdm import tqdm
 
 from sami_ray.algo.policy import Policy
-from sami_ray.eval.evaluate import EpisodeJob, episode_seed, eval_seed, run_lockstep
+from sami_ray.eval.evaluate import EpisodeJob, episode_row, episode_seed, eval_seed, run_lockstep
 from sami_ray.eval.runs import EvalError, Run, acting_weights, run_env
 from sami_ray.eval.targets import make_target_env
 from sami_ray.tasks.tasksets import TaskSet
@@ -135,7 +135,9 @@ def render_tasks(run: Run, ckpt: Path, task_set: TaskSet, task_ids: list[int], s
     episodes = []
     try:
         for task_id in tqdm(task_ids, desc="render", unit="task"):
-            job = EpisodeJob(task_set.split, task_id, 0, episode_seed(eval_seed(run.seed), task_set.split, task_id, 0))
+            # the run's final evaluation's episode 0 of the task: its seed and its row position
+            job = EpisodeJob(task_set.split, task_id, 0, episode_seed(eval_seed(run.seed), task_set.split, task_id, 0),
+                             episode_row(task_id, 0, run.cfg.eval.episodes))
             episodes.append(record(policy, env, job, tile_size, max_steps))
     finally:
         env.close()
