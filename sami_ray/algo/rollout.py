@@ -57,11 +57,11 @@ class Lockstep:
 
     def __init__(self, policy: Policy, envs: list[gym.Env | None], block: int = 0,
                  obs_shape: tuple[int, ...] | None = None):
-        self.policy, self.envs = policy, list(envs)
-        n = len(self.envs)
+        n = len(envs)
         self.rows = -(-n // block) * block if block else n
         self.block = block or self.rows
-        self.envs += [None] * (self.rows - n)
+        # training's loop rebuilds a crashed environment in its own list: the lockstep steps that list
+        self.policy, self.envs = policy, envs + [None] * (self.rows - n) if block else envs
         if obs_shape is None:
             obs_shape = next(env for env in self.envs if env is not None).observation_space.shape
         self.obs = np.zeros((self.rows,) + tuple(obs_shape), np.float32)
