@@ -104,6 +104,20 @@ def test_incremental_snapshots_recover_the_exact_rings(tmp_path):
     assert durable_replay(tmp_path, capacity=4).inserted_total == 60
 
 
+def test_closing_mid_snapshot_leaves_committed_files_only_and_loses_nothing(tmp_path):
+    # the end of a run: a snapshot still being written is deleted, not left behind as a temp file
+    dr = durable_replay(tmp_path, capacity=4, snapshot_every=5, chunk=1)
+    for t in trajs(23):
+        assert dr.add(t)
+    assert list(tmp_path.glob("*.tmp")) and dr.snapshots >= 1   # one in progress, one committed
+    dr.close()
+    assert not list(tmp_path.glob("*.tmp")) and len(list(tmp_path.glob("snapshot-*.arrow"))) <= 2
+    again = durable_replay(tmp_path, capacity=4)
+    assert ring(again) == ring(dr) and again.inserted_total == 23
+    again.close()
+    assert all(p.suffix == ".arrow" for p in tmp_path.iterdir())
+
+
 def test_a_damaged_snapshot_falls_back_to_the_previous_one_and_the_log(tmp_path):
     dr = durable_replay(tmp_path, capacity=4, snapshot_every=5, chunk=100)
     for t in trajs(23):

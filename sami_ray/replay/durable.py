@@ -11,8 +11,9 @@ renamed into place when complete (:class:`SnapshotWriter`); then the files older
 snapshot are deleted, so two generations stay on disk and a damaged newest snapshot falls back to the
 one before it plus the log after that. ``recover`` reads the newest readable snapshot and the log
 segments from it on; a record torn by a crash mid-write was never acknowledged and is dropped.
-Leftover ``*.tmp`` files of a crash are removed at start, and so is a third generation that a crash
-between a snapshot's rename and the deletions left. Data is Arrow, never pickle.
+A run that ends cleanly deletes a snapshot still being written (:meth:`SnapshotWriter.abandon`); the
+``*.tmp`` files a crash left are removed at start, and so is a third generation that a crash between a
+snapshot's rename and the deletions left. Data is Arrow, never pickle.
 """
 from __future__ import annotations
 
@@ -108,6 +109,12 @@ class SnapshotWriter:
         os.replace(self.tmp, self.final)
         self.owner.sync_dir()
         self.owner.drop_older_than(self.owner.previous_snapshot())
+
+    def abandon(self) -> None:
+        """Closes and deletes the unfinished snapshot: the snapshot before it and the log cover its records."""
+        self._writer.close()
+        self._sink.close()
+        self.tmp.unlink(missing_ok=True)
 
 
 class TrajectoryLog:

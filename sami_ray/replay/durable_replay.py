@@ -130,15 +130,23 @@ class DurableReplay:
         self._snapshot = None
         self.snapshots += 1
 
+    def close(self) -> None:
+        """The run's end: the log's segment is closed and a snapshot still being written is deleted, so
+        that a finished run's replay directory holds committed files only."""
+        if self._snapshot is not None:
+            self._snapshot.abandon()
+            self._snapshot, self._pending = None, []
+        if self.log is not None:
+            self.log.close()
+
     def truncate(self, keep_below: int) -> int:
         """Keeps only records with ``seq < keep_below`` and makes that durable; returns how many were
         dropped. The files before the new snapshot are deleted, so a later recovery never sees them."""
         if self.log is None or self.inserted_total <= keep_below:
             return 0
-        self.log.close()
+        self.close()
         self.replay = TrajectoryReplay(self.replay.cfg, self.replay.env, self.replay.seed)
         self.recovered = self.skipped_on_recovery = 0
-        self._snapshot, self._pending = None, []
         self.log = TrajectoryLog(self.log.root, self.log.fsync)
         dropped = self._recover(self.log.recover(), keep_below)
         self.snapshot_now()

@@ -20,8 +20,8 @@ from typing import Callable
 import ray
 from ray._private import ray_constants
 from ray._private import utils as ray_utils
-from ray.exceptions import (ActorUnavailableError, NodeDiedError, ObjectLostError, RayActorError,
-                            WorkerCrashedError)
+from ray.exceptions import (ActorUnavailableError, GetTimeoutError, NodeDiedError, ObjectLostError,
+                            RayActorError, WorkerCrashedError)
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from sami_ray import stopping
@@ -38,6 +38,8 @@ Placement = Callable[[str, int], dict]
 # a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
 WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
 RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
+# how long the end of a run waits for the replay to close its files (behind the inserts still queued)
+REPLAY_CLOSE_TIMEOUT_S = 60.0
 # each worker of a local Ray runs it first (Ray imports it by its dotted path)
 WORKER_SETUP_HOOK = f"{stopping.__name__}.{stopping.guard_swallowed_stops.__name__}"
 
@@ -222,6 +224,10 @@ class RayBackend:
         return ray_runner(workers, cpus_per_worker=0)
 
     def shutdown(self) -> None:
+        try:  # a clean end of the replay's files first; a replay that is gone or stuck is killed as it is
+            ray.get(self.actors.replay.close.remote(), timeout=REPLAY_CLOSE_TIMEOUT_S)
+        except (RayActorError, ActorUnavailableError, GetTimeoutError, NodeDiedError, ObjectLostError):
+            pass
         for actor in [self.actors.learner, self.actors.replay, *self.actors.workers]:
             ray.kill(actor, no_restart=True)
 

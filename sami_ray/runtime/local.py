@@ -92,8 +92,7 @@ class InProcessBackend:
         return Done(self.replay.stats())
 
     def shutdown(self) -> None:
-        if self.replay.log is not None:
-            self.replay.log.close()
+        self.replay.close()
 
 
 def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None,
