@@ -4,9 +4,9 @@ or the C++ wrapper), per method, with the compile time cold and from the cache.
     PYTHONPATH=. python tools/bench_compile.py                       # sac, tesac, satesac; ~15-30 min
     PYTHONPATH=. python tools/bench_compile.py --methods tesac --modes eager inductor-cpp
 
-Each (method, mode, cache) cell runs in a fresh process on one torch thread: a pre-made batch of
-random-action data (the shapes of ``tools/bench_throughput.py``), the first update timed on the wall
-clock (that is where compiling happens; inductor compiles in worker processes, so thread CPU time
+Each (method, mode, cache) cell runs in a fresh process on one torch thread: 8 pre-made batches of
+random-action data, cycled (the shapes of ``tools/bench_throughput.py``), the first 3 updates timed on
+the wall clock (that is where compiling happens; inductor compiles in worker processes, so thread CPU time
 would miss it), warm-up updates, then 3 rounds of thread-CPU milliseconds per update. ``cold`` starts
 from an empty inductor cache, ``warm`` from the cache the cold cell left, as a second run on the same
 machine would. The first updates' losses are compared with eager's from the same seed (compiling
@@ -47,17 +47,10 @@ def cell(method: str, mode: str, updates: int, data_steps: int) -> dict:
     import torch
 
     from bench_configs import config
-    from bench_throughput import _premade_batch
-    from sami_ray.algo.specs import probe_env
-    from sami_ray.replay.buffer import TrajectoryReplay
+    from bench_throughput import _premade_batches
 
     torch.set_num_threads(1)
-    cfg = config(method, "reference")
-    learner, trajs, _, _ = _premade_batch(cfg, data_steps)
-    replay = TrajectoryReplay(cfg, probe_env(cfg))
-    for traj in trajs:
-        replay.add(traj)
-    batches = [learner.to_device(replay.sample()) for _ in range(BATCHES)]
+    learner, _, _, batches = _premade_batches(config(method, "reference"), data_steps, BATCHES)
     update = learner.update
     if MODES[mode] is not None:
         import torch._inductor.config

@@ -151,18 +151,26 @@ def _random_trajectories(cfg: Config, steps: int, device: str = "cpu") -> tuple[
     return trajs, learner
 
 
-def _premade_batch(cfg: Config, data_steps: int, device: str = "cpu"
-                   ) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
-    """A learner on ``device``, random-action trajectories, one replay batch of them (numpy) and that
-    batch as tensors there."""
+def _premade_batches(cfg: Config, data_steps: int, count: int, device: str = "cpu"
+                     ) -> tuple[Learner, list, list[LearnerBatch], list[LearnerBatch]]:
+    """A learner on ``device``, random-action trajectories, ``count`` replay batches of them (numpy) and
+    those batches as tensors there."""
     trajs, learner = _random_trajectories(cfg, data_steps, device)
     replay = TrajectoryReplay(cfg, probe_env(cfg))
     for traj in trajs:
         replay.add(traj)
-    b = replay.sample()
-    if b is None:
+    batches = [replay.sample() for _ in range(count)]
+    if batches[0] is None:
         raise ValueError(f"{data_steps} random-action env steps fill no {cfg.algo.method} batch")
-    return learner, trajs, b, learner.to_device(b)
+    return learner, trajs, batches, [learner.to_device(b) for b in batches]
+
+
+def _premade_batch(cfg: Config, data_steps: int, device: str = "cpu"
+                   ) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
+    """A learner on ``device``, random-action trajectories, one replay batch of them (numpy) and that
+    batch as tensors there."""
+    learner, trajs, (b,), (pre,) = _premade_batches(cfg, data_steps, 1, device)
+    return learner, trajs, b, pre
 
 
 def _batch_note(batch: LearnerBatch) -> dict:
