@@ -122,7 +122,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", nargs="+", default=["sac", "tesac", "satesac"])
     p.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     p.add_argument("--updates", type=int, default=100, help="updates per timed round (default 100)")
-    p.add_argument("--data-steps", type=int, default=40000, help="random-action env steps in the replay")
+    p.add_argument("--data-steps", type=int, default=40000, help="random-action env steps in the replay of tesac and satesac (sac always fills 8000, the HalfCheetah SAC batch of bench_throughput)")
     p.add_argument("--out", type=Path, default=RESULTS / "compile.json")
     p.add_argument("--cell", nargs=2, metavar=("METHOD", "MODE"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
