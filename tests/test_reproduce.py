@@ -101,7 +101,7 @@ def test_the_kept_runs_are_not_ignored_by_git(tmp_path):
     def ignored(path: str) -> bool:
         return subprocess.run(["git", "check-ignore", "-q", "--no-index", path], cwd=tmp_path).returncode == 0
 
-    assert not ignored("results/reproduction/generalisation/runs/run-s100/eval/ckpt-000000400000/per_split.json")
+    assert not ignored("results/reproduction/generalisation/medium/runs/run-s100/eval/ckpt-000000400000/per_split.json")
     assert ignored("runs/reproduction/generalisation-medium/trials/run-s100/config.yaml")  # the sweep's own
 
 

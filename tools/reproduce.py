@@ -15,7 +15,7 @@ to check the pipeline).
 Steps, all through the project's commands: ``sami-ray sweep --grid configs/reproduction/<claim>-<budget>.yaml``
 (a Tune experiment under ``<root>/<claim>-<budget>/``; the same command again continues it), then
 ``sami-ray eval`` of each run as soon as it finishes, then ``sami-ray report``. The output folder
-(default ``results/reproduction/<claim>/``) holds report.md (tables, tests, figures and the claim's
+(default ``results/reproduction/<claim>/<budget>/``) holds report.md (tables, tests, figures and the claim's
 verdict), index.parquet (one row per run with its zero-shot scores), configs/ (the sweep file
 and every run's config) and runs/ (each evaluated run's small files, no checkpoint or replay). It is
 rewritten after each finished run, and with ``--commit`` committed to git each time, so nothing
@@ -494,10 +494,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--address", default="", help="Ray address to join (e.g. auto); empty = Ray in-process")
     p.add_argument("--root", type=Path, default=ROOT / "runs" / "reproduction",
                    help="where the sweep's runs go (default runs/reproduction)")
-    p.add_argument("--out", type=Path, help="default results/reproduction/<claim>")
+    p.add_argument("--out", type=Path, help="default results/reproduction/<claim>/<budget>")
     p.add_argument("--commit", action="store_true", help="git-commit the output folder after each finished run")
     args = p.parse_args(argv)
-    out = (args.out or ROOT / "results" / "reproduction" / args.claim).resolve()
+    out = (args.out or ROOT / "results" / "reproduction" / args.claim / args.budget).resolve()
     stopping.install()
     try:
         code = run(Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit),
