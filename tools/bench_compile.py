@@ -122,10 +122,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", nargs="+", default=["sac", "tesac", "satesac"])
     p.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     p.add_argument("--updates", type=int, default=100, help="updates per timed round (default 100)")
-    p.add_argument("--data-steps", type=int, default=40000, help="random-action env steps in the replay of tesac and satesac (sac always fills 8000, the HalfCheetah SAC batch of bench_throughput)")
+    p.add_argument("--data-steps", type=int, default=40000, help="random-action env steps in the replay of tesac and satesac (sac always fills bench_configs.SAC_DATA_STEPS)")
     p.add_argument("--out", type=Path, default=RESULTS / "compile.json")
     p.add_argument("--cell", nargs=2, metavar=("METHOD", "MODE"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    from bench_configs import SAC_DATA_STEPS
+
     if args.cell:
         print(json.dumps(cell(*args.cell, args.updates, args.data_steps)))
         return 0
@@ -135,7 +137,7 @@ def main(argv: list[str] | None = None) -> int:
         for mode in args.modes:
             cache = Path(tempfile.mkdtemp(prefix="inductor-cache-"))
             for label in (("cold",) if mode == "eager" else ("cold", "warm")):
-                r = {**run_cell(method, mode, cache, args.updates, 8000 if method == "sac" else args.data_steps),
+                r = {**run_cell(method, mode, cache, args.updates, SAC_DATA_STEPS if method == "sac" else args.data_steps),
                      "cache": label}
                 if mode == "eager":
                     eager = r

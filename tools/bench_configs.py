@@ -28,6 +28,10 @@ METHOD_PRESETS = {
     "rnn_sac": ["algo.method=rnn_sac", "encoder.hidden=64", "replay.batch_trajectories=16", "replay.window=16",
                 "replay.burn_in=16"],
 }
+# Random-action env steps put in a replay before a learner is timed on its batches: enough for the
+# HalfCheetah SAC batch (8 episodes of 1000 steps) and the manipulation one (60 episodes of 50 steps).
+SAC_DATA_STEPS = 8000
+MANIPULATION_DATA_STEPS = 3000
 # The reference code's manipulation batch, on our Fetch task restricted to 4 training tasks.
 MANIPULATION = ["env.family=Fetch", f"env.train_split={'train4'}", "sac.hidden=[512,512,512]",
                 "encoder.hidden=128", "replay.batch_mode=full", "replay.batch_trajectories=256",

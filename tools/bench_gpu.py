@@ -39,7 +39,7 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 import torch  # noqa: E402
 
-from bench_configs import config, manipulation_tasks_dir  # noqa: E402
+from bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, manipulation_tasks_dir  # noqa: E402
 from bench_throughput import _premade_batch as premade_batch  # noqa: E402
 from benchlib import RESULTS, ROOT, machine, machine_line, markdown_table, today, write_results  # noqa: E402
 from sami_ray import metrics as M  # noqa: E402
@@ -80,7 +80,7 @@ def bench_update(scale: str, method: str, precision: str, mode: str, device: str
     """One learner row: updates/s of ``mode`` (eager, compiled, cudagraphs) after its warm-up (and compile)."""
     set_tf32(precision == "tf32")
     cfg = scale_config(scale, method, precision, dry)
-    learner, _, _, batch = premade_batch(cfg, 600 if dry else (3000 if scale == "full-batch" else 8000), device)
+    learner, _, _, batch = premade_batch(cfg, 600 if dry else (MANIPULATION_DATA_STEPS if scale == "full-batch" else SAC_DATA_STEPS), device)
     update = learner.update
     if mode != "eager":
         backend = "eager" if dry else "inductor"

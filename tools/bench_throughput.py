@@ -49,7 +49,7 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from bench_configs import config, learner_config, manipulation_tasks_dir  # noqa: E402
+from bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, learner_config, manipulation_tasks_dir  # noqa: E402
 from benchlib import ROOT, Timer, emit, guarded, machine, start_ray, today  # noqa: E402
 from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
@@ -327,7 +327,7 @@ class Bench:
         manip = method != "sac"
         n = (2 if manip else 20) if self.quick else (3 if manip else 300)
         threads = self.manipulation_threads if manip else self.threads
-        return [(n, threads, 3000 if manip else 8000, p) for p in (self.precisions if manip else ["fp32"])]
+        return [(n, threads, MANIPULATION_DATA_STEPS if manip else SAC_DATA_STEPS, p) for p in (self.precisions if manip else ["fp32"])]
 
     def system_steps(self, schedule: str) -> int:
         """Measured env steps of a whole-system row on a HalfCheetah schedule."""
@@ -388,7 +388,7 @@ def phase_bare_update(b: Bench) -> None:
 
 def phase_learner_pair(b: Bench) -> None:
     if _paired(b, "sac") and "sac" in b.methods:
-        for r in bench_learner_pair("sac", 5 if b.quick else 200, b.threads, 8000, 2 if b.quick else 5):
+        for r in bench_learner_pair("sac", 5 if b.quick else 200, b.threads, SAC_DATA_STEPS, 2 if b.quick else 5):
             b.rows.append(emit(r))
 
 
