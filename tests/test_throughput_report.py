@@ -1,0 +1,34 @@
+"""tools/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
+machine never stay beside new ones (no ratio may be formed across machines)."""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
+
+from throughput_report import merge  # noqa: E402
+
+HERE = {"cores": 2, "cpu": "AMD EPYC", "gpu": None}
+THERE = {"cores": 2, "cpu": "Intel(R) Xeon(R) Processor @ 2.00GHz", "gpu": None}
+
+
+def _row(system: str, rate: float, machine: dict, schedule: str = "utd1") -> dict:
+    return {"system": system, "schedule": schedule, "env_steps_per_s": rate, "updates_per_s": rate,
+            "machine": machine, "date": "2026-12-22"}
+
+
+def test_a_remeasured_row_replaces_the_old_one_and_the_others_stay():
+    old = [_row("sb3-sac", 25.0, HERE), _row("rllib-sac", 12.0, HERE)]
+    merged = merge(old, [_row("sb3-sac", 30.0, HERE)])
+    assert [(r["system"], r["env_steps_per_s"]) for r in merged] == [("rllib-sac", 12.0), ("sb3-sac", 30.0)]
+
+
+def test_rows_of_another_machine_are_dropped():
+    old = [_row("sb3-sac", 25.0, THERE), _row("rllib-sac", 12.0, THERE, "reference"), _row("bare-env", 9e3, HERE)]
+    merged = merge(old, [_row("sami-ray-sac", 72.0, HERE)])
+    assert [r["system"] for r in merged] == ["bare-env", "sami-ray-sac"]
+    assert all(r["machine"]["cpu"] == "AMD EPYC" for r in merged)
+
+
+def test_nothing_new_keeps_everything():
+    old = [_row("sb3-sac", 25.0, THERE)]
+    assert merge(old, []) == old
