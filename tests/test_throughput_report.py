@@ -1,5 +1,6 @@
 """tools/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
-machine never stay beside new ones (no ratio may be formed across machines)."""
+machine never stay beside new ones (no ratio may be formed across machines); tools/bench_throughput.py
+refuses at start a peer that is not installed."""
 import sys
 from pathlib import Path
 
@@ -32,3 +33,19 @@ def test_rows_of_another_machine_are_dropped():
 def test_nothing_new_keeps_everything():
     old = [_row("sb3-sac", 25.0, THERE)]
     assert merge(old, []) == old
+
+
+def test_the_benchmark_refuses_a_peer_that_is_not_installed(monkeypatch, capsys):
+    import importlib.util
+
+    import pytest
+
+    import bench_throughput
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec",
+                        lambda name, *a: None if name == "stable_baselines3" else real(name, *a))
+    with pytest.raises(SystemExit) as stop:
+        bench_throughput.parse_args([])
+    assert stop.value.code == 2 and "pip install -e \".[bench]\"" in capsys.readouterr().err
+    assert bench_throughput.parse_args(["--systems", "bare-env,rollout-worker"]).systems == ["bare-env", "rollout-worker"]
