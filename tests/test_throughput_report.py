@@ -40,6 +40,9 @@ def test_the_benchmark_refuses_a_peer_that_is_not_installed(monkeypatch, capsys)
 
     import pytest
 
+    # Importing the tool sets a torch allocator variable for the Ray workers it starts; this keeps it
+    # out of the environment of the tests that run after this one.
+    monkeypatch.setenv("THP_MEM_ALLOC_ENABLE", "0")
     import bench_throughput
 
     real = importlib.util.find_spec
