@@ -468,10 +468,11 @@ def parse_args(argv: list[str] | None = None) -> Bench:
                    help="learner precisions measured at the manipulation batch (runtime.learner_precision)")
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
     a = p.parse_args(argv)
-    if "sb3-sac" in a.systems.split(",") and importlib.util.find_spec("stable_baselines3") is None:
+    systems = a.systems.split(",")
+    if "sb3-sac" in systems and importlib.util.find_spec("stable_baselines3") is None:
         p.error("--systems: sb3-sac needs stable-baselines3 (pip install -e \".[bench]\"), or leave sb3-sac out "
                 "of --systems")
-    return Bench(a.systems.split(","), a.methods.split(","), a.quick, a.threads,
+    return Bench(systems, a.methods.split(","), a.quick, a.threads,
                  a.manipulation_threads or a.threads, a.manipulation_precisions.split(","), a.out,
                  a.cpu_preset_methods.split(","))
 
