@@ -117,6 +117,31 @@ def test_iqm_and_improvement_match_rliable_on_fixed_numbers():
     assert p == pytest.approx(metrics.probability_of_improvement(x, y)) and p_low <= p <= p_high
 
 
+def test_bootstrap_intervals_are_seeded_and_leave_the_global_generator_alone():
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(3, 4)), rng.normal(size=(3, 4))
+    np.random.seed(7)
+    expected = np.random.random()
+    np.random.seed(7)
+    assert stats.improvement_probability(x, y, 300) == stats.improvement_probability(x, y, 300)
+    assert stats.iqm_intervals({"a": x}, 300) == stats.iqm_intervals({"a": x}, 300)
+    assert stats.iqm_intervals({"a": x}, 300, seed=1) != stats.iqm_intervals({"a": x}, 300, seed=2)
+    assert np.random.random() == expected
+
+
+def test_bootstrap_intervals_do_not_depend_on_where_the_runs_lie():
+    """A run kept in another folder (a committed copy beside runs still training) resamples the same."""
+    df = fixed_episodes()
+    here = df.assign(run="/runs/" + df["run"])
+    moved = here.assign(run=here["run"].where(here["run"] != "/runs/satesac-2", "/committed/satesac-2"))
+    first, second = (report.rliable_estimates(report.per_task_scores(d, "return"), ["train"], reps=300)
+                     for d in (here, moved))
+    assert first == second
+    per_task = report.per_task_scores(moved, "return")
+    assert report.run_task_matrix(per_task, "satesac", "train")[-1].tolist() == (
+        report.run_task_matrix(report.per_task_scores(here, "return"), "satesac", "train")[-1].tolist())
+
+
 @pytest.mark.parametrize("runs_x, runs_y, tasks, levels", [(3, 3, 4, 0), (5, 2, 7, 3), (1, 4, 1, 2), (6, 6, 3, 0)])
 def test_probability_of_improvement_is_rliables_number(runs_x, runs_y, tasks, levels):
     """Continuous scores, ties (few levels), unequal run counts and a task whose columns are equal."""
@@ -227,3 +252,34 @@ def test_report_refuses_an_unknown_group_field_and_pair(pendulum_run, tmp_path):
     from sami_ray.eval.commands import _pairs
     with pytest.raises(EvalError, match="--pair 'satesac-ccm'"):
         _pairs(["satesac-ccm"])
+
+
+def _strict_json(text: str):
+    """JSON as strict readers (jq, JavaScript) take it: NaN and Infinity are refused."""
+    return json.loads(text, parse_constant=lambda word: pytest.fail(f"{word} is not strict JSON"))
+
+
+def test_numbers_files_are_strict_json_with_null_where_a_number_is_undefined():
+    from sami_ray.eval import store
+
+    data = {"std": float("nan"), "p": np.float32("nan"), "mean": np.float64(2.5), "t": float("inf"), "n": 1,
+            "rows": [1, (2.0, float("nan"))], "text": "t(1) = n/a"}
+    text = store.dumps(data)
+    assert _strict_json(text) == {"std": None, "p": None, "mean": 2.5, "t": None, "n": 1, "rows": [1, [2.0, None]],
+                                  "text": "t(1) = n/a"}
+    back = store.loads(text)  # read back, an undefined number is NaN again, so sums and comparisons stay NaN
+    assert np.isnan(back["std"]) and np.isnan(back["p"]) and np.isnan(back["rows"][1][1])
+    assert back["mean"] == 2.5 and back["n"] == 1 and back["text"] == "t(1) = n/a"
+
+
+def test_report_with_a_single_seed_writes_null_for_its_spread_and_test(pendulum_run, tmp_path):
+    run_dir, _ = pendulum_run
+    runs = tmp_path / "runs"
+    for i, (method, seed, shift) in enumerate([("tesac", 0, 0.0), ("satesac", 0, 30.0), ("satesac", 1, 45.0)]):
+        _copy_run(run_dir, runs / f"t{i}", method, seed, shift)
+    report.build_report([runs], tmp_path / "report", reps=200, embeddings=False)
+    numbers = _strict_json((tmp_path / "report" / "results.json").read_text())["Pendulum"]
+    assert numbers["table"]["tesac"]["train"]["std"] is None and numbers["table"]["tesac"]["train"]["n"] == 1
+    assert numbers["table"]["satesac"]["train"]["std"] > 0  # two seeds 15 apart
+    welch = next(r for r in numbers["welch"] if r["split"] == "train")
+    assert welch["p"] is None and abs(welch["difference"] - 37.5) < 1e-6

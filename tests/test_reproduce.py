@@ -28,6 +28,27 @@ def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extr
 PAIR = [("satesac", "tesac")]
 
 
+def test_each_claim_evaluates_as_many_episodes_as_its_budget_states():
+    medium = {claim: c.evaluation_episodes("medium") for claim, c in reproduce.CLAIMS.items()}
+    # Hopper's 47 tasks of 2,000 steps take fewer episodes; the others the protocol's 100
+    assert medium == {"generalisation": (100, 20), "small-k": (100, 20), "skills": (100, 20), "one-skill": (20, 10)}
+    assert reproduce.CLAIMS["one-skill"].evaluation_episodes("small") == (10, 0)
+    rep = reproduce.Reproduction("one-skill", "medium", root=Path("runs"), out=Path("report"))
+    assert rep._episodes_text() == ("20 deterministic episodes per task at the final checkpoint, 10 at 100,000, "
+                                    "200,000 env steps")
+
+
+def test_a_verdict_read_from_strict_json_takes_null_for_a_missing_test():
+    from sami_ray.eval import store
+
+    numbers = _numbers({"tesac": [100, 50, 20], "satesac": [110, 80, 60]},
+                       [(("satesac", "tesac"), "moderate", float("nan")), (("satesac", "tesac"), "extreme", 0.01)])
+    text = store.dumps(numbers)
+    assert "NaN" not in text and '"p": null' in text
+    word, why = reproduce.verdict_generalisation(store.loads(text), PAIR)
+    assert word == "reproduced" and "moderate: +30.0 (p = nan)" in why
+
+
 def test_generalisation_verdicts_follow_the_stated_rule():
     table = {"tesac": [100, 50, 20], "satesac": [110, 80, 60]}
     significant = [(("satesac", "tesac"), "moderate", 0.2), (("satesac", "tesac"), "extreme", 0.01)]

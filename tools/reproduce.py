@@ -68,6 +68,12 @@ class Claim:
     paper: str             # the paper's finding, with its numbers
     pairs: tuple = (("satesac", "tesac"), ("saccm", "ccm"))
     group_by: str = ""     # a config field that tells variants of one method apart
+    # budget -> (final, trend) episodes per task where this claim's evaluation would not fit the sitting
+    episodes: dict = field(default_factory=dict)
+
+    def evaluation_episodes(self, budget: str) -> tuple[int, int]:
+        """(episodes per task at the final checkpoint, at each trend checkpoint) for ``budget``."""
+        return self.episodes.get(budget, (EPISODES[budget], TREND_EPISODES.get(budget, 0)))
 
 
 CLAIMS = {
@@ -79,7 +85,9 @@ CLAIMS = {
         "7430 / 4058 / 1780, SaCCM 7154 / 3849 / 1926 (1.6M env steps, 5 seeds)."),
     "one-skill": Claim(
         "Where one skill suffices (Hopper), the Sa-methods lose nothing against their bases.", "Hopper",
-        "Hopper shows no gain from the Sa-methods (one skill suffices there)."),
+        "Hopper shows no gain from the Sa-methods (one skill suffices there).",
+        # 47 tasks of 2,000-step episodes (no early end): the protocol's 100 would be 9.4M env steps a run
+        episodes={"medium": (20, 10)}),
     "small-k": Claim(
         "SaTESAC keeps its zero-shot return with few contrastive samples K, where CCM (InfoNCE over "
         "tasks) degrades.", "CrippledHalfCheetah",
@@ -274,8 +282,9 @@ class Reproduction:
         from sami_ray.checkpoint import PREFIX
 
         final = Path(json.loads((run / "summary.json").read_text())["checkpoint"])  # also of a kept copy
-        wanted = [(final.name, "latest", EPISODES[self.budget])] + [
-            (f"{PREFIX}{steps:012d}", str(steps), TREND_EPISODES[self.budget])
+        final_episodes, trend_episodes = CLAIMS[self.claim].evaluation_episodes(self.budget)
+        wanted = [(final.name, "latest", final_episodes)] + [
+            (f"{PREFIX}{steps:012d}", str(steps), trend_episodes)
             for steps in TREND_STEPS.get(self.budget, ())]
         for name, checkpoint, episodes in wanted:
             if (run / "eval" / name / "per_split.json").is_file():
@@ -311,13 +320,19 @@ class Reproduction:
                 shutil.copy2(source, copy / name)
         return copy
 
+    def _episodes_text(self) -> str:
+        final, trend = CLAIMS[self.claim].evaluation_episodes(self.budget)
+        steps = TREND_STEPS.get(self.budget, ())
+        at = f" at the final checkpoint, {trend} at {', '.join(f'{s:,}' for s in steps)} env steps" if steps else ""
+        return f"{final} deterministic episodes per task{at}"
+
     def publish(self, total: int) -> str:
         """report.md, index.parquet and configs/ for the runs evaluated so far; returns the verdict."""
         claim = CLAIMS[self.claim]
         runs = sorted(self.keep(run) for run in self.evaluated)
         note = (f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{self.budget}`: "
                 f"`configs/{self.name}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
-                f"{EPISODES[self.budget]} deterministic episodes per task).")
+                f"{self._episodes_text()}).")
         args = ["report", *map(str, runs), "--out", str(self.out), "--note", note,
                 "--bootstrap", str(BOOTSTRAP[self.budget])]
         args += ["--no-embeddings"] if self.budget == "smoke" else []  # UMAP's compile would be most of it
@@ -336,12 +351,12 @@ class Reproduction:
 
     def publish_trend(self, runs: list[Path]) -> None:
         """trend.json, trend.png and the report's headline section: the gap at every evaluated budget."""
-        from sami_ray.eval import collect, plots, trend
+        from sami_ray.eval import collect, plots, store, trend
 
         claim = CLAIMS[self.claim]
         rows = trend.trend(trend.run_scores(collect.find_runs(runs, claim.group_by)), claim.pairs,
                            BOOTSTRAP[self.budget])
-        (self.out / "trend.json").write_text(json.dumps(rows, indent=1))
+        (self.out / "trend.json").write_text(store.dumps(rows))
         if not rows:
             return
         figure = plots.gap_trend(rows, self.out / "trend.png")
@@ -352,13 +367,13 @@ class Reproduction:
 
     def index(self, runs: list[Path]) -> pd.DataFrame:
         from sami_ray.config import load_config
-        from sami_ray.eval.store import latest_eval_dir
+        from sami_ray.eval.store import latest_eval_dir, loads
 
         rows = []
         for run in runs:
             cfg = load_config(run / "config.yaml")
             summary = json.loads((run / "summary.json").read_text())
-            per_split = json.loads((latest_eval_dir(run) / "per_split.json").read_text())
+            per_split = loads((latest_eval_dir(run) / "per_split.json").read_text())
             row = {"run": run.name, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed,
                    "k": cfg.contrast.k, "env_steps": summary["counters"]["env_steps"],
                    "updates": summary["counters"]["updates"]}
@@ -369,9 +384,10 @@ class Reproduction:
 
     def verdict(self, runs: list[Path]) -> tuple[str, str]:
         from sami_ray.eval.stats import variant_pairs
+        from sami_ray.eval.store import loads
 
         claim = CLAIMS[self.claim]
-        numbers = json.loads((self.out / "results.json").read_text()).get(claim.family)
+        numbers = loads((self.out / "results.json").read_text()).get(claim.family)
         if numbers is None:
             return "not run", f"no {claim.family} run was evaluated"
         pairs = variant_pairs(numbers["table"], claim.pairs)

@@ -7,12 +7,11 @@ generalisation curves of feature sweeps). ``results.json`` holds every number of
 """
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
-from sami_ray.eval import collect, figures, stats
+from sami_ray.eval import collect, figures, stats, store
 from sami_ray.eval.runs import Run
 from sami_ray.eval.stats import PAIRS, label, method_key, variant_pairs
 
@@ -62,6 +61,8 @@ def pair_tests(per_task, splits: list[str], seeds: dict[str, int], pairs=PAIRS) 
 def run_task_matrix(per_task, method: str, split: str) -> np.ndarray:
     """(runs x tasks) scores of one method on one split: rliable's input."""
     m = per_task.xs((method, split), level=("method", "split")).unstack("task_id")
+    # rows by run name, not path: the bootstrap's resamples (so its CIs) stay the same when runs move
+    m = m.sort_index(key=lambda paths: paths.map(lambda p: Path(p).name))
     return m.dropna(axis=1).to_numpy(float)
 
 
@@ -171,7 +172,7 @@ def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "",
         section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps, pairs,
                                                   embeddings)
         lines += section
-    (out / "results.json").write_text(json.dumps(numbers, indent=1, default=float))
+    (out / "results.json").write_text(store.dumps(numbers))
     path = out / "report.md"
     path.write_text("\n".join(lines) + "\n")
     return path

@@ -184,12 +184,20 @@ def paired_detectable(a: dict[int, float], b: dict[int, float], alpha: float = 0
 
 
 def _bootstrap(score_dict: dict, func, reps: int, seed: int) -> tuple[dict, dict]:
-    """rliable's stratified bootstrap, seeded; arch's notice about its future RNG default is silenced."""
+    """rliable's stratified bootstrap, seeded; arch's notice about its future RNG default is silenced.
+    rliable draws its resamples from NumPy's global generator whatever ``random_state`` it is given, so
+    that generator is seeded for the call and given back its state after."""
     from rliable import library
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", FutureWarning)
-        return library.get_interval_estimates(score_dict, func, reps=reps, random_state=np.random.RandomState(seed))
+    outside = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FutureWarning)
+            return library.get_interval_estimates(score_dict, func, reps=reps,
+                                                  random_state=np.random.RandomState(seed))
+    finally:
+        np.random.set_state(outside)
 
 
 def iqm_intervals(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0

@@ -27,6 +27,35 @@ EPISODES = "episodes.parquet"
 FEATURE_PREFIX = "feature."
 
 
+def _finite(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_finite(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if np.isfinite(value) else None
+    return value
+
+
+def dumps(data: Any) -> str:
+    """Strict JSON: a number that is not finite (a std of one seed, a test with too few) is written as
+    null, since NaN is Python's extension and strict readers (jq, JavaScript) reject it."""
+    return json.dumps(_finite(data), indent=1, allow_nan=False, default=float)
+
+
+def _nan_for_null(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _nan_for_null(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_nan_for_null(v) for v in value]
+    return float("nan") if value is None else value
+
+
+def loads(text: str) -> Any:
+    """What ``dumps`` wrote, with each null read back as NaN so that the arithmetic on it stays NaN."""
+    return _nan_for_null(json.loads(text))
+
+
 def _plain(value: Any) -> Any:
     """Feature values as parquet scalars: numbers stay numbers, tuples (crippled joints) become text."""
     return value if isinstance(value, (int, float)) and not isinstance(value, bool) else str(value)
@@ -99,7 +128,7 @@ def summarize(rows: list[dict]) -> tuple[dict, dict]:
 def write_summaries(out_dir: Path, table: pa.Table) -> dict:
     per_task, per_split = summarize(table.to_pylist())
     for name, data in (("per_task.json", per_task), ("per_split.json", per_split)):
-        _atomic_write(out_dir / name, lambda tmp, d=data: tmp.write_text(json.dumps(d, indent=1)))
+        _atomic_write(out_dir / name, lambda tmp, d=data: tmp.write_text(dumps(d)))
     return per_split
 
 

@@ -7,11 +7,10 @@ sweep line up; a checkpoint evaluated for only some runs counts the seeds it has
 """
 from __future__ import annotations
 
-import json
-
 import numpy as np
 
 from sami_ray.checkpoint import PREFIX
+from sami_ray.eval import store
 from sami_ray.eval.runs import Run
 from sami_ray.eval.stats import PAIRS, label, variant_pairs
 
@@ -24,7 +23,7 @@ def run_scores(runs: list[Run]) -> list[dict]:
     for run in runs:
         for per_split in sorted((run.path / "eval").glob(f"{PREFIX}*/per_split.json")):
             steps = int(per_split.parent.name[len(PREFIX):])
-            for split, result in json.loads(per_split.read_text()).items():
+            for split, result in store.loads(per_split.read_text()).items():
                 score = result.get("success_rate", result["mean"])
                 rows.append({"method": run.key, "seed": run.seed, "env_steps": steps, "split": split,
                              "score": float(score)})
