@@ -47,6 +47,7 @@ def test_the_trend_pairs_each_method_with_its_base_at_each_checkpoint(tmp_path):
     assert cell[("extreme", 400)]["difference"] == pytest.approx((9 + 101) - (2 + 100.5))  # seed 102: not yet
     assert cell[("extreme", 400)]["n"] == [3, 2]
     lines = trend.trend_markdown(rows, "trend.png")
+    assert lines[lines.index("**SaTESAC - TESAC**") + 2] == "| env steps | train | extreme |"  # the paper's order
     assert "| 400 | " in "\n".join(lines) and "(3 vs 2)" in "\n".join(lines) and lines[-2] == "![The gap over training](trend.png)"
     figure = plots.gap_trend(rows, tmp_path / "trend.png")
     assert np.asarray(Image.open(figure).convert("L")).std() > 10

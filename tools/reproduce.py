@@ -483,10 +483,11 @@ def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float
         new = [r for r in finished if r not in rep.evaluated and rep.evaluate(r)]
         if new:
             word = rep.publish(total)
-            print(f"reproduce: {len(rep.evaluated)} of {total} runs evaluated; verdict so far: {word}", flush=True)
+            so_far = " so far" if len(rep.evaluated) < total else ""  # provisional until every run is in
+            print(f"reproduce: {len(rep.evaluated)} of {total} runs evaluated; verdict{so_far}: {word}", flush=True)
             if rep.commit:
                 git_commit(rep.out, f"Reproduction of the {rep.claim} claim ({rep.budget} budget): "
-                                    f"{len(rep.evaluated)} of {total} runs, verdict so far {word}")
+                                    f"{len(rep.evaluated)} of {total} runs, verdict{so_far} {word}")
         if not running:
             print_ending(rep)
             return len([r for r in finished if r not in rep.evaluated])

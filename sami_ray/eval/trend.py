@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from sami_ray.checkpoint import PREFIX
-from sami_ray.eval import store
+from sami_ray.eval import collect, store
 from sami_ray.eval.runs import Run
 from sami_ray.eval.stats import PAIRS, label, variant_pairs
 
@@ -48,7 +48,9 @@ def trend(rows: list[dict], pairs=PAIRS, reps: int = 2000) -> list[dict]:
     methods = {r["method"] for r in rows}
     out = []
     for sa, base in variant_pairs(methods, pairs):
-        cells = sorted({(r["split"], r["env_steps"]) for r in rows if r["method"] in (sa, base)})
+        mine = {(r["split"], r["env_steps"]) for r in rows if r["method"] in (sa, base)}
+        order = collect.split_order(split for split, _ in mine)  # train, moderate, extreme, as every table
+        cells = sorted(mine, key=lambda c: (order.index(c[0]) if c[0] in order else len(order), c))
         for split, steps in cells:
             scores = {m: [r["score"] for r in rows if (r["method"], r["split"], r["env_steps"]) == (m, split, steps)]
                       for m in (sa, base)}
