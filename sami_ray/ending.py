@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 from typing import Iterator, TextIO
 
+import numpy as np
+
 Lines = list[str]
 
 
@@ -166,9 +168,17 @@ def json_text(data) -> str:
     return json.dumps(data, indent=1, default=str)
 
 
-def plain_rows(rows: list[dict]) -> list[dict]:
-    """Index rows as strict JSON values: NaN (a split not evaluated) becomes null."""
-    return [{k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in r.items()} for r in rows]
+def finite_values(value):
+    """``value`` (nested dicts, lists and tuples) as strict JSON takes it: a number that is not finite (a
+    split not evaluated, the std of one seed) becomes None, written null, since NaN is Python's extension
+    and strict readers (jq, JavaScript) reject it; NumPy floats become Python floats."""
+    if isinstance(value, dict):
+        return {k: finite_values(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [finite_values(v) for v in value]
+    if isinstance(value, (float, np.floating)):
+        return float(value) if math.isfinite(value) else None
+    return value
 
 
 @contextlib.contextmanager

@@ -21,26 +21,17 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from sami_ray.ending import finite_values
 from sami_ray.eval.evaluate import EpisodeResult
 
 EPISODES = "episodes.parquet"
 FEATURE_PREFIX = "feature."
 
 
-def _finite(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {k: _finite(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_finite(v) for v in value]
-    if isinstance(value, (float, np.floating)):
-        return float(value) if np.isfinite(value) else None
-    return value
-
-
 def dumps(data: Any) -> str:
     """Strict JSON: a number that is not finite (a std of one seed, a test with too few) is written as
-    null, since NaN is Python's extension and strict readers (jq, JavaScript) reject it."""
-    return json.dumps(_finite(data), indent=1, allow_nan=False, default=float)
+    null (``finite_values``)."""
+    return json.dumps(finite_values(data), indent=1, allow_nan=False, default=float)
 
 
 def _nan_for_null(value: Any) -> Any:

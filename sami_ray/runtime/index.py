@@ -16,7 +16,7 @@ from typing import TextIO
 import pandas as pd
 from ray import tune
 
-from sami_ray.ending import json_text, plain_rows, sweep_ending
+from sami_ray.ending import finite_values, json_text, sweep_ending
 from sami_ray.runtime.results import upload_file
 from sami_ray.runtime.trial import trial_config
 
@@ -69,7 +69,7 @@ def print_ending(directory: Path, json_out: TextIO | None = None) -> None:
         return
     frame = pd.read_parquet(index)
     if json_out is not None:
-        print(json_text(plain_rows(frame.to_dict("records"))), file=json_out)
+        print(json_text(finite_values(frame.to_dict("records"))), file=json_out)
         return
     print(f"\n{summary_table(frame)}\n\n{sweep_ending(directory, index, frame.to_dict('records'))}")
 
