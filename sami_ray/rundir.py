@@ -26,6 +26,18 @@ from sami_ray.checkpoint import PREFIX, clean_leftovers, set_aside_unreadable
 from sami_ray.config import Config, ConfigError, load_config, to_yaml
 
 LOCK = ".lock"
+SUMMARY = "summary.json"
+
+
+def read_summary(run: Path) -> dict | None:
+    """A run directory's summary.json as data; None while the run has not ended (none written yet)."""
+    path = Path(run) / SUMMARY
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def is_completed(run: Path) -> bool:
+    """Whether the run ended by reaching its budget (``status: completed``), not stopped or failed."""
+    return (read_summary(run) or {}).get("status") == "completed"
 
 
 def default_name(cfg: Config) -> str:
@@ -110,7 +122,7 @@ class RunDir:
         fd = cls._lock(path, f"--resume {path}")
         clean_leftovers(path)
         set_aside_unreadable(path)
-        (path / ".summary.json.tmp").unlink(missing_ok=True)
+        (path / f".{SUMMARY}.tmp").unlink(missing_ok=True)
         return cls(path, fd)
 
     @classmethod
@@ -134,6 +146,6 @@ class RunDir:
             logger.addHandler(handler)
 
     def write_summary(self, summary: dict) -> None:
-        tmp = self.path / ".summary.json.tmp"
+        tmp = self.path / f".{SUMMARY}.tmp"
         tmp.write_text(json.dumps(summary, indent=1, default=str))
-        tmp.replace(self.path / "summary.json")
+        tmp.replace(self.path / SUMMARY)

@@ -13,7 +13,7 @@ from sami_ray import checkpoint as ck
 from sami_ray import cli
 from sami_ray.config import ConfigError, load_config, to_yaml
 from sami_ray.preflight import check_runnable
-from sami_ray.rundir import RunDir, default_name
+from sami_ray.rundir import RunDir, default_name, is_completed, read_summary
 
 SMALL = ["env.family=Pendulum", "algo.method=tesac", "sac.hidden=[16,16]", "encoder.hidden=8",
          "env.eval_splits=[]"]
@@ -151,6 +151,17 @@ def test_empty_directories_made_beforehand_are_no_run(tmp_path):
     RunDir.create(_cfg(tmp_path)).close()
     with pytest.raises(ConfigError, match="already holds a run"):
         RunDir.create(_cfg(tmp_path, "log.name=r2"))
+
+
+def test_a_run_is_completed_only_once_its_summary_says_so(tmp_path):
+    run = RunDir.create(_cfg(tmp_path))
+    assert read_summary(run.path) is None and not is_completed(run.path)  # running: no summary yet
+    run.write_summary({"status": "stopped", "counters": {"env_steps": 100}})
+    assert read_summary(run.path)["counters"] == {"env_steps": 100} and not is_completed(run.path)
+    run.write_summary({"status": "completed"})
+    assert is_completed(run.path)
+    assert sorted(p.name for p in run.path.iterdir() if "summary" in p.name) == ["summary.json"]  # no temp left
+    run.close()
 
 
 def test_default_names_are_unique_within_one_second(tmp_path):

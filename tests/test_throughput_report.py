@@ -1,8 +1,11 @@
 """tools/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
 machine never stay beside new ones (no ratio may be formed across machines); tools/bench_throughput.py
 refuses at start a peer that is not installed."""
+import importlib.util
 import sys
 from pathlib import Path
+
+import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
 
@@ -36,10 +39,6 @@ def test_nothing_new_keeps_everything():
 
 
 def test_the_benchmark_refuses_a_peer_that_is_not_installed(monkeypatch, capsys):
-    import importlib.util
-
-    import pytest
-
     # Importing the tool sets a torch allocator variable for the Ray workers it starts; this keeps it
     # out of the environment of the tests that run after this one.
     monkeypatch.setenv("THP_MEM_ALLOC_ENABLE", "0")

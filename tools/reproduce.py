@@ -269,19 +269,18 @@ class Reproduction:
         return self.root / self.name
 
     def finished_runs(self) -> list[Path]:
-        runs = []
-        for summary in sorted(self.experiment.glob("trials/*/summary.json")):
-            if json.loads(summary.read_text()).get("status") == "completed":
-                runs.append(summary.parent)
-        return runs
+        from sami_ray.rundir import is_completed
+
+        return [run for run in sorted(self.experiment.glob("trials/*")) if is_completed(run)]
 
     def evaluate(self, run: Path) -> bool:
         """``sami-ray eval`` of a finished run's final checkpoint, then of its trend checkpoints, each
         once: on the cluster it joins, else in this machine's one process beside the sweep (no second
         Ray). False if one failed (tried again at the next poll)."""
         from sami_ray.checkpoint import PREFIX
+        from sami_ray.rundir import read_summary
 
-        final = Path(json.loads((run / "summary.json").read_text())["checkpoint"])  # also of a kept copy
+        final = Path(read_summary(run)["checkpoint"])  # also of a kept copy
         final_episodes, trend_episodes = CLAIMS[self.claim].evaluation_episodes(self.budget)
         wanted = [(final.name, "latest", final_episodes)] + [
             (f"{PREFIX}{steps:012d}", str(steps), trend_episodes)
@@ -307,10 +306,11 @@ class Reproduction:
     def keep(self, run: Path) -> Path:
         """Copies a run's small result files (config, summary, evaluations, TensorBoard scalars, log;
         no checkpoint or replay) to ``out/runs/<run>/``; returns the copy."""
+        from sami_ray.rundir import read_summary
         from sami_ray.runtime.results import RESULT_FILES
 
         # named as the run that trained it: a run reused in a later sitting keeps its one copy
-        copy = self.kept / Path(json.loads((run / "summary.json").read_text())["run_dir"]).name
+        copy = self.kept / Path(read_summary(run)["run_dir"]).name
         for name in (*RESULT_FILES, "tb"):
             source = run / name
             if source.is_dir():
@@ -368,11 +368,12 @@ class Reproduction:
     def index(self, runs: list[Path]) -> pd.DataFrame:
         from sami_ray.config import load_config
         from sami_ray.eval.store import latest_eval_dir, loads
+        from sami_ray.rundir import read_summary
 
         rows = []
         for run in runs:
             cfg = load_config(run / "config.yaml")
-            summary = json.loads((run / "summary.json").read_text())
+            summary = read_summary(run)
             per_split = loads((latest_eval_dir(run) / "per_split.json").read_text())
             row = {"run": run.name, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed,
                    "k": cfg.contrast.k, "env_steps": summary["counters"]["env_steps"],

@@ -23,6 +23,7 @@ from ray import tune
 
 from sami_ray import stopping
 from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
+from sami_ray.rundir import read_summary
 from sami_ray.runtime.driver import init_ray, shutdown_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
@@ -188,8 +189,7 @@ def unfinished_trials(results, early_stopping: bool) -> list[str]:
         status = metrics.get("status") if metrics.get("final") else None
         run_dir = Path(metrics["run_dir"]) if metrics.get("run_dir") else None
         if run_dir is not None and run_dir.is_dir():
-            summary = run_dir / "summary.json"
-            status = json.loads(summary.read_text()).get("status") if summary.is_file() else None
+            status = (read_summary(run_dir) or {}).get("status")
         if status != "completed":
             unfinished.append(f"{run_dir or Path(result.path).name}: {status or 'no final summary'}")
     return unfinished

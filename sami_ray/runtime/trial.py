@@ -23,6 +23,7 @@ from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 from sami_ray.checkpoint import list_checkpoints
 from sami_ray.config import Config, config_from_dict, learner_resources, load_config, merge_overrides, to_dict, to_yaml
 from sami_ray.preflight import check_runnable
+from sami_ray.rundir import is_completed, read_summary
 from sami_ray.runtime.driver import Placement, run
 from sami_ray.runtime.results import upload_run_results
 from sami_ray.stopping import guard_swallowed_stops
@@ -150,10 +151,8 @@ def completed_run_like(cfg: Config, reuse_root: Path) -> Path | None:
     section but log and runtime (a changed default or base file makes it another run)."""
     want = _what_runs(cfg)
     for config_file in sorted(reuse_root.glob("*/config.yaml")):
-        summary = config_file.parent / "summary.json"
-        if summary.is_file() and json.loads(summary.read_text()).get("status") == "completed":
-            if _what_runs(load_config(config_file)) == want:
-                return config_file.parent
+        if is_completed(config_file.parent) and _what_runs(load_config(config_file)) == want:
+            return config_file.parent
     return None
 
 
@@ -179,8 +178,7 @@ def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 
     if reused is not None:
         shutil.copytree(reused, run_dir, dirs_exist_ok=True)
         CheckpointReporter(trial_id, run_dir, results_uri).upload()
-        summary = json.loads((run_dir / "summary.json").read_text())
-        tune.report({**_metrics(summary, run_dir), "reused_from": str(reused)})
+        tune.report({**_metrics(read_summary(run_dir), run_dir), "reused_from": str(reused)})
         return
     resume = prepare_run_dir(run_dir, tune.get_checkpoint(), trial_id, cfg)
     _wait_for_previous_actors(cfg.log.name)
