@@ -22,7 +22,8 @@ def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extr
     return {"splits": list(splits),
             "table": {m: {s: {"mean": v, "std": std, "n": n} for s, v in zip(splits, values)}
                       for m, values in table.items()},
-            "welch": [{"methods": list(methods), "split": split, "p": p} for methods, split, p in welch]}
+            "welch": [{"methods": list(methods), "split": split, "p": p, "detectable": 4 * std}
+                      for methods, split, p in welch]}
 
 
 PAIR = [("satesac", "tesac")]
@@ -65,10 +66,12 @@ def test_generalisation_verdicts_follow_the_stated_rule():
 
 def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
     rows = [(("satesac", "tesac"), s, 0.01) for s in ("train", "moderate", "extreme")]
-    assert reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
-                                       PAIR)[0] == "reproduced"
-    assert reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows),
-                                       PAIR)[0] == "not reproduced"
+    word, why = reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
+                                            PAIR)
+    # no loss seen: the reason says how large a loss the seeds could have shown
+    assert word == "reproduced" and "extreme: +0.5 (p = 0.010, detectable 20.0)" in why
+    word, why = reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows), PAIR)
+    assert word == "not reproduced" and why == "SaTESAC vs TESAC on extreme: -1.0 (p = 0.010)"
 
 
 def test_small_k_needs_sance_ahead_at_small_k_and_ccm_losing_more():

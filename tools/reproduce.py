@@ -147,15 +147,20 @@ def _mean(table: dict, method: str, split: str) -> float:
     return table.get(method, {}).get(split, {}).get("mean", float("nan"))
 
 
-def _p(welch: list[dict], sa: str, base: str, split: str) -> float:
-    return next((r["p"] for r in welch if r["methods"] == [sa, base] and r["split"] == split), float("nan"))
+def _welch(welch: list[dict], sa: str, base: str, split: str, key: str) -> float:
+    """``key`` (p, detectable) of Welch's test of the pair on the split; NaN where it did not run."""
+    value = next((r.get(key) for r in welch if r["methods"] == [sa, base] and r["split"] == split), None)
+    return float("nan") if value is None else value
 
 
 def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
-    """Per pair and split: the Sa-method's mean minus its base's, and Welch's p."""
+    """Per pair and split: the Sa-method's mean minus its base's, Welch's p and the smallest difference
+    that test could detect."""
     from sami_ray.eval.stats import label
 
-    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, "p": _p(numbers["welch"], sa, base, split),
+    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split,
+             "p": _welch(numbers["welch"], sa, base, split, "p"),
+             "detectable": _welch(numbers["welch"], sa, base, split, "detectable"),
              "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)}
             for sa, base in pairs for split in numbers["splits"]]
 
@@ -170,8 +175,9 @@ def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
     return f"fewer than {MIN_SEEDS} evaluated seeds of {', '.join(thin)}" if thin else ""
 
 
-def _fmt(row: dict) -> str:
-    return f"{row['pair']} on {row['split']}: {row['gain']:+.1f} (p = {row['p']:.3f})"
+def _fmt(row: dict, detectable: bool = False) -> str:
+    power = f", detectable {row['detectable']:.1f}" if detectable else ""
+    return f"{row['pair']} on {row['split']}: {row['gain']:+.1f} (p = {row['p']:.3f}{power})"
 
 
 def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
@@ -189,8 +195,11 @@ def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
 def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
     rows = _gains(numbers, pairs)
     losses = [r for r in rows if r["gain"] < 0 and r["p"] < SIGNIFICANT]
-    word = "not reproduced" if losses else "reproduced"
-    return word, "; ".join(map(_fmt, losses or rows))
+    if losses:
+        return "not reproduced", "; ".join(map(_fmt, losses))
+    # no loss seen is evidence of none only as far as the seeds could have shown one
+    return "reproduced", "; ".join(_fmt(r, detectable=True) for r in rows) + (
+        ". A loss smaller than a split's detectable difference (80% power at p < 0.05) could go unseen")
 
 
 def _drop(table: dict, method: str, hi: int, lo: int, split: str) -> dict:
@@ -420,7 +429,8 @@ VERDICT_RULES = {
     "generalisation": "reproduced when every Sa-method is ahead of its base on moderate and extreme and "
                       "significantly on extreme; partly when it is significantly ahead on one test split; "
                       "otherwise not reproduced",
-    "one-skill": "reproduced when no Sa-method is significantly behind its base on any split",
+    "one-skill": "reproduced when no Sa-method is significantly behind its base on any split; the "
+                 "detectable difference says how large a loss these seeds could have shown",
     "small-k": "reproduced when SaTESAC is ahead of CCM at the smallest K on every split (significantly on "
                "one), and CCM's score falls significantly on some split from the largest K to the smallest "
                "while SaTESAC's does not; partly when one of the two holds",
