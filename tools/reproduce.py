@@ -147,15 +147,20 @@ def _mean(table: dict, method: str, split: str) -> float:
     return table.get(method, {}).get(split, {}).get("mean", float("nan"))
 
 
-def _p(welch: list[dict], sa: str, base: str, split: str) -> float:
-    return next((r["p"] for r in welch if r["methods"] == [sa, base] and r["split"] == split), float("nan"))
+def _welch(welch: list[dict], sa: str, base: str, split: str, key: str) -> float:
+    """``key`` (p, detectable) of Welch's test of the pair on the split; NaN where it did not run."""
+    value = next((r.get(key) for r in welch if r["methods"] == [sa, base] and r["split"] == split), None)
+    return float("nan") if value is None else value
 
 
 def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
-    """Per pair and split: the Sa-method's mean minus its base's, and Welch's p."""
+    """Per pair and split: the Sa-method's mean minus its base's, Welch's p and the smallest difference
+    that test could detect."""
     from sami_ray.eval.stats import label
 
-    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, "p": _p(numbers["welch"], sa, base, split),
+    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split,
+             "p": _welch(numbers["welch"], sa, base, split, "p"),
+             "detectable": _welch(numbers["welch"], sa, base, split, "detectable"),
              "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)}
             for sa, base in pairs for split in numbers["splits"]]
 
@@ -170,8 +175,9 @@ def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
     return f"fewer than {MIN_SEEDS} evaluated seeds of {', '.join(thin)}" if thin else ""
 
 
-def _fmt(row: dict) -> str:
-    return f"{row['pair']} on {row['split']}: {row['gain']:+.1f} (p = {row['p']:.3f})"
+def _fmt(row: dict, detectable: bool = False) -> str:
+    power = f", detectable {row['detectable']:.1f}" if detectable else ""
+    return f"{row['pair']} on {row['split']}: {row['gain']:+.1f} (p = {row['p']:.3f}{power})"
 
 
 def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
@@ -189,8 +195,11 @@ def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
 def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
     rows = _gains(numbers, pairs)
     losses = [r for r in rows if r["gain"] < 0 and r["p"] < SIGNIFICANT]
-    word = "not reproduced" if losses else "reproduced"
-    return word, "; ".join(map(_fmt, losses or rows))
+    if losses:
+        return "not reproduced", "; ".join(map(_fmt, losses))
+    # no loss seen is evidence of none only as far as the seeds could have shown one
+    return "reproduced", "; ".join(_fmt(r, detectable=True) for r in rows) + (
+        ". A loss smaller than a split's detectable difference (80% power at p < 0.05) could go unseen")
 
 
 def _drop(table: dict, method: str, hi: int, lo: int, split: str) -> dict:
@@ -269,19 +278,18 @@ class Reproduction:
         return self.root / self.name
 
     def finished_runs(self) -> list[Path]:
-        runs = []
-        for summary in sorted(self.experiment.glob("trials/*/summary.json")):
-            if json.loads(summary.read_text()).get("status") == "completed":
-                runs.append(summary.parent)
-        return runs
+        from sami_ray.rundir import is_completed
+
+        return [run for run in sorted(self.experiment.glob("trials/*")) if is_completed(run)]
 
     def evaluate(self, run: Path) -> bool:
         """``sami-ray eval`` of a finished run's final checkpoint, then of its trend checkpoints, each
         once: on the cluster it joins, else in this machine's one process beside the sweep (no second
         Ray). False if one failed (tried again at the next poll)."""
         from sami_ray.checkpoint import PREFIX
+        from sami_ray.rundir import read_summary
 
-        final = Path(json.loads((run / "summary.json").read_text())["checkpoint"])  # also of a kept copy
+        final = Path(read_summary(run)["checkpoint"])  # also of a kept copy
         final_episodes, trend_episodes = CLAIMS[self.claim].evaluation_episodes(self.budget)
         wanted = [(final.name, "latest", final_episodes)] + [
             (f"{PREFIX}{steps:012d}", str(steps), trend_episodes)
@@ -307,10 +315,11 @@ class Reproduction:
     def keep(self, run: Path) -> Path:
         """Copies a run's small result files (config, summary, evaluations, TensorBoard scalars, log;
         no checkpoint or replay) to ``out/runs/<run>/``; returns the copy."""
+        from sami_ray.rundir import read_summary
         from sami_ray.runtime.results import RESULT_FILES
 
         # named as the run that trained it: a run reused in a later sitting keeps its one copy
-        copy = self.kept / Path(json.loads((run / "summary.json").read_text())["run_dir"]).name
+        copy = self.kept / Path(read_summary(run)["run_dir"]).name
         for name in (*RESULT_FILES, "tb"):
             source = run / name
             if source.is_dir():
@@ -368,11 +377,12 @@ class Reproduction:
     def index(self, runs: list[Path]) -> pd.DataFrame:
         from sami_ray.config import load_config
         from sami_ray.eval.store import latest_eval_dir, loads
+        from sami_ray.rundir import read_summary
 
         rows = []
         for run in runs:
             cfg = load_config(run / "config.yaml")
-            summary = json.loads((run / "summary.json").read_text())
+            summary = read_summary(run)
             per_split = loads((latest_eval_dir(run) / "per_split.json").read_text())
             row = {"run": run.name, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed,
                    "k": cfg.contrast.k, "env_steps": summary["counters"]["env_steps"],
@@ -419,7 +429,8 @@ VERDICT_RULES = {
     "generalisation": "reproduced when every Sa-method is ahead of its base on moderate and extreme and "
                       "significantly on extreme; partly when it is significantly ahead on one test split; "
                       "otherwise not reproduced",
-    "one-skill": "reproduced when no Sa-method is significantly behind its base on any split",
+    "one-skill": "reproduced when no Sa-method is significantly behind its base on any split; the "
+                 "detectable difference says how large a loss these seeds could have shown",
     "small-k": "reproduced when SaTESAC is ahead of CCM at the smallest K on every split (significantly on "
                "one), and CCM's score falls significantly on some split from the largest K to the smallest "
                "while SaTESAC's does not; partly when one of the two holds",
