@@ -147,10 +147,10 @@ def _mean(table: dict, method: str, split: str) -> float:
     return table.get(method, {}).get(split, {}).get("mean", float("nan"))
 
 
-def _welch(welch: list[dict], sa: str, base: str, split: str, key: str) -> float:
-    """``key`` (p, detectable) of Welch's test of the pair on the split; NaN where it did not run."""
-    value = next((r.get(key) for r in welch if r["methods"] == [sa, base] and r["split"] == split), None)
-    return float("nan") if value is None else value
+def _welch(welch: list[dict], sa: str, base: str, split: str) -> dict:
+    """Welch's test of the pair on the split: its p and detectable difference, NaN where it did not run."""
+    test = next((r for r in welch if r["methods"] == [sa, base] and r["split"] == split), {})
+    return {key: float("nan") if test.get(key) is None else test[key] for key in ("p", "detectable")}
 
 
 def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
@@ -158,9 +158,7 @@ def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
     that test could detect."""
     from sami_ray.eval.stats import label
 
-    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split,
-             "p": _welch(numbers["welch"], sa, base, split, "p"),
-             "detectable": _welch(numbers["welch"], sa, base, split, "detectable"),
+    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, **_welch(numbers["welch"], sa, base, split),
              "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)}
             for sa, base in pairs for split in numbers["splits"]]
 
