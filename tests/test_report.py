@@ -283,3 +283,42 @@ def test_report_with_a_single_seed_writes_null_for_its_spread_and_test(pendulum_
     assert numbers["table"]["satesac"]["train"]["std"] > 0  # two seeds 15 apart
     welch = next(r for r in numbers["welch"] if r["split"] == "train")
     assert welch["p"] is None and abs(welch["difference"] - 37.5) < 1e-6
+
+
+def test_a_kept_copy_of_the_events_holds_the_returns_alone_and_copies_to_the_same_bytes(tmp_path):
+    """The report's learning curve reads the same from the copy as from the run; the losses are gone,
+    and copying the copy (a run reused in a later sitting) leaves its bytes as they were."""
+    from types import SimpleNamespace
+
+    from sami_ray import metrics
+    from sami_ray.eval import collect
+
+    run = tmp_path / "run"
+    log = metrics.ScalarLog(run)
+    for step in range(0, 20_000, 200):  # a loss every update window, a return every episode
+        log.learner_metrics({"critic": 1.0 / (step + 1), "actor": -step / 1e3, "q": 2.0, "entropy": 0.5}, step)
+        if step % 1000 == 0:
+            log.scalars({metrics.RETURN_MEAN: step / 7.0, metrics.RETURN_TASK.format(task=step % 3): step / 7.0,
+                         metrics.EPISODE_LENGTH: 1000}, step)
+    log.close()
+
+    kept = collect.copy_curves(run / "tb", tmp_path / "kept" / "tb")
+    steps, returns = collect.learning_curve(SimpleNamespace(path=run))
+    kept_steps, kept_returns = collect.learning_curve(SimpleNamespace(path=tmp_path / "kept"))
+    assert len(steps) == 20 and np.array_equal(steps, kept_steps) and np.array_equal(returns, kept_returns)
+    assert [p.name for p in kept.parent.iterdir()] == [collect.CURVES_FILE]
+    source_bytes = sum(p.stat().st_size for p in (run / "tb").iterdir())
+    assert kept.stat().st_size * 5 < source_bytes
+
+    from tensorboard.backend.event_processing import event_accumulator
+    acc = event_accumulator.EventAccumulator(str(kept.parent))
+    acc.Reload()
+    assert sorted(acc.Tags()["scalars"]) == sorted({metrics.RETURN_MEAN} | {
+        metrics.RETURN_TASK.format(task=t) for t in range(3)})
+
+    first = kept.read_bytes()
+    again = collect.copy_curves(kept.parent, tmp_path / "again" / "tb")
+    assert again.read_bytes() == first
+    (kept.parent / "events.out.tfevents.1.old-full-copy").write_bytes(b"")  # a full copy kept before
+    assert collect.copy_curves(run / "tb", kept.parent).read_bytes() == first
+    assert [p.name for p in kept.parent.iterdir()] == [collect.CURVES_FILE]

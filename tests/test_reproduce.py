@@ -10,6 +10,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
+from sami_ray.eval.collect import CURVES_FILE
+
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = importlib.util.spec_from_file_location("reproduce", ROOT / "tools" / "reproduce.py")
 reproduce = importlib.util.module_from_spec(SPEC)
@@ -216,6 +218,8 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     assert [p.name for p in kept] == sorted(Path(json.loads((r / "summary.json").read_text())["run_dir"]).name
                                             for r in root.glob("small-k-smoke/trials/*"))
     assert not list((out / "runs").glob("*/checkpoints")) and not list((out / "runs").glob("*/replay"))
+    assert all([p.name for p in (k / "tb").iterdir()] == [CURVES_FILE] for k in kept)  # the returns alone
+    curves = {k: (k / "tb" / CURVES_FILE).read_bytes() for k in kept[:2]}
     shutil.rmtree(root)
     for gone in kept[2:]:
         shutil.rmtree(gone)
@@ -226,6 +230,7 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     trained = sorted(t for t in trials if (t / "checkpoints").is_dir())
     assert len(trials) == 4 and len(trained) == 2  # the two kept runs were copied in, not trained
     assert {p: (out / p).stat().st_mtime_ns for p in stamps} == stamps  # not evaluated again
+    assert {k: (k / "tb" / CURVES_FILE).read_bytes() for k in curves} == curves  # kept again, unchanged
     assert len(list((out / "runs").iterdir())) == 4 and json.loads((out / "verdict.json").read_text())["runs"] == 4
 
 

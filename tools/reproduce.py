@@ -17,10 +17,10 @@ Steps, all through the project's commands: ``sami-ray sweep --grid configs/repro
 ``sami-ray eval`` of each run as soon as it finishes, then ``sami-ray report``. The output folder
 (default ``results/reproduction/<claim>/<budget>/``) holds report.md (tables, tests, figures and the claim's
 verdict), index.parquet (one row per run with its zero-shot scores), configs/ (the sweep file
-and every run's config) and runs/ (each evaluated run's small files, no checkpoint or replay). It is
-rewritten after each finished run, and with ``--commit`` committed to git each time, so nothing
-finished is lost if the machine goes away mid-sweep; in a later sitting the sweep copies the kept runs
-in (``sami-ray sweep --reuse``) and trains only the missing ones.
+and every run's config) and runs/ (each evaluated run's small files and episode returns, no checkpoint,
+replay or loss). It is rewritten after each finished run, and with ``--commit`` committed to git each
+time, so nothing finished is lost if the machine goes away mid-sweep; in a later sitting the sweep
+copies the kept runs in (``sami-ray sweep --reuse``) and trains only the missing ones.
 """
 from __future__ import annotations
 
@@ -311,14 +311,17 @@ class Reproduction:
         return self.out / "runs"
 
     def keep(self, run: Path) -> Path:
-        """Copies a run's small result files (config, summary, evaluations, TensorBoard scalars, log;
-        no checkpoint or replay) to ``out/runs/<run>/``; returns the copy."""
+        """Copies a run's small result files (config, summary, evaluations, log, the episode returns of
+        its TensorBoard scalars; no checkpoint, replay or loss) to ``out/runs/<run>/``; returns the copy."""
+        from sami_ray.eval.collect import copy_curves
         from sami_ray.rundir import read_summary
         from sami_ray.runtime.results import RESULT_FILES
 
         # named as the run that trained it: a run reused in a later sitting keeps its one copy
         copy = self.kept / Path(read_summary(run)["run_dir"]).name
-        for name in (*RESULT_FILES, "tb"):
+        if (run / "tb").is_dir():
+            copy_curves(run / "tb", copy / "tb")
+        for name in RESULT_FILES:
             source = run / name
             if source.is_dir():
                 shutil.copytree(source, copy / name, dirs_exist_ok=True)

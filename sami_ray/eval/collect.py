@@ -10,6 +10,10 @@ from sami_ray.eval import store
 from sami_ray.eval.runs import EvalError, Run, open_run
 from sami_ray.metrics import RETURN_MEAN
 
+# the scalars a kept run's TensorBoard copy holds: the episode returns (mean and per task), which the
+# report's learning curves read; the losses and charts stay in the run's own directory
+CURVE_PREFIX = "return/"
+CURVES_FILE = "events.out.tfevents.curves"
 INDEX = "index.parquet"
 # what a sweep index may call the run directory column
 RUN_DIR_COLUMNS = ("run_dir", "run_directory", "rundir", "path", "logdir", "trial_dir")
@@ -82,3 +86,38 @@ def learning_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
         return None
     events = acc.Scalars(RETURN_MEAN)
     return np.array([e.step for e in events], float), np.array([e.value for e in events], float)
+
+
+def copy_curves(source: Path, dest: Path) -> Path:
+    """Writes ``dest/events.out.tfevents.curves``: the episode-return scalars of the TensorBoard events
+    under ``source``, each with its step, wall time and value as recorded, and nothing else (a training
+    run's events are ~1 MB, mostly losses; its returns a few KB). The bytes depend on the source alone,
+    so copying a copy gives the same file; other events files in ``dest`` are removed."""
+    from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
+    from tensorboard.compat.proto import event_pb2
+    from tensorboard.summary.writer.record_writer import RecordWriter
+
+    dest.mkdir(parents=True, exist_ok=True)
+    target = dest / CURVES_FILE
+    partial = dest / ".curves.partial"  # without "tfevents" in its name, which readers take for events
+    with partial.open("wb") as f:
+        writer, versioned = RecordWriter(f), False
+        for events_file in sorted(source.glob("*tfevents*")):
+            for record in RawEventFileLoader(str(events_file)).Load():
+                event = event_pb2.Event.FromString(record)
+                if event.HasField("file_version"):
+                    if not versioned:  # one header, from the first file
+                        writer.write(record)
+                        versioned = True
+                    continue
+                kept = [v for v in event.summary.value if v.tag.startswith(CURVE_PREFIX)]
+                if not kept:
+                    continue
+                event.summary.ClearField("value")
+                event.summary.value.extend(kept)
+                writer.write(event.SerializeToString(deterministic=True))
+    partial.replace(target)  # whole or not at all
+    for other in dest.glob("*tfevents*"):
+        if other != target:
+            other.unlink()
+    return target
