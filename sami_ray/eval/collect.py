@@ -10,8 +10,8 @@ from sami_ray.eval import store
 from sami_ray.eval.runs import EvalError, Run, open_run
 from sami_ray.metrics import RETURN_MEAN
 
-# the scalars a kept run's TensorBoard copy holds: the episode returns (mean and per task), which the
-# report's learning curves read; the losses and charts stay in the run's own directory
+# the scalars a kept run's TensorBoard copy holds: the episode returns, the mean (which the report's
+# learning curves read) and per task; the losses and charts stay in the run's own directory
 CURVE_PREFIX = "return/"
 CURVES_FILE = "events.out.tfevents.curves"
 INDEX = "index.parquet"
@@ -90,8 +90,9 @@ def learning_curve(run: Run) -> tuple[np.ndarray, np.ndarray] | None:
 
 def copy_curves(source: Path, dest: Path) -> Path:
     """Writes ``dest/events.out.tfevents.curves``: the episode-return scalars of the TensorBoard events
-    under ``source``, each with its step, wall time and value as recorded, and nothing else (a training
-    run's events are ~1 MB, mostly losses; its returns a few KB). The bytes depend on the source alone,
+    under ``source``, each with its step, wall time and value as recorded, and nothing else (of a
+    400k-step run's events, ~800 KB on HalfCheetah and ~3 MB on Fetch, with its thousands of short
+    episodes, the returns are ~40 KB and ~0.9 MB). The bytes depend on the source alone,
     so copying a copy gives the same file; other events files in ``dest`` are removed."""
     from tensorboard.backend.event_processing.event_file_loader import RawEventFileLoader
     from tensorboard.compat.proto import event_pb2
