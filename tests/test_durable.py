@@ -170,6 +170,61 @@ def test_truncate_keeps_what_the_checkpoint_covers_durably(tmp_path):
     assert ring(back) == ring(reference) and back.inserted_total == 13
 
 
+def _past_a_pinned_checkpoint(path, pin: bool):
+    """10 inserts, a checkpoint (pinned or not) at position 10, then 15 more: more than the 6 slots of the
+    rings (2 per task), so that every trajectory stored at the checkpoint was evicted since."""
+    dr = durable_replay(path, capacity=2, snapshot_every=4, chunk=2)
+    for t in trajs(10):
+        dr.add(t)
+    if pin:
+        dr.pin(10)
+    for t in trajs(15, start=10):
+        dr.add(t)
+    assert dr.snapshots >= 3 and min(seq for seq in dr.replay.storage.seq if seq >= 0) >= 10
+    return dr
+
+
+def test_a_pinned_checkpoint_is_rebuilt_after_more_than_a_ring_went_past_it(tmp_path):
+    reference = durable_replay(tmp_path / "ref", capacity=2)
+    for t in trajs(10):
+        reference.add(t)
+    _past_a_pinned_checkpoint(tmp_path / "pinned", pin=True).close()
+    resumed = durable_replay(tmp_path / "pinned", capacity=2, snapshot_every=4, chunk=2)  # a new process
+    assert resumed.truncate(10) == 15
+    assert ring(resumed) == ring(reference) and resumed.inserted_total == 10 and len(ring(resumed)) == 6
+    again = durable_replay(tmp_path / "pinned", capacity=2)           # the cut is durable
+    assert ring(again) == ring(reference) and again.inserted_total == 10
+    # without the pin the rings' files at position 10 were deleted: the cut keeps what little is left
+    _past_a_pinned_checkpoint(tmp_path / "unpinned", pin=False).close()
+    unpinned = durable_replay(tmp_path / "unpinned", capacity=2)
+    unpinned.truncate(10)
+    assert ring(unpinned) != ring(reference)
+
+
+def test_the_next_pin_releases_the_files_the_previous_one_kept(tmp_path):
+    dr = _past_a_pinned_checkpoint(tmp_path, pin=True)
+    kept_from = dr.log.pinned["snapshot"]
+    assert min(n for _, n in dr.log.files()) <= kept_from          # still on disk, past two generations
+    dr.pin(25)
+    assert dr.log.pinned["snapshot"] > kept_from
+    for t in trajs(10, start=25):                                     # two more snapshots commit
+        dr.add(t)
+    assert min(n for _, n in dr.log.files()) >= dr.log.pinned["snapshot"] > kept_from
+
+
+def test_an_unreadable_pin_keeps_every_file(tmp_path):
+    dr = durable_replay(tmp_path, capacity=2, snapshot_every=4, chunk=2)
+    for t in trajs(6):
+        dr.add(t)
+    dr.pin(6)
+    dr.close()
+    (tmp_path / durable.PIN_FILE).write_text("{not json")
+    reopened = TrajectoryLog(tmp_path)
+    assert reopened.pinned == {"inserted": 0, "snapshot": 0} and any("pin.json" in w for w in reopened.warnings)
+    reopened.drop_older_than(100)
+    assert reopened.files()                                           # nothing deleted
+
+
 def test_fsync_also_syncs_the_directory(tmp_path, monkeypatch):
     synced = []
     monkeypatch.setattr(durable, "fsync_dir", lambda p: synced.append(p))

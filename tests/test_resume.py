@@ -1,11 +1,13 @@
 """Stop + resume continues from the last checkpoint and the replay log and reproduces the counters of an
 uninterrupted run exactly (on a config whose checkpoints fall on episode boundaries)."""
+import json
 import subprocess
 import sys
 
 import pytest
 
 from sami_ray.config import load_config
+from sami_ray.replay.durable import PIN_FILE
 
 DETERMINISTIC = [
     "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.learning_starts=400",
@@ -38,6 +40,8 @@ def test_stop_and_resume_reproduces_the_uninterrupted_counters(ray_session, tmp_
     assert resumed["replay"]["trajectories"] == full["replay"]["trajectories"] == 2400 // 200
     assert resumed["replay"]["recovered"] == 1200 // 200      # the first half came back from the Arrow log
     assert resumed["delivery"]["lost_acknowledged"] == 0
+    pin = json.loads((tmp_path / "split" / "replay" / PIN_FILE).read_text())   # the final checkpoint's
+    assert pin["inserted"] == resumed["counters"]["replay_position"] == 2400 // 200
 
 
 def test_resume_of_a_missing_run_is_a_clear_error(tmp_path):
@@ -48,7 +52,6 @@ def test_resume_of_a_missing_run_is_a_clear_error(tmp_path):
 
 def _logged_beyond_checkpoint(run_dir) -> bool:
     """A checkpoint exists and the replay log holds a trajectory acknowledged after it."""
-    import json
     import shutil
     import tempfile
 
@@ -94,3 +97,33 @@ def test_resume_after_kill_9_of_the_process_group_keeps_only_what_the_checkpoint
     assert r["inserted_total"] == c["acknowledged"] == c["episodes"] == 4000 // 200   # nothing twice
     assert r["trajectories"] == 4000 // 200 and c["env_steps"] == 4000
     assert c["updates"] == ((4000 - 400) // 100 + 1) * 8
+
+
+@pytest.mark.timeout(300)
+def test_a_resume_whose_replay_lost_what_the_checkpoint_covers_learns_from_new_episodes(tmp_path, caplog):
+    """A replay directory holding none of the trajectories its checkpoint covers (written before
+    checkpoints pinned their replay files, or deleted) while the learner owes updates: the resumed run
+    collects new episodes and learns from them instead of waiting for the lost ones."""
+    import shutil
+
+    from sami_ray.checkpoint import list_checkpoints
+    from sami_ray.runtime.driver import run
+    from sami_ray.rundir import RunDir
+
+    base = DETERMINISTIC + ["runtime.backend=inprocess", f"log.root={tmp_path}", "log.name=emptied"]
+    first = run(load_config(None, base + ["algo.total_env_steps=1200"]), eval_episodes=0)
+    assert first["status"] == "completed"
+    run_dir = tmp_path / "emptied"
+    shutil.rmtree(run_dir / "replay")
+    counters = list_checkpoints(run_dir)[-1] / "counters.json"
+    saved = json.loads(counters.read_text())
+    assert saved["acknowledged"] == 1200 // 200 and saved["updates"] == ((1200 - 400) // 100 + 1) * 8
+    saved["updates"] -= 16   # as a checkpoint taken while the learner owed more than one chunk's updates
+    counters.write_text(json.dumps(saved))
+    cfg = RunDir.load_config(run_dir, ["algo.total_env_steps=2400"])
+    with caplog.at_level("WARNING", logger="sami_ray"):
+        resumed = run(cfg, resume=run_dir, eval_episodes=0)
+    assert resumed["status"] == "completed" and "holds none of the 6 trajectories" in caplog.text
+    c = resumed["counters"]
+    assert c["env_steps"] == 2400 and c["updates"] == ((2400 - 400) // 100 + 1) * 8
+    assert resumed["replay"]["trajectories"] == (2400 - 1200) // 200

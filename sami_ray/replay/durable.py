@@ -14,9 +14,15 @@ segments from it on; a record torn by a crash mid-write was never acknowledged a
 A run that ends cleanly deletes a snapshot still being written (:meth:`SnapshotWriter.abandon`); the
 ``*.tmp`` files a crash left are removed at start, and so is a third generation that a crash between a
 snapshot's rename and the deletions left. Data is Arrow, never pickle.
+
+A checkpoint *pins* its replay position (``pin.json``): the newest snapshot taken at or before it and
+every log segment after that snapshot stay on disk until the next pin, whatever the rings evicted
+since, so ``recover(upto=position)`` rebuilds the rings exactly as they were at the checkpoint even
+after more than a ring's worth of trajectories was acknowledged past it.
 """
 from __future__ import annotations
 
+import json
 import logging
 import os
 import re
@@ -37,6 +43,7 @@ SCHEMA = pa.schema([
     ("obs", pa.binary()), ("actions", pa.binary()), ("rewards", pa.binary()), ("lstm_states", pa.binary()),
 ])
 _SEGMENT = re.compile(r"^(log|snapshot)-(\d{6})\.arrow$")
+PIN_FILE = "pin.json"   # {"inserted": a checkpoint's position, "snapshot": the file number kept from}
 Record = tuple[int, Trajectory]   # (seq, trajectory)
 
 
@@ -122,18 +129,19 @@ class TrajectoryLog:
         self.root = Path(root)
         self.root.mkdir(parents=True, exist_ok=True)
         self.fsync = fsync
+        self.warnings: list[str] = []
         for stale in self.root.glob("*.tmp"):   # a snapshot a crash left unfinished
             log.warning("replay: removing %s, left unfinished by a crash", stale.name)
             stale.unlink()
+        self.pinned = self._read_pin()
         # a crash between a snapshot's rename and the deletions after it left a third generation
-        stale_below = self.previous_snapshot()
+        stale_below = self._kept_from(self.previous_snapshot())
         if any(n < stale_below for _, n in self.files()):
             self.drop_older_than(stale_below)
         # appends always go to a fresh segment: never after a possibly torn tail
         self.segment = max([n for _, n in self.files()], default=-1) + 1
         self.inserted_before = 0     # acknowledged inserts that the snapshot read back accounts for
         self.recovered_from_log = 0  # records read back from log segments (after the snapshot)
-        self.warnings: list[str] = []
         self.undecodable = 0         # records skipped on recovery because their bytes are damaged
         self._file = None
         self.appended = 0  # records in the current segment
@@ -161,13 +169,61 @@ class TrajectoryLog:
         self.warnings.append(message)
         log.warning("replay: %s", message)
 
+    # ---- the checkpoint's pin ---------------------------------------------------------------------
+    def _read_pin(self) -> dict | None:
+        path = self.root / PIN_FILE
+        if not path.exists():
+            return None
+        try:
+            pin = json.loads(path.read_text())
+            return {"inserted": int(pin["inserted"]), "snapshot": int(pin["snapshot"])}
+        except (ValueError, KeyError, TypeError) as err:
+            self._warn(f"{PIN_FILE} is unreadable ({err}): keeping every file until the next checkpoint")
+            return {"inserted": 0, "snapshot": 0}
+
+    def _kept_from(self, n: int) -> int:
+        """``n``, or the pinned snapshot's number where that is lower: deletions never go below it."""
+        return n if self.pinned is None else min(n, self.pinned["snapshot"])
+
+    def pin(self, inserted: int) -> None:
+        """Keeps what rebuilds the rings as they were after ``inserted`` inserts (a checkpoint's replay
+        position): the newest committed snapshot taken at or before it and every log segment from it on.
+        The previous pin's files are released, to go at the next snapshot's deletions."""
+        at_or_before = [n for n in self.snapshots() if self._snapshot_inserted(n) <= inserted]
+        pin = {"inserted": int(inserted), "snapshot": at_or_before[-1] if at_or_before else 0}
+        tmp = self.root / (PIN_FILE + ".tmp")
+        with open(tmp, "w") as fh:
+            json.dump(pin, fh)
+            fh.flush()
+            if self.fsync:
+                os.fsync(fh.fileno())
+        os.replace(tmp, self.root / PIN_FILE)
+        self.sync_dir()
+        self.pinned = pin
+
     # ---- recovery ---------------------------------------------------------------------------------
-    def recover(self) -> Iterator[Record]:
+    def snapshots(self) -> list[int]:
+        return [n for kind, n in self.files() if kind == "snapshot"]
+
+    def _snapshot_inserted(self, n: int) -> int:
+        """The inserts a snapshot covers (from its schema metadata; a file that cannot say counts as
+        covering more than any position, so it is never chosen for one)."""
+        try:
+            metadata = ipc.open_file(pa.memory_map(str(self.path("snapshot", n)))).schema.metadata or {}
+            return int(metadata.get(b"inserted", b"0"))
+        except (pa.ArrowInvalid, OSError, ValueError):
+            return 1 << 62
+
+    def recover(self, upto: int | None = None) -> Iterator[Record]:
         """Every record the files hold: the newest readable snapshot, then the log segments from it on.
-        A snapshot that cannot be read falls back to the one before it, or to the log alone."""
-        snaps = [n for kind, n in self.files() if kind == "snapshot"]
+        A snapshot that cannot be read falls back to the one before it, or to the log alone. With
+        ``upto`` (a pinned checkpoint position), the newest snapshot taken at or before that position
+        is the one read, so that the records before it rebuild the rings as they were then."""
+        snaps = self.snapshots()
         first_log = 0
         for n in reversed(snaps):
+            if upto is not None and self._snapshot_inserted(n) > upto:
+                continue
             reader = self._open_snapshot(n)
             if reader is not None:
                 first_log = n
@@ -177,7 +233,8 @@ class TrajectoryLog:
                 break
         else:
             if snaps:
-                self._warn("no readable snapshot: recovering from the log segments alone")
+                at = "" if upto is None else f" at or before position {upto}"
+                self._warn(f"no readable snapshot{at}: recovering from the log segments alone")
         for kind, n in self.files():
             if kind == "log" and n >= first_log:
                 for record in self._read_stream(self.path("log", n)):
@@ -233,11 +290,12 @@ class TrajectoryLog:
 
     def previous_snapshot(self) -> int:
         """The number of the snapshot before the newest one (0 if there is none): older files are stale."""
-        snaps = [n for kind, n in self.files() if kind == "snapshot"]
+        snaps = self.snapshots()
         return snaps[-2] if len(snaps) >= 2 else 0
 
     def drop_older_than(self, n: int) -> None:
-        """Deletes every snapshot and log segment numbered below ``n``."""
+        """Deletes every snapshot and log segment numbered below ``n`` (never below the pinned snapshot)."""
+        n = self._kept_from(n)
         for kind, k in self.files():
             if k < n:
                 self.path(kind, k).unlink(missing_ok=True)

@@ -10,8 +10,9 @@ The rules, in the order ``add`` applies them:
    later ``add`` (no insert waits for a whole ring to be written) and committed when complete.
 
 Recovery re-adds the snapshot and log records in order; a record that does not fit (e.g. a resume with
-a shorter ``env.max_episode_steps``) is skipped and counted, never raised. ``truncate(n)`` keeps only
-the records with ``seq < n``: on resume, the replay then holds exactly what the checkpoint covers.
+a shorter ``env.max_episode_steps``) is skipped and counted, never raised. Each checkpoint ``pin``s
+its position, and ``truncate(n)`` rebuilds from the files that position kept and keeps only the records
+with ``seq < n``: on resume, the replay then holds exactly what the checkpoint covers, in the same rings.
 """
 from __future__ import annotations
 
@@ -139,17 +140,25 @@ class DurableReplay:
         if self.log is not None:
             self.log.close()
 
+    def pin(self, position: int) -> None:
+        """A checkpoint covers the first ``position`` inserts: keep the files that rebuild them."""
+        if self.log is not None:
+            self.log.pin(position)
+
     def truncate(self, keep_below: int) -> int:
         """Keeps only records with ``seq < keep_below`` and makes that durable; returns how many were
-        dropped. The files before the new snapshot are deleted, so a later recovery never sees them."""
+        dropped. The rings are rebuilt from the newest snapshot taken at or before ``keep_below`` (a pin
+        kept it), so trajectories they evicted after that position come back. The files before the new
+        snapshot are then deleted, so a later recovery never sees them."""
         if self.log is None or self.inserted_total <= keep_below:
             return 0
         self.close()
         self.replay = TrajectoryReplay(self.replay.cfg, self.replay.env, self.replay.seed)
         self.recovered = self.skipped_on_recovery = 0
         self.log = TrajectoryLog(self.log.root, self.log.fsync)
-        dropped = self._recover(self.log.recover(), keep_below)
+        dropped = self._recover(self.log.recover(upto=keep_below), keep_below)
         self.snapshot_now()
+        self.log.pin(keep_below)   # the new snapshot is the checkpoint's state: the older files may go
         self.log.drop_older_than(self.log.segment)
         log.warning("replay: dropped %d trajectories acknowledged after the checkpoint resumed from", dropped)
         return dropped

@@ -66,6 +66,9 @@ class ReplayActor:
     def truncate(self, keep_below: int) -> int:
         return self.part.truncate(keep_below)
 
+    def pin(self, position: int) -> None:
+        self.part.pin(position)
+
     def close(self) -> None:
         self.part.close()
 

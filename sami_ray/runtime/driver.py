@@ -218,6 +218,9 @@ class RayBackend:
     def truncate_replay(self, keep_below: int) -> int:
         return ray.get(self.actors.replay.truncate.remote(keep_below))
 
+    def pin_replay(self, position: int) -> None:
+        ray.get(self.actors.replay.pin.remote(position))
+
     def eval_runner(self, workers: int):
         """The final evaluation on evaluation actors; the training actors, idle by then, keep their CPUs."""
         from sami_ray.runtime.evaluation import ray_runner

@@ -43,7 +43,7 @@ class InProcessBackend:
         self.num_workers = len(self.workers)
         # the replay's own methods serve as the backend's (the Ray backend's are remote calls)
         self.replay_stats, self.replay_uids = self.replay.stats, self.replay.uids
-        self.truncate_replay = self.replay.truncate
+        self.truncate_replay, self.pin_replay = self.replay.truncate, self.replay.pin
 
     def make_learner(self) -> LearnerPart:
         """The learner as its actor builds it: from the newest checkpoint of the run directory, if any."""

@@ -81,6 +81,12 @@ def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counte
     # the replay keeps exactly what the checkpoint covers: what was acknowledged after it (before a
     # hard crash) is dropped, and its env steps are collected again from the checkpoint's counters
     dropped = backend.truncate_replay(replay_position) if replay_position is not None else 0
+    if counters.acknowledged and not backend.replay_stats()["trajectories"]:
+        # a replay directory from before checkpoints pinned their files, or damaged beyond its snapshots:
+        # learning must wait for new episodes, not for trajectories that are gone
+        log.warning("the replay holds none of the %d trajectories the checkpoint covers: learning resumes "
+                    "once new episodes arrive", counters.acknowledged)
+        counters.acknowledged = 0
     reporter = Reporter(cfg, run_dir.path, counters.env_steps, counters.updates)
     schedule = Schedule(cfg.algo, worker_chunk(cfg.runtime.chunk_steps, cfg.runtime.envs_per_worker),
                         cfg.runtime.num_workers)
@@ -153,6 +159,13 @@ def _checkpoint(cfg: Config, run_dir: RunDir, d: Dispatcher) -> Path:
     path = save_checkpoint(run_dir.path, d.c.env_steps, d.b.learner_state(), asdict(d.c), to_yaml(cfg),
                            cfg.log.keep_checkpoints)
     log.info("checkpoint %s", path)
+    if d.c.replay_position >= 0:
+        # after the save: a crash before the pin leaves the previous one, which keeps more, not less
+        try:
+            d.b.pin_replay(d.c.replay_position)
+        except Exception as err:  # noqa: BLE001 - the checkpoint stands; a resume may then keep less
+            log.error("replay pin failed (%s): a resume from this checkpoint may find fewer trajectories",
+                      one_line(err))
     return path
 
 
