@@ -243,8 +243,10 @@ def test_skill_rates_per_method_and_feature_cell():
     assert rates.loc[("saccm", "30, 0.1"), "push"] == 1.0 and rates.loc[("tesac", "1, 0.1"), "push"] == 1.0
     numbers = _numbers({"tesac": [0.5, 0.3, 0.2], "saccm": [0.9, 0.6, 0.4]},
                        [(("saccm", "tesac"), "moderate", 0.01), (("saccm", "tesac"), "extreme", 0.01)])
+    numbers["score"] = "success"
     word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(episodes))
     assert word == "reproduced" and "pick_and_place, push" in why
+    assert "SaCCM vs TESAC on extreme: +0.200 (p = 0.010)" in why       # a rate's difference, to 3 digits
     one_skill = episodes.assign(skill="push")
     assert reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(one_skill))[0] == "partly"
 

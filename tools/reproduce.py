@@ -158,8 +158,9 @@ def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
     that test could detect."""
     from sami_ray.eval.stats import label
 
+    digits = 3 if numbers.get("score") == "success" else 1   # a success rate lies in [0, 1]
     return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, **_welch(numbers["welch"], sa, base, split),
-             "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split)}
+             "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split), "digits": digits}
             for sa, base in pairs for split in numbers["splits"]]
 
 
@@ -174,8 +175,9 @@ def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
 
 
 def _fmt(row: dict, detectable: bool = False) -> str:
-    power = f", detectable {row['detectable']:.1f}" if detectable else ""
-    return f"{row['pair']} on {row['split']}: {row['gain']:+.1f} (p = {row['p']:.3f}{power})"
+    digits = row.get("digits", 1)
+    power = f", detectable {row['detectable']:.{digits}f}" if detectable else ""
+    return f"{row['pair']} on {row['split']}: {row['gain']:+.{digits}f} (p = {row['p']:.3f}{power})"
 
 
 def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
