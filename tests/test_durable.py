@@ -220,7 +220,7 @@ def test_an_unreadable_pin_keeps_every_file(tmp_path):
     dr.close()
     (tmp_path / durable.PIN_FILE).write_text("{not json")
     reopened = TrajectoryLog(tmp_path)
-    assert reopened.pinned == {"inserted": 0, "snapshot": 0} and any("pin.json" in w for w in reopened.warnings)
+    assert reopened.pinned == {"inserted": 0, "snapshot": 0} and any(durable.PIN_FILE in w for w in reopened.warnings)
     reopened.drop_older_than(100)
     assert reopened.files()                                           # nothing deleted
 

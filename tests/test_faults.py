@@ -10,6 +10,7 @@ import ray
 
 from helpers import poison_critic
 from sami_ray.config import load_config
+from sami_ray.replay.durable import PIN_FILE
 
 TINY = [
     "env.family=HalfCheetah", "env.max_episode_steps=50", "env.eval_splits=[]",
@@ -126,8 +127,8 @@ def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     assert d["recovered_on_restart"] >= 10   # the restarted replay read its Arrow log back
     assert summary["replay"]["inserted_total"] == d["stored"]
     files = sorted(p.name for p in (tmp_path / "rkill" / "replay").iterdir())
-    assert "pin.json" in files                                 # the final checkpoint's position
-    files.remove("pin.json")
+    assert PIN_FILE in files                                   # the final checkpoint's position
+    files.remove(PIN_FILE)
     assert all(f.endswith(".arrow") for f in files), files   # the run's end left no unfinished snapshot
     assert 1 <= sum(f.startswith("snapshot-") for f in files) <= 2   # two generations of snapshots...
     assert sum(f.startswith("log-") for f in files) <= 4             # ...and the logs from the older one

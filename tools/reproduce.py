@@ -175,7 +175,7 @@ def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
 
 
 def _fmt(row: dict, detectable: bool = False) -> str:
-    digits = row.get("digits", 1)
+    digits = row["digits"]  # every row comes from _gains
     power = f", detectable {row['detectable']:.{digits}f}" if detectable else ""
     return f"{row['pair']} on {row['split']}: {row['gain']:+.{digits}f} (p = {row['p']:.3f}{power})"
 
