@@ -1,0 +1,26 @@
+grid:
+  base:
+  - configs/suite/fetch-cpu.yaml
+  algo.method:
+  - tesac
+  - saccm
+  algo.seed:
+  - 100
+  - 101
+  - 102
+  - 103
+  - 104
+set:
+  runtime.learner_threads: 1
+  log.checkpoint_every: 25000
+resources:
+  driver:
+    CPU: 0.2
+  replay:
+    CPU: 0.1
+  learner:
+    CPU: 0.4
+  worker:
+    CPU: 0.2
+max_concurrent_trials: 2
+eval_episodes: 0
