@@ -73,6 +73,9 @@ def test_the_paired_test_pairs_by_seed_and_needs_two_common_seeds():
     assert (got.t, got.p, got.n) == (pytest.approx(expected.statistic), pytest.approx(expected.pvalue), 3)
     assert np.isnan(stats.paired({100: 1.0, 101: 2.0}, {101: 0.0}).t) and stats.paired({100: 1.0}, {101: 0.0}).n == 0
     assert stats.paired({1: 2.0, 2: 3.5}, {1: 1.0, 2: 2.5}).t == np.inf  # the same gain on every seed
+    assert str(stats.paired({100: 1.0}, {100: 0.0})) == "n/a (needs 2 common seeds)"
+    unchanged = stats.paired({1: 0.5, 2: 0.25}, {1: 0.5, 2: 0.25})  # each seed's two runs score alike
+    assert np.isnan(unchanged.t) and str(unchanged) == "n/a (no difference on any common seed)"
 
 
 @pytest.mark.parametrize("n, sd", [(5, 1.0), (5, 300.0), (10, 2.5), (3, 1.0)])

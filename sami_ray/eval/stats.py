@@ -119,13 +119,15 @@ class Paired:
 
     def __str__(self) -> str:
         if math.isnan(self.t):
-            return "n/a (needs 2 common seeds)"
+            # with 2 pairs or more, scipy's t is 0/0 only where every pair scores the same
+            return "n/a (needs 2 common seeds)" if self.n < 2 else "n/a (no difference on any common seed)"
         return f"t = {self.t:.2f}, p = {self.p:.3f}"
 
 
 def paired(a: dict[int, float], b: dict[int, float]) -> Paired:
-    """The paired t-test of a against b over the seeds both have (seed -> score); NaN below 2 pairs.
-    (Equal differences on every seed give scipy's infinite t.)"""
+    """The paired t-test of a against b over the seeds both have (seed -> score); NaN below 2 pairs and
+    where every pair scores the same (scipy's 0/0); an equal non-zero difference on every seed gives an
+    infinite t."""
     from scipy.stats import ttest_rel
 
     seeds = sorted(set(a) & set(b))
