@@ -24,8 +24,9 @@ TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
      "env_steps_per_s", 3.0),
     ("learner-actor / bare-update, sac", ("learner-actor", "-", "sac"), ("bare-update", "-", "sac"),
      "updates_per_s", 0.9),
+    # 4 envs is the default worker, so it is held to more than the wider ones
     ("rollout-worker (4 envs) / bare-env", ("rollout-worker", "-", "satesac", 4), ("bare-env", "-"),
-     "env_steps_per_s", 0.5),
+     "env_steps_per_s", 0.6),
     ("rollout-worker (8 envs) / bare-env", ("rollout-worker", "-", "satesac", 8), ("bare-env", "-"),
      "env_steps_per_s", 0.5),
     ("rollout-worker (16 envs) / bare-env", ("rollout-worker", "-", "satesac", 16), ("bare-env", "-"),
