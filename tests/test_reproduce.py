@@ -245,10 +245,11 @@ def test_skill_rates_per_method_and_feature_cell():
                        [(("saccm", "tesac"), "moderate", 0.01), (("saccm", "tesac"), "extreme", 0.01)])
     numbers["score"] = "success"
     word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(episodes))
-    assert word == "reproduced" and "pick_and_place, push" in why
+    assert word == "reproduced" and "saccm uses 2 skills in at least 10% of its episodes (pick_and_place, push;" in why
     assert "SaCCM vs TESAC on extreme: +0.200 (p = 0.010)" in why       # a rate's difference, to 3 digits
     one_skill = episodes.assign(skill="push")
-    assert reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(one_skill))[0] == "partly"
+    word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(one_skill))
+    assert word == "partly" and why.endswith("saccm uses 1 skill in at least 10% of its episodes (push; the rule asks for 2)")
 
 
 def test_a_partial_report_has_no_verdict_below_two_seeds_a_side():

@@ -239,7 +239,8 @@ def verdict_skills(numbers: dict, pairs: list, skills: pd.DataFrame) -> tuple[st
     sa = skills[skills["method"] == pairs[0][0]]
     used = sorted(c for c in sa.columns if c not in ("method", "cell") and sa[c].mean() >= 0.1)
     distinct = len(used) >= 2
-    why += f"; {pairs[0][0]} uses {', '.join(used) or 'no skill'} in at least 10% of its episodes"
+    why += (f"; {pairs[0][0]} uses {len(used)} skill{'' if len(used) == 1 else 's'} in at least 10% of its "
+            f"episodes ({', '.join(used) or 'none'}; the rule asks for 2)")
     if word == "reproduced" and not distinct:
         word = "partly"
     return word, why
