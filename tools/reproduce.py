@@ -234,14 +234,16 @@ def verdict_small_k(numbers: dict, pairs: list) -> tuple[str, str]:
     return word, why
 
 
+SKILL_SHARE, SKILLS_NEEDED = 0.1, 2  # the skills rule: this many skills, each in this share of episodes
+
+
 def verdict_skills(numbers: dict, pairs: list, skills: pd.DataFrame) -> tuple[str, str]:
     word, why = verdict_generalisation(numbers, pairs)
     sa = skills[skills["method"] == pairs[0][0]]
-    used = sorted(c for c in sa.columns if c not in ("method", "cell") and sa[c].mean() >= 0.1)
-    distinct = len(used) >= 2
-    why += (f"; {pairs[0][0]} uses {len(used)} skill{'' if len(used) == 1 else 's'} in at least 10% of its "
-            f"episodes ({', '.join(used) or 'none'}; the rule asks for 2)")
-    if word == "reproduced" and not distinct:
+    used = sorted(c for c in sa.columns if c not in ("method", "cell") and sa[c].mean() >= SKILL_SHARE)
+    why += (f"; {pairs[0][0]} uses {len(used)} skill{'' if len(used) == 1 else 's'} in at least "
+            f"{SKILL_SHARE:.0%} of its episodes ({', '.join(used) or 'none'}; the rule asks for {SKILLS_NEEDED})")
+    if word == "reproduced" and len(used) < SKILLS_NEEDED:
         word = "partly"
     return word, why
 
