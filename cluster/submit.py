@@ -94,7 +94,7 @@ def _fetch_parser() -> argparse.ArgumentParser:
 
 
 def fetch(argv: list[str]) -> int:
-    from sami_ray.runtime.results import ResultsError, download_results, results_from_logs
+    from sami_ray.runtime.result_storage import ResultsError, download_results, results_from_logs
 
     args = _fetch_parser().parse_args(argv)
     try:

@@ -10,11 +10,11 @@ from pathlib import Path
 from sami_ray import stopping
 from sami_ray.checkpoint import CheckpointError
 from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml
-from sami_ray.ending import json_text, stdout_for_json, train_ending
+from sami_ray.command_output import json_text, stdout_for_json, train_ending
 from sami_ray.eval.runs import EvalError
 from sami_ray.preflight import check_runnable
 from sami_ray.rundir import RunDir, resolve_run_path
-from sami_ray.runtime.results import job_log_root
+from sami_ray.runtime.result_storage import job_log_root
 from sami_ray.tasks import FAMILIES, TaskError
 
 
@@ -53,8 +53,8 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _eval_parsers(sub: argparse._SubParsersAction) -> None:
-    from sami_ray.eval.commands import add_render_arguments, add_report_arguments
-    from sami_ray.runtime.eval_command import add_arguments as add_eval_arguments  # imports no Ray
+    from sami_ray.eval.report_cli import add_render_arguments, add_report_arguments
+    from sami_ray.runtime.eval_cli import add_arguments as add_eval_arguments  # imports no Ray
 
     add_eval_arguments(sub.add_parser("eval", help="zero-shot evaluation of runs' checkpoints (Ray)"))
     add_report_arguments(sub.add_parser("report", help="tables, statistics and figures over runs and seeds"))
@@ -62,17 +62,17 @@ def _eval_parsers(sub: argparse._SubParsersAction) -> None:
 
 
 def _eval(args: argparse.Namespace) -> int:
-    from sami_ray.runtime.eval_command import eval_command
+    from sami_ray.runtime.eval_cli import eval_command
     return eval_command(args)
 
 
 def _report(args: argparse.Namespace) -> int:
-    from sami_ray.eval.commands import report_command
+    from sami_ray.eval.report_cli import report_command
     return report_command(args)
 
 
 def _render(args: argparse.Namespace) -> int:
-    from sami_ray.eval.commands import render_command
+    from sami_ray.eval.report_cli import render_command
     return render_command(args)
 
 

@@ -7,9 +7,9 @@ naming the field and what is allowed. The checks that need the task sets, the en
 this machine or a checkpoint are :func:`sami_ray.preflight.check_runnable`, called once by whoever starts
 a run. The resolved config is saved with every run and checkpoint.
 
-This module imports nothing above it (only ``fieldspec``, ``choices`` and the task families). The allowed
+This module imports nothing above it (only ``fieldspec``, ``config_choices`` and the task families). The allowed
 choices come from where they are defined: samplers from ``ContrastSampler`` and loss forms from
-``LOSS_FORMS`` (``sami_ray.choices``, each checked against its implementation by the tests), families
+``LOSS_FORMS`` (``sami_ray.config_choices``, each checked against its implementation by the tests), families
 from ``FAMILIES``, methods from ``METHOD_SAMPLER``.
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ from typing import Any
 
 import yaml
 
-from sami_ray.choices import LOSS_FORMS, ContrastSampler
+from sami_ray.config_choices import LOSS_FORMS, ContrastSampler
 from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
 
 

@@ -65,7 +65,7 @@ def _check_splits(cfg: Config) -> None:
 
 
 def _probe(cfg: Config):
-    from sami_ray.algo.specs import probe_env
+    from sami_ray.algo.task_envs import probe_env
 
     try:
         return probe_env(cfg)

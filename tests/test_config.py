@@ -97,7 +97,7 @@ def test_base_files_are_overlaid_and_loops_are_refused(tmp_path):
 
 
 def test_every_allowed_choice_has_its_implementation():
-    """Sampler and loss-form names live below the config (sami_ray.choices); their code above it."""
+    """Sampler and loss-form names live below the config (sami_ray.config_choices); their code above it."""
     from sami_ray import config
     from sami_ray.losses.contrastive import LOSS_FORMS
     from sami_ray.replay.samplers import CONTRAST_SAMPLERS

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from helpers import make_replay, make_traj
-from sami_ray.replay import durable
-from sami_ray.replay.durable import TrajectoryLog
+from sami_ray.replay import replay_files
+from sami_ray.replay.replay_files import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -218,16 +218,16 @@ def test_an_unreadable_pin_keeps_every_file(tmp_path):
         dr.add(t)
     dr.pin(6)
     dr.close()
-    (tmp_path / durable.PIN_FILE).write_text("{not json")
+    (tmp_path / replay_files.PIN_FILE).write_text("{not json")
     reopened = TrajectoryLog(tmp_path)
-    assert reopened.pinned == {"inserted": 0, "snapshot": 0} and any(durable.PIN_FILE in w for w in reopened.warnings)
+    assert reopened.pinned == {"inserted": 0, "snapshot": 0} and any(replay_files.PIN_FILE in w for w in reopened.warnings)
     reopened.drop_older_than(100)
     assert reopened.files()                                           # nothing deleted
 
 
 def test_fsync_also_syncs_the_directory(tmp_path, monkeypatch):
     synced = []
-    monkeypatch.setattr(durable, "fsync_dir", lambda p: synced.append(p))
+    monkeypatch.setattr(replay_files, "fsync_dir", lambda p: synced.append(p))
     dr = durable_replay(tmp_path, capacity=2, snapshot_every=3, fsync=True, chunk=100)
     dr.add(trajs(1)[0])
     assert len(synced) == 1                                  # the new segment's directory entry
@@ -242,7 +242,7 @@ KILLER = textwrap.dedent("""
     import os, signal, sys
     sys.path[:0] = [{tests!r}, {root!r}]
     from test_durable import durable_replay, trajs
-    from sami_ray.replay import durable, durable_replay as dr_mod
+    from sami_ray.replay import replay_files, durable_replay as dr_mod
     where, after = sys.argv[1], int(sys.argv[2])
     dr = durable_replay({path!r}, capacity=4, snapshot_every=5, chunk=2)
     calls = [0]
@@ -257,11 +257,11 @@ KILLER = textwrap.dedent("""
             return original(self, *a)
         setattr(cls, name, wrapper)
     if where == "append":
-        kill_on(durable.TrajectoryLog, "_write")
+        kill_on(replay_files.TrajectoryLog, "_write")
     elif where == "prune":                                  # the snapshot renamed, the old files not deleted
-        kill_on(durable.TrajectoryLog, "drop_older_than")
+        kill_on(replay_files.TrajectoryLog, "drop_older_than")
     else:
-        kill_on(durable.SnapshotWriter, "write" if where == "snapshot" else "commit")
+        kill_on(replay_files.SnapshotWriter, "write" if where == "snapshot" else "commit")
     for t in trajs(40):
         assert dr.add(t)
         print(t.uid, flush=True)                            # acknowledged
@@ -298,9 +298,9 @@ def test_a_record_with_damaged_bytes_is_skipped_and_counted(tmp_path):
     path = tmp_path / "log-000000.arrow"
     data = bytearray(path.read_bytes())
     # the second record claims a longer episode than its bytes hold: its header's length field
-    batch = durable.to_record_batch([(1, trajs(2)[1]._replace(rewards=np.zeros(3, np.float32)))])
+    batch = replay_files.to_record_batch([(1, trajs(2)[1]._replace(rewards=np.zeros(3, np.float32)))])
     forged = bytearray(batch.serialize().to_pybytes())
-    original = durable.to_record_batch([(1, trajs(2)[1])]).serialize().to_pybytes()
+    original = replay_files.to_record_batch([(1, trajs(2)[1])]).serialize().to_pybytes()
     start = bytes(data).index(original)
     data[start:start + len(original)] = forged + b"\0" * (len(original) - len(forged))
     path.write_bytes(bytes(data[:start + len(forged)]) + bytes(data[start + len(original):]))

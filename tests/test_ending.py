@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from sami_ray import ending
+from sami_ray import command_output
 from sami_ray.config import load_config
 
 TINY = ["algo.method=satesac", "algo.seed=3", "algo.learning_starts=200", "algo.train_every=100",
@@ -43,26 +43,26 @@ def _row(lines: list[str], split: str) -> str:
 
 
 def test_numbers_are_rounded_for_reading():
-    assert [ending.sig(x) for x in (5871.17, 117.42, 57.058, 0.012345, 0.0, math.nan)] == [
+    assert [command_output.sig(x) for x in (5871.17, 117.42, 57.058, 0.012345, 0.0, math.nan)] == [
         "5,870", "117", "57.1", "0.0123", "0", "-"]
-    assert [ending.duration(s) for s in (4.24, 187.0, 7530.0)] == ["4.2 s", "3 min 07 s", "2 h 05 min"]
-    assert ending.count(1234567) == "1,234,567"
+    assert [command_output.duration(s) for s in (4.24, 187.0, 7530.0)] == ["4.2 s", "3 min 07 s", "2 h 05 min"]
+    assert command_output.count(1234567) == "1,234,567"
 
 
 def test_key_values_align_the_values_and_continue_lines_under_them():
-    lines = ending.key_values([("a", "1"), ("longer key", ["x", "y"])])
+    lines = command_output.key_values([("a", "1"), ("longer key", ["x", "y"])])
     assert lines == ["  a           1", "  longer key  x", "              y"]
 
 
 def test_a_completed_run_ends_with_a_short_summary(pendulum):
-    text = ending.train_ending(pendulum)
+    text = command_output.train_ending(pendulum)
     lines = text.splitlines()
     run, c = pendulum["run_dir"], pendulum["counters"]
     assert lines[0] == "sami-ray train: completed" and len(lines) < 25
     assert _value(lines, "run directory") == run and _value(lines, "checkpoint") == pendulum["checkpoint"]
     assert _value(lines, "env steps") == "1,200" and _value(lines, "updates") == f"{c['updates']:,}"
     assert _value(lines, "wall time").endswith(" s") and pendulum["wall_s"] > 0
-    assert ending.sig(pendulum["steady"]["env_steps_per_s"]) + " env steps/s" in _value(lines, "steady rates")
+    assert command_output.sig(pendulum["steady"]["env_steps_per_s"]) + " env steps/s" in _value(lines, "steady rates")
     for split, r in pendulum["eval"].items():   # return to 1 decimal, std over tasks
         row = _row(lines, split)
         assert f"{r['mean']:.1f} ± {r['task_std']:.1f}" in row and f" {r['tasks']} " in row
@@ -74,7 +74,7 @@ def test_a_completed_run_ends_with_a_short_summary(pendulum):
 
 
 def test_a_fetch_run_shows_the_success_rate(fetch):
-    text = ending.train_ending(fetch)
+    text = command_output.train_ending(fetch)
     assert "success rate (mean ± std over tasks)" in text
     for split, r in fetch["eval"].items():
         assert f"{r['success_rate']:.2f} ± {r['success_task_std']:.2f}" in _row(text.splitlines(), split)
@@ -82,19 +82,19 @@ def test_a_fetch_run_shows_the_success_rate(fetch):
 
 def test_a_stopped_run_says_so_and_where_its_checkpoint_is(pendulum):
     stopped = {**pendulum, "status": "stopped: 3 consecutive updates were NaN/Inf", "eval": None}
-    lines = ending.train_ending(stopped).splitlines()
+    lines = command_output.train_ending(stopped).splitlines()
     assert lines[0] == "sami-ray train: stopped: 3 consecutive updates were NaN/Inf"
     assert _value(lines, "checkpoint") == pendulum["checkpoint"]
     assert f"sami-ray train --resume {pendulum['run_dir']}" in lines[-2]
     assert not any("zero-shot" in x for x in lines)
-    failed = ending.train_ending({**pendulum, "status": "failed: OSError: disk full", "checkpoint": None})
+    failed = command_output.train_ending({**pendulum, "status": "failed: OSError: disk full", "checkpoint": None})
     assert "none written at the end" in failed
 
 
 def test_the_eval_ending_gives_the_table_and_where_it_was_written(pendulum):
     ckpt = pendulum["checkpoint"]
     eval_dir = ckpt.replace("/checkpoints/", "/eval/")
-    text = ending.eval_ending([{"run_dir": pendulum["run_dir"], "checkpoint": ckpt, "eval_dir": eval_dir,
+    text = command_output.eval_ending([{"run_dir": pendulum["run_dir"], "checkpoint": ckpt, "eval_dir": eval_dir,
                                 "per_split": pendulum["eval"]}])
     assert text.splitlines()[0] == f"sami-ray eval: {pendulum['run_dir']}  ckpt-000000001200"
     assert f"{eval_dir}/ (per_split.json, episodes.parquet)" in text
@@ -103,13 +103,13 @@ def test_the_eval_ending_gives_the_table_and_where_it_was_written(pendulum):
 
 
 def test_the_json_is_the_whole_summary(pendulum):
-    assert json.loads(ending.json_text(pendulum)) == json.loads(json.dumps(pendulum, default=str))
+    assert json.loads(command_output.json_text(pendulum)) == json.loads(json.dumps(pendulum, default=str))
 
 
 def test_the_reproduction_ending_names_claim_runs_verdict_and_report(tmp_path):
     verdict = {"claim": "small-k", "budget": "smoke", "verdict": "partly", "why": "SaTESAC is ahead", "runs": 3,
                "of": 4}
-    text = ending.reproduce_ending(verdict, tmp_path / "report.md")
+    text = command_output.reproduce_ending(verdict, tmp_path / "report.md")
     assert "small-k (smoke budget)" in text and "3 of 4 evaluated" in text and "partly: SaTESAC is ahead" in text
     assert str(tmp_path / "report.md") in text
-    assert "no run was evaluated" in ending.reproduce_ending(None, tmp_path / "report.md")
+    assert "no run was evaluated" in command_output.reproduce_ending(None, tmp_path / "report.md")

@@ -10,7 +10,7 @@ import ray
 
 from helpers import poison_critic
 from sami_ray.config import load_config
-from sami_ray.replay.durable import PIN_FILE
+from sami_ray.replay.replay_files import PIN_FILE
 
 TINY = [
     "env.family=HalfCheetah", "env.max_episode_steps=50", "env.eval_splits=[]",
@@ -140,7 +140,7 @@ def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
 
     import torch
 
-    from sami_ray.runtime.parts import weights_digest
+    from sami_ray.runtime.actor_logic import weights_digest
 
     def checkpoint_written():
         return any((tmp_path / "lkill" / "checkpoints").glob("ckpt-*"))
@@ -186,7 +186,7 @@ def test_a_full_disk_under_the_replay_log_ends_the_run_as_failed_and_loses_nothi
     import shutil
     import subprocess
 
-    from sami_ray.replay.durable import TrajectoryLog
+    from sami_ray.replay.replay_files import TrajectoryLog
     small = tmp_path / "small"
     small.mkdir()
     if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(small)],

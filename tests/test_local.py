@@ -95,16 +95,16 @@ def test_the_driver_keeps_at_most_a_ring_of_acknowledged_uids():
 
 
 def test_an_env_that_cannot_be_rebuilt_ends_the_run_as_failed_with_a_checkpoint(tmp_path, monkeypatch):
-    from sami_ray.algo import specs
+    from sami_ray.algo import task_envs
     from sami_ray.runtime.local import run
-    made, real = [], specs.make_task_env
+    made, real = [], task_envs.make_task_env
 
     def make_task_env(*args, **kwargs):
         made.append(1)
         if len(made) > 4:     # pre-flight, probe and the worker's two envs; then every rebuild fails
             raise RuntimeError("simulator would not start")
         return real(*args, **kwargs)
-    monkeypatch.setattr(specs, "make_task_env", make_task_env)
+    monkeypatch.setattr(task_envs, "make_task_env", make_task_env)
     cfg = pendulum(tmp_path, "rebuild", extra=["runtime.backend=inprocess", "env.crash_probability=0.05"])
     summary = run(cfg, eval_episodes=0)
     assert summary["status"] == "failed: RuntimeError: simulator would not start"
@@ -200,14 +200,14 @@ def test_a_full_disk_in_the_replay_ends_the_run_with_a_checkpoint_and_one_line(t
     final checkpoint, and every acknowledged trajectory is in the replay's log."""
     script = f"""
 import errno, sys
-from sami_ray.replay import durable
-original, calls = durable.TrajectoryLog.append, [0]
+from sami_ray.replay import replay_files
+original, calls = replay_files.TrajectoryLog.append, [0]
 def append(self, traj, seq):
     calls[0] += 1
     if calls[0] > 4:
         raise OSError(errno.ENOSPC, "No space left on device")
     original(self, traj, seq)
-durable.TrajectoryLog.append = append
+replay_files.TrajectoryLog.append = append
 from sami_ray.cli import main
 sys.exit(main(["train", *sum((["--set", o] for o in {PENDULUM + ["runtime.backend=inprocess",
     "algo.total_env_steps=2000", f"log.root={tmp_path}", "log.name=full"]!r}), [])]))
@@ -220,7 +220,7 @@ sys.exit(main(["train", *sum((["--set", o] for o in {PENDULUM + ["runtime.backen
     assert summary["status"].startswith("failed: OSError") and summary["checkpoint"]
     from sami_ray.checkpoint import load_checkpoint
     _, counters, _ = load_checkpoint(tmp_path / "full")
-    from sami_ray.replay.durable import TrajectoryLog
+    from sami_ray.replay.replay_files import TrajectoryLog
     logged = [t.uid for _, t in TrajectoryLog(tmp_path / "full" / "replay").recover()]
     assert counters["acknowledged"] == summary["counters"]["acknowledged"] == len(logged) == 4
 

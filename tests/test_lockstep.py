@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from sami_ray.algo.policy import Policy
-from sami_ray.algo.specs import probe_env
+from sami_ray.algo.task_envs import probe_env
 from sami_ray.config import load_config
 from sami_ray.eval.evaluate import ACT_BLOCK, EpisodeRunner, episode_jobs, run_lockstep
 from sami_ray.eval.targets import make_target_env, run_splits
@@ -115,7 +115,7 @@ def test_a_lockstep_of_training_width_calls_the_policy_on_exactly_its_rows():
 
 @pytest.mark.parametrize("rule, ends", [("enabled", True), ("disabled", False)])
 def test_evaluation_envs_end_episodes_as_the_runs_own_envs_do(rule, ends):
-    from sami_ray.algo.specs import make_env
+    from sami_ray.algo.task_envs import make_env
 
     cfg = load_config(None, ["env.family=Hopper", f"env.early_termination={rule}", "env.max_episode_steps=300"])
     target = make_target_env(cfg, run_splits(cfg, ["train"])["train"])

@@ -5,15 +5,15 @@ import subprocess
 import sys
 from pathlib import Path
 
-PURE = ["sami_ray.choices", "sami_ray.config", "sami_ray.preflight", "sami_ray.tasks", "sami_ray.models",
+PURE = ["sami_ray.config_choices", "sami_ray.config", "sami_ray.preflight", "sami_ray.tasks", "sami_ray.models",
         "sami_ray.losses.sac", "sami_ray.losses.contrastive", "sami_ray.algo.learner", "sami_ray.algo.policy",
-        "sami_ray.algo.rollout", "sami_ray.algo.specs", "sami_ray.replay", "sami_ray.eval.evaluate",
+        "sami_ray.algo.rollout", "sami_ray.algo.task_envs", "sami_ray.replay", "sami_ray.eval.evaluate",
         "sami_ray.eval.targets", "sami_ray.eval.runs", "sami_ray.eval.store", "sami_ray.eval.stats",
         "sami_ray.eval.protocol", "sami_ray.eval.collect", "sami_ray.eval.report", "sami_ray.eval.figures",
-        "sami_ray.eval.plots", "sami_ray.eval.render", "sami_ray.eval.commands",
-        "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.ending", "sami_ray.replay.durable_replay",
+        "sami_ray.eval.plots", "sami_ray.eval.render", "sami_ray.eval.report_cli",
+        "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.command_output", "sami_ray.replay.durable_replay",
         "sami_ray.runtime.schedule", "sami_ray.runtime.reporter", "sami_ray.runtime.dispatch",
-        "sami_ray.runtime.parts", "sami_ray.runtime.session", "sami_ray.runtime.local"]
+        "sami_ray.runtime.actor_logic", "sami_ray.runtime.session", "sami_ray.runtime.local"]
 
 
 def test_pure_modules_import_without_ray():
@@ -23,7 +23,7 @@ def test_pure_modules_import_without_ray():
 
 def test_no_ray_import_outside_runtime():
     root = Path(__file__).resolve().parents[1] / "sami_ray"
-    ray_free = {"schedule.py", "reporter.py", "dispatch.py", "parts.py", "session.py", "local.py"}
+    ray_free = {"schedule.py", "reporter.py", "dispatch.py", "actor_logic.py", "session.py", "local.py"}
     offenders = [str(p) for p in root.rglob("*.py") if ("runtime" not in p.parts or p.name in ray_free)
                  and any(line.strip().startswith(("import ray", "from ray")) for line in p.read_text().splitlines())]
     assert offenders == []
@@ -31,7 +31,7 @@ def test_no_ray_import_outside_runtime():
 
 # The package's rooms, lowest first. A module may import from its own room or a lower one, never a higher
 # one; the order is the one the code has (each room's imports, including those inside functions):
-#   base      ranges, types, fieldspec (what a config field allows), choices (names of samplers and loss
+#   base      ranges, types, fieldspec (what a config field allows), config_choices (names of samplers and loss
 #             forms, below both the config and their implementations), metrics, inputs (the encoder's
 #             input rows, built alike by the policy and the replay): import nothing else
 #   tasks     the task families, features and task sets; the package itself registers them. They take
@@ -45,7 +45,7 @@ def test_no_ray_import_outside_runtime():
 #   runtime   sessions, the Ray driver, Tune trials and sweeps: the one caller of preflight for a trial
 #   cli       the command line: the one caller of preflight for train, --resume and --dry-run
 LAYERS = [
-    ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.choices", "sami_ray.metrics",
+    ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.config_choices", "sami_ray.metrics",
               "sami_ray.inputs"]),
     ("tasks", ["sami_ray", "sami_ray.tasks"]),
     ("config", ["sami_ray.config"]),

@@ -252,7 +252,7 @@ def test_report_refuses_an_unknown_group_field_and_pair(pendulum_run, tmp_path):
     run_dir, _ = pendulum_run
     with pytest.raises(EvalError, match="--group-by 'contrast.kk'"):
         report.build_report([run_dir], tmp_path / "r", reps=200, group_by="contrast.kk")
-    from sami_ray.eval.commands import _pairs
+    from sami_ray.eval.report_cli import _pairs
     with pytest.raises(EvalError, match="--pair 'satesac-ccm'"):
         _pairs(["satesac-ccm"])
 

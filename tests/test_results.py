@@ -10,7 +10,7 @@ import pytest
 
 from sami_ray import cli
 from sami_ray.config import ConfigError, load_config
-from sami_ray.runtime.results import (JOB_CONFIG_ENV, RESULTS_LINE, ResultsError, download_results, in_ray_job,
+from sami_ray.runtime.result_storage import (JOB_CONFIG_ENV, RESULTS_LINE, ResultsError, download_results, in_ray_job,
                                       job_log_root, job_submission_id, results_from_logs)
 
 ROOT = Path(__file__).resolve().parents[1]

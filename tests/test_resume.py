@@ -7,7 +7,7 @@ import sys
 import pytest
 
 from sami_ray.config import load_config
-from sami_ray.replay.durable import PIN_FILE
+from sami_ray.replay.replay_files import PIN_FILE
 
 DETERMINISTIC = [
     "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.learning_starts=400",
@@ -56,7 +56,7 @@ def _logged_beyond_checkpoint(run_dir) -> bool:
     import tempfile
 
     from sami_ray.checkpoint import list_checkpoints
-    from sami_ray.replay.durable import TrajectoryLog
+    from sami_ray.replay.replay_files import TrajectoryLog
     found = list_checkpoints(run_dir)
     if not found or not (run_dir / "replay").is_dir():
         return False

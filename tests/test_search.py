@@ -56,7 +56,7 @@ def test_pbt_exploit_loads_another_trials_checkpoint(ray_session, tmp_path):
     assert summary["status"] == "completed"
     # it kept its own replay: the log it wrote before its first exploit is still there, and its replay
     # reloaded from its own directory what it holds
-    from sami_ray.replay.durable import TrajectoryLog
+    from sami_ray.replay.replay_files import TrajectoryLog
     first_exploit = json.loads((adopter / "exploits.jsonl").read_text().splitlines()[0])["time"]
     assert (adopter / "replay" / "log-000000.arrow").stat().st_mtime < first_exploit
     logged = sum(1 for _ in TrajectoryLog(adopter / "replay").recover())

@@ -55,7 +55,7 @@ from benchlib import ROOT, Timer, emit, guarded, machine, start_ray, today  # no
 from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
 from sami_ray.algo.rollout import EnvLoop  # noqa: E402
-from sami_ray.algo.specs import env_factory, probe_env  # noqa: E402
+from sami_ray.algo.task_envs import env_factory, probe_env  # noqa: E402
 from sami_ray.config import Config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.runtime.actors import PREFETCH_BATCHES  # noqa: E402

@@ -320,7 +320,7 @@ class Reproduction:
         its TensorBoard scalars; no checkpoint, replay or loss) to ``out/runs/<run>/``; returns the copy."""
         from sami_ray.eval.collect import copy_curves
         from sami_ray.rundir import read_summary
-        from sami_ray.runtime.results import RESULT_FILES
+        from sami_ray.runtime.result_storage import RESULT_FILES
 
         # named as the run that trained it: a run reused in a later sitting keeps its one copy
         copy = self.kept / Path(read_summary(run)["run_dir"]).name
@@ -512,7 +512,7 @@ def follow(rep: Reproduction, sweep: subprocess.Popen, total: int, poll_s: float
 
 
 def print_ending(rep: Reproduction) -> None:
-    from sami_ray.ending import reproduce_ending
+    from sami_ray.command_output import reproduce_ending
 
     verdict = rep.out / "verdict.json"
     print(reproduce_ending(json.loads(verdict.read_text()) if verdict.is_file() else None, rep.out / "report.md"),

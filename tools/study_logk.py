@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sami_ray.eval.synthetic import (ContrastiveTrainer, SkillDataSpec, make_replay, make_skill_data, silhouette,
+from sami_ray.eval.synthetic_skills import (ContrastiveTrainer, SkillDataSpec, make_replay, make_skill_data, silhouette,
                                      to_tensors, train, within_group_silhouette)
 from sami_ray.losses.estimators import gaussian_mi, gaussian_optimal_scores, infonce_bound
 from sami_ray.types import ContrastBatch

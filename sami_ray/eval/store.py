@@ -21,7 +21,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from sami_ray.ending import finite_values
+from sami_ray.command_output import finite_values
 from sami_ray.eval.evaluate import EpisodeResult
 
 EPISODES = "episodes.parquet"

@@ -23,7 +23,7 @@ from collections import deque
 import numpy as np
 
 from sami_ray.replay.buffer import TrajectoryReplay
-from sami_ray.replay.durable import Record, SnapshotWriter, TrajectoryLog
+from sami_ray.replay.replay_files import Record, SnapshotWriter, TrajectoryLog
 from sami_ray.types import Trajectory
 
 log = logging.getLogger("sami_ray")

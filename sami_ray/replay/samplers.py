@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from sami_ray.choices import ContrastSampler
+from sami_ray.config_choices import ContrastSampler
 from sami_ray.replay.storage import TrajectoryStorage
 
 Draw = tuple[np.ndarray, np.ndarray] | None

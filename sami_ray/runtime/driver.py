@@ -25,7 +25,7 @@ from ray.exceptions import (ActorUnavailableError, GetTimeoutError, NodeDiedErro
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from sami_ray import stopping
-from sami_ray.algo.specs import EnvSpec
+from sami_ray.algo.task_envs import EnvSpec
 from sami_ray.config import Config, learner_resources
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.dispatch import TrainingStopped

@@ -16,8 +16,8 @@ from typing import TextIO
 import pandas as pd
 from ray import tune
 
-from sami_ray.ending import finite_values, json_text, sweep_ending
-from sami_ray.runtime.results import upload_file
+from sami_ray.command_output import finite_values, json_text, sweep_ending
+from sami_ray.runtime.result_storage import upload_file
 from sami_ray.runtime.trial import trial_config
 
 INDEX_FILE = "index.parquet"

@@ -14,7 +14,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Callable
 
-from sami_ray.algo.specs import EnvSpec, probe_env
+from sami_ray.algo.task_envs import EnvSpec, probe_env
 from sami_ray.checkpoint import load_checkpoint, save_checkpoint
 from sami_ray.config import Config, to_yaml
 from sami_ray.eval.protocol import evaluate_final

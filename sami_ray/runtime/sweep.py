@@ -4,7 +4,7 @@ Every trial's config is validated before Ray starts. The experiment lives in ``<
 Tune's state, ``trials/<family>-<method>-s<seed>-<trial id>/`` (one run directory per trial, the same
 layout as `sami-ray train`) and ``index.parquet``. With ``log.storage`` Tune keeps its state and the
 checkpoints in ``<log.storage>/<name>/`` instead, beside a copy of the index and of each trial's result
-files (:mod:`sami_ray.runtime.results`). Submitting the same name again continues the
+files (:mod:`sami_ray.runtime.result_storage`). Submitting the same name again continues the
 experiment (``Tuner.restore``): finished trials are kept, unfinished and errored ones resume from their
 newest checkpoint.
 """
@@ -28,7 +28,7 @@ from sami_ray.runtime.driver import init_ray, shutdown_ray
 from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import IndexCallback, print_ending
-from sami_ray.runtime.results import (RESULTS_LINE, experiment_uri, filesystem, in_ray_job, job_log_root,
+from sami_ray.runtime.result_storage import (RESULTS_LINE, experiment_uri, filesystem, in_ray_job, job_log_root,
                                       job_submission_id, write_bytes)
 from sami_ray.runtime.trial import train_trial, trial_resources
 

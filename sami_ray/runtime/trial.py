@@ -25,7 +25,7 @@ from sami_ray.config import Config, config_from_dict, learner_resources, load_co
 from sami_ray.preflight import check_runnable
 from sami_ray.rundir import is_completed, read_summary
 from sami_ray.runtime.driver import Placement, run
-from sami_ray.runtime.results import upload_run_results
+from sami_ray.runtime.result_storage import upload_run_results
 from sami_ray.stopping import guard_swallowed_stops
 
 ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it

@@ -6,7 +6,7 @@ import torch
 
 from sami_ray.algo.learner import Learner
 from sami_ray.config import Config, load_config
-from sami_ray.eval.synthetic import SkillDataSpec, make_replay, make_skill_data, to_tensors
+from sami_ray.eval.synthetic_skills import SkillDataSpec, make_replay, make_skill_data, to_tensors
 from sami_ray.losses.sac import actor_loss, alpha_loss
 from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch
 

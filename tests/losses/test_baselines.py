@@ -19,9 +19,9 @@ from torch.distributions import Normal, kl_divergence
 from sami_ray.algo.learner import Learner
 from sami_ray.algo.policy import Policy
 from sami_ray.algo.rollout import EnvLoop
-from sami_ray.algo.specs import env_factory, probe_env
+from sami_ray.algo.task_envs import env_factory, probe_env
 from sami_ray.config import load_config
-from sami_ray.eval.synthetic import to_tensors
+from sami_ray.eval.synthetic_skills import to_tensors
 from sami_ray.losses.latent import kl_to_standard_normal
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models import GaussianFactorEncoder

@@ -16,7 +16,7 @@ import torch
 from torch import nn
 
 from sami_ray.algo.learner import Learner
-from sami_ray.eval.synthetic import make_replay, make_skill_data
+from sami_ray.eval.synthetic_skills import make_replay, make_skill_data
 from sami_ray.losses.contrastive import LOSS_FORMS
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models.actor import TanhGaussianActor

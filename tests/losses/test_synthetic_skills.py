@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import torch
 
-from sami_ray.eval.synthetic import (ContrastiveTrainer, SkillDataSpec, make_replay, make_skill_data,
+from sami_ray.eval.synthetic_skills import (ContrastiveTrainer, SkillDataSpec, make_replay, make_skill_data,
                                      nearest_centroid_accuracy, silhouette, train, within_group_silhouette)
 
 METHODS = {"sance": ("one", "nce", "return_gap"), "ccm": ("env_diff", "infonce", "constant")}

@@ -4,7 +4,7 @@ import sys
 
 import yaml
 
-from sami_ray.algo.specs import env_factory, probe_env
+from sami_ray.algo.task_envs import env_factory, probe_env
 from sami_ray.config import load_config
 from sami_ray.tasks.tasksets import RUN_TASKS_FILE, freeze_task_sets
 

@@ -12,7 +12,7 @@ import torch
 from sami_ray.algo.learner import Learner
 from sami_ray.algo.policy import Policy
 from sami_ray.algo.rollout import EnvLoop
-from sami_ray.algo.specs import EnvSpec, env_factory
+from sami_ray.algo.task_envs import EnvSpec, env_factory
 from sami_ray.checkpoint import list_checkpoints, load_checkpoint
 from sami_ray.config import Config
 from sami_ray.types import LearnerBatch, Trajectory
