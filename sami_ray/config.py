@@ -23,34 +23,29 @@ from typing import Any
 
 import yaml
 
-from sami_ray.config_choices import LOSS_FORMS, ContrastSampler
+from sami_ray.config_choices import LOSS_FORMS, ContextKind, ContrastSampler
 from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
 
 
 
 @dataclass(frozen=True)
 class MethodParts:
-    """What a method is made of: its contrastive sampler, its context encoder and what that reads.
-
-    ``encoder``: none (plain SAC); lstm (one LSTM context encoder, trained by the TD loss and the optional
-    contrastive term); lstm_per_network (an LSTM of the actor's and one of the critic's, each trained by
-    its network's SAC loss, RL²-style); gaussian (PEARL's per-transition Gaussian factors, multiplied into
-    a posterior over z). ``inputs``: the encoder's input per step (``sami_ray.encoder_inputs``).
-    """
+    """What a method is made of: its contrastive sampler, its context kind and what that kind's encoder
+    reads per step (``sami_ray.inputs``). The kinds' networks and maths are ``sami_ray.algo.contexts``."""
 
     sampler: ContrastSampler
-    encoder: str
+    context: ContextKind
     inputs: str = "action_obs"
 
 
 METHOD_PARTS = {
-    "sac": MethodParts(ContrastSampler.NONE, "none"),
-    "tesac": MethodParts(ContrastSampler.NONE, "lstm"),
-    "ccm": MethodParts(ContrastSampler.ENV_DIFF, "lstm"),
-    "satesac": MethodParts(ContrastSampler.ONE, "lstm"),
-    "saccm": MethodParts(ContrastSampler.HALF, "lstm"),
-    "rnn_sac": MethodParts(ContrastSampler.NONE, "lstm_per_network", "action_reward_obs"),
-    "pearl": MethodParts(ContrastSampler.NONE, "gaussian", "transition"),
+    "sac": MethodParts(ContrastSampler.NONE, ContextKind.NONE),
+    "tesac": MethodParts(ContrastSampler.NONE, ContextKind.SHARED_LSTM),
+    "ccm": MethodParts(ContrastSampler.CROSS_TASK, ContextKind.SHARED_LSTM),
+    "satesac": MethodParts(ContrastSampler.SANCE, ContextKind.SHARED_LSTM),
+    "saccm": MethodParts(ContrastSampler.SA_INFONCE, ContextKind.SHARED_LSTM),
+    "rnn_sac": MethodParts(ContrastSampler.NONE, ContextKind.PER_NETWORK_LSTM, "action_reward_obs"),
+    "pearl": MethodParts(ContrastSampler.NONE, ContextKind.GAUSSIAN_FACTORS, "transition"),
 }
 METHOD_SAMPLER = {m: parts.sampler for m, parts in METHOD_PARTS.items()}
 METHODS = tuple(METHOD_PARTS)
@@ -218,7 +213,7 @@ def method_parts(cfg: Config) -> MethodParts:
 
 
 def uses_encoder(cfg: Config) -> bool:
-    return method_parts(cfg).encoder != "none"
+    return method_parts(cfg).context is not ContextKind.NONE
 
 
 def contrast_sampler(cfg: Config) -> str:
@@ -228,14 +223,20 @@ def contrast_sampler(cfg: Config) -> str:
 def encoder_hidden(cfg: Config) -> int:
     """The width of the acting encoder's recurrent state, stored with every trajectory: the LSTM's hidden
     size, or PEARL's latent size (its running sums); 0 = no encoder (plain SAC)."""
-    kind = method_parts(cfg).encoder
-    return {"none": 0, "gaussian": cfg.pearl.latent_dim}.get(kind, cfg.encoder.hidden)
+    return _context_sizes(cfg)[0]
 
 
 def context_dim(cfg: Config) -> int:
     """The size of the context the actor and critic read beside s_t: c_t, or PEARL's z; 0 = none."""
-    kind = method_parts(cfg).encoder
-    return {"none": 0, "gaussian": cfg.pearl.latent_dim}.get(kind, cfg.encoder.context_dim)
+    return _context_sizes(cfg)[1]
+
+
+def _context_sizes(cfg: Config) -> tuple[int, int]:
+    """(state width, context size) of the method's context kind: they size the replay's rings, which
+    sit below the kinds' classes, so the config that both read states them."""
+    kind, e, latent = method_parts(cfg).context, cfg.encoder, cfg.pearl.latent_dim
+    return {ContextKind.NONE: (0, 0), ContextKind.GAUSSIAN_FACTORS: (latent, latent)}.get(
+        kind, (e.hidden, e.context_dim))
 
 
 def contrast_negatives(cfg: Config) -> int:
@@ -321,7 +322,7 @@ def _validate_cross_fields(cfg: Config) -> None:
     if contrast_sampler(cfg) != "none" and not 1 <= n_neg <= cfg.contrast.k - 1:
         raise ConfigError(f"contrast.k={cfg.contrast.k} with contrast.negative_ratio="
                           f"{cfg.contrast.negative_ratio} leaves no positives or no negatives")
-    if contrast_sampler(cfg) != "none" and method_parts(cfg).encoder != "lstm":
+    if contrast_sampler(cfg) != "none" and method_parts(cfg).context is not ContextKind.SHARED_LSTM:
         raise ConfigError(f"contrast.sampler needs the LSTM context encoder: algo.method={cfg.algo.method} has "
                           f"none (use tesac, or contrast.sampler=none)")
     _check_log_paths(cfg.log)

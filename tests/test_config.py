@@ -70,8 +70,12 @@ def test_every_method_names_an_encoder_and_input_rows_that_exist():
     from sami_ray import config
     from sami_ray.inputs import INPUT_KINDS
 
-    kinds = {parts.encoder for parts in config.METHOD_PARTS.values()}
-    assert kinds == {"none", "lstm", "lstm_per_network", "gaussian"}
+    from sami_ray.algo.contexts import CONTEXTS
+    from sami_ray.config_choices import ContextKind
+
+    kinds = {parts.context for parts in config.METHOD_PARTS.values()}
+    assert kinds == set(ContextKind) == set(CONTEXTS)          # every kind is used and has its class
+    assert all(cls.kind is kind for kind, cls in CONTEXTS.items())
     assert all(parts.inputs in INPUT_KINDS for parts in config.METHOD_PARTS.values())
     pearl = load_config(None, ["algo.method=pearl", "pearl.latent_dim=7"])
     assert config.context_dim(pearl) == config.encoder_hidden(pearl) == 7   # z and its running sums

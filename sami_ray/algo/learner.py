@@ -1,15 +1,10 @@
-"""The learner: SAC with an LSTM context encoder, its momentum copy, and an optional contrastive term.
+"""The learner: SAC on (s_t, context), the context's networks, and an optional contrastive term.
 
-One ``update`` is one gradient step in the reference order (see ``Learner.update``): the weighted
-contrastive step on the encoder, alpha, the TD step of the critic and the encoder, the actor on the
-updated critic, then Polyak. The encoder has one Adam for both of its gradients. The contexts c_t come
-from the online encoder, c'_{t+1} for the TD target from its momentum copy.
-
-The baselines differ only in where the contexts come from (``MethodParts.encoder``, ``_method_inputs``):
-PEARL's z is sampled from its posterior, the critic's gradient reaches the encoder through it and a KL
-term joins the TD loss; the recurrent SAC's actor and critic each read their own LSTM, each trained by its
-network's loss.
-No Ray here: the runtime wraps this class in an actor.
+One ``update`` is one gradient step in the paper's order (``Learner.update``): the weighted contrastive
+step on the encoder, alpha, the TD step of the critic and the encoder, the actor on the updated critic,
+then Polyak. Where the context comes from, which encoder each loss trains and what the targets are is
+the context kind's (``sami_ray.algo.contexts``): the learner reads ``SACInputs`` and steps the
+optimisers the context names. No Ray here: the runtime wraps this class in an actor.
 """
 from __future__ import annotations
 
@@ -21,63 +16,22 @@ import numpy as np
 import torch
 from torch import nn
 
+from sami_ray.algo.contexts import SACInputs, make_context
+from sami_ray.algo.networks import make_actor, make_critic
 from sami_ray.algo.optim import adam, optimiser_step, polyak_
-from typing import NamedTuple
-
-from sami_ray.inputs import input_dim
-from sami_ray.losses.contrastive import contrastive_weight, encoder_contrastive_loss
-from sami_ray.losses.latent import kl_to_standard_normal, sample_latent
+from sami_ray.config import Config, contrast_weight_rule
+from sami_ray.losses.contrastive import contrastive_weight
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
-from sami_ray.models import ContextEncoder, GaussianFactorEncoder, TanhGaussianActor, TwinQ
-from sami_ray.config import Config, context_dim, contrast_weight_rule, method_parts
 from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch, SequenceBatch
 
 log = logging.getLogger("sami_ray")
+
+__all__ = ["Learner", "SACInputs", "make_actor", "target_entropy"]
 
 
 def target_entropy(cfg: Config, env: EnvSpec) -> float:
     """-scale * dim(A): the entropy target of log pi in the unit box."""
     return -cfg.sac.target_entropy_scale * env.act_dim
-
-
-def make_actor(cfg: Config, env: EnvSpec) -> TanhGaussianActor:
-    """The policy on (s_t, c_t): built the same way by the learner and by every rollout worker."""
-    return TanhGaussianActor(env.obs_dim + context_dim(cfg), env.act_dim, cfg.sac.hidden,
-                             torch.tensor(env.action_low), torch.tensor(env.action_high))
-
-
-Encoder = ContextEncoder | GaussianFactorEncoder
-
-
-def make_encoder(cfg: Config, env: EnvSpec) -> Encoder | None:
-    """The acting context encoder of ``cfg``'s method (the actor's, for the recurrent SAC), or None for
-    plain SAC."""
-    parts = method_parts(cfg)
-    in_dim = input_dim(parts.inputs, env.obs_dim, env.act_dim)
-    if parts.encoder == "none":
-        return None
-    if parts.encoder == "gaussian":
-        return GaussianFactorEncoder(in_dim, cfg.pearl.hidden, cfg.pearl.latent_dim)
-    return ContextEncoder(in_dim, cfg.encoder.hidden, cfg.encoder.context_dim, cfg.encoder.key_projection)
-
-
-class SACInputs(NamedTuple):
-    """What the SAC losses read over the valid transitions [N, O + D]: the critic's (s_t, c_t) and its
-    target's (s_{t+1}, c'_{t+1}), the actor's on both, and PEARL's KL(q(z | c) || N(0, I)) or None."""
-
-    critic: torch.Tensor
-    critic_next: torch.Tensor
-    actor: torch.Tensor
-    actor_next: torch.Tensor
-    kl: torch.Tensor | None = None
-
-
-def _window_steps(out: torch.Tensor, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
-    """An encoder's outputs [B, S, D] at each window's steps t and t + 1: [B, W, D] each."""
-    W = b.actions.shape[1]
-    idx = (b.offset[:, None] + torch.arange(W + 1, device=b.offset.device))[..., None]
-    steps = out.gather(1, idx.expand(-1, -1, out.shape[-1]))
-    return steps[:, :W], steps[:, 1:]
 
 
 def _as_tensor(x, device: torch.device) -> torch.Tensor:
@@ -102,26 +56,17 @@ def _all_finite(*tensors: torch.Tensor) -> bool:
 class Learner:
     def __init__(self, cfg: Config, env: EnvSpec, device: str = "cpu"):
         """The networks and optimisers for ``cfg``'s method on ``env``'s shapes; the sections it reads:
-        ``sac``, ``encoder``, ``contrast`` (with the method's weight rule), ``algo.seed`` and
+        ``sac``, ``encoder``, ``pearl``, ``contrast`` (with the method's weight rule), ``algo.seed`` and
         ``runtime.learner_precision``."""
         torch.manual_seed(cfg.algo.seed)
         self.cfg, self.env, self.device = cfg, env, torch.device(device)
         self.sac, self.contrast = cfg.sac, cfg.contrast
         self.weight_rule, self.target_entropy = contrast_weight_rule(cfg), target_entropy(cfg, env)
-        self.context_dim, self.kind = context_dim(cfg), method_parts(cfg).encoder
         self.actor = make_actor(cfg, env)
-        self.critic = TwinQ(env.obs_dim + self.context_dim, env.act_dim, cfg.sac.hidden)
+        self.critic = make_critic(cfg, env)
         self.critic_target = copy.deepcopy(self.critic).requires_grad_(False)
-        self.encoder = make_encoder(cfg, env)
-        # the momentum copy: the TD target's contexts and the contrastive keys (the LSTM context encoder)
-        self.encoder_target: ContextEncoder | None = None
-        if self.kind == "lstm":
-            self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
-        # the recurrent SAC's critic LSTM and its target, Polyak-averaged with the critic's tau
-        self.critic_encoder = self.critic_encoder_target = None
-        if self.kind == "lstm_per_network":
-            self.critic_encoder = make_encoder(cfg, env)
-            self.critic_encoder_target = copy.deepcopy(self.critic_encoder).requires_grad_(False)
+        self.context = make_context(cfg, env)
+        self.context_dim, self.kind = self.context.dim, self.context.kind
         self.log_alpha = nn.Parameter(torch.tensor(float(np.log(cfg.sac.init_alpha))))
         self.to(self.device)
         if self.device.type == "cpu":
@@ -130,20 +75,17 @@ class Learner:
             # slower from then on. Flushing them to zero (this process's CPU arithmetic) changes no value
             # that could matter: Adam's eps is 1e-8.
             torch.set_flush_denormal(True)
-        # One Adam per network: the encoder's holds its moments for both of its gradients (TD and
-        # contrastive), so the contrastive weight is not divided away by a second Adam's running RMS.
         self.critic_opt = adam(self.critic.parameters(), cfg.sac.lr)
         self.actor_opt = adam(self.actor.parameters(), cfg.sac.lr)
         self.alpha_opt = adam([self.log_alpha], cfg.sac.lr)
-        self.encoder_opt = adam(self.encoder.parameters(), cfg.encoder.lr) if self.encoder else None
-        self.critic_encoder_opt = (adam(self.critic_encoder.parameters(), cfg.encoder.lr)
-                                   if self.critic_encoder else None)
-        self.version = 0
-        self.updates = 0
-        self.skipped_updates = 0
+        self.context_opts = self.context.make_optimisers()
+        self.version = self.updates = self.skipped_updates = 0
+        self._set_precision(cfg.runtime.learner_precision == "bf16")
+
+    def _set_precision(self, low_precision: bool) -> None:
         # bf16: forward passes under autocast (matmuls and the LSTM in bf16); the networks' outputs, the
         # losses, gradients and optimiser states stay fp32, and backward runs outside the autocast region.
-        self.low_precision = cfg.runtime.learner_precision == "bf16"
+        self.low_precision = low_precision
         # oneDNN has no bf16 LSTM for a CPU without native bf16 ("could not create a primitive descriptor
         # for the LSTM forward propagation primitive"): there the region runs on torch's own kernels
         self.without_onednn = (self.low_precision and self.device.type == "cpu"
@@ -151,6 +93,14 @@ class Learner:
         if self.without_onednn:
             log.warning("learner_precision=bf16 on a CPU without native bf16 (AVX512-BF16/AMX): the updates "
                         "will be slower than in fp32")
+
+    # the context's networks under the names the tests, tools and checkpoints use
+    encoder = property(lambda self: self.context.encoder)
+    encoder_target = property(lambda self: getattr(self.context, "encoder_target", None))
+    critic_encoder = property(lambda self: getattr(self.context, "critic_encoder", None))
+    critic_encoder_target = property(lambda self: getattr(self.context, "critic_encoder_target", None))
+    encoder_opt = property(lambda self: self.context_opts.get("encoder_opt"))
+    critic_encoder_opt = property(lambda self: self.context_opts.get("critic_encoder_opt"))
 
     def _autocast(self) -> contextlib.ExitStack:
         region = contextlib.ExitStack()
@@ -166,51 +116,18 @@ class Learner:
         return self
 
     def _modules(self) -> dict[str, nn.Module]:
-        mods = {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
-                "encoder": self.encoder, "encoder_target": self.encoder_target,
-                "critic_encoder": self.critic_encoder, "critic_encoder_target": self.critic_encoder_target}
-        return {k: m for k, m in mods.items() if m is not None}
+        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
+                **self.context.modules()}
 
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        opts = {"critic_opt": self.critic_opt, "actor_opt": self.actor_opt, "alpha_opt": self.alpha_opt,
-                "encoder_opt": self.encoder_opt, "critic_encoder_opt": self.critic_encoder_opt}
-        return {k: o for k, o in opts.items() if o is not None}
+        return {"critic_opt": self.critic_opt, "actor_opt": self.actor_opt, "alpha_opt": self.alpha_opt,
+                **self.context_opts}
 
     # ---- the maths of one gradient step ---------------------------------------------------------
-    def _contexts(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
-        """(c_t online [B, W, D], c'_{t+1} momentum [B, W, D]) gathered from the encoder sequences."""
-        state = (b.init_h, b.init_c)
-        online, _ = self.encoder(b.inputs, state)                       # [B, S, D]
-        with torch.no_grad():
-            momentum, _ = self.encoder_target(b.inputs, state)          # [B, S, D]
-        return _window_steps(online, b)[0], _window_steps(momentum, b)[1]
-
     def _method_inputs(self, b: SequenceBatch) -> SACInputs:
         """The SAC losses' inputs for this method, over the valid transitions."""
         m = b.mask                                                       # [B, W] valid steps only
-        obs, next_obs = b.obs[:, :-1][m], b.obs[:, 1:][m]                # [N, O]
-        if self.kind == "none":                                          # plain SAC: no context
-            return SACInputs(obs, next_obs, obs, next_obs)
-        if self.kind == "lstm":
-            ctx, next_ctx = self._contexts(b)                            # [B, W, D]
-            x, x_next = torch.cat([obs, ctx[m]], -1), torch.cat([next_obs, next_ctx[m]], -1)
-            return SACInputs(x, x_next, x.detach(), x_next)
-        if self.kind == "gaussian":
-            # q(z | transitions up to t) at every step in one pass; z_{t+1} for the target from the same
-            # pass, detached (PEARL's target reads the task's z without a gradient)
-            posterior, next_posterior = _window_steps(self.encoder(b.inputs, (b.init_h, b.init_c))[0], b)
-            posterior = posterior[m]                                     # [N, 2L]
-            z, z_next = sample_latent(posterior), sample_latent(next_posterior[m].detach())
-            x, x_next = torch.cat([obs, z], -1), torch.cat([next_obs, z_next], -1)
-            return SACInputs(x, x_next, x.detach(), x_next, kl_to_standard_normal(posterior).mean())
-        # the recurrent SAC: the actor's LSTM from the acting-time state stored with the sequence, the
-        # critic's (whose acting-time state nobody computed) from zeros, warmed up by the burn-in
-        ctx_pi, next_ctx_pi = _window_steps(self.encoder(b.inputs, (b.init_h, b.init_c))[0], b)
-        ctx_q = _window_steps(self.critic_encoder(b.inputs)[0], b)[0]
-        with torch.no_grad():
-            next_ctx_q = _window_steps(self.critic_encoder_target(b.inputs)[0], b)[1]
-        return SACInputs(torch.cat([obs, ctx_q[m]], -1), torch.cat([next_obs, next_ctx_q[m]], -1),
-                         torch.cat([obs, ctx_pi[m]], -1), torch.cat([next_obs, next_ctx_pi[m].detach()], -1))
+        return self.context.sac_inputs(b, b.obs[:, :-1][m], b.obs[:, 1:][m])   # s_t, s_{t+1} [N, O]
 
     def _sac_inputs(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(s_t, c_t) and (s_{t+1}, c'_{t+1}) of the critic over the valid transitions: [N, O + D] each."""
@@ -231,8 +148,7 @@ class Learner:
 
     def _contrastive_loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
         with self._autocast():
-            loss = encoder_contrastive_loss(self.encoder, self.encoder_target, cb, self.contrast.form,
-                                            self.contrast.temperature)
+            loss = self.context.contrastive_loss(cb)
         w = contrastive_weight(self.weight_rule, self.contrast.weight_coef,
                                cb.positives.returns, cb.negatives.returns)
         return loss, w
@@ -248,7 +164,7 @@ class Learner:
         return {"skipped": 1.0}
 
     def update(self, batch: LearnerBatch) -> dict[str, float]:
-        """One gradient step in the reference order (spec section 2):
+        """One gradient step in the paper's order (its reference implementation's):
 
         1. the weighted contrastive loss steps the encoder's Adam;
         2. alpha steps towards the target entropy;
@@ -264,7 +180,7 @@ class Learner:
         if not _all_finite(rl.inputs, rl.obs, rl.rewards, rl.actions, *_contrast_inputs(batch.contrast)):
             return self._skip()
         metrics: dict[str, float] | None = {}
-        if batch.contrast is not None and self.encoder is not None:
+        if batch.contrast is not None and self.context.learns_contrast:
             metrics = self._contrastive_step(batch.contrast)                                          # 1.
         sac = None if metrics is None else self._sac_step(rl)                                         # 2.-4.
         if sac is None:
@@ -299,37 +215,26 @@ class Learner:
         if not _all_finite(loss_alpha, loss_td):
             return None
         optimiser_step(loss_alpha, self.alpha_opt)
-        optimiser_step(loss_td, self.critic_opt, *self._td_encoder_opt())
+        optimiser_step(loss_td, self.critic_opt, *self.context.td_optimisers())
         with self._autocast():
             q_pi = self.critic(inputs.critic.detach(), a_pi, frozen=True)  # [E, N] updated critic, no weight grads
         loss_actor = actor_loss(q_pi, logp, alpha)
         if not torch.isfinite(loss_actor):
             return None
-        optimiser_step(loss_actor, self.actor_opt, *self._actor_encoder_opt())
+        optimiser_step(loss_actor, self.actor_opt, *self.context.actor_optimisers())
         metrics = {"critic": float(loss_critic.detach()), "actor": float(loss_actor.detach()),
                    "alpha": float(loss_alpha.detach()), "q": float(q.detach().mean()),
                    "entropy": float(-logp.detach().mean()),
                    "alpha_value": float(self.log_alpha.detach().exp())}
-        if self.kind != "none":
+        if self.encoder is not None:
             metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the (critic's) encoder
         if inputs.kl is not None:
             metrics["kl"] = float(inputs.kl.detach())
         return metrics
 
-    def _td_encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
-        """The encoder the TD loss trains with the critic: the shared one, or the critic's own."""
-        opt = self.critic_encoder_opt if self.kind == "lstm_per_network" else self.encoder_opt
-        return () if opt is None else (opt,)
-
-    def _actor_encoder_opt(self) -> tuple[torch.optim.Optimizer, ...]:
-        return (self.encoder_opt,) if self.kind == "lstm_per_network" else ()
-
     def _polyak(self) -> None:
         polyak_(self.critic_target, self.critic, self.sac.tau)
-        if self.encoder_target is not None:
-            polyak_(self.encoder_target, self.encoder, self.cfg.encoder.momentum_tau)
-        if self.critic_encoder_target is not None:
-            polyak_(self.critic_encoder_target, self.critic_encoder, self.sac.tau)
+        self.context.polyak()
 
     # ---- weights and state -----------------------------------------------------------------------
     def acting_weights(self) -> dict[str, dict[str, np.ndarray]]:

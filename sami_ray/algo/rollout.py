@@ -113,7 +113,7 @@ class Lockstep:
     def context(self, i: int) -> np.ndarray:
         """Row ``i``'s context once its encoder has read the newest step (an episode's last): [D]."""
         obs, prev_action, prev_reward, prev_obs = self._rows(i, i + 1)
-        return self.policy.context(obs, prev_action, self.state[i:i + 1], prev_reward, prev_obs)[0]
+        return self.policy.context_embedding(obs, prev_action, self.state[i:i + 1], prev_reward, prev_obs)[0]
 
     def act(self, deterministic: bool = False) -> np.ndarray:
         """One policy call per block for every row; the state moves on, ``state_before`` keeps the old one."""
