@@ -107,54 +107,66 @@ def run_lockstep(policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob]
     """Every episode of ``jobs``, ``len(envs)`` at a time (all jobs of the environments' split), in
     the order they finish. ``on_step(row, env, info)`` sees every state (render); ``on_result`` each
     finished episode (progress)."""
-    queue, results, idle = deque(jobs), [], list(envs)
-    acting = Lockstep(policy, [None] * len(envs), ACT_BLOCK, envs[0].observation_space.shape)
-    running: dict[int, _Running] = {}
+    run = _LockstepRun(policy, envs, jobs, on_step, on_result)
+    with one_thread(), torch.inference_mode():
+        run.start_episodes()
+        while run.running:
+            run.step()
+            run.start_episodes()
+    return run.results
 
-    def free_row(job: EpisodeJob) -> int | None:
+
+class _LockstepRun:
+    """The state of one ``run_lockstep``: queued jobs, idle environments, running episodes by row."""
+
+    def __init__(self, policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob], on_step, on_result):
+        self.queue, self.results, self.idle = deque(jobs), [], list(envs)
+        self.acting = Lockstep(policy, [None] * len(envs), ACT_BLOCK, envs[0].observation_space.shape)
+        self.running: dict[int, _Running] = {}
+        self.on_step, self.on_result = on_step, on_result
+
+    def _free_row(self, job: EpisodeJob) -> int | None:
+        acting = self.acting
         return next((i for i in range(job.row, acting.rows, ACT_BLOCK) if acting.envs[i] is None), None)
 
-    def start_episodes() -> None:
+    def start_episodes(self) -> None:
         """Gives each idle environment the first queued episode whose row position is free."""
-        while idle and queue:
-            pick = next(((k, row) for k, job in enumerate(islice(queue, _LOOKAHEAD))
-                         if (row := free_row(job)) is not None), None)
+        while self.idle and self.queue:
+            pick = next(((k, row) for k, job in enumerate(islice(self.queue, _LOOKAHEAD))
+                         if (row := self._free_row(job)) is not None), None)
             if pick is None:
-                acting.add_block()
+                self.acting.add_block()
                 continue
             k, i = pick
-            job = queue[k]
-            del queue[k]
-            env = idle.pop()
+            job = self.queue[k]
+            del self.queue[k]
+            env = self.idle.pop()
             obs, info = env.reset(seed=job.seed, options={"task_id": job.task_id})
-            acting.place(i, env)
-            acting.begin(i, np.asarray(obs, np.float32))
-            running[i] = _Running(job, dict(info.get("features", {})))
-            if on_step is not None:
-                on_step(i, env, info)
+            self.acting.place(i, env)
+            self.acting.begin(i, np.asarray(obs, np.float32))
+            self.running[i] = _Running(job, dict(info.get("features", {})))
+            if self.on_step is not None:
+                self.on_step(i, env, info)
 
-    with one_thread(), torch.inference_mode():
-        start_episodes()
-        while running:
-            action = acting.act(deterministic=True)
-            for i, outcome in enumerate(acting.step(action)):
-                if outcome is None:
-                    continue
-                if isinstance(outcome, Exception):  # an evaluation has no episode to spare
-                    raise outcome
-                obs, reward, terminated, truncated, info = outcome
-                episode = running[i]
-                episode.total, episode.length = episode.total + float(reward), episode.length + 1
-                if on_step is not None:
-                    on_step(i, acting.envs[i], info)
-                if terminated or truncated:
-                    results.append(_result(acting, i, running.pop(i), info))
-                    idle.append(acting.envs[i])
-                    acting.place(i, None)
-                    if on_result is not None:
-                        on_result(results[-1])
-            start_episodes()
-    return results
+    def step(self) -> None:
+        """One deterministic action in every running episode; finished episodes free their env."""
+        acting = self.acting
+        for i, outcome in enumerate(acting.step(acting.act(deterministic=True))):
+            if outcome is None:
+                continue
+            if isinstance(outcome, Exception):  # an evaluation has no episode to spare
+                raise outcome
+            obs, reward, terminated, truncated, info = outcome
+            episode = self.running[i]
+            episode.total, episode.length = episode.total + float(reward), episode.length + 1
+            if self.on_step is not None:
+                self.on_step(i, acting.envs[i], info)
+            if terminated or truncated:
+                self.results.append(_result(acting, i, self.running.pop(i), info))
+                self.idle.append(acting.envs[i])
+                acting.place(i, None)
+                if self.on_result is not None:
+                    self.on_result(self.results[-1])
 
 
 def _result(acting: Lockstep, i: int, episode: _Running, info: dict) -> EpisodeResult:

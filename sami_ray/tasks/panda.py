@@ -87,77 +87,84 @@ class PandaSkillLabeller:
         return "pick&place" if self.grasp_lifted else ("roll" if self.lifted else "push")
 
 
+class _PandaTable:
+    """panda-gym's PickAndPlace with the goal on the table, flat observations, dense reward, success
+    termination and skill labels (see the module docstring). A mixin: panda-gym is imported only when
+    an env is made (``make_panda_env`` puts panda-gym's ``RobotTaskEnv`` behind it)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, render_mode: str | None = None):
+        _, Panda, PickAndPlace, PyBullet = _panda_classes()
+        with _quiet_output():
+            sim = PyBullet(render_mode="rgb_array", renderer="Tiny")
+        robot = Panda(sim, block_gripper=False, base_position=np.array([-0.6, 0.0, 0.0]), control_type="ee")
+        task = PickAndPlace(sim, reward_type="dense", goal_z_range=0.0)
+        self.skills = PandaSkillLabeller(sim, task.object_size / 2)   # before the first reset
+        self._flat_observations = False   # panda-gym's constructor resets and reads a dict observation
+        super().__init__(robot, task)
+        self._flat_observations = True
+        # the state every episode starts from: velocities, motor targets and the solver's contact
+        # cache of the last episode would otherwise carry over (the same seed would not replay)
+        self._initial_state = sim.physics_client.saveState()
+        self.render_mode = render_mode
+        self.distance_threshold = task.distance_threshold
+        n = sum(int(np.prod(s.shape)) for s in self.observation_space.spaces.values())
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
+
+    @staticmethod
+    def _flat(obs: dict) -> np.ndarray:
+        return np.concatenate([obs["observation"], obs["achieved_goal"], obs["desired_goal"]])
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        # one generator for every reset, seeded once (panda-gym reseeds the task from the OS at every
+        # reset without a seed: a run would not replay)
+        if not self._flat_observations:
+            return super().reset(seed=seed, options=options)
+        gym.Env.reset(self, seed=seed)
+        self.task.np_random = self.np_random
+        self.sim.physics_client.restoreState(self._initial_state)
+        with self.sim.no_rendering():
+            self.robot.reset()
+            self.task.reset()
+        self._forget_cube_contacts()
+        self.skills.reset()
+        obs = self._get_obs()
+        d = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
+        return self._flat(obs), {"is_success": False, "distance": d, "skill": self.skills.label}
+
+    def _forget_cube_contacts(self) -> None:
+        """Drops the cube's cached contacts: Bullet warm-starts the next step from the contact manifold
+        of where the cube rested before the reset moved it, so the same seed would step differently
+        after different episodes (seen at 1e-6 to 4e-3). Masking its collisions once clears them."""
+        cube, client = self.sim._bodies_idx["object"], self.sim.physics_client
+        client.setCollisionFilterGroupMask(cube, -1, 0, 0)
+        client.performCollisionDetection()
+        client.setCollisionFilterGroupMask(cube, -1, 1, -1)   # Bullet's default group and mask
+
+    def step(self, action: Any):
+        self.robot.set_action(np.asarray(action, np.float32))
+        client = self.sim.physics_client
+        for done in range(0, self.sim.n_substeps, LABEL_SUBSTEPS):
+            for _ in range(min(LABEL_SUBSTEPS, self.sim.n_substeps - done)):
+                client.stepSimulation()
+            self.skills.update()
+        obs = self._get_obs()
+        d = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
+        success = d < self.distance_threshold
+        info = {"is_success": success, "distance": d, "skill": self.skills.label}
+        return self._flat(obs), -d, success, False, info
+
+    def render(self):
+        return super().render() if self.render_mode == "rgb_array" else None
+
+
+
 def make_panda_env(render_mode: str | None = None) -> gym.Env:
-    RobotTaskEnv, Panda, PickAndPlace, PyBullet = _panda_classes()
+    RobotTaskEnv = _panda_classes()[0]
 
-    class PandaTableEnv(RobotTaskEnv):
-        """panda-gym's PickAndPlace with the goal on the table, flat observations, dense reward, success
-        termination and skill labels (see the module docstring)."""
-
-        metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
-
-        def __init__(self, render_mode: str | None = None):
-            with _quiet_output():
-                sim = PyBullet(render_mode="rgb_array", renderer="Tiny")
-            robot = Panda(sim, block_gripper=False, base_position=np.array([-0.6, 0.0, 0.0]), control_type="ee")
-            task = PickAndPlace(sim, reward_type="dense", goal_z_range=0.0)
-            self.skills = PandaSkillLabeller(sim, task.object_size / 2)   # before the first reset
-            self._flat_observations = False   # panda-gym's constructor resets and reads a dict observation
-            super().__init__(robot, task)
-            self._flat_observations = True
-            # the state every episode starts from: velocities, motor targets and the solver's contact
-            # cache of the last episode would otherwise carry over (the same seed would not replay)
-            self._initial_state = sim.physics_client.saveState()
-            self.render_mode = render_mode
-            self.distance_threshold = task.distance_threshold
-            n = sum(int(np.prod(s.shape)) for s in self.observation_space.spaces.values())
-            self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
-
-        @staticmethod
-        def _flat(obs: dict) -> np.ndarray:
-            return np.concatenate([obs["observation"], obs["achieved_goal"], obs["desired_goal"]])
-
-        def reset(self, *, seed: int | None = None, options: dict | None = None):
-            # one generator for every reset, seeded once (panda-gym reseeds the task from the OS at every
-            # reset without a seed: a run would not replay)
-            if not self._flat_observations:
-                return super().reset(seed=seed, options=options)
-            gym.Env.reset(self, seed=seed)
-            self.task.np_random = self.np_random
-            self.sim.physics_client.restoreState(self._initial_state)
-            with self.sim.no_rendering():
-                self.robot.reset()
-                self.task.reset()
-            self._forget_cube_contacts()
-            self.skills.reset()
-            obs = self._get_obs()
-            d = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
-            return self._flat(obs), {"is_success": False, "distance": d, "skill": self.skills.label}
-
-        def _forget_cube_contacts(self) -> None:
-            """Drops the cube's cached contacts: Bullet warm-starts the next step from the contact manifold
-            of where the cube rested before the reset moved it, so the same seed would step differently
-            after different episodes (seen at 1e-6 to 4e-3). Masking its collisions once clears them."""
-            cube, client = self.sim._bodies_idx["object"], self.sim.physics_client
-            client.setCollisionFilterGroupMask(cube, -1, 0, 0)
-            client.performCollisionDetection()
-            client.setCollisionFilterGroupMask(cube, -1, 1, -1)   # Bullet's default group and mask
-
-        def step(self, action: Any):
-            self.robot.set_action(np.asarray(action, np.float32))
-            client = self.sim.physics_client
-            for done in range(0, self.sim.n_substeps, LABEL_SUBSTEPS):
-                for _ in range(min(LABEL_SUBSTEPS, self.sim.n_substeps - done)):
-                    client.stepSimulation()
-                self.skills.update()
-            obs = self._get_obs()
-            d = float(np.linalg.norm(obs["achieved_goal"] - obs["desired_goal"]))
-            success = d < self.distance_threshold
-            info = {"is_success": success, "distance": d, "skill": self.skills.label}
-            return self._flat(obs), -d, success, False, info
-
-        def render(self):
-            return super().render() if self.render_mode == "rgb_array" else None
+    class PandaTableEnv(_PandaTable, RobotTaskEnv):
+        pass
 
     return PandaTableEnv(render_mode)
 
