@@ -5,8 +5,13 @@ positive (k_pos) and negative (k_neg) trajectories. All vectors are L2-normalise
 and divided by a temperature. Masks *select* valid time steps before any pair is formed, so padding
 neither enters the means nor costs compute.
 
-SaNCE, CCM's InfoNCE and Sa+InfoNCE are these same losses over different positive/negative draws
-(see ``sami_ray.replay.samplers``).
+The paper's estimators are these losses over the draws of ``sami_ray.replay.samplers``:
+
+    estimator (method)      draw (contrast.sampler)            loss (contrast.form)
+    SaNCE (SaTESAC)         sample_sance (one): one task,      nce_loss (nce, the reference's) or
+                            high vs low return                 infonce_loss (infonce, the paper's)
+    InfoNCE (CCM)           sample_cross_task (env_diff)       the same two forms
+    Sa+InfoNCE (SaCCM)      sample_sa_infonce (half)           the same two forms
 """
 from __future__ import annotations
 

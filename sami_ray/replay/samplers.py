@@ -1,17 +1,22 @@
 """Which trajectories a batch is made of.
 
 RL windows: uniform over stored trajectories, then a uniform window start inside the episode.
-Contrastive draws (one strategy per method, spec section 4), each returning (positive slots,
-negative slots), or ``None`` when the replay cannot serve that strategy yet -- the learner then skips
-the contrastive term for that step rather than failing:
+Contrastive draws (one per method, named for the paper's estimators; the config's values in
+brackets), each returning (positive slots, negative slots), or ``None`` when the replay cannot serve that
+draw yet -- the learner then skips the contrastive term for that step rather than failing:
 
-- ``none``: no contrastive loss (SAC, TESAC);
-- ``env_diff`` (CCM): positives from task i, negatives from a task j != i; needs two tasks with data;
-- ``one`` (SaNCE): K from one task sorted by return, top part positive, bottom part negative; needs
-  two trajectories in some task, and draws with replacement while a task has fewer than K;
-- ``half`` (Sa+InfoNCE): negatives are the lowest-return part of a draw over all tasks; positives are
-  trajectories of one task, chosen uniformly among the tasks that have any, whose return exceeds every
-  negative (drawn without replacement when there are enough).
+- no draw (``none``): no contrastive loss (SAC, TESAC);
+- ``sample_cross_task`` (``env_diff``, CCM's InfoNCE): positives from task i, negatives from a task
+  j != i; needs two tasks with data;
+- ``sample_sance`` (``one``, SaTESAC's SaNCE): K from one task sorted by return, top part positive,
+  bottom part negative; needs two trajectories in some task, and draws with replacement while a task
+  has fewer than K;
+- ``sample_sa_infonce`` (``half``, SaCCM's Sa+InfoNCE): negatives are the lowest-return part of a draw
+  over all tasks; positives are trajectories of one task, chosen uniformly among the tasks that have
+  any, whose return exceeds every negative (drawn without replacement when there are enough).
+
+The names a config may give live in ``sami_ray.config_choices.ContrastSampler``, below the config;
+``CONTRAST_SAMPLERS`` maps each to its draw here.
 """
 from __future__ import annotations
 
@@ -27,7 +32,7 @@ def _choose(rng: np.random.Generator, slots: np.ndarray, n: int) -> np.ndarray:
     return rng.choice(slots, size=n, replace=len(slots) < n)
 
 
-def sample_one(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
+def sample_sance(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
     tasks = np.flatnonzero(storage.count >= 2)
     if len(tasks) == 0:
         return None
@@ -36,7 +41,7 @@ def sample_one(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_n
     return order[n_neg:], order[:n_neg]
 
 
-def sample_env_diff(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
+def sample_cross_task(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
     tasks = np.flatnonzero(storage.count >= 1)
     if len(tasks) < 2:
         return None
@@ -45,7 +50,7 @@ def sample_env_diff(storage: TrajectoryStorage, rng: np.random.Generator, k: int
             _choose(rng, storage.filled_slots(int(neg_task)), n_neg))
 
 
-def sample_half(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
+def sample_sa_infonce(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
     filled = storage.filled_slots()
     if len(filled) < 2:
         return None
@@ -61,8 +66,10 @@ def sample_half(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_
     return _choose(rng, above[storage.task[above] == pos_task], k - n_neg), negatives
 
 
-CONTRAST_SAMPLERS = {ContrastSampler.ONE: sample_one, ContrastSampler.ENV_DIFF: sample_env_diff,
-                     ContrastSampler.HALF: sample_half}
+CONTRAST_SAMPLERS = {ContrastSampler.SANCE: sample_sance, ContrastSampler.CROSS_TASK: sample_cross_task,
+                     ContrastSampler.SA_INFONCE: sample_sa_infonce}
+# the config values' names
+sample_one, sample_env_diff, sample_half = sample_sance, sample_cross_task, sample_sa_infonce
 
 
 def sample_contrast(strategy: ContrastSampler, storage: TrajectoryStorage, rng: np.random.Generator,
