@@ -7,6 +7,13 @@ naming the field and what is allowed. The checks that need the task sets, the en
 this machine or a checkpoint are :func:`sami_ray.preflight.check_runnable`, called once by whoever starts
 a run. The resolved config is saved with every run and checkpoint.
 
+A file builds on another with ``base: other.yaml`` (relative to the file), or on a preset with
+``preset: <family>[-<method>][-cpu]`` (``--preset`` on the command line stands for the file's own key):
+e.g. ``preset: halfcheetah-satesac-cpu``, HalfCheetah sized for a 2-core machine with
+``algo.method=satesac``; ``halfcheetah`` alone is the family's reference scale (:mod:`sami_ray.presets`).
+The base's values come first; the file's other keys, then ``--set``, apply on top. A file names one base,
+a file or a preset.
+
 This module imports nothing above it (only ``fieldspec``, ``config_choices`` and the task families). The allowed
 choices come from where they are defined: samplers from ``ContrastSampler`` and loss forms from
 ``LOSS_FORMS`` (``sami_ray.config_choices``, each checked against its implementation by the tests), families
@@ -25,6 +32,7 @@ import yaml
 
 from sami_ray.config_choices import LOSS_FORMS, ContrastSampler
 from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
+from sami_ray.presets import preset as _preset
 
 
 
@@ -401,12 +409,24 @@ def read_yaml_mapping(path: Path, label: str, expected: str = "a mapping") -> di
     return data
 
 
-def read_yaml(path: str | Path, _chain: tuple = ()) -> dict:
-    """A config file as a dict; ``base: other.yaml`` (relative to the file) is read first and overlaid."""
+def preset_values(name: Any) -> dict:
+    """The config data ``preset: <name>`` stands for (:mod:`sami_ray.presets`)."""
+    return _preset(name, METHODS)
+
+
+def read_yaml(path: str | Path, _chain: tuple = (), preset: str | None = None) -> dict:
+    """A config file as a dict; its ``base: other.yaml`` (relative to the file) or ``preset: <name>`` is
+    read first and overlaid; ``preset`` given here replaces the file's own."""
     path = Path(path)
     if path.resolve() in _chain:
         raise ConfigError(f"config file {path}: 'base' chain loops back to itself")
     data = read_yaml_mapping(path, f"config file {path}", "a mapping of sections")
+    if preset is not None:
+        data["preset"] = preset
+    if "base" in data and "preset" in data:
+        raise ConfigError(f"config file {path}: base and preset both name what it builds on: keep one")
+    if "preset" in data:
+        return _deep_merge(preset_values(data.pop("preset")), data)
     base = data.pop("base", None)
     if base is None:
         return data
@@ -415,9 +435,18 @@ def read_yaml(path: str | Path, _chain: tuple = ()) -> dict:
     return _deep_merge(read_yaml(path.parent / base, _chain + (path.resolve(),)), data)
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None) -> Config:
-    """Reads a YAML config (or the defaults), applies overrides and validates everything once."""
-    data = read_yaml(path) if path is not None else {}
+def read_config_data(path: str | Path | None, preset: str | None = None) -> dict:
+    """The data of ``--config`` and ``--preset``: the file's (the preset replacing its own), or the preset's
+    alone, or nothing (the defaults)."""
+    if path is not None:
+        return read_yaml(path, preset=preset)
+    return preset_values(preset) if preset is not None else {}
+
+
+def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
+                preset: str | None = None) -> Config:
+    """Reads a YAML config and/or a preset (or the defaults), applies overrides and validates everything once."""
+    data = read_config_data(path, preset)
     return config_from_dict(merge_overrides(data, overrides or []))
 
 

@@ -36,7 +36,7 @@ def test_no_ray_import_outside_runtime():
 #             input rows, built alike by the policy and the replay): import nothing else
 #   tasks     the task families, features and task sets; the package itself registers them. They take
 #             plain values and never a Config, so the config may ask them which families exist
-#   config    the typed config: imports only the two rooms below
+#   config    the typed config and the presets (each family's configs as data): imports only the two rooms below
 #   parts     models, losses, the replay: built from a Config and the types
 #   algo      learner, policy, rollout, env specs: assembled from the parts
 #   run       checkpoint, run directory, preflight (the checks before a run: they build an env and a
@@ -48,7 +48,7 @@ LAYERS = [
     ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.config_choices", "sami_ray.metrics",
               "sami_ray.inputs"]),
     ("tasks", ["sami_ray", "sami_ray.tasks"]),
-    ("config", ["sami_ray.config"]),
+    ("config", ["sami_ray.config", "sami_ray.presets"]),
     ("parts", ["sami_ray.models", "sami_ray.losses", "sami_ray.replay"]),
     ("algo", ["sami_ray.algo"]),
     ("run", ["sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.preflight"]),

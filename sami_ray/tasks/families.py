@@ -38,6 +38,12 @@ class TaskFamily:
     # The reference's choice for base envs with a health check (``terminate_when_unhealthy``); None: the
     # base env has none.
     terminate_when_unhealthy: bool | None = None
+    # A goal-reaching manipulation task: the reference trains it on its manipulation schedule (a fixed
+    # budget, large contrastive batches), not the per-task locomotion one (sami_ray.presets).
+    manipulation: bool = False
+    # The reference's config for this family sends the contrastive keys through its bilinear projection
+    # (encoder.key_projection in the family's presets).
+    key_projection: bool = False
 
     def features(self) -> dict[str, ContextFeature]:
         return self.make_features()
@@ -124,10 +130,15 @@ def missing_extra(family: str) -> str | None:
 
 
 FAMILIES: dict[str, TaskFamily] = {}
+# Every family defined here, also one whose extra is not installed (its presets still name it, so that
+# loading one fails with the extra's name)
+KNOWN_FAMILIES: dict[str, TaskFamily] = {}
 
 
-def register_family(family: TaskFamily) -> TaskFamily:
-    FAMILIES[family.name] = family
+def register_family(family: TaskFamily, installed: bool = True) -> TaskFamily:
+    KNOWN_FAMILIES[family.name] = family
+    if installed:
+        FAMILIES[family.name] = family
     return family
 
 
@@ -135,7 +146,7 @@ register_family(TaskFamily("HalfCheetah", "HalfCheetah-v5", 1000, _mass_damping,
                            description="HalfCheetah-v5 with body mass and joint damping scaled"))
 HOPPER_REFERENCE = dict(ctrl_cost_weight=0.1)  # the reference Hopper's control cost
 
-register_family(TaskFamily("Ant", "Ant-v5", 2000, _ant, terminate_when_unhealthy=True,
+register_family(TaskFamily("Ant", "Ant-v5", 2000, _ant, terminate_when_unhealthy=True, key_projection=True,
                            description="Ant-v5; legs 1-2 mass/damping x s, legs 3-4 x 1/s"))
 register_family(TaskFamily("Hopper", "Hopper-v5", 2000, _mass_damping, env_kwargs=HOPPER_REFERENCE,
                            terminate_when_unhealthy=False,
@@ -156,7 +167,7 @@ register_family(TaskFamily("CrippledHalfCheetah", "HalfCheetah-v5", 1000, _cripp
                            description="HalfCheetah-v5 with crippled joints (and mass/damping scales)"))
 register_family(TaskFamily("CrippledAnt", "Ant-v5", 2000,
                            _crippled(8, _ant, groups=ANT_LEGS, unit="leg", shrink=0.5),
-                           terminate_when_unhealthy=True,
+                           terminate_when_unhealthy=True, key_projection=True,
                            description="Ant-v5 with crippled (masked, red, shrunk) legs"))
 register_family(TaskFamily("CrippledHopper", "Hopper-v5", 1000, _crippled(3, _mass_damping),
                            env_kwargs=HOPPER_REFERENCE, terminate_when_unhealthy=False,
@@ -164,13 +175,13 @@ register_family(TaskFamily("CrippledHopper", "Hopper-v5", 1000, _crippled(3, _ma
 register_family(TaskFamily("CrippledWalker", "Walker2d-v5", 2000, _crippled(6, _mass_damping, shrink=0.5),
                            terminate_when_unhealthy=False,
                            description="Walker2d-v5 with crippled (masked, red, shrunk) joints"))
-register_family(TaskFamily("Fetch", "FetchPickAndPlace-v4", 50, _fetch, base_factory=_fetch_base,
+register_family(TaskFamily("Fetch", "FetchPickAndPlace-v4", 50, _fetch, base_factory=_fetch_base, manipulation=True,
                            description="Fetch pick-and-place, goal on the table: cube mass (kg) and "
                                        "cube/table sliding friction"))
-if importlib.util.find_spec("panda_gym") is not None:
-    register_family(TaskFamily("PandaPushOrPick", "PandaPickAndPlace-v3", 50, _panda,
-                               base_factory=_panda_base, description="Panda (panda-gym, PyBullet) pick-and-place, goal on the table: "
-                                           "cube mass (kg) and table lateral friction"))
+register_family(TaskFamily("PandaPushOrPick", "PandaPickAndPlace-v3", 50, _panda, manipulation=True,
+                           base_factory=_panda_base, description="Panda (panda-gym, PyBullet) pick-and-place, goal on the table: "
+                                       "cube mass (kg) and table lateral friction"),
+                installed=importlib.util.find_spec("panda_gym") is not None)
 register_family(TaskFamily("Pendulum", "Pendulum-v1", 200, _pendulum,
                            description="cheap test family: Pendulum-v1 with pole mass and length scaled"))
 

@@ -119,6 +119,16 @@ def load_task_sets(family: str, features: dict[str, ContextFeature],
     return parse_task_sets(family, read_task_document(family, path), features, str(path or family))
 
 
+def split_sizes(family: str) -> dict[str, int]:
+    """Tasks per split of ``family``'s task file, in the file's order. Read without the family's features,
+    which need its simulator: they are checked when a run loads the task sets."""
+    source = str(tasks_dir() / f"{family.lower()}.yaml")
+    data = read_task_document(family)
+    if not isinstance(data, dict) or not isinstance(data.get("splits"), dict):
+        raise TaskError(f"{source}: expected a mapping with 'splits: {{name: {{grid|tasks: ...}}}}'")
+    return {split: len(_split_tasks(family, split, spec, {})) for split, spec in data["splits"].items()}
+
+
 RUN_TASKS_FILE = "tasks.yaml"
 
 
