@@ -17,12 +17,16 @@ from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.runtime.result_storage import job_log_root
 from sami_ray.tasks import FAMILIES, TaskError
 
+PRESET_HELP = ("a family's preset as the base config: <family>[-<method>][-cpu], e.g. halfcheetah-satesac-cpu "
+               "(with --config, in place of the file's own preset key)")
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sami-ray", description="Skill-aware mutual information RL on Ray")
     sub = p.add_subparsers(dest="command", required=True)
     t = sub.add_parser("train", help="train an agent")
     t.add_argument("--config", type=Path, help="YAML config (configs/*.yaml); defaults if omitted")
+    t.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
     t.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                    help="override one config field (repeatable), e.g. --set algo.seed=3")
     t.add_argument("--dry-run", action="store_true", help="validate and print the resolved config, then exit")
@@ -35,6 +39,7 @@ def _parser() -> argparse.ArgumentParser:
                              ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)")):
         e = sub.add_parser(name, help=f"{what}, scheduled by Ray Tune")
         e.add_argument("--config", type=Path, help="base YAML config every trial starts from")
+        e.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
         e.add_argument(flag, dest="experiment", type=Path, required=True, help=what)
         e.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
                        help="override one base config field (repeatable)")
@@ -83,7 +88,7 @@ def _train(args: argparse.Namespace) -> int:
     if run_path:
         cfg = RunDir.load_config(run_path, overrides)
     else:
-        cfg = load_config(args.config, overrides)
+        cfg = load_config(args.config, overrides, args.preset)
         cfg = replace(cfg, log=replace(cfg.log, root=job_log_root(cfg.log.root)))  # inside a Ray job
     check_runnable(cfg, resume=run_path)
     if args.dry_run:
@@ -109,7 +114,7 @@ def _experiment(args: argparse.Namespace) -> int:
     run = sweep.sweep if args.command == "sweep" else sweep.search
     with stdout_for_json(args.json) as out:
         return run(args.config, args.experiment, args.overrides, args.name, args.address,
-                   json_out=out if args.json else None, **reuse)
+                   json_out=out if args.json else None, preset=args.preset, **reuse)
 
 
 def _envs() -> int:

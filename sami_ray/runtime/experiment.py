@@ -14,6 +14,13 @@ A sweep file (``configs/sweeps/*.yaml``)::
     placement_strategy: PACK    # of each trial's bundles (STRICT_PACK: the whole trial on one node)
     max_concurrent_trials: 0    # 0 = as many as the cluster fits
     eval_episodes: 1            # per task and split in each trial's final evaluation
+    preset: halfcheetah-cpu     # the base config of every trial, as --preset (optional)
+
+The trials' base config is ``--config`` and ``--preset`` (or the file's ``preset``), or a ``base`` axis
+over config files (``grid: {base: [configs/a.yaml, configs/b.yaml]}``) or a ``preset`` axis over presets
+(``grid: {preset: [crippledhalfcheetah, halfcheetah]}``; in a search ``{choice: [...]}``), whose trials
+start from the file or preset alone. An experiment names one of the axes, and a ``preset`` key only
+without either.
 
 A search file (``configs/search/*.yaml``) has the same optional keys, and instead of ``grid``::
 
@@ -32,10 +39,10 @@ from pathlib import Path
 from typing import Any
 
 from sami_ray.config import Config, ConfigError, learner_resources, read_yaml_mapping
-from sami_ray.runtime.trial import BASE_AXIS, ROLES, trial_bundles, trial_config
+from sami_ray.runtime.trial import BASE_AXIS, PRESET_AXIS, ROLES, trial_bundles, trial_config
 from sami_ray.tasks import TaskError, get_family, load_task_sets
 
-COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials", "eval_episodes"}
+COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials", "eval_episodes", "preset"}
 SWEEP_KEYS = COMMON_KEYS | {"grid"}
 SEARCH_KEYS = COMMON_KEYS | {"space", "metric", "mode", "num_samples", "scheduler", "searcher"}
 DISTRIBUTIONS = ("loguniform", "uniform", "choice", "randint")
@@ -58,6 +65,7 @@ class ExperimentFile:
     num_samples: int = 1
     scheduler: dict = field(default_factory=lambda: {"type": "fifo"})
     searcher: str = ""
+    preset: str = ""                 # the base config of every trial (as --preset); "" = none
 
 
 def _read(path: Path, allowed: set) -> dict:
@@ -94,9 +102,11 @@ def _common(path: Path, data: dict) -> dict:
     for key in ("max_concurrent_trials", "eval_episodes"):
         if not isinstance(data.get(key, 0), int) or data.get(key, 0) < 0:
             raise ConfigError(f"{path}: {key} must be an integer >= 0")
+    if not isinstance(data.get("preset", ""), str) or data.get("preset") == "":
+        raise ConfigError(f"{path}: preset must be a preset's name, e.g. halfcheetah-satesac-cpu")
     return {"fixed": _mapping(path, data, "set"), "resources": _resources(path, data),
             "placement_strategy": strategy, "max_concurrent_trials": data.get("max_concurrent_trials", 0),
-            "eval_episodes": data.get("eval_episodes", 1)}
+            "eval_episodes": data.get("eval_episodes", 1), "preset": data.get("preset", "")}
 
 
 def read_sweep_file(path: Path) -> ExperimentFile:
@@ -185,14 +195,21 @@ def search_combinations(exp: ExperimentFile) -> list[dict]:
     return [{**exp.fixed, name: v} for name, spec in space.items() for v in distribution_extremes(spec)]
 
 
-def base_files(exp: ExperimentFile) -> list[str]:
-    """The config files a ``base`` axis names (grid values or search choices)."""
-    axis = exp.axes.get(BASE_AXIS, [])
+def axis_bases(exp: ExperimentFile) -> list[tuple[str, str]]:
+    """(axis, value) for each base config that a ``base`` axis (config files) or a ``preset`` axis
+    (presets by name) names, as grid values or search choices."""
+    named = [axis for axis in (BASE_AXIS, PRESET_AXIS) if axis in exp.axes]
+    if len(named) + bool(exp.preset) > 1:
+        raise ConfigError(f"{exp.path}: the trials' base is named twice: keep one of a {BASE_AXIS} axis, a "
+                          f"{PRESET_AXIS} axis and a {PRESET_AXIS} key")
+    if not named:
+        return []
+    axis = exp.axes[named[0]]
     values = axis.get("choice", []) if isinstance(axis, dict) else axis
     if not values or not all(isinstance(v, str) for v in values):
-        if BASE_AXIS in exp.axes:
-            raise ConfigError(f"{exp.path}: {BASE_AXIS} must list config files (a grid list or a choice)")
-    return list(values)
+        what = "config files" if named[0] == BASE_AXIS else "preset names"
+        raise ConfigError(f"{exp.path}: {named[0]} must list {what} (a grid list or a choice)")
+    return [(named[0], value) for value in values]
 
 
 def check_all(bases: dict, exp: ExperimentFile, combinations: list[dict]) -> list[Config]:

@@ -22,15 +22,16 @@ import ray
 from ray import tune
 
 from sami_ray import stopping
-from sami_ray.config import Config, ConfigError, config_from_dict, merge_overrides, read_yaml
+from sami_ray.config import (Config, ConfigError, config_from_dict, merge_overrides, preset_values,
+                             read_config_data, read_yaml)
 from sami_ray.rundir import read_summary
 from sami_ray.runtime.driver import init_ray, shutdown_ray
-from sami_ray.runtime.experiment import (ExperimentFile, base_files, check_all, grid_combinations,
+from sami_ray.runtime.experiment import (ExperimentFile, axis_bases, check_all, grid_combinations,
                                          read_search_file, read_sweep_file, search_combinations, validate_trial)
 from sami_ray.runtime.index import IndexCallback, print_ending
 from sami_ray.runtime.result_storage import (RESULTS_LINE, experiment_uri, filesystem, in_ray_job, job_log_root,
                                       job_submission_id, write_bytes)
-from sami_ray.runtime.trial import train_trial, trial_resources
+from sami_ray.runtime.trial import BASE_AXIS, train_trial, trial_resources
 
 log = logging.getLogger("sami_ray")
 TRIALS_DIR = "trials"
@@ -42,16 +43,28 @@ def not_the_result_files_warning(record: logging.LogRecord) -> bool:
     return not record.getMessage().startswith("Failed to fetch metrics")
 
 
-def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None) -> dict:
-    """Every base config as data: ``""`` for ``--config``, and one per file of a ``base`` axis, each
-    with the file's ``set`` fields, the command line's ``--set`` and the Ray address applied: ``--address``,
-    else ``$RAY_ADDRESS``, else none (Ray starts in-process)."""
+def _axis_base(exp: ExperimentFile, axis: str, value: str) -> dict:
+    if axis == BASE_AXIS:
+        return read_yaml(Path(value))
+    try:
+        return preset_values(value)
+    except ConfigError as err:
+        raise ConfigError(f"{exp.path}: {err}") from None
+
+
+def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None,
+               preset: str | None = None) -> dict:
+    """Every base config as data: ``""`` for ``--config`` and ``--preset`` (else the file's ``preset``),
+    and one per file of a ``base`` axis or per name of a ``preset`` axis, each with the file's ``set``
+    fields, the command line's ``--set`` and the Ray address applied: ``--address``, else
+    ``$RAY_ADDRESS``, else none (Ray starts in-process)."""
     address = address or os.environ.get("RAY_ADDRESS")  # set for the entrypoint of a Ray job
     extra = [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()] + list(overrides) + (
         [f"runtime.address={address}"] if address else [])
-    bases = {}
-    for key, path in [("", config), *[(f, Path(f)) for f in base_files(exp)]]:
-        bases[key] = merge_overrides(read_yaml(path) if path else {}, extra)
+    bases = {"": read_config_data(config, preset or exp.preset or None)}
+    bases.update({value: _axis_base(exp, axis, value) for axis, value in axis_bases(exp)})
+    for key in bases:
+        bases[key] = merge_overrides(bases[key], extra)
         config_from_dict(bases[key])  # the base alone, for errors that name no trial
     root = job_log_root(config_from_dict(bases[""]).log.root)  # where the experiment lives
     bases[""] = merge_overrides(bases[""], [f"log.root={json.dumps(root)}"])
@@ -228,13 +241,14 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
 
 
 def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
-          address: str | None = None, json_out: TextIO | None = None, reuse: Path | None = None) -> int:
+          address: str | None = None, json_out: TextIO | None = None, reuse: Path | None = None,
+          preset: str | None = None) -> int:
     """A grid of runs; with ``reuse`` (a folder of completed run directories, as ``tools/reproduce.py``
     keeps them), a trial whose run is there is copied in, not trained."""
     if reuse is not None and not reuse.is_dir():
         raise ConfigError(f"--reuse {reuse}: not a folder (of completed run directories)")
     exp = read_sweep_file(grid)
-    bases = load_bases(config, overrides, exp, address)
+    bases = load_bases(config, overrides, exp, address, preset)
     configs = check_all(bases, exp, grid_combinations(exp))
     log.info("%d trials validated", len(configs))
     axes = {k: tune.grid_search(list(v)) for k, v in exp.axes.items()}
@@ -242,8 +256,8 @@ def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
 
 
 def search(config: Path | None, space: Path, overrides: list[str], name: str = "",
-           address: str | None = None, json_out: TextIO | None = None) -> int:
+           address: str | None = None, json_out: TextIO | None = None, preset: str | None = None) -> int:
     exp = read_search_file(space)
-    bases = load_bases(config, overrides, exp, address)
+    bases = load_bases(config, overrides, exp, address, preset)
     check_all(bases, exp, search_combinations(exp))
     return _run(bases, exp, name or space.stem, {k: _domain(v) for k, v in exp.axes.items()}, True, json_out)

@@ -35,15 +35,16 @@ DEFAULT_RESOURCES = {"driver": {"CPU": 1.0}, "replay": {"CPU": 0.5}, "learner": 
                      "worker": {"CPU": 1.0}}
 
 
-BASE_AXIS = "base"  # a grid or search axis over whole base config files (resolved on the submitter)
+# grid or search axes over whole base configs (resolved on the submitter): config files, or presets by name
+BASE_AXIS, PRESET_AXIS = "base", "preset"
 
 
 def trial_config(bases: dict, fields: dict, runs_root: Path, trial_id: str = "check") -> Config:
-    """The run config of one trial: its base config (``bases[fields["base"]]``, or ``bases[""]``) with
-    the trial's field values, writing into ``runs_root/<family>-<method>-s<seed>-<trial id>`` inside
-    the Ray cluster it runs in."""
+    """The run config of one trial: its base config (``bases[fields["base"]]`` or ``bases[fields["preset"]]``,
+    else ``bases[""]``) with the trial's field values, writing into
+    ``runs_root/<family>-<method>-s<seed>-<trial id>`` inside the Ray cluster it runs in."""
     fields = dict(fields)
-    base = bases[fields.pop(BASE_AXIS, "")]
+    base = bases[fields.pop(BASE_AXIS, None) or fields.pop(PRESET_AXIS, "")]
     data = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in fields.items()])
     cfg = config_from_dict(data)
     name = f"{cfg.env.family.lower()}-{cfg.algo.method}-s{cfg.algo.seed}-{trial_id}"
