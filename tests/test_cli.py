@@ -21,16 +21,19 @@ def test_dry_run_prints_the_resolved_config_and_starts_nothing(tmp_path):
 
 
 def test_every_shipped_config_validates():
-    from sami_ray.config import load_config, read_yaml
+    from sami_ray.config import METHODS, load_config, preset_values
+    from sami_ray.presets import preset_names
     from sami_ray.tasks.families import missing_extra
 
     top = sorted((ROOT / "configs").glob("*.yaml"))
-    suite = sorted((ROOT / "configs" / "suite").glob("*.yaml"))
-    assert len(suite) >= 11 * 16  # every family: reference + cpu bases, and 7 methods at both scales
-    for path in top + suite:
-        # a family whose extra is not installed here (its configs are refused with the extra's name)
-        if not missing_extra(read_yaml(path).get("env", {}).get("family", "")):
-            load_config(path)
+    presets = preset_names(METHODS)
+    assert len(presets) >= 11 * 16  # every family: reference + cpu bases, and 7 methods at both scales
+    for path in top:
+        load_config(path)
+    for name in presets:
+        # a family whose extra is not installed here (its presets are refused with the extra's name)
+        if not missing_extra(preset_values(name)["env"]["family"]):
+            load_config(preset=name)
     out = sami("train", "--config", str(top[0]), "--dry-run", cwd=ROOT)
     assert out.returncode == 0, out.stderr
 

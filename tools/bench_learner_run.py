@@ -31,10 +31,10 @@ BINS = 10
 
 def small_budget_config(method: str, steps: int, root: Path):
     exp = yaml.safe_load(SMALL.read_text())
-    (base,) = exp["grid"]["base"]
+    (preset,) = exp["grid"]["preset"]
     fixed = {**exp["set"], "algo.total_env_steps": steps, "algo.method": method, "algo.seed": 100,
              "log.root": str(root), "log.name": method, "log.progress": False, "env.eval_splits": []}
-    return load_config(ROOT / base, [f"{k}={json.dumps(v)}" for k, v in fixed.items()])
+    return load_config(None, [f"{k}={json.dumps(v)}" for k, v in fixed.items()], preset=preset)
 
 
 def _scalars(tb: Path, tag: str) -> list:

@@ -5,7 +5,7 @@
 # episodes per task and 400k with the protocol's 100, and reports the gap at each (the trend).
 #   python tools/reproduce.py --claim generalisation --budget medium --commit
 grid:
-  base: [configs/suite/crippledhalfcheetah-cpu.yaml]
+  preset: [crippledhalfcheetah-cpu]
   algo.method: [tesac, satesac]
   algo.seed: [100, 101, 102, 103, 104]
 set: {algo.total_env_steps: 400000, runtime.learner_threads: 1, log.checkpoint_every: 100000,

@@ -1,10 +1,10 @@
 # Claim (a) at the reference scale: TESAC, SaTESAC, CCM and SaCCM, with the baselines PEARL and a
 # recurrent SAC, on Crippled HalfCheetah and HalfCheetah, seeds 100-104 (60 runs of 500,000 env steps
-# per task; configs/suite/<family>.yaml).
+# per task; the preset <family>).
 # For a cluster with one GPU per trial's learner (README "Sweeps, searches and clusters"):
 #   python tools/reproduce.py --claim generalisation --budget paper --address auto
 grid:
-  base: [configs/suite/crippledhalfcheetah.yaml, configs/suite/halfcheetah.yaml]
+  preset: [crippledhalfcheetah, halfcheetah]
   algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]
   algo.seed: [100, 101, 102, 103, 104]
 set:

@@ -5,7 +5,7 @@
 # `-cpu` preset's networks (SAC 256x256, LSTM 64) and sequence-window batches.
 #   python tools/reproduce.py --claim generalisation --budget small
 grid:
-  base: [configs/suite/crippledhalfcheetah-cpu.yaml]
+  preset: [crippledhalfcheetah-cpu]
   algo.method: [tesac, satesac]
   algo.seed: [100, 101, 102, 103, 104]
 set:

@@ -6,7 +6,7 @@
 # 100 would be 9.4M env steps a run), and reports the gap at each (the trend).
 #   python tools/reproduce.py --claim one-skill --budget medium --commit
 grid:
-  base: [configs/suite/hopper-cpu.yaml]
+  preset: [hopper-cpu]
   algo.method: [tesac, satesac]
   algo.seed: [100, 101, 102, 103, 104]
 set: {algo.total_env_steps: 400000, runtime.learner_threads: 1, log.checkpoint_every: 100000,

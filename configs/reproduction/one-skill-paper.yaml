@@ -2,7 +2,7 @@
 # 100-104 (30 runs).
 #   python tools/reproduce.py --claim one-skill --budget paper --address auto
 grid:
-  base: [configs/suite/hopper.yaml]
+  preset: [hopper]
   algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]
   algo.seed: [100, 101, 102, 103, 104]
 set:

@@ -6,7 +6,7 @@
 # 2,000 steps on each of 25 + 16 + 6 tasks, in lockstep) took about 1.5.
 #   python tools/reproduce.py --claim one-skill --budget small
 grid:
-  base: [configs/suite/hopper-cpu.yaml]
+  preset: [hopper-cpu]
   algo.method: [tesac, satesac]
   algo.seed: [100, 101, 102, 103, 104]
 set:

@@ -5,7 +5,7 @@
 # episodes per task and 400k with the protocol's 100, and reports the gap at each (the trend).
 #   python tools/reproduce.py --claim skills --budget medium --commit
 grid:
-  base: [configs/suite/fetch-cpu.yaml]
+  preset: [fetch-cpu]
   algo.method: [tesac, saccm]
   algo.seed: [100, 101, 102, 103, 104]
 set: {algo.total_env_steps: 400000, runtime.learner_threads: 1, log.checkpoint_every: 100000,

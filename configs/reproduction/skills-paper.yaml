@@ -1,7 +1,7 @@
 # Claim (d) at the reference scale: SaCCM vs TESAC on Fetch push-or-pick, seeds 100-104 (10 runs).
 #   python tools/reproduce.py --claim skills --budget paper --address auto
 grid:
-  base: [configs/suite/fetch.yaml]
+  preset: [fetch]
   algo.method: [tesac, saccm]
   algo.seed: [100, 101, 102, 103, 104]
 set:

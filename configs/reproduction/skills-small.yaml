@@ -3,7 +3,7 @@
 # measured 37.5 minutes on a quiet fast host, evaluations included (docs/results.md).
 #   python tools/reproduce.py --claim skills --budget small
 grid:
-  base: [configs/suite/fetch-cpu.yaml]
+  preset: [fetch-cpu]
   algo.method: [tesac, saccm]
   algo.seed: [100, 101, 102, 103, 104]
 set:

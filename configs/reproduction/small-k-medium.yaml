@@ -5,7 +5,7 @@
 # episodes per task and 400k with the protocol's 100, and reports the gap at each (the trend).
 #   python tools/reproduce.py --claim small-k --budget medium --commit
 grid:
-  base: [configs/suite/crippledhalfcheetah-cpu.yaml]
+  preset: [crippledhalfcheetah-cpu]
   algo.method: [satesac, ccm]
   contrast.k: [8, 64]
   algo.seed: [100, 101, 102, 103, 104]

@@ -2,7 +2,7 @@
 # seeds 100-104 (30 runs).
 #   python tools/reproduce.py --claim small-k --budget paper --address auto
 grid:
-  base: [configs/suite/crippledhalfcheetah.yaml]
+  preset: [crippledhalfcheetah]
   algo.method: [satesac, ccm]
   contrast.k: [8, 16, 64]
   algo.seed: [100, 101, 102, 103, 104]

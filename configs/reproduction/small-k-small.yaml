@@ -3,7 +3,7 @@
 # by side on a 2-core machine: about 1 hour 15 minutes.
 #   python tools/reproduce.py --claim small-k --budget small
 grid:
-  base: [configs/suite/crippledhalfcheetah-cpu.yaml]
+  preset: [crippledhalfcheetah-cpu]
   algo.method: [satesac, ccm]
   contrast.k: [8, 64]
   algo.seed: [100, 101, 102]

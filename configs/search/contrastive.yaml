@@ -1,5 +1,5 @@
 # The contrastive hyper-parameters of SaTESAC/SaCCM: loss weight coefficient, temperature, batch K.
-#   sami-ray tune --config configs/suite/halfcheetah-satesac-cpu.yaml --search configs/search/contrastive.yaml
+#   sami-ray tune --preset halfcheetah-satesac-cpu --search configs/search/contrastive.yaml
 # ASHA stops the weaker half of the trials at every rung (a rung counts reported checkpoints:
 # here one per 20k env steps of a 200k-step run). The final zero-shot evaluation per split of every
 # trial is in index.parquet (eval_<split>).

@@ -1,10 +1,10 @@
 # The paper's manipulation grid (Fetch pick-and-place with cube mass and friction): the paper's four
 # methods, PEARL and a recurrent SAC x seeds 100-104 = 30 runs at the reference scale
-# (configs/suite/fetch.yaml).
+# (the preset fetch).
 #   ray job submit --address http://127.0.0.1:8265 --working-dir . -- \
 #     sami-ray sweep --grid configs/sweeps/paper-fetch.yaml --address auto
 grid:
-  base: [configs/suite/fetch.yaml]
+  preset: [fetch]
   algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]
   algo.seed: [100, 101, 102, 103, 104]
 set:

@@ -1,20 +1,20 @@
 # The paper's MuJoCo grid: 10 task families x 6 methods (the paper's four, PEARL and a recurrent SAC)
-# x seeds 100-104 = 300 runs at the reference scale (configs/suite/<family>.yaml). Submit it to a
+# x seeds 100-104 = 300 runs at the reference scale (the preset <family>). Submit it to a
 # cluster (README "Sweeps, searches and clusters"):
 #   ray job submit --address http://127.0.0.1:8265 --working-dir . -- \
 #     sami-ray sweep --grid configs/sweeps/paper-mujoco.yaml --address auto
 grid:
-  base:
-    - configs/suite/halfcheetah.yaml
-    - configs/suite/hopper.yaml
-    - configs/suite/walker.yaml
-    - configs/suite/ant.yaml
-    - configs/suite/slimhumanoid.yaml
-    - configs/suite/humanoidstandup.yaml
-    - configs/suite/crippledhalfcheetah.yaml
-    - configs/suite/crippledwalker.yaml
-    - configs/suite/crippledant.yaml
-    - configs/suite/crippledhopper.yaml
+  preset:
+    - halfcheetah
+    - hopper
+    - walker
+    - ant
+    - slimhumanoid
+    - humanoidstandup
+    - crippledhalfcheetah
+    - crippledwalker
+    - crippledant
+    - crippledhopper
   algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]
   algo.seed: [100, 101, 102, 103, 104]
 set:

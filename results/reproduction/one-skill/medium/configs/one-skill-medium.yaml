@@ -1,6 +1,6 @@
 grid:
-  base:
-  - configs/suite/hopper-cpu.yaml
+  preset:
+  - hopper-cpu
   algo.method:
   - tesac
   - satesac

@@ -1,6 +1,6 @@
 grid:
-  base:
-  - configs/suite/fetch-cpu.yaml
+  preset:
+  - fetch-cpu
   algo.method:
   - tesac
   - saccm

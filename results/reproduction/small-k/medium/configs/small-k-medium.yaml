@@ -1,6 +1,6 @@
 grid:
-  base:
-  - configs/suite/crippledhalfcheetah-cpu.yaml
+  preset:
+  - crippledhalfcheetah-cpu
   algo.method:
   - satesac
   - ccm

@@ -1,5 +1,0 @@
-# Ant, ccm, reference scale
-# Written by tools/make_suite_configs.py.
-base: ant.yaml
-algo:
-  method: ccm

@@ -1,5 +1,0 @@
-# Ant, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: ant-cpu.yaml
-algo:
-  method: pearl

@@ -1,5 +1,0 @@
-# Ant, tesac, reference scale
-# Written by tools/make_suite_configs.py.
-base: ant.yaml
-algo:
-  method: tesac

@@ -1,5 +1,0 @@
-# CrippledAnt, ccm, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledant.yaml
-algo:
-  method: ccm

@@ -1,5 +1,0 @@
-# CrippledAnt, sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledant.yaml
-algo:
-  method: sac

@@ -1,5 +1,0 @@
-# CrippledHalfCheetah, sac, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: crippledhalfcheetah-cpu.yaml
-algo:
-  method: sac

@@ -1,5 +1,0 @@
-# CrippledHalfCheetah, sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledhalfcheetah.yaml
-algo:
-  method: sac

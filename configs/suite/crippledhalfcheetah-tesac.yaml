@@ -1,5 +1,0 @@
-# CrippledHalfCheetah, tesac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledhalfcheetah.yaml
-algo:
-  method: tesac

@@ -1,5 +1,0 @@
-# CrippledHopper, ccm, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledhopper.yaml
-algo:
-  method: ccm

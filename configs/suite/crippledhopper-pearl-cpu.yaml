@@ -1,5 +1,0 @@
-# CrippledHopper, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: crippledhopper-cpu.yaml
-algo:
-  method: pearl

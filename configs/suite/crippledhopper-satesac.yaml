@@ -1,5 +1,0 @@
-# CrippledHopper, satesac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledhopper.yaml
-algo:
-  method: satesac

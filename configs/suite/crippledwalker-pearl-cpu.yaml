@@ -1,5 +1,0 @@
-# CrippledWalker, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: crippledwalker-cpu.yaml
-algo:
-  method: pearl

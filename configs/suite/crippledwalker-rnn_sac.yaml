@@ -1,5 +1,0 @@
-# CrippledWalker, rnn_sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledwalker.yaml
-algo:
-  method: rnn_sac

@@ -1,5 +1,0 @@
-# CrippledWalker, satesac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledwalker.yaml
-algo:
-  method: satesac

@@ -1,5 +1,0 @@
-# CrippledWalker, tesac, reference scale
-# Written by tools/make_suite_configs.py.
-base: crippledwalker.yaml
-algo:
-  method: tesac

@@ -1,5 +1,0 @@
-# Fetch, ccm, reference scale
-# Written by tools/make_suite_configs.py.
-base: fetch.yaml
-algo:
-  method: ccm

@@ -1,5 +1,0 @@
-# Fetch, rnn_sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: fetch.yaml
-algo:
-  method: rnn_sac

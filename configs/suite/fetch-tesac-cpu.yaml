@@ -1,5 +1,0 @@
-# Fetch, tesac, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: fetch-cpu.yaml
-algo:
-  method: tesac

@@ -1,5 +1,0 @@
-# HalfCheetah, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: halfcheetah-cpu.yaml
-algo:
-  method: pearl

@@ -1,5 +1,0 @@
-# HalfCheetah, pearl, reference scale
-# Written by tools/make_suite_configs.py.
-base: halfcheetah.yaml
-algo:
-  method: pearl

@@ -1,5 +1,0 @@
-# HalfCheetah, sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: halfcheetah.yaml
-algo:
-  method: sac

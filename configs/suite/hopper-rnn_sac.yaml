@@ -1,5 +1,0 @@
-# Hopper, rnn_sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: hopper.yaml
-algo:
-  method: rnn_sac

@@ -1,5 +1,0 @@
-# Hopper, saccm, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: hopper-cpu.yaml
-algo:
-  method: saccm

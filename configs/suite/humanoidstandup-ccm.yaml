@@ -1,5 +1,0 @@
-# HumanoidStandup, ccm, reference scale
-# Written by tools/make_suite_configs.py.
-base: humanoidstandup.yaml
-algo:
-  method: ccm

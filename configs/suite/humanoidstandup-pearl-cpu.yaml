@@ -1,5 +1,0 @@
-# HumanoidStandup, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: humanoidstandup-cpu.yaml
-algo:
-  method: pearl

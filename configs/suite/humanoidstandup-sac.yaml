@@ -1,5 +1,0 @@
-# HumanoidStandup, sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: humanoidstandup.yaml
-algo:
-  method: sac

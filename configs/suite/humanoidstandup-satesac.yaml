@@ -1,5 +1,0 @@
-# HumanoidStandup, satesac, reference scale
-# Written by tools/make_suite_configs.py.
-base: humanoidstandup.yaml
-algo:
-  method: satesac

@@ -1,5 +1,0 @@
-# SlimHumanoid, ccm, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: slimhumanoid-cpu.yaml
-algo:
-  method: ccm

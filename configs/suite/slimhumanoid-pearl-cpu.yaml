@@ -1,5 +1,0 @@
-# SlimHumanoid, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: slimhumanoid-cpu.yaml
-algo:
-  method: pearl

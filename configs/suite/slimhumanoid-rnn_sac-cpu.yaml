@@ -1,5 +1,0 @@
-# SlimHumanoid, rnn_sac, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: slimhumanoid-cpu.yaml
-algo:
-  method: rnn_sac

@@ -1,5 +1,0 @@
-# SlimHumanoid, rnn_sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: slimhumanoid.yaml
-algo:
-  method: rnn_sac

@@ -1,5 +1,0 @@
-# SlimHumanoid, sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: slimhumanoid.yaml
-algo:
-  method: sac

@@ -1,5 +1,0 @@
-# Walker, pearl, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: walker-cpu.yaml
-algo:
-  method: pearl

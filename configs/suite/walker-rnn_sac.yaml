@@ -1,5 +1,0 @@
-# Walker, rnn_sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: walker.yaml
-algo:
-  method: rnn_sac

@@ -1,5 +1,0 @@
-# Walker, sac, 2-core machine
-# Written by tools/make_suite_configs.py.
-base: walker-cpu.yaml
-algo:
-  method: sac

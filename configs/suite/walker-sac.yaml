@@ -1,5 +1,0 @@
-# Walker, sac, reference scale
-# Written by tools/make_suite_configs.py.
-base: walker.yaml
-algo:
-  method: sac
