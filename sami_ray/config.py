@@ -14,7 +14,8 @@ e.g. ``preset: halfcheetah-satesac-cpu``, HalfCheetah sized for a 2-core machine
 The base's values come first; the file's other keys, then ``--set``, apply on top. A file names one base,
 a file or a preset.
 
-This module imports nothing above it (only ``fieldspec``, ``config_choices`` and the task families). The allowed
+This module imports nothing above it (only ``fieldspec``, ``config_choices``, ``presets`` and the task
+families). The allowed
 choices come from where they are defined: samplers from ``ContrastSampler`` and loss forms from
 ``LOSS_FORMS`` (``sami_ray.config_choices``, each checked against its implementation by the tests), families
 from ``FAMILIES``, methods from ``METHOD_SAMPLER``.
@@ -426,7 +427,11 @@ def read_yaml(path: str | Path, _chain: tuple = (), preset: str | None = None) -
     if "base" in data and "preset" in data:
         raise ConfigError(f"config file {path}: base and preset both name what it builds on: keep one")
     if "preset" in data:
-        return _deep_merge(preset_values(data.pop("preset")), data)
+        try:
+            values = preset_values(data.pop("preset"))
+        except ConfigError as err:  # the file's own preset is named with the file; --preset's alone
+            raise ConfigError(str(err) if preset is not None else f"config file {path}: {err}") from None
+        return _deep_merge(values, data)
     base = data.pop("base", None)
     if base is None:
         return data

@@ -114,7 +114,8 @@ def test_a_bad_preset_is_one_line_exit_2_naming_preset_and_the_allowed_names(arg
                                 capsys, as_process=args[1] == "pendulum")
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
-    assert lines[0].startswith("sami-ray: error: preset=") and "<family>[-<method>][-cpu]" in lines[0], lines[0]
+    where = f"config file {args[1]}: " if args[0] == "--config" else ""  # a file's own preset is named with it
+    assert lines[0].startswith(f"sami-ray: error: {where}preset=") and "<family>[-<method>][-cpu]" in lines[0], lines[0]
     assert "halfcheetah" in lines[0] and "rnn_sac" in lines[0] and not (tmp_path / "runs").exists()
 
 
