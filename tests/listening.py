@@ -1,5 +1,5 @@
-"""What Ray's processes listen on, and what README.md says they listen on (the table between the
-``listening`` markers): each process role with the scopes it binds in local mode and with the README's
+"""What Ray's processes listen on, and what docs/clusters.md says they listen on (the table between the
+``listening`` markers): each process role with the scopes it binds in local mode and with the documented
 head command. Scopes: ``loopback`` (127.0.0.1, ::1), ``host`` (one of this machine's own addresses),
 ``all`` (0.0.0.0 or ::); ``—`` means it does not run or does not listen."""
 import ipaddress
@@ -8,12 +8,12 @@ from pathlib import Path
 
 import psutil
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+README = Path(__file__).resolve().parents[1] / "docs" / "clusters.md"
 MODES = ("local mode", "head command")
 
 
 def readme_statement() -> dict[str, dict[str, set[str]]]:
-    """role -> mode -> allowed scopes, parsed from README.md."""
+    """role -> mode -> allowed scopes, parsed from docs/clusters.md."""
     text = README.read_text()
     table = text.split("<!-- listening:start -->")[1].split("<!-- listening:end -->")[0]
     rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in table.splitlines()
@@ -67,7 +67,7 @@ def listening(pids: set[int], dashboard_port: int | None = None) -> set[tuple[st
 
 
 def check_against_readme(seen: set[tuple[str, str]], mode: str) -> list[str]:
-    """What listens beyond what README.md states (empty when the README is right)."""
+    """What listens beyond what docs/clusters.md states (empty when it is right)."""
     stated = readme_statement()
     return [f"{r} listens on {s} ({mode})" for r, s in sorted(seen)
             if r not in stated or s not in stated[r][mode]]

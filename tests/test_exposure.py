@@ -1,4 +1,4 @@
-"""A local-mode run listens where README.md says it does ("What listens"), with token auth on: on
+"""A local-mode run listens where docs/clusters.md says it does ("What listens"), with token auth on: on
 loopback only."""
 import json
 import subprocess

@@ -29,7 +29,7 @@ def test_pyarrow_is_past_the_ipc_unpickling_fix():
     assert version >= (14, 0, 1), pin  # CVE-2023-47248
 
 
-# Each lock file and the extras it was compiled for (README "Lock files" gives the commands).
+# Each lock file and the extras it was compiled for (CONTRIBUTING.md "Lock files" gives the commands).
 LOCKS = {"requirements/lock.txt": [], "requirements/lock-dev.txt": ["dev"]}
 # Out of the hashed locks so that the build (CPU or CUDA) stays the installer's choice.
 UNLOCKED = {"torch"}
@@ -72,10 +72,10 @@ def test_the_lock_holds_every_pin_of_pyproject_at_its_version(lock):
 
 
 @pytest.mark.parametrize("lock", sorted(LOCKS))
-def test_the_lock_header_and_readme_give_the_same_regeneration_command(lock):
+def test_the_lock_header_and_contributing_give_the_same_regeneration_command(lock):
     header = re.search(r"^#    (pip-compile .*)$", (ROOT / lock).read_text(), re.M)
     assert header, f"{lock} has no pip-compile command in its header"
-    assert header.group(1) in (ROOT / "README.md").read_text(), header.group(1)
+    assert header.group(1) in (ROOT / "CONTRIBUTING.md").read_text(), header.group(1)
 
 
 def test_ray_jobs_install_the_runtime_lock_and_the_torch_pin():
