@@ -2,6 +2,7 @@
 cluster/README.md names a file that exists (and, with ``#anchor``, a heading of that file with that
 GitHub slug), every ``sami-ray <subcommand>`` they show in code is one the CLI has, and the README stays
 short. No Ray is started: the CLI's parser is built and read."""
+
 import argparse
 import re
 from pathlib import Path
@@ -9,12 +10,13 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-DOCS = sorted({ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "cluster" / "README.md",
-               *(ROOT / "docs").glob("*.md")})
+DOCS = sorted(
+    {ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "cluster" / "README.md", *(ROOT / "docs").glob("*.md")}
+)
 README_MAX_LINES = 300
 
 FENCE = re.compile(r"^ {0,3}(`{3,}|~{3,})")
-CODE_SPAN = re.compile(r"(`+)(.+?)(?<!`)\1(?!`)", re.S)
+CODE_SPAN = re.compile(r"(`+)(.+?)(?<!`)\1(?!`)", re.DOTALL)
 LINK = re.compile(r"!?\[(?P<text>[^\]]*)\]\((?P<target><[^>]*>|[^)\s]+)(?:\s+\"[^\"]*\")?\)")
 HEADING = re.compile(r"^ {0,3}(#{1,6})\s+(.*?)\s*#*\s*$")
 SUBCOMMAND = re.compile(r"(?<![\w/.~-])sami-ray\s+([a-z][a-z0-9_-]*)")  # not inside a path or a longer name
@@ -28,8 +30,13 @@ def split_code(text: str) -> tuple[str, list[str]]:
         if fence is None and m:
             fence, block = m.group(1), []
             prose.append("")
-        elif fence is not None and m and m.group(1)[0] == fence[0] and len(m.group(1)) >= len(fence) \
-                and not line.strip()[len(m.group(1)):].strip():
+        elif (
+            fence is not None
+            and m
+            and m.group(1)[0] == fence[0]
+            and len(m.group(1)) >= len(fence)
+            and not line.strip()[len(m.group(1)) :].strip()
+        ):
             fence = None
             blocks.append("\n".join(block))
             prose.append("")
@@ -78,7 +85,7 @@ def broken_links(path: Path, root: Path = ROOT) -> list[str]:
     """Each relative link of ``path`` whose file, or whose heading, does not exist."""
     bad = []
     for target in links(path):
-        if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.I):  # http:, https:, mailto:, ...
+        if re.match(r"^[a-z][a-z0-9+.-]*:", target, re.IGNORECASE):  # http:, https:, mailto:, ...
             continue
         file_part, _, anchor = target.partition("#")
         dest = (path.parent / file_part).resolve() if file_part else path
@@ -101,6 +108,7 @@ def named_subcommands(path: Path) -> set[str]:
 
 def cli_subcommands() -> set[str]:
     from sami_ray.cli import _parser
+
     (sub,) = [a for a in _parser()._actions if isinstance(a, argparse._SubParsersAction)]
     return set(sub.choices)
 
@@ -134,8 +142,10 @@ def test_the_readme_lists_every_page_of_docs():
 
 def test_the_table_of_what_listens_is_where_the_exposure_tests_read_it():
     import sys
+
     sys.path.insert(0, str(ROOT / "tests"))
     from listening import readme_statement
+
     stated = readme_statement()
     assert {"gcs_server", "raylet", "dashboard", "Ray Client server"} <= set(stated)
     assert stated["gcs_server"]["local mode"] == {"loopback"}
@@ -143,10 +153,15 @@ def test_the_table_of_what_listens_is_where_the_exposure_tests_read_it():
 
 # The checks themselves, on files written for them: each must find what it looks for.
 
+
 def test_slugs_are_githubs():
-    assert slug("Quickstart (Python 3.11 and pip on a fresh machine)") == \
-        "quickstart-python-311-and-pip-on-a-fresh-machine"
-    assert slug("Faults on several nodes (`tests/test_multinode.py`)") == "faults-on-several-nodes-teststest_multinodepy"
+    assert (
+        slug("Quickstart (Python 3.11 and pip on a fresh machine)")
+        == "quickstart-python-311-and-pip-on-a-fresh-machine"
+    )
+    assert (
+        slug("Faults on several nodes (`tests/test_multinode.py`)") == "faults-on-several-nodes-teststest_multinodepy"
+    )
     assert slug("(a) Generalisation — not reproduced at 400k") == "a-generalisation--not-reproduced-at-400k"
     assert slug("Where a job's results go") == "where-a-jobs-results-go"
 
@@ -155,9 +170,11 @@ def test_the_link_check_finds_a_missing_file_and_a_missing_heading(tmp_path):
     (tmp_path / "docs").mkdir()
     (tmp_path / "docs" / "b.md").write_text("# Title\n\n## Same\n\n## Same\n\n```bash\n# not a heading\n```\n")
     doc = tmp_path / "a.md"
-    doc.write_text("[ok](docs/b.md#title) [ok](docs/b.md#same-1) [web](https://example.org/x) [self](#top)\n"
-                   "# Top\n[gone](docs/c.md) [no heading](docs/b.md#not-a-heading) `[in code](nowhere.md)`\n"
-                   "```\n[in a block](nowhere.md)\n```\n[out](../../outside.md)\n")
+    doc.write_text(
+        "[ok](docs/b.md#title) [ok](docs/b.md#same-1) [web](https://example.org/x) [self](#top)\n"
+        "# Top\n[gone](docs/c.md) [no heading](docs/b.md#not-a-heading) `[in code](nowhere.md)`\n"
+        "```\n[in a block](nowhere.md)\n```\n[out](../../outside.md)\n"
+    )
     bad = broken_links(doc, root=tmp_path)
     assert len(bad) == 3, bad
     assert "docs/c.md" in bad[0] and "#not-a-heading" in bad[1] and "outside" in bad[2]
@@ -165,8 +182,10 @@ def test_the_link_check_finds_a_missing_file_and_a_missing_heading(tmp_path):
 
 def test_the_command_check_reads_code_spans_and_blocks_only(tmp_path):
     doc = tmp_path / "a.md"
-    doc.write_text("Run `sami-ray train --config x` or\n`sami-ray\nsweep --reuse`; sami-ray prose is not code.\n"
-                   "```bash\nray job submit -- \\\n    sami-ray nosuch --grid g\n```\n"
-                   "`~/sami-ray-results`, `s3://b/sami-ray\nsami-ray fetch x` and `sami-ray: experiment results`\n")
+    doc.write_text(
+        "Run `sami-ray train --config x` or\n`sami-ray\nsweep --reuse`; sami-ray prose is not code.\n"
+        "```bash\nray job submit -- \\\n    sami-ray nosuch --grid g\n```\n"
+        "`~/sami-ray-results`, `s3://b/sami-ray\nsami-ray fetch x` and `sami-ray: experiment results`\n"
+    )
     assert named_subcommands(doc) == {"train", "sweep", "nosuch", "fetch"}
     assert "nosuch" in named_subcommands(doc) - cli_subcommands()
