@@ -138,16 +138,45 @@ def eval_ending(evaluated: list[dict], plot: str | None = None) -> str:
 
 
 def sweep_ending(directory: Path, index: Path, rows: list[dict]) -> str:
-    """The lines after a sweep's or search's summary table: trials by outcome, where things are, next commands."""
+    """The lines after a sweep's or search's summary table: trials by outcome, each error and where its
+    traceback is, where things are, next commands."""
     status = [r.get("status") for r in rows]
     finished, errored = status.count("TERMINATED"), status.count("ERROR")
     other = len(rows) - finished - errored
     trials = f"{finished} finished, {errored} errored" + (f", {other} not finished" if other else "") + \
         f" (of {len(rows)})"
+    failures = _failures(rows)
     return "\n".join(key_values([
-        ("trials", trials), ("experiment", str(directory)), ("index", str(index)),
+        ("trials", trials), *([("errors", failures)] if failures else []),
+        ("experiment", str(directory)), ("index", str(index)),
         ("next", [f"sami-ray report {directory} --out report/", f"sami-ray eval {directory}/trials/*",
                   f"tensorboard --logdir {directory}/trials --host 127.0.0.1"])], indent=0))
+
+
+def _failures(rows: list[dict]) -> Lines:
+    """Per trial that erred (an index row with an ``error``): its id and error, then the file with the
+    whole story (Tune's error.txt or the run's train.log)."""
+    lines = []
+    for r in rows:
+        if r.get("error"):
+            lines += [f"{r.get('trial_id', '?')}: {r['error']}", f"  {r.get('error_file') or 'no error file'}"]
+    return lines
+
+
+def empty_sweep_ending(directory: Path, index: Path | None, outcome: tuple[int, int] | None) -> str:
+    """The end of a sweep or search whose index lists no trial (``index``: None where none was written):
+    why (``outcome``: Tune's (trials, errored), None where Tune ended before it gave them), where the
+    experiment is."""
+    trials, errored = outcome or (0, 0)
+    if trials and errored == trials:
+        why = f"every trial errored ({errored} of {trials}): see error.txt in each of Tune's trial directories"
+    elif trials:
+        why = f"{trials} trials ended ({errored} errored) before the index listed them"
+    else:
+        why = "no trial started"
+    return "\n".join(key_values([
+        ("trials", f"none in the index: {why}"), ("experiment", str(directory)),
+        ("index", str(index) if index else "none written")], indent=0))
 
 
 def reproduce_ending(verdict: dict | None, report: Path) -> str:

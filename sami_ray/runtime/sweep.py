@@ -207,11 +207,13 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(not_the_result_files_warning)
     started_ray = not ray.is_initialized()
     init_ray(cfg)
+    results = None
     try:
         with stopping.deferred_to(_stop_tune):
             results = _tuner(bases, exp, directory, param_space, search, reuse).fit()
     finally:
-        print_ending(directory, json_out)
+        print_ending(directory, json_out, None if results is None else
+                     (len(results), sum(1 for r in results if r.error is not None)))
     if started_ray:
         shutdown_ray(after_a_stop=stopping.requested())
     if stopping.requested():
