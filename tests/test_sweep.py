@@ -220,14 +220,17 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     assert proc.returncode == 1 and "1 of 1 trials failed" in first, first[-3000:]
     (run,) = _trial_dirs(root)
     assert not (run / "summary.json").exists()
-    assert list(pd.read_parquet(root / "sweep" / "index.parquet")["status"]) == ["ERROR"]
+    (errored,) = pd.read_parquet(root / "sweep" / "index.parquet").to_dict("records")
+    assert errored["status"] == "ERROR" and errored["error"] in Path(errored["error_file"]).read_text()
+    assert f"{errored['trial_id']}: {errored['error']}" in first and errored["error_file"] in first  # the ending
     done = subprocess.run(_sweep_cmd(grid, root), env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     assert _trial_dirs(root) == [run]  # the same trial and run directory, not a new one
     summary = json.loads((run / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 1400
     assert summary["learner"]["restored_from"]
-    assert list(pd.read_parquet(root / "sweep" / "index.parquet")["status"]) == ["TERMINATED"]
+    (resumed,) = pd.read_parquet(root / "sweep" / "index.parquet").to_dict("records")
+    assert resumed["status"] == "TERMINATED" and resumed["error"] == resumed["error_file"] == ""
 
 
 @pytest.mark.parametrize("name, trials", [("paper-mujoco", 300), ("paper-fetch", 30), ("smoke", 2),
