@@ -27,7 +27,9 @@ def test_a_failed_run_leaves_its_traceback_in_train_log(tmp_path, monkeypatch):
     log = _log(tmp_path / "failed")
     assert "ERROR unexpected error: RuntimeError: simulator would not start\nTraceback" in log
     saved = json.loads((tmp_path / "failed" / "summary.json").read_text())
-    assert saved["status"] == summary["status"] and saved["counters"]["env_crashes"] > 0
+    assert saved["status"] == summary["status"]
+    # the crash that asked for the rebuild came first, with its cost
+    assert "crashed (EnvCrash: injected crash (probability 0.05)); rebuilding it, its episode is lost" in log
 
 
 def test_a_restarted_worker_and_learner_leave_a_line_in_train_log_and_their_counters(tmp_path):
