@@ -1,5 +1,5 @@
-"""`sami-ray`: train, sweep, tune, evaluate, report, render, list task families, describe config fields.
-Parsing only; no logic: each command's module is imported when it runs."""
+"""`sami-ray`: train, sweep, tune, evaluate, report, render, reproduce a claim of the paper, submit a
+command to a cluster and fetch its results, list task families, describe config fields. Parsing only; no logic: each command's module is imported when it runs."""
 from __future__ import annotations
 
 import argparse
@@ -47,6 +47,7 @@ def _parser() -> argparse.ArgumentParser:
                                                       "config matches one (but for log and runtime) copies it "
                                                       "instead of training")
     _eval_parsers(sub)
+    _product_parsers(sub)
     sub.add_parser("envs", help="list the task families and their features")
     sub.add_parser("fields", help="list every config field with its help")
     return p
@@ -59,6 +60,31 @@ def _eval_parsers(sub: argparse._SubParsersAction) -> None:
     add_eval_arguments(sub.add_parser("eval", help="zero-shot evaluation of runs' checkpoints (Ray)"))
     add_report_arguments(sub.add_parser("report", help="tables, statistics and figures over runs and seeds"))
     add_render_arguments(sub.add_parser("render", help="a video of the deterministic policy on tasks"))
+
+
+def _product_parsers(sub: argparse._SubParsersAction) -> None:
+    from sami_ray.reproduce.command import add_arguments as add_reproduce_arguments  # imports no pandas
+    from sami_ray.runtime.jobs import add_fetch_arguments, add_submit_arguments  # imports no Ray
+
+    add_reproduce_arguments(sub.add_parser("reproduce", help="test one of the paper's claims: its sweep, "
+                                                             "evaluation, report and verdict (resumable)"))
+    add_submit_arguments(sub.add_parser("submit", help="run a command on a Ray cluster as a Ray job"))
+    add_fetch_arguments(sub.add_parser("fetch", help="copy a finished sweep's index and results here"))
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from sami_ray.reproduce.command import reproduce_command
+    return reproduce_command(args)
+
+
+def _submit(args: argparse.Namespace) -> int:
+    from sami_ray.runtime.jobs import submit_command
+    return submit_command(args)
+
+
+def _fetch(args: argparse.Namespace) -> int:
+    from sami_ray.runtime.jobs import fetch_command
+    return fetch_command(args)
 
 
 def _eval(args: argparse.Namespace) -> int:
@@ -119,6 +145,10 @@ def _envs() -> int:
     return 0
 
 
+HANDLERS = {"eval": _eval, "report": _report, "render": _render, "reproduce": _reproduce, "submit": _submit,
+            "fetch": _fetch}
+
+
 def main(argv: list[str] | None = None) -> int:
     """Runs one command; SIGTERM and Ctrl-C stop it cleanly with exit code 130. Called with ``argv`` (by
     tests and other programs), it puts the caller's signal handlers back afterwards; without, it is the
@@ -141,8 +171,8 @@ def _command(args: argparse.Namespace) -> int:
             return _experiment(args)
         if args.command == "envs":
             return _envs()
-        if args.command in ("eval", "report", "render"):
-            return {"eval": _eval, "report": _report, "render": _render}[args.command](args)
+        if args.command in HANDLERS:
+            return HANDLERS[args.command](args)
         for name, text in field_help():
             print(f"{name:34s} {text}")
         return 0

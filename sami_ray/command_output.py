@@ -151,7 +151,7 @@ def sweep_ending(directory: Path, index: Path, rows: list[dict]) -> str:
 
 
 def reproduce_ending(verdict: dict | None, report: Path) -> str:
-    """The end of ``tools/reproduce.py``: the claim, runs evaluated of total, the verdict and the report."""
+    """The end of ``sami-ray reproduce``: the claim, runs evaluated of total, the verdict and the report."""
     if verdict is None:
         return "\n".join(key_values([("verdict", "none yet: no run was evaluated"), ("report", str(report))],
                                     indent=0))

@@ -1,5 +1,5 @@
 """A real head on loopback: a sweep submitted as a Ray job (its results outlive the head's temp dir),
-`cluster/submit.py` (and its `fetch`), `train --address auto`, what the head listens on, and `ray stop`.
+`sami-ray submit` (and `sami-ray fetch`), `train --address auto`, what the head listens on, and `ray stop`.
 The README's commands, on free ports."""
 import json
 import shutil
@@ -78,7 +78,7 @@ def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
         groups = _nested_actor_groups(head)
         assert len(groups) == 2 and all(len(g) == 1 and None not in g for g in groups.values())
         assert len(set.union(*groups.values())) == 2
-        fetched = subprocess.run([sys.executable, "cluster/submit.py", "fetch", "smoke-sweep", "--address",
+        fetched = subprocess.run([sys.executable, "-m", "sami_ray.cli", "fetch", "smoke-sweep", "--address",
                                   head.address, "--to", str(tmp_path / "fetched")], env=head.env, cwd=ROOT,
                                  capture_output=True, text=True, timeout=120)
         assert fetched.returncode == 0, fetched.stderr
@@ -93,9 +93,9 @@ def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
         head.cleanup()
 
 
-def test_submit_py_reports_the_job_status(loopback_head):
+def test_submit_reports_the_job_status(loopback_head):
     head = loopback_head
-    base = [sys.executable, "cluster/submit.py", "--address", head.address, "--no-requirements",
+    base = [sys.executable, "-m", "sami_ray.cli", "submit", "--address", head.address, "--no-requirements",
             "--entrypoint-num-cpus", "0.1", "--"]
     # the task ids work in the job's own process after `import sami_ray` only (the gymnasium convention)
     ok = subprocess.run(base + ["python", "-c", "import gymnasium; gymnasium.make('sami_ray:sami/Pendulum-v0')"
@@ -105,7 +105,7 @@ def test_submit_py_reports_the_job_status(loopback_head):
     failed = subprocess.run(base + ["python", "-c", "raise SystemExit(4)"], env=head.env, cwd=ROOT,
                             capture_output=True, text=True, timeout=300)
     assert failed.returncode == 1 and "FAILED" in failed.stdout
-    # the README's `ray job stop` of a running job: submit.py, following it, exits 3
+    # the README's `ray job stop` of a running job: `sami-ray submit`, following it, exits 3
     stopped = subprocess.Popen(base[:-1] + ["--submission-id", "stop-me", "--", "python", "-c",
                                             "import time; print('started', flush=True); time.sleep(300)"],
                                env=head.env, cwd=ROOT, stdout=subprocess.PIPE, text=True)

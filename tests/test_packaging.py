@@ -1,6 +1,5 @@
 """Every runtime dependency is pinned exactly, pyarrow to a version that does not unpickle IPC files, and
 the lock files agree with those pins."""
-import importlib.util
 import re
 import tomllib
 from pathlib import Path
@@ -80,10 +79,9 @@ def test_the_lock_header_and_readme_give_the_same_regeneration_command(lock):
 
 def test_ray_jobs_install_the_runtime_lock_and_the_torch_pin():
     from ray._private.runtime_env.validation import parse_and_validate_pip
-    spec = importlib.util.spec_from_file_location("submit", ROOT / "cluster" / "submit.py")
-    submit = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(submit)
-    pip = submit.runtime_env(ROOT, requirements=True)["pip"]
+    from sami_ray.runtime import jobs
+
+    pip = jobs.runtime_env(ROOT, requirements=True)["pip"]
     (torch,) = [r for r in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
                 if _name(r) == "torch"]
     assert pip[-1] == torch, pip[-1]
@@ -92,7 +90,7 @@ def test_ray_jobs_install_the_runtime_lock_and_the_torch_pin():
     assert all("--hash=sha256:" in e and "\n" not in e and "#" not in e for e in pip[:-1])
     # Ray de-duplicates the list before writing it to the job's requirements file: nothing may be lost
     assert parse_and_validate_pip(pip)["packages"] == pip
-    assert "pip" not in submit.runtime_env(ROOT, requirements=False)
+    assert "pip" not in jobs.runtime_env(ROOT, requirements=False)
 
 
 def test_ci_installs_what_the_readme_test_command_installs():

@@ -13,7 +13,8 @@ PURE = ["sami_ray.config_choices", "sami_ray.config", "sami_ray.preflight", "sam
         "sami_ray.eval.plots", "sami_ray.eval.render", "sami_ray.eval.report_cli",
         "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.command_output", "sami_ray.replay.durable_replay",
         "sami_ray.runtime.schedule", "sami_ray.runtime.reporter", "sami_ray.runtime.dispatch",
-        "sami_ray.runtime.actor_logic", "sami_ray.runtime.session", "sami_ray.runtime.local"]
+        "sami_ray.runtime.actor_logic", "sami_ray.runtime.session", "sami_ray.runtime.local",
+        "sami_ray.runtime.jobs", "sami_ray.reproduce.command", "sami_ray.reproduce.verdicts"]
 
 
 def test_pure_modules_import_without_ray():
@@ -43,6 +44,7 @@ def test_no_ray_import_outside_runtime():
 #             learner, read checkpoints and probe the run directory)
 #   eval      zero-shot evaluation and reports over run directories and checkpoints
 #   runtime   sessions, the Ray driver, Tune trials and sweeps: the one caller of preflight for a trial
+#   reproduce a claim of the paper tested through the project's commands (sweep, eval, report)
 #   cli       the command line: the one caller of preflight for train, --resume and --dry-run
 LAYERS = [
     ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.config_choices", "sami_ray.metrics",
@@ -54,6 +56,7 @@ LAYERS = [
     ("run", ["sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.preflight"]),
     ("eval", ["sami_ray.eval"]),
     ("runtime", ["sami_ray.runtime"]),
+    ("reproduce", ["sami_ray.reproduce"]),
     ("cli", ["sami_ray.cli"]),
 ]
 

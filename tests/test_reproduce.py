@@ -1,5 +1,4 @@
-"""tools/reproduce.py: a claim's sweep, evaluation, report and verdict, resumable, committed as it goes."""
-import importlib.util
+"""`sami-ray reproduce`: a claim's sweep, evaluation, report and verdict, resumable, committed as it goes."""
 import json
 import os
 import shutil
@@ -11,12 +10,10 @@ import pandas as pd
 import pytest
 
 from sami_ray.eval.collect import CURVES_FILE
+from sami_ray.reproduce import children, claims, publish, running, verdicts
+from sami_ray.reproduce.sitting import Reproduction
 
 ROOT = Path(__file__).resolve().parents[1]
-SPEC = importlib.util.spec_from_file_location("reproduce", ROOT / "tools" / "reproduce.py")
-reproduce = importlib.util.module_from_spec(SPEC)
-sys.modules["reproduce"] = reproduce  # dataclasses look their module up while the class is made
-SPEC.loader.exec_module(reproduce)
 
 
 def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extreme"), std=5.0, n=5) -> dict:
@@ -32,12 +29,12 @@ PAIR = [("satesac", "tesac")]
 
 
 def test_each_claim_evaluates_as_many_episodes_as_its_budget_states():
-    medium = {claim: c.evaluation_episodes("medium") for claim, c in reproduce.CLAIMS.items()}
+    medium = {claim: c.evaluation_episodes("medium") for claim, c in claims.CLAIMS.items()}
     # Hopper's 47 tasks of 2,000 steps take fewer episodes; the others the protocol's 100
     assert medium == {"generalisation": (100, 20), "small-k": (100, 20), "skills": (100, 20), "one-skill": (20, 10)}
-    assert reproduce.CLAIMS["one-skill"].evaluation_episodes("small") == (10, 0)
-    rep = reproduce.Reproduction("one-skill", "medium", root=Path("runs"), out=Path("report"))
-    assert rep._episodes_text() == ("20 deterministic episodes per task at the final checkpoint, 10 at 100,000, "
+    assert claims.CLAIMS["one-skill"].evaluation_episodes("small") == (10, 0)
+    rep = Reproduction("one-skill", "medium", root=Path("runs"), out=Path("report"))
+    assert publish.episodes_text(rep) == ("20 deterministic episodes per task at the final checkpoint, 10 at 100,000, "
                                     "200,000 env steps")
 
 
@@ -48,31 +45,31 @@ def test_a_verdict_read_from_strict_json_takes_null_for_a_missing_test():
                        [(("satesac", "tesac"), "moderate", float("nan")), (("satesac", "tesac"), "extreme", 0.01)])
     text = store.dumps(numbers)
     assert "NaN" not in text and '"p": null' in text
-    word, why = reproduce.verdict_generalisation(store.loads(text), PAIR)
+    word, why = verdicts.verdict_generalisation(store.loads(text), PAIR)
     assert word == "reproduced" and "moderate: +30.0 (p = nan)" in why
 
 
 def test_generalisation_verdicts_follow_the_stated_rule():
     table = {"tesac": [100, 50, 20], "satesac": [110, 80, 60]}
     significant = [(("satesac", "tesac"), "moderate", 0.2), (("satesac", "tesac"), "extreme", 0.01)]
-    word, why = reproduce.verdict_generalisation(_numbers(table, significant), PAIR)
+    word, why = verdicts.verdict_generalisation(_numbers(table, significant), PAIR)
     assert word == "reproduced" and "+40.0 (p = 0.010)" in why
     moderate_only = [(("satesac", "tesac"), "moderate", 0.01), (("satesac", "tesac"), "extreme", 0.3)]
-    assert reproduce.verdict_generalisation(_numbers(table, moderate_only), PAIR)[0] == "partly"
+    assert verdicts.verdict_generalisation(_numbers(table, moderate_only), PAIR)[0] == "partly"
     not_significant = [(("satesac", "tesac"), "moderate", 0.2), (("satesac", "tesac"), "extreme", 0.3)]
-    assert reproduce.verdict_generalisation(_numbers(table, not_significant), PAIR)[0] == "not reproduced"
+    assert verdicts.verdict_generalisation(_numbers(table, not_significant), PAIR)[0] == "not reproduced"
     behind = {"tesac": [100, 50, 20], "satesac": [110, 80, 10]}
-    assert reproduce.verdict_generalisation(_numbers(behind, significant), PAIR)[0] == "not reproduced"
-    assert reproduce.verdict_generalisation(_numbers(table, [], splits=("train",)), PAIR)[0] == "not run"
+    assert verdicts.verdict_generalisation(_numbers(behind, significant), PAIR)[0] == "not reproduced"
+    assert verdicts.verdict_generalisation(_numbers(table, [], splits=("train",)), PAIR)[0] == "not run"
 
 
 def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
     rows = [(("satesac", "tesac"), s, 0.01) for s in ("train", "moderate", "extreme")]
-    word, why = reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
+    word, why = verdicts.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
                                             PAIR)
     # no loss seen: the reason says how large a loss the seeds could have shown
     assert word == "reproduced" and "extreme: +0.5 (p = 0.010, detectable 20.0)" in why
-    word, why = reproduce.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows), PAIR)
+    word, why = verdicts.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows), PAIR)
     assert word == "not reproduced" and why == "SaTESAC vs TESAC on extreme: -1.0 (p = 0.010)"
 
 
@@ -80,25 +77,25 @@ def test_small_k_needs_sance_ahead_at_small_k_and_ccm_losing_more():
     welch = [(("satesac k=8", "ccm k=8"), s, 0.01) for s in ("train", "moderate", "extreme")]
     holds = {"ccm k=8": [50, 40, 30], "ccm k=64": [90, 80, 70], "satesac k=8": [95, 85, 75],
              "satesac k=64": [96, 86, 76]}
-    word, why = reproduce.verdict_small_k(_numbers(holds, welch), [])
+    word, why = verdicts.verdict_small_k(_numbers(holds, welch), [])
     assert word == "reproduced" and "ccm from K=64 to K=8 on train: -40.0" in why
-    noisy = reproduce.verdict_small_k(_numbers(holds, welch, std=60.0, n=3), [])  # CCM's fall within noise
+    noisy = verdicts.verdict_small_k(_numbers(holds, welch, std=60.0, n=3), [])  # CCM's fall within noise
     assert noisy[0] == "partly"
     ccm_robust = dict(holds, **{"ccm k=64": [50, 40, 30]})       # CCM loses nothing: only one half holds
-    assert reproduce.verdict_small_k(_numbers(ccm_robust, welch), [])[0] == "partly"
+    assert verdicts.verdict_small_k(_numbers(ccm_robust, welch), [])[0] == "partly"
     neither = dict(ccm_robust, **{"satesac k=8": [40, 30, 20]})
-    assert reproduce.verdict_small_k(_numbers(neither, welch), [])[0] == "not reproduced"
+    assert verdicts.verdict_small_k(_numbers(neither, welch), [])[0] == "not reproduced"
     one_k = {"ccm k=8": [1, 1, 1], "satesac k=8": [2, 2, 2]}
-    assert reproduce.verdict_small_k(_numbers(one_k, welch), [])[0] == "not run"
+    assert verdicts.verdict_small_k(_numbers(one_k, welch), [])[0] == "not run"
 
 
 def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
     from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
     from sami_ray.runtime.sweep import load_bases
 
-    for claim in reproduce.CLAIMS:
+    for claim in claims.CLAIMS:
         for budget in ("small", "medium", "paper"):
-            exp = read_sweep_file(reproduce.SWEEPS / f"{claim}-{budget}.yaml")
+            exp = read_sweep_file(claims.SWEEPS / f"{claim}-{budget}.yaml")
             cwd = os.getcwd()
             os.chdir(ROOT)  # base files are named relative to the checkout
             try:
@@ -112,10 +109,10 @@ def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
             if budget == "medium":  # 5 seeds a cell, and the trend's checkpoints are kept
                 steps = {c.algo.total_env_steps for c in configs}
                 assert steps == {400_000} and {c.algo.seed for c in configs} == {100, 101, 102, 103, 104}
-                assert all(set(reproduce.TREND_STEPS["medium"]) <= set(range(c.log.checkpoint_every, 400_001,
+                assert all(set(claims.TREND_STEPS["medium"]) <= set(range(c.log.checkpoint_every, 400_001,
                                                                              c.log.checkpoint_every))
                            and c.log.keep_checkpoints * c.log.checkpoint_every >= 400_000 for c in configs)
-            assert {c.env.family for c in configs} >= {reproduce.CLAIMS[claim].family}
+            assert {c.env.family for c in configs} >= {claims.CLAIMS[claim].family}
 
 
 def test_the_kept_runs_are_not_ignored_by_git(tmp_path):
@@ -145,7 +142,7 @@ def test_git_commit_commits_the_output_folder_alone(tmp_path, monkeypatch):
     for who in ("AUTHOR", "COMMITTER"):
         monkeypatch.setenv(f"GIT_{who}_NAME", "t")
         monkeypatch.setenv(f"GIT_{who}_EMAIL", "t@t")
-    reproduce.git_commit(out, "one finished run", repo=repo)
+    children.git_commit(out, "one finished run", repo=repo)
     files = subprocess.run(["git", "show", "--name-only", "--format=%s", "HEAD"], cwd=repo, capture_output=True,
                            text=True, check=True).stdout.split()
     assert files[:3] == ["one", "finished", "run"] and files[3:] == ["results/claim/report.md"]
@@ -184,7 +181,7 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     continues the experiment. On a machine without the run directories and with two runs' results kept
     in the output folder, it trains only the two others and evaluates nothing twice."""
     out, root = tmp_path / "out", tmp_path / "runs"
-    command = [sys.executable, str(ROOT / "tools" / "reproduce.py"), "--claim", "small-k", "--budget", "smoke",
+    command = [sys.executable, "-m", "sami_ray.cli", "reproduce", "--claim", "small-k", "--budget", "smoke",
                "--root", str(root), "--out", str(out)]
     stderr = _stop_after_first_report(command, out, tmp_path)
     assert "reproduce: stopped" in stderr and "Traceback" not in stderr, stderr[-3000:]
@@ -238,36 +235,36 @@ def test_skill_rates_per_method_and_feature_cell():
     episodes = pd.DataFrame({"method": ["saccm"] * 4 + ["tesac"] * 2,
                              "feature.mass": [1, 1, 30, 30, 1, 1], "feature.friction": [0.1] * 6,
                              "skill": ["push", "pick_and_place", "push", "push", "push", "push"]})
-    rates = reproduce.skill_rates(episodes).set_index(["method", "cell"])
+    rates = verdicts.skill_rates(episodes).set_index(["method", "cell"])
     assert rates.loc[("saccm", "1, 0.1"), "pick_and_place"] == 0.5
     assert rates.loc[("saccm", "30, 0.1"), "push"] == 1.0 and rates.loc[("tesac", "1, 0.1"), "push"] == 1.0
     numbers = _numbers({"tesac": [0.5, 0.3, 0.2], "saccm": [0.9, 0.6, 0.4]},
                        [(("saccm", "tesac"), "moderate", 0.01), (("saccm", "tesac"), "extreme", 0.01)])
     numbers["score"] = "success"
-    word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(episodes))
+    word, why = verdicts.verdict_skills(numbers, [("saccm", "tesac")], verdicts.skill_rates(episodes))
     assert word == "reproduced" and "saccm uses 2 skills in at least 10% of its episodes (pick_and_place, push;" in why
     assert "SaCCM vs TESAC on extreme: +0.200 (p = 0.010)" in why       # a rate's difference, to 3 digits
     one_skill = episodes.assign(skill="push")
-    word, why = reproduce.verdict_skills(numbers, [("saccm", "tesac")], reproduce.skill_rates(one_skill))
+    word, why = verdicts.verdict_skills(numbers, [("saccm", "tesac")], verdicts.skill_rates(one_skill))
     assert word == "partly" and why.endswith("saccm uses 1 skill in at least 10% of its episodes (push; the rule asks for 2)")
 
 
 def test_a_partial_report_has_no_verdict_below_two_seeds_a_side():
     one_seed = _numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=1)
-    assert "fewer than 2 evaluated seeds of satesac, tesac" == reproduce.too_few_seeds(one_seed, PAIR)
-    assert reproduce.too_few_seeds(_numbers({"tesac": [10, 10, 10]}, []), []) != ""  # no pair yet
-    assert reproduce.too_few_seeds(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=2),
+    assert "fewer than 2 evaluated seeds of satesac, tesac" == verdicts.too_few_seeds(one_seed, PAIR)
+    assert verdicts.too_few_seeds(_numbers({"tesac": [10, 10, 10]}, []), []) != ""  # no pair yet
+    assert verdicts.too_few_seeds(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=2),
                                    PAIR) == ""
 
 
 def test_the_reproduction_ends_with_its_claim_runs_verdict_and_report(tmp_path, capsys):
-    rep = reproduce.Reproduction("small-k", "smoke", tmp_path / "runs", tmp_path / "out")
+    rep = Reproduction("small-k", "smoke", tmp_path / "runs", tmp_path / "out")
     rep.out.mkdir()
-    reproduce.print_ending(rep)
+    running.print_ending(rep)
     assert "no run was evaluated" in capsys.readouterr().out
     (rep.out / "report.md").write_text("# report\n")
-    rep._append_verdict("partly", "SaTESAC is ahead of CCM at K=4", 3, 4)
-    reproduce.print_ending(rep)
+    publish.append_verdict(rep, "partly", "SaTESAC is ahead of CCM at K=4", 3, 4)
+    running.print_ending(rep)
     lines = [" ".join(x.split()) for x in capsys.readouterr().out.splitlines()]
     assert lines == ["claim small-k (smoke budget)", "runs 3 of 4 evaluated",
                      "verdict partly: SaTESAC is ahead of CCM at K=4", f"report {rep.out / 'report.md'}"]

@@ -1,5 +1,5 @@
 """Where results go inside a Ray job (log.root under $SAMI_RAY_RESULTS, or refused), log.storage's
-values, and `cluster/submit.py fetch` from an experiment directory. Fast: no Ray starts."""
+values, and `sami-ray fetch` from an experiment directory. Fast: no Ray starts."""
 import json
 import subprocess
 import sys
@@ -117,12 +117,17 @@ def test_the_results_line_is_found_in_a_jobs_logs():
         results_from_logs("a train job's logs\n")
 
 
-def test_submit_py_fetch_from_a_path_and_its_errors(tmp_path):
+def test_fetch_from_a_path_and_its_errors(tmp_path):
     source = _experiment(tmp_path / "exp")
-    ok = subprocess.run([sys.executable, "cluster/submit.py", "fetch", str(source), "--to", str(tmp_path / "got")],
+    fetch = [sys.executable, "-m", "sami_ray.cli", "fetch"]
+    ok = subprocess.run(fetch + [str(source), "--to", str(tmp_path / "got")],
                         cwd=ROOT, capture_output=True, text=True, timeout=120)
     assert ok.returncode == 0 and (tmp_path / "got" / "trials" / "run-0" / "summary.json").is_file(), ok.stderr
-    bad = subprocess.run([sys.executable, "cluster/submit.py", "fetch", str(tmp_path / "got" / "trials"), "--to",
-                          str(tmp_path / "x")], cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and bad.stderr.startswith("submit.py fetch: error: ") and \
+    bad = subprocess.run(fetch + [str(tmp_path / "got" / "trials"), "--to", str(tmp_path / "x")],
+                         cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and bad.stderr.startswith("sami-ray fetch: error: ") and \
         len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    # the older spelling, `python cluster/submit.py fetch`, runs the same command
+    shim = subprocess.run([sys.executable, "cluster/submit.py", "fetch", str(source), "--to", str(tmp_path / "shim")],
+                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert shim.returncode == 0 and (tmp_path / "shim" / "trials" / "run-0" / "summary.json").is_file(), shim.stderr

@@ -1,9 +1,9 @@
 # Claim (a), medium budget: TESAC vs SaTESAC on Crippled HalfCheetah,
 # seeds 100-104 (10 runs) of 400,000 env steps each: a quarter of the paper's per-environment budget,
 # the reference schedule, task sets and losses, the `-cpu` preset's networks. Checkpoints at 100k,
-# 200k, 300k and 400k env steps are kept; tools/reproduce.py evaluates 100k and 200k with 20
+# 200k, 300k and 400k env steps are kept; `sami-ray reproduce` evaluates 100k and 200k with 20
 # episodes per task and 400k with the protocol's 100, and reports the gap at each (the trend).
-#   python tools/reproduce.py --claim generalisation --budget medium --commit
+#   sami-ray reproduce --claim generalisation --budget medium --commit
 grid:
   base: [configs/suite/crippledhalfcheetah-cpu.yaml]
   algo.method: [tesac, satesac]

@@ -2,7 +2,7 @@
 # recurrent SAC, on Crippled HalfCheetah and HalfCheetah, seeds 100-104 (60 runs of 500,000 env steps
 # per task; configs/suite/<family>.yaml).
 # For a cluster with one GPU per trial's learner (README "Sweeps, searches and clusters"):
-#   python tools/reproduce.py --claim generalisation --budget paper --address auto
+#   sami-ray reproduce --claim generalisation --budget paper --address auto
 grid:
   base: [configs/suite/crippledhalfcheetah.yaml, configs/suite/halfcheetah.yaml]
   algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]

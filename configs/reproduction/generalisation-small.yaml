@@ -3,7 +3,7 @@
 # the 15 training tasks (6,667 per task; the reference trains 500,000 per task), with the reference's
 # update schedule (16 updates every 128 env steps), task sets, losses and hyper-parameters, and the
 # `-cpu` preset's networks (SAC 256x256, LSTM 64) and sequence-window batches.
-#   python tools/reproduce.py --claim generalisation --budget small
+#   sami-ray reproduce --claim generalisation --budget small
 grid:
   base: [configs/suite/crippledhalfcheetah-cpu.yaml]
   algo.method: [tesac, satesac]
@@ -19,4 +19,4 @@ resources:
   learner: {CPU: 0.4}
   worker: {CPU: 0.2}
 max_concurrent_trials: 2
-eval_episodes: 0   # evaluated afterwards by `sami-ray eval` (tools/reproduce.py)
+eval_episodes: 0   # evaluated afterwards by `sami-ray eval` (`sami-ray reproduce`)

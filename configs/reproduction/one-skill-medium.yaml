@@ -1,10 +1,10 @@
 # Claim (b), medium budget: TESAC vs SaTESAC on Hopper,
 # seeds 100-104 (10 runs) of 400,000 env steps each: a quarter of the paper's per-environment budget,
 # the reference schedule, task sets and losses, the `-cpu` preset's networks. Checkpoints at 100k,
-# 200k, 300k and 400k env steps are kept; tools/reproduce.py evaluates 100k and 200k with 10
+# 200k, 300k and 400k env steps are kept; `sami-ray reproduce` evaluates 100k and 200k with 10
 # episodes per task and 400k with 20 (Hopper's 47 tasks run 2,000 steps an episode: the protocol's
 # 100 would be 9.4M env steps a run), and reports the gap at each (the trend).
-#   python tools/reproduce.py --claim one-skill --budget medium --commit
+#   sami-ray reproduce --claim one-skill --budget medium --commit
 grid:
   base: [configs/suite/hopper-cpu.yaml]
   algo.method: [tesac, satesac]

@@ -1,6 +1,6 @@
 # Claim (b) at the reference scale: the four methods, PEARL and a recurrent SAC on Hopper, seeds
 # 100-104 (30 runs).
-#   python tools/reproduce.py --claim one-skill --budget paper --address auto
+#   sami-ray reproduce --claim one-skill --budget paper --address auto
 grid:
   base: [configs/suite/hopper.yaml]
   algo.method: [tesac, satesac, ccm, saccm, pearl, rnn_sac]

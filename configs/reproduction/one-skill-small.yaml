@@ -4,7 +4,7 @@
 # paper budget runs all four methods. Measured on a quiet fast 2-core host (docs/results.md): 27 minutes
 # for the ten runs; a run trained in 3-6 minutes beside another, and its evaluation (10 episodes of
 # 2,000 steps on each of 25 + 16 + 6 tasks, in lockstep) took about 1.5.
-#   python tools/reproduce.py --claim one-skill --budget small
+#   sami-ray reproduce --claim one-skill --budget small
 grid:
   base: [configs/suite/hopper-cpu.yaml]
   algo.method: [tesac, satesac]

@@ -1,5 +1,5 @@
 # Claim (d) at the reference scale: SaCCM vs TESAC on Fetch push-or-pick, seeds 100-104 (10 runs).
-#   python tools/reproduce.py --claim skills --budget paper --address auto
+#   sami-ray reproduce --claim skills --budget paper --address auto
 grid:
   base: [configs/suite/fetch.yaml]
   algo.method: [tesac, saccm]

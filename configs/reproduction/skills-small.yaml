@@ -1,7 +1,7 @@
 # Claim (d), small budget: SaCCM vs TESAC on Fetch push-or-pick (cube mass x table friction), seeds
 # 100-104 (10 runs of 100,000 env steps; the `-cpu` preset), two side by side on a 2-core machine:
 # measured 37.5 minutes on a quiet fast host, evaluations included (docs/results.md).
-#   python tools/reproduce.py --claim skills --budget small
+#   sami-ray reproduce --claim skills --budget small
 grid:
   base: [configs/suite/fetch-cpu.yaml]
   algo.method: [tesac, saccm]

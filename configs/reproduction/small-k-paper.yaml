@@ -1,6 +1,6 @@
 # Claim (c) at the reference scale: SaTESAC vs CCM with K in {8, 16, 64} on Crippled HalfCheetah,
 # seeds 100-104 (30 runs).
-#   python tools/reproduce.py --claim small-k --budget paper --address auto
+#   sami-ray reproduce --claim small-k --budget paper --address auto
 grid:
   base: [configs/suite/crippledhalfcheetah.yaml]
   algo.method: [satesac, ccm]

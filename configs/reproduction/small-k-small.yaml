@@ -1,7 +1,7 @@
 # Claim (c), small budget: SaTESAC vs CCM with K = 8 and K = 64 contrastive samples on Crippled
 # HalfCheetah, seeds 100-102 (12 runs, the same runs as the generalisation claim's otherwise), two side
 # by side on a 2-core machine: about 1 hour 15 minutes.
-#   python tools/reproduce.py --claim small-k --budget small
+#   sami-ray reproduce --claim small-k --budget small
 grid:
   base: [configs/suite/crippledhalfcheetah-cpu.yaml]
   algo.method: [satesac, ccm]

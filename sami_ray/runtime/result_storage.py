@@ -26,7 +26,7 @@ DEFAULT_RESULTS = "~/sami-ray-results"
 JOB_CONFIG_ENV = "RAY_JOB_CONFIG_JSON_ENV_VAR"
 WORKING_DIR_COPY = ("runtime_resources", "working_dir_files")
 RESULT_FILES = ("config.yaml", "tasks.yaml", "summary.json", "train.log", "exploits.jsonl", "eval")
-# the line a sweep prints first; `cluster/submit.py fetch <job id>` reads it from the job's logs
+# the line a sweep prints first; `sami-ray fetch <job id>` reads it from the job's logs
 RESULTS_LINE = "sami-ray: experiment results: "
 
 

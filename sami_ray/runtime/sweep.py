@@ -229,7 +229,7 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
 
 def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
           address: str | None = None, json_out: TextIO | None = None, reuse: Path | None = None) -> int:
-    """A grid of runs; with ``reuse`` (a folder of completed run directories, as ``tools/reproduce.py``
+    """A grid of runs; with ``reuse`` (a folder of completed run directories, as ``sami-ray reproduce``
     keeps them), a trial whose run is there is copied in, not trained."""
     if reuse is not None and not reuse.is_dir():
         raise ConfigError(f"--reuse {reuse}: not a folder (of completed run directories)")
