@@ -26,5 +26,5 @@ copies the kept runs in (``sami-ray sweep --reuse``) and trains only the missing
 Modules: ``claims`` (the claims, budgets and sweep files), ``verdicts`` (each claim's rule over the
 report's numbers), ``children`` (the project's commands and git, run as child processes), ``sitting``
 (one finished run's evaluation and kept files), ``publish`` (report, index, configs and verdict),
-``follow`` (the sweep followed to its end, resumable) and ``command`` (the subcommand's arguments).
+``running`` (the sweep followed to its end, resumable) and ``command`` (the subcommand's arguments).
 """
