@@ -1,4 +1,4 @@
-"""tools/soak_tests.py on a small selection: every run of every test counted per condition, the
+"""tools/dev/soak_tests.py on a small selection: every run of every test counted per condition, the
 burner started and stopped by the tool, exit 1 and the failure's first line when a test fails, and a
 later call continuing the same soak with only its missing runs."""
 import json
@@ -26,8 +26,8 @@ def test_the_soak_counts_passes_idle_and_loaded_and_fails_on_a_failure(tmp_path)
                      "def test_fails():\n    assert 1 == 2, 'the probe fails on purpose'\n")
     out = tmp_path / "soak.md"
     before = {p.pid for p in psutil.process_iter()}
-    command = [sys.executable, str(ROOT / "tools" / "soak_tests.py"), "--tests", str(tests), "--out", str(out)]
-    done = subprocess.run(command + ["--runs", "2"], capture_output=True, text=True, timeout=600)
+    command = [sys.executable, "-m", "tools.dev.soak_tests", "--tests", str(tests), "--out", str(out)]
+    done = subprocess.run(command + ["--runs", "2"], capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert done.returncode == 1, done.stdout + done.stderr
     table = out.read_text()
     assert _rows(table) == {"test_probe::test_passes": [" 2 / 2 (0 s) ", " 2 / 2 (0 s) "],
@@ -44,12 +44,12 @@ def test_the_soak_counts_passes_idle_and_loaded_and_fails_on_a_failure(tmp_path)
     # runs alternate; a loaded one gives Ray's workers the burner's priority, an idle one leaves Ray's default
     assert seen.read_text().split() == ["-", "0", "-", "0"]
     # a later call goes on with the same soak: one more run per condition, not three
-    more = subprocess.run(command + ["--runs", "3"], capture_output=True, text=True, timeout=600)
+    more = subprocess.run(command + ["--runs", "3"], capture_output=True, text=True, timeout=600, cwd=ROOT)
     assert more.returncode == 1 and more.stdout.count("soak: ") == 3, more.stdout + more.stderr
     assert _rows(out.read_text())["test_probe::test_passes"] == [" 3 / 3 (0 s) ", " 3 / 3 (0 s) "]
     assert "Runs so far (of 3 each): idle 3, loaded 3." in out.read_text()
     fresh = subprocess.run(command + ["--runs", "1", "--load", "idle", "--fresh"], capture_output=True, text=True,
-                           timeout=600)
+                           timeout=600, cwd=ROOT)
     assert fresh.returncode == 1 and _rows(out.read_text())["test_probe::test_fails"] == [" 0 / 1 (0 s) ", ""]
 
 

@@ -1,15 +1,11 @@
-"""tools/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
-machine never stay beside new ones (no ratio may be formed across machines); tools/bench_throughput.py
+"""tools/bench/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
+machine never stay beside new ones (no ratio may be formed across machines); tools/bench/bench_throughput.py
 refuses at start a peer that is not installed."""
 import importlib.util
-import sys
-from pathlib import Path
 
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools"))
-
-from throughput_report import merge  # noqa: E402
+from tools.bench.throughput_report import merge
 
 HERE = {"cores": 2, "cpu": "AMD EPYC", "gpu": None}
 THERE = {"cores": 2, "cpu": "Intel(R) Xeon(R) Processor @ 2.00GHz", "gpu": None}
@@ -42,7 +38,7 @@ def test_the_benchmark_refuses_a_peer_that_is_not_installed(monkeypatch, capsys)
     # Importing the tool sets a torch allocator variable for the Ray workers it starts; this keeps it
     # out of the environment of the tests that run after this one.
     monkeypatch.setenv("THP_MEM_ALLOC_ENABLE", "0")
-    import bench_throughput
+    from tools.bench import bench_throughput
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec",

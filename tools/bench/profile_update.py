@@ -1,9 +1,9 @@
 """Where one learner update's time goes: thread-CPU timings and an operator profile by category.
 
-    PYTHONPATH=. python tools/profile_update.py tesac                    # the -cpu preset's batch
-    PYTHONPATH=. python tools/profile_update.py sac --data-steps 8000    # the HalfCheetah SAC batch
+    python -m tools.bench.profile_update tesac                    # the -cpu preset's batch
+    python -m tools.bench.profile_update sac --data-steps 8000    # the HalfCheetah SAC batch
 
-One pre-made batch of random-action data (the batch shapes of ``tools/bench_throughput.py``), one torch
+One pre-made batch of random-action data (the batch shapes of ``tools/bench/bench_throughput.py``), one torch
 thread, warm-up updates first. Prints the update's time per round, the profiled operators' self CPU
 time grouped into matmuls, the LSTM, the fused Adam and the rest, the top operators, and the rates of
 the LSTM and of two matmul shapes alone, the numbers docs/performance.md's FLOP account compares against.
@@ -12,16 +12,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections import defaultdict
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import torch  # noqa: E402
+import torch
 
-from bench_configs import METHOD_PRESETS, config  # noqa: E402
-from bench_throughput import _premade_batch as premade_batch  # noqa: E402
-from benchlib import Timer  # noqa: E402
+from tools.bench.bench_configs import METHOD_PRESETS, config
+from tools.bench.bench_throughput import _premade_batch as premade_batch
+from tools.common import Timer
 
 CATEGORIES = {
     "matmul": {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::addmv", "aten::mv"},

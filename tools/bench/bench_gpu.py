@@ -1,7 +1,7 @@
 """The learner and the whole system on a CUDA GPU, in one call of at most 8 minutes.
 
-    python tools/bench_gpu.py              # on a CUDA machine: results/bench/gpu.json and gpu.md
-    python tools/bench_gpu.py --dry-run    # the same plan on the CPU with tiny batches (a test of the tool)
+    python -m tools.bench.bench_gpu              # on a CUDA machine: results/bench/gpu.json and gpu.md
+    python -m tools.bench.bench_gpu --dry-run    # the same plan on the CPU with tiny batches (a test of the tool)
 
 Measures ``Learner.update`` on one pre-made batch, for TESAC and SaTESAC, at two scales:
 
@@ -39,11 +39,11 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 
 import torch  # noqa: E402
 
-from bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, manipulation_tasks_dir  # noqa: E402
-from bench_throughput import _premade_batch as premade_batch  # noqa: E402
-from benchlib import RESULTS, ROOT, machine, machine_line, markdown_table, today, write_results  # noqa: E402
 from sami_ray import metrics as M  # noqa: E402
 from sami_ray.config import Config  # noqa: E402
+from tools.bench.bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, manipulation_tasks_dir  # noqa: E402
+from tools.bench.bench_throughput import _premade_batch as premade_batch  # noqa: E402
+from tools.common import RESULTS, ROOT, machine, machine_line, markdown_table, today, write_results  # noqa: E402
 
 METHODS = ("tesac", "satesac")
 PRECISIONS = ("fp32", "tf32", "bf16")
@@ -187,7 +187,7 @@ def markdown(rows: list[dict], m: dict, device: str, dry: bool, seconds: float) 
         [[r["scale"], r["method"], r["precision"], r["mode"], r.get("updates_per_s", ""), r.get("ms_per_update", ""),
           r.get("warmup_s", ""), r.get("env_steps_per_s", ""), r.get("error", r.get("status", ""))] for r in rows])
     return [f"# The learner on a GPU ({'DRY RUN, ' if dry else ''}device: {gpu})", "",
-            f"`tools/bench_gpu.py` on {machine_line(m)}, torch {m['torch']}, {today()}, in {seconds / 60:.1f} min. "
+            f"`tools/bench/bench_gpu.py` on {machine_line(m)}, torch {m['torch']}, {today()}, in {seconds / 60:.1f} min. "
             "Learner rows: `Learner.update` on one pre-made batch on the device (eager; compiled with "
             "inductor; compiled with CUDA graphs), fp32 with TF32 off, TF32, bf16 autocast. The system row: "
             f"`sami-ray train` on the HalfCheetah -cpu preset with the learner on the device for "

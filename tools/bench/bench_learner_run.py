@@ -1,7 +1,7 @@
 """SaTESAC against TESAC over whole runs: the learner's rate as the replay fills.
 
-    python tools/bench_learner_run.py                  # both methods, 100k env steps each (~15 min, 2 cores)
-    python tools/bench_learner_run.py --steps 40000    # shorter runs
+    python -m tools.bench.bench_learner_run                  # both methods, 100k env steps each (~15 min, 2 cores)
+    python -m tools.bench.bench_learner_run --steps 40000    # shorter runs
 
 Runs the small budget's trial (``configs/reproduction/generalisation-small.yaml``: the Crippled
 HalfCheetah ``-cpu`` preset, 16 updates every 128 env steps, one learner thread) for TESAC and then
@@ -20,10 +20,10 @@ from pathlib import Path
 
 import yaml
 
-from benchlib import RESULTS, ROOT, machine, machine_line, markdown_table, today, write_results
 from sami_ray import metrics as M
 from sami_ray.config import load_config
 from sami_ray.runtime.driver import run
+from tools.common import RESULTS, ROOT, machine, machine_line, markdown_table, today, write_results
 
 SMALL = ROOT / "configs" / "reproduction" / "generalisation-small.yaml"
 BINS = 10
@@ -92,7 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     whole = steady["satesac"] / steady["tesac"] if steady["satesac"] and steady["tesac"] else None
     m = machine()
     lines = [f"# SaTESAC against TESAC over whole runs ({machine_line(m)}, torch {m['torch']}, {today()})", "",
-             f"`tools/bench_learner_run.py --steps {args.steps}`: the small budget's trial config "
+             f"`python -m tools.bench.bench_learner_run --steps {args.steps}`: the small budget's trial config "
              "(Crippled HalfCheetah, `-cpu` preset, 16 updates every 128 env steps, one learner thread), TESAC "
              "then SaTESAC, seed 100, one at a time on the local Ray runtime. Updates per second of wall time "
              "per bin of env steps, from each run's TensorBoard log.", "",

@@ -2,7 +2,7 @@
 placement group per trial, both trials side by side) against two `sami-ray train` processes started
 together, with the same configs. Rounds are interleaved (hand, sweep, hand, sweep, ...).
 
-    python tools/bench_sweep.py [--rounds 2] [--steps 1200]
+    python -m tools.bench.bench_sweep [--rounds 2] [--steps 1200]
 
 Writes results/bench/sweep.json and results/bench/sweep.md. Wall time counts from the command's start
 to its exit (Ray's start and shutdown included), as a user sees it.
@@ -22,7 +22,8 @@ from pathlib import Path
 
 import yaml
 
-ROOT = Path(__file__).resolve().parents[1]
+from tools.common import ROOT
+
 GRID = ROOT / "configs" / "sweeps" / "smoke.yaml"
 BASE = ROOT / "configs" / "quickstart.yaml"
 OUT = ROOT / "results" / "bench"
@@ -92,7 +93,7 @@ def main() -> None:
     (OUT / "sweep.json").write_text(json.dumps(result, indent=1))
     (OUT / "sweep.md").write_text(
         f"# A 2-trial sweep against the same two runs started by hand\n\n"
-        f"`python tools/bench_sweep.py --rounds {args.rounds} --steps {args.steps}` ({result['time']}, "
+        f"`python -m tools.bench.bench_sweep --rounds {args.rounds} --steps {args.steps}` ({result['time']}, "
         f"{result['cpus']} CPUs, flags: {result['cpu_flags'] or 'n/a'}); the grid `{result['grid']}`, "
         f"{args.steps} env steps per run, interleaved rounds, wall time of the whole command.\n\n"
         f"| | wall s per round | median s |\n|---|---|---|\n"

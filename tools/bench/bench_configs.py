@@ -1,4 +1,4 @@
-"""The configs the benchmarks in tools/ measure: schedules, method presets and the manipulation batch."""
+"""The configs the benchmarks in tools/bench/ measure: schedules, method presets and the manipulation batch."""
 from __future__ import annotations
 
 import shutil
@@ -7,8 +7,8 @@ from pathlib import Path
 
 import yaml
 
-from benchlib import ROOT
 from sami_ray.config import Config, load_config
+from tools.common import ROOT
 
 # HalfCheetah: the same network sizes and batch for every system: MLP 256x256, 256 transitions per batch.
 SCHEDULES = {"utd1": ["algo.train_every=1", "algo.gradient_steps=1"],

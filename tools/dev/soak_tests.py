@@ -1,8 +1,8 @@
 """Run the process-level tests many times, on an idle machine and beside a CPU burner, and count passes.
 
-    python tools/soak_tests.py                      # up to 10 runs idle and 10 beside a burner on every core
-    python tools/soak_tests.py --stop-after 90      # start no run after 90 min; the next call goes on
-    python tools/soak_tests.py --runs 2 --load loaded -k stop_signal
+    python -m tools.dev.soak_tests                      # up to 10 runs idle and 10 beside a burner on every core
+    python -m tools.dev.soak_tests --stop-after 90      # start no run after 90 min; the next call goes on
+    python -m tools.dev.soak_tests --runs 2 --load loaded -k stop_signal
 
 The tests that start processes or Ray and wait on them (sweeps, searches, the reproduction, Ray Jobs,
 faults, resume, the CLI's signal handling) are the ones whose timing a slow or a busy machine can
@@ -35,7 +35,8 @@ import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from tools.common import ROOT
+
 # the process-level tests: pytest node ids (files or single tests)
 DETAILS_CHARS = 6000  # of a failure's report kept in soak.json
 # what a loaded run's pytest session gets in its environment (see above)

@@ -18,7 +18,7 @@ Rows (results/study_logk.json):
   estimate draws the negatives uniformly from the same task (ceiling log 2: two behaviours per task).
   ``separation`` = within-task behaviour silhouette.
 ``true_mi_nats`` is null for the learned rows (the MI of the learned embedding is unknown).
-Run: PYTHONPATH=. python tools/study_logk.py  (about 2-5 minutes on 2 cores).
+Run: python -m tools.dev.study_logk  (about 2-5 minutes on 2 cores).
 """
 from __future__ import annotations
 
@@ -34,10 +34,11 @@ from sami_ray.eval.synthetic_skills import (ContrastiveTrainer, SkillDataSpec, m
                                      to_tensors, train, within_group_silhouette)
 from sami_ray.losses.estimators import gaussian_mi, gaussian_optimal_scores, infonce_bound
 from sami_ray.types import ContrastBatch
+from tools.common import ROOT
 
 KS = (2, 4, 8, 16, 32, 64, 128, 256)
 STEPS, EVAL_DRAWS = 300, 16
-OUT = Path(__file__).resolve().parents[1] / "results"
+OUT = ROOT / "results"
 
 
 def _batch(replay, pos, neg):

@@ -15,8 +15,8 @@ policy sampling without updates) runs first and is excluded.
 
 Usage::
 
-    python tools/bench_peers.py            # quick check, prints JSON rows
-    PYTHONPATH=.:tools python -c "import bench_peers as b; \
+    python -m tools.bench.bench_peers      # quick check, prints JSON rows
+    python -c "from tools.bench import bench_peers as b; \
 print(b.bench_sb3('utd1', 2000, 1000))"
 
 Stable-Baselines3 is an optional benchmark dependency (``pip install
@@ -369,7 +369,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=_DEFAULT_THREADS)
     args = p.parse_args()
 
-    from benchlib import cpu_model
+    from tools.common import cpu_model
 
     print(json.dumps({"cpu": cpu_model(), "cpus": os.cpu_count()}), flush=True)
     for system in args.systems.split(","):

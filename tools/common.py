@@ -1,8 +1,9 @@
-"""What every benchmark in tools/ shares: the machine it ran on, timing, Ray, and writing JSON + Markdown.
+"""What the developer tools in tools/ share: the checkout, the machine they ran on, timing, Ray, and
+writing JSON + Markdown.
 
-The tools import ``sami_ray`` as an installed package (``pip install -e .`` in the checkout, or
-``PYTHONPATH=.``); they never edit ``sys.path``. Each writes its rows to ``results/bench/<name>.json``
-and a Markdown table beside it.
+``tools`` is a package run from the repository root (``python -m tools.bench.bench_throughput``), so
+that ``tools`` and ``sami_ray`` import from the checkout; no tool edits ``sys.path``. Each benchmark
+writes its rows to ``results/bench/<name>.json`` and a Markdown table beside it.
 """
 from __future__ import annotations
 

@@ -1,7 +1,7 @@
 """Memory over a long run: the driver's and the replay actor's resident memory, sampled while a real
 `sami-ray train` runs on Ray, and the longest replay `add` (snapshots are written incrementally).
 
-    python tools/bench_memory.py --minutes 30      # writes results/bench/memory.{json,md}
+    python -m tools.bench.bench_memory --minutes 30      # writes results/bench/memory.{json,md}
 
 The run is stopped with Ctrl-C (SIGINT) after ``--minutes``; it ends with a final checkpoint.
 """
@@ -19,7 +19,8 @@ from pathlib import Path
 
 import psutil
 
-ROOT = Path(__file__).resolve().parents[1]
+from tools.common import ROOT
+
 # small rings (filled within minutes, then evicting) and a snapshot every ring's worth of inserts
 OVERRIDES = [
     "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.total_env_steps=100000000",
@@ -72,7 +73,7 @@ def write(result: dict, out: Path) -> None:
     r, c = result["replay"], result["counters"]
     (out / "memory.md").write_text(f"""# Memory over a long run
 
-`python tools/bench_memory.py --minutes {result['minutes']}`: a real `sami-ray train` on Ray (Pendulum
+`python -m tools.bench.bench_memory --minutes {result['minutes']}`: a real `sami-ray train` on Ray (Pendulum
 SaTESAC, rings of 8 trajectories per task, a snapshot every ring's worth of inserts), stopped with
 Ctrl-C after **{result['minutes']} minutes** on a shared 2-core machine (other jobs were running; a
 longer run is `--minutes 30`). Resident memory sampled every {result['every_s']:.0f} s (the first sample

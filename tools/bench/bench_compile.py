@@ -1,11 +1,11 @@
 """Does a compiled learner update pay on this CPU? Eager against torch.compile (inductor, with the Python
 or the C++ wrapper), per method, with the compile time cold and from the cache.
 
-    PYTHONPATH=. python tools/bench_compile.py                       # sac, tesac, satesac; ~15-30 min
-    PYTHONPATH=. python tools/bench_compile.py --methods tesac --modes eager inductor-cpp
+    python -m tools.bench.bench_compile                       # sac, tesac, satesac; ~15-30 min
+    python -m tools.bench.bench_compile --methods tesac --modes eager inductor-cpp
 
 Each (method, mode, cache) cell runs in a fresh process on one torch thread: 8 pre-made batches of
-random-action data, cycled (the shapes of ``tools/bench_throughput.py``), the first 3 updates timed on
+random-action data, cycled (the shapes of ``tools/bench/bench_throughput.py``), the first 3 updates timed on
 the wall clock (that is where compiling happens; inductor compiles in worker processes, so thread CPU time
 would miss it), warm-up updates, then 3 rounds of thread-CPU milliseconds per update. ``cold`` starts
 from an empty inductor cache, ``warm`` from the cache the cold cell left, as a second run on the same
@@ -26,7 +26,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from benchlib import RESULTS, Timer, machine, machine_line, today, write_results
+from tools.common import RESULTS, ROOT, Timer, machine, machine_line, today, write_results
 
 # (what is compiled, inductor options): the whole ``Learner.update`` (graph breaks at every host sync and
 # optimiser step), or each network's forward on its own (``nn.Module.compile``: the losses, the masks and
@@ -86,8 +86,9 @@ def cell(method: str, mode: str, updates: int, data_steps: int) -> dict:
 
 def run_cell(method: str, mode: str, cache: Path, updates: int, data_steps: int) -> dict:
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache)}
-    done = subprocess.run([sys.executable, __file__, "--cell", method, mode, "--updates", str(updates),
-                           "--data-steps", str(data_steps)], capture_output=True, text=True, env=env)
+    done = subprocess.run([sys.executable, "-m", "tools.bench.bench_compile", "--cell", method, mode, "--updates",
+                           str(updates), "--data-steps", str(data_steps)], capture_output=True, text=True, env=env,
+                          cwd=ROOT)
     if done.returncode != 0:
         return {"method": method, "mode": mode, "error": (done.stderr.strip().splitlines() or ["?"])[-1]}
     return json.loads(done.stdout.strip().splitlines()[-1])

@@ -10,8 +10,8 @@ Measures, on the same machine and in the same process tree:
   learner-actor   the learner actor pulling batches from the replay actor (prefetch) in a real Ray run
   sami-ray-<m>    the whole system (driver, workers, replay, learner) for method m and a schedule,
                   steady state after learning starts
-  sb3-sac         stable-baselines3 SAC, same networks, batch and schedule (tools/bench_peers.py)
-  rllib-sac       RLlib SAC, same networks, batch and schedule (tools/bench_peers.py)
+  sb3-sac         stable-baselines3 SAC, same networks, batch and schedule (tools/bench/bench_peers.py)
+  rllib-sac       RLlib SAC, same networks, batch and schedule (tools/bench/bench_peers.py)
 
 Schedules: ``utd1`` (one gradient step per env step) and ``reference`` (16 every 128 env steps), both
 HalfCheetah-v5 with MLP 256x256 and batch 256; ``reference-manipulation`` is the reference code's
@@ -24,14 +24,14 @@ so that a drifting load on this shared machine does not favour either. Every tor
 
 Rows go to results/bench/throughput.json (replacing rows of the same system, schedule and method,
 keeping the others) and a Markdown table with the ratios against the targets beside it
-(tools/throughput_report.py). ``main`` runs the ``PHASES`` table in order: sampling (bare-env and
+(tools/bench/throughput_report.py). ``main`` runs the ``PHASES`` table in order: sampling (bare-env and
 rollout-worker interleaved), bare-update, Ray start (the project's own ``init_ray``), the interleaved
 learner pair, learner-actor, sami-ray-sac against its peers, the CPU presets, the manipulation batch.
-Run it from an installed checkout (``pip install -e .``) or with ``PYTHONPATH=.``.
+Run it from the repository root, as a module:
 
-    python tools/bench_throughput.py --manipulation-threads 2   # everything (~20 min on 2 cores)
-    python tools/bench_throughput.py --quick          # a smoke test of the tool (~4 min)
-    python tools/bench_throughput.py --systems bare-env,bare-update --quick
+    python -m tools.bench.bench_throughput --manipulation-threads 2   # everything (~20 min on 2 cores)
+    python -m tools.bench.bench_throughput --quick          # a smoke test of the tool (~4 min)
+    python -m tools.bench.bench_throughput --systems bare-env,bare-update --quick
 """
 from __future__ import annotations
 
@@ -50,8 +50,6 @@ os.environ.setdefault("THP_MEM_ALLOC_ENABLE", "1")
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, learner_config, manipulation_tasks_dir  # noqa: E402
-from benchlib import ROOT, Timer, emit, guarded, machine, start_ray, today  # noqa: E402
 from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.algo.policy import Policy  # noqa: E402
 from sami_ray.algo.rollout import EnvLoop  # noqa: E402
@@ -60,7 +58,9 @@ from sami_ray.config import Config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.runtime.actors import PREFETCH_BATCHES  # noqa: E402
 from sami_ray.types import LearnerBatch  # noqa: E402
-from throughput_report import write  # noqa: E402
+from tools.bench.bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, learner_config, manipulation_tasks_dir  # noqa: E402
+from tools.bench.throughput_report import write  # noqa: E402
+from tools.common import ROOT, Timer, emit, guarded, machine, start_ray, today  # noqa: E402
 
 
 def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None,
@@ -281,7 +281,7 @@ def bench_system(method: str, schedule: str, measured_steps: int, learning_start
 
 
 def bench_peer(name: str, schedule: str, steps: int, learning_starts: int, threads: int) -> dict:
-    import bench_peers
+    from tools.bench import bench_peers
 
     fn = {"sb3-sac": bench_peers.bench_sb3, "rllib-sac": bench_peers.bench_rllib}[name]
     # The peers run as their users run them: without the flush-to-zero mode that building one of our

@@ -15,7 +15,7 @@ so overhead_pct = 100 * (1 - median_c(bare_time_c / task_time_c)), which cancels
 - ``train_steps_per_s``: the task env on its train split (other masses, crippled joints, ...). That rate
   also moves with the physics (contacts, how often a walker falls and resets), so it is no overhead.
 
-    python tools/bench_envs.py [--steps 5000] [--chunks 5] [--families HalfCheetah,Fetch]
+    python -m tools.bench.bench_envs [--steps 5000] [--chunks 5] [--families HalfCheetah,Fetch]
 
 Writes results/bench/envs.json (list of rows) and results/bench/envs.md.
 """
@@ -31,8 +31,8 @@ import gymnasium as gym
 import numpy as np
 
 import sami_ray.tasks as T
-from benchlib import RESULTS, machine, machine_line, markdown_table, write_results
 from sami_ray.tasks.registry import env_id
+from tools.common import RESULTS, machine, machine_line, markdown_table, write_results
 
 
 def bare_env(fam) -> gym.Env:

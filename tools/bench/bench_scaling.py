@@ -17,8 +17,8 @@ and object-store usage over time in a longer local run.
 All raylets run on this one machine: with 2 cores, more than ~2 busy processes only share the same
 cores, so the curve shows the runtime's overhead per worker, not the speed-up of real extra nodes.
 
-    python tools/bench_scaling.py                     # 1, 2, 4 workers and a 120 s series
-    python tools/bench_scaling.py --quick             # a smoke test of the tool
+    python -m tools.bench.bench_scaling                     # 1, 2, 4 workers and a 120 s series
+    python -m tools.bench.bench_scaling --quick             # a smoke test of the tool
 """
 from __future__ import annotations
 
@@ -33,9 +33,9 @@ from pathlib import Path
 
 import ray
 
-from bench_configs import COMMON, METHOD_PRESETS
-from benchlib import RESULTS, machine, machine_line, markdown_table, start_ray, today, write_results
 from sami_ray.config import load_config
+from tools.bench.bench_configs import COMMON, METHOD_PRESETS
+from tools.common import RESULTS, machine, machine_line, markdown_table, start_ray, today, write_results
 
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 

@@ -1,0 +1,1 @@
+"""Benchmarks: throughput, scaling, memory, compile modes, the GPU learner, and their reports."""
