@@ -1,5 +1,6 @@
 """`sami-ray`: train, sweep, tune, evaluate, report, render, reproduce a claim of the paper, submit a
-command to a cluster and fetch its results, list task families, describe config fields. Parsing only; no logic: each command's module is imported when it runs."""
+command to a cluster and fetch its results, list task families, describe config fields.
+Parsing only; no logic: each command's module is imported when it runs."""
 from __future__ import annotations
 
 import argparse
