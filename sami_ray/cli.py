@@ -10,8 +10,8 @@ from pathlib import Path
 
 from sami_ray import stopping
 from sami_ray.checkpoint import CheckpointError
-from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml
 from sami_ray.command_output import json_text, stdout_for_json, train_ending
+from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml
 from sami_ray.eval.runs import EvalError
 from sami_ray.preflight import check_runnable
 from sami_ray.rundir import RunDir, resolve_run_path

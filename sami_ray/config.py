@@ -32,9 +32,9 @@ from typing import Any
 import yaml
 
 from sami_ray.config_choices import LOSS_FORMS, ContextKind, ContrastSampler
-from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, setting as _f, short
+from sami_ray.fieldspec import SIZE_MAX, ConfigError, coerce, short
+from sami_ray.fieldspec import setting as _f
 from sami_ray.presets import preset as _preset
-
 
 
 @dataclass(frozen=True)

@@ -136,7 +136,7 @@ def _check_resume_compatible(cfg: Config, env, run_dir: Path) -> None:
     build the same shapes: TESAC and SaTESAC differ in their losses only), and its network shapes are the
     ones this config builds (else the learner could not load its weights); else a one-line error naming
     the changed fields."""
-    from sami_ray.checkpoint import list_checkpoints, newest_readable, network_shapes
+    from sami_ray.checkpoint import list_checkpoints, network_shapes, newest_readable
 
     found = newest_readable(run_dir)
     if found is None:

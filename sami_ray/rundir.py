@@ -97,7 +97,7 @@ class RunDir:
         return fd
 
     @classmethod
-    def create(cls, cfg: Config) -> "RunDir":
+    def create(cls, cfg: Config) -> RunDir:
         """Makes and locks a new run directory and writes its config; ``cfg`` has passed
         :func:`~sami_ray.preflight.check_runnable` (the caller that starts the run calls it)."""
         name = cfg.log.name or default_name(cfg)
@@ -114,7 +114,7 @@ class RunDir:
         return cls(path, fd)
 
     @classmethod
-    def resume(cls, path: Path) -> "RunDir":
+    def resume(cls, path: Path) -> RunDir:
         """Takes over a stopped or crashed run: its lock, then crash leftovers cleaned and unreadable newest
         checkpoints set aside. That the config can run on it is :func:`~sami_ray.preflight.check_runnable`'s
         check with ``resume``, made by the caller before."""

@@ -19,7 +19,7 @@ import os
 import signal
 import sys
 import threading
-from typing import Callable, Iterator
+from collections.abc import Callable, Iterator
 
 EXIT_CODE = 130  # as a shell reports a command ended by Ctrl-C
 SIGNALS = (signal.SIGTERM, signal.SIGINT)

@@ -1,4 +1,6 @@
 """Small builders shared by tests: synthetic trajectories and tiny specs."""
+import subprocess
+
 import numpy as np
 
 from sami_ray.config import Config, config_from_dict
@@ -67,7 +69,6 @@ def poison_critic(run_dir) -> dict:
 
 def sami(*args: str, cwd, timeout: float = 600) -> "subprocess.CompletedProcess":
     """``sami-ray *args`` as a user runs it: its own process, output captured."""
-    import subprocess
     import sys
 
     return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True, text=True,

@@ -5,7 +5,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from helpers import as_foreground_job, exit_and_stderr, sami, wait_for
 
 ROOT = Path(__file__).resolve().parents[1]

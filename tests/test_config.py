@@ -1,7 +1,14 @@
 import pytest
 
-from sami_ray.config import (Config, ConfigError, contrast_sampler, contrast_weight_rule, load_config,
-                             to_yaml, uses_encoder)
+from sami_ray.config import (
+    Config,
+    ConfigError,
+    contrast_sampler,
+    contrast_weight_rule,
+    load_config,
+    to_yaml,
+    uses_encoder,
+)
 
 
 def test_defaults_are_the_reference_hyper_parameters():
@@ -68,10 +75,9 @@ def test_a_method_is_a_combination_of_parts(method, encoder, sampler, rule):
 
 def test_every_method_names_an_encoder_and_input_rows_that_exist():
     from sami_ray import config
-    from sami_ray.inputs import INPUT_KINDS
-
     from sami_ray.algo.contexts import CONTEXTS
     from sami_ray.config_choices import ContextKind
+    from sami_ray.inputs import INPUT_KINDS
 
     kinds = {parts.context for parts in config.METHOD_PARTS.values()}
     assert kinds == set(ContextKind) == set(CONTEXTS)          # every kind is used and has its class

@@ -10,11 +10,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from helpers import make_replay, make_traj
+
 from sami_ray.replay import replay_files
-from sami_ray.replay.replay_files import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
+from sami_ray.replay.replay_files import TrajectoryLog
 
 ROOT = Path(__file__).resolve().parents[1]
 

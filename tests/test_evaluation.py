@@ -8,8 +8,8 @@ import sys
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-
 from helpers import exit_and_stderr
+
 from sami_ray.cli import main
 
 PENDULUM_MIN_STEP_REWARD = -(np.pi ** 2 + 0.1 * 8 ** 2 + 0.001 * 2 ** 2)  # Pendulum-v1's worst step
@@ -247,7 +247,6 @@ def test_a_stopped_evaluation_exits_130_writes_nothing_and_leaves_no_process(pen
     import signal
 
     import psutil
-
     from helpers import wait_for
 
     run_dir = tmp_path / "run"

@@ -6,7 +6,6 @@ import sys
 from pathlib import Path
 
 import pytest
-
 from listening import check_against_readme, readme_statement
 
 ROOT = Path(__file__).resolve().parents[1]

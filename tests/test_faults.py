@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 import ray
-
 from helpers import poison_critic
+
 from sami_ray.config import load_config
 from sami_ray.replay.replay_files import PIN_FILE
 
@@ -164,8 +164,8 @@ def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
 def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session, tmp_path):
     import torch
 
-    from sami_ray.runtime.driver import run
     from sami_ray.rundir import RunDir
+    from sami_ray.runtime.driver import run
 
     first = run_cfg(tiny(tmp_path, "nan", steps=600, workers=1))
     run_dir = tmp_path / "nan"

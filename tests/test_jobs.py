@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-
 from helpers import wait_for
 from listening import check_against_readme, listening
 from ray_head import ROOT, LoopbackHead, can_unshare, loopback_head  # noqa: F401  (fixture)

@@ -3,9 +3,8 @@ import copy
 
 import numpy as np
 import torch
+from helpers import make_replay, make_traj, tiny_env
 
-from helpers import make_replay, make_traj
-from helpers import tiny_env
 from sami_ray.algo.learner import Learner
 from sami_ray.config import load_config
 

@@ -5,8 +5,8 @@ import subprocess
 import sys
 
 import pytest
-
 from helpers import poison_critic
+
 from sami_ray.config import load_config
 from sami_ray.runtime.schedule import MAX_UPDATES_PER_CALL, Schedule
 

@@ -14,7 +14,6 @@ from pathlib import Path
 import pytest
 import ray
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
 from test_faults import assert_complete_and_lossless, tiny
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -19,6 +19,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).parent))
 from helpers import tiny_env  # noqa: E402
+
 from sami_ray.algo.learner import Learner  # noqa: E402
 from sami_ray.config import METHODS, encoder_hidden, load_config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402

@@ -79,6 +79,7 @@ def test_the_lock_header_and_contributing_give_the_same_regeneration_command(loc
 
 def test_ray_jobs_install_the_runtime_lock_and_the_torch_pin():
     from ray._private.runtime_env.validation import parse_and_validate_pip
+
     from sami_ray.runtime import jobs
 
     pip = jobs.runtime_env(ROOT, requirements=True)["pip"]

@@ -5,8 +5,8 @@ import torch
 
 from sami_ray.algo.learner import Learner
 from sami_ray.algo.policy import Policy
-from sami_ray.config import load_config
 from sami_ray.algo.task_envs import probe_env
+from sami_ray.config import load_config
 
 
 def _policy(method: str) -> Policy:

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from helpers import exit_and_stderr
+
 from sami_ray.config import METHODS, ConfigError, load_config, preset_values, read_yaml, to_dict
 from sami_ray.presets import preset_names
 from sami_ray.tasks.families import missing_extra
@@ -42,8 +42,13 @@ def test_every_run_config_resolves_as_before(rel):
 
 
 def _trial_configs(path: Path) -> list:
-    from sami_ray.runtime.experiment import (check_all, grid_combinations, read_search_file, read_sweep_file,
-                                             search_combinations)
+    from sami_ray.runtime.experiment import (
+        check_all,
+        grid_combinations,
+        read_search_file,
+        read_sweep_file,
+        search_combinations,
+    )
     from sami_ray.runtime.sweep import load_bases
 
     search = "space" in yaml.safe_load(path.read_text())
@@ -140,8 +145,13 @@ def test_the_train_command_takes_a_preset(tmp_path, capsys):
 
 
 def _trials(text: str, tmp_path: Path, preset: str | None = None) -> list:
-    from sami_ray.runtime.experiment import (check_all, grid_combinations, read_search_file, read_sweep_file,
-                                             search_combinations)
+    from sami_ray.runtime.experiment import (
+        check_all,
+        grid_combinations,
+        read_search_file,
+        read_sweep_file,
+        search_combinations,
+    )
     from sami_ray.runtime.sweep import load_bases
 
     path = tmp_path / "experiment.yaml"

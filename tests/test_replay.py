@@ -1,6 +1,5 @@
 import numpy as np
 import pytest
-
 from helpers import make_replay, make_traj
 
 

@@ -12,8 +12,8 @@ import yaml
 from PIL import Image
 
 from sami_ray.eval import plots, report, stats
-from sami_ray.eval.runs import EvalError
 from sami_ray.eval.figures import heatmap_grid
+from sami_ray.eval.runs import EvalError
 
 
 def fixed_episodes() -> pd.DataFrame:

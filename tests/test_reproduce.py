@@ -157,7 +157,6 @@ def _stop_after_first_report(command: list[str], out: Path, cwd: Path) -> str:
     import signal
 
     import psutil
-
     from helpers import wait_for
 
     with open(cwd / "stderr.txt", "w") as err:

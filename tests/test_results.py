@@ -10,8 +10,16 @@ import pytest
 
 from sami_ray import cli
 from sami_ray.config import ConfigError, load_config
-from sami_ray.runtime.result_storage import (JOB_CONFIG_ENV, RESULTS_LINE, ResultsError, download_results, in_ray_job,
-                                      job_log_root, job_submission_id, results_from_logs)
+from sami_ray.runtime.result_storage import (
+    JOB_CONFIG_ENV,
+    RESULTS_LINE,
+    ResultsError,
+    download_results,
+    in_ray_job,
+    job_log_root,
+    job_submission_id,
+    results_from_logs,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 JOB = {JOB_CONFIG_ENV: json.dumps({"runtime_env": {}, "metadata": {"job_submission_id": "raysubmit_abc"}})}

@@ -22,8 +22,8 @@ KEYS = ("env_steps", "episodes", "updates", "version", "acknowledged")
 
 @pytest.mark.timeout(400)
 def test_stop_and_resume_reproduces_the_uninterrupted_counters(ray_session, tmp_path):
-    from sami_ray.runtime.driver import run
     from sami_ray.rundir import RunDir
+    from sami_ray.runtime.driver import run
 
     full = run(load_config(None, DETERMINISTIC + ["algo.total_env_steps=2400", f"log.root={tmp_path}",
                                                   "log.name=full"]), eval_episodes=0)
@@ -77,8 +77,9 @@ def test_resume_after_kill_9_of_the_process_group_keeps_only_what_the_checkpoint
     import signal
 
     from helpers import wait_for
-    from sami_ray.runtime.driver import run
+
     from sami_ray.rundir import RunDir
+    from sami_ray.runtime.driver import run
 
     overrides = DETERMINISTIC + ["algo.total_env_steps=4000", "log.checkpoint_every=800", f"log.root={tmp_path}",
                                  "log.name=killed"]
@@ -107,8 +108,8 @@ def test_a_resume_whose_replay_lost_what_the_checkpoint_covers_learns_from_new_e
     import shutil
 
     from sami_ray.checkpoint import list_checkpoints
-    from sami_ray.runtime.driver import run
     from sami_ray.rundir import RunDir
+    from sami_ray.runtime.driver import run
 
     base = DETERMINISTIC + ["runtime.backend=inprocess", f"log.root={tmp_path}", "log.name=emptied"]
     first = run(load_config(None, base + ["algo.total_env_steps=1200"]), eval_episodes=0)

@@ -1,7 +1,7 @@
 """The contrastive samplers of CCM (`env_diff`) and SaCCM (`half`) on hand-built storages."""
 import numpy as np
-
 from helpers import make_traj
+
 from sami_ray.replay.samplers import sample_env_diff, sample_half
 from sami_ray.replay.storage import TrajectoryStorage
 

@@ -11,8 +11,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 import yaml
-
 from helpers import as_foreground_job, wait_for
+
 from sami_ray.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -12,8 +12,8 @@ import json
 import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "results" / "bench"
@@ -53,7 +53,7 @@ class Timer:
     def __init__(self, cpu_clock: Callable[[], float] = time.thread_time):
         self.cpu_clock, self.wall, self.cpu = cpu_clock, 0.0, 0.0
 
-    def __enter__(self) -> "Timer":
+    def __enter__(self) -> Timer:
         self._t, self._c = time.perf_counter(), self.cpu_clock()
         return self
 

@@ -109,7 +109,7 @@ class Learner:
             region.enter_context(torch.backends.mkldnn.flags(enabled=False))
         return region
 
-    def to(self, device: torch.device) -> "Learner":
+    def to(self, device: torch.device) -> Learner:
         for m in self._modules().values():
             m.to(device)
         self.log_alpha.data = self.log_alpha.data.to(device)

@@ -1,7 +1,7 @@
 """Optimiser steps and target averaging, shared by the learner and the contrastive-only trainer."""
 from __future__ import annotations
 
-from typing import Iterable
+from collections.abc import Iterable
 
 import torch
 from torch import nn

@@ -38,7 +38,7 @@ class Policy:
         self._actor_operands = self.context.acting_operands(self.actor)
 
     @classmethod
-    def from_learner(cls, learner) -> "Policy":
+    def from_learner(cls, learner) -> Policy:
         """A policy acting with ``learner``'s current weights (a ``sami_ray.algo.learner.Learner``)."""
         policy = cls(learner.cfg, learner.env)
         policy.load_weights(learner.version, learner.acting_weights())

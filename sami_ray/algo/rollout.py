@@ -9,10 +9,9 @@ trajectory is stamped with the oldest weight version that acted in it. An enviro
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Callable
-
 import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import gymnasium as gym
 import numpy as np

@@ -17,9 +17,10 @@ from __future__ import annotations
 import contextlib
 import zlib
 from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from itertools import islice
-from typing import Any, Callable, Iterable, Iterator, Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np

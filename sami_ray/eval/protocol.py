@@ -4,8 +4,8 @@ rows and summaries in ``<run>/eval/<checkpoint>/``. ``sami-ray eval`` and a trai
 evaluation both come here."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from tqdm import tqdm
 

@@ -77,7 +77,6 @@ def annotate(frame: np.ndarray, text: str, size: tuple[int, int]) -> np.ndarray:
 def tile(frames: list[np.ndarray], size: tuple[int, int]) -> np.ndarray:
     """Frames of equal tile size laid out in a near-square grid on a ``size`` (w, h) black canvas."""
     cols = math.ceil(math.sqrt(len(frames)))
-    rows = math.ceil(len(frames) / cols)
     canvas = np.zeros((size[1], size[0], 3), np.uint8)
     th, tw = frames[0].shape[:2]
     for i, f in enumerate(frames):

@@ -83,7 +83,7 @@ def rliable_estimates(per_task, splits: list[str], reps: int, pairs=PAIRS) -> tu
 
 
 def _table_md(table: dict, splits: list[str], score: str) -> list[str]:
-    lines = [f"| method | " + " | ".join(splits) + " |", "|---|" + "---|" * len(splits)]
+    lines = ["| method | " + " | ".join(splits) + " |", "|---|" + "---|" * len(splits)]
     for method, cells in table.items():
         seeds = max(c.n for c in cells.values())
         lines.append(f"| {label(method)} ({seeds} seed{'s' if seeds > 1 else ''}) | "

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from sami_ray.algo.task_envs import EnvSpec, probe_env
-from sami_ray.checkpoint import CheckpointError, PREFIX, list_checkpoints, load_checkpoint
+from sami_ray.checkpoint import PREFIX, CheckpointError, list_checkpoints, load_checkpoint
 from sami_ray.config import Config, ConfigError, load_config
 
 Weights = dict[str, dict[str, np.ndarray]]

@@ -29,8 +29,12 @@ import torch
 
 from sami_ray.algo.optim import adam, optimiser_step, polyak_
 from sami_ray.config import config_from_dict
-from sami_ray.losses.contrastive import (contrastive_embeddings, contrastive_weight, encoder_contrastive_loss,
-                                         infonce_loss)
+from sami_ray.losses.contrastive import (
+    contrastive_embeddings,
+    contrastive_weight,
+    encoder_contrastive_loss,
+    infonce_loss,
+)
 from sami_ray.models.encoder import ContextEncoder
 from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.types import ContrastBatch, EnvSpec, SequenceBatch, Trajectory

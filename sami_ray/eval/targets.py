@@ -15,8 +15,7 @@ from sami_ray.config import Config, terminate_when_unhealthy
 from sami_ray.tasks.env import task_set_env
 from sami_ray.tasks.families import get_family
 from sami_ray.tasks.features import TaskError
-from sami_ray.tasks.tasksets import (RUN_TASKS_FILE, Task, TaskSet, load_task_sets, parse_task_sets,
-                                     read_task_document)
+from sami_ray.tasks.tasksets import RUN_TASKS_FILE, Task, TaskSet, load_task_sets, parse_task_sets, read_task_document
 
 SWEEP_PREFIX = "sweep:"
 

@@ -16,7 +16,7 @@ The paper's estimators are these losses over the draws of ``sami_ray.replay.samp
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from sami_ray.replay.samplers import ContrastSampler, sample_contrast, window_starts
-from sami_ray.replay.storage import TrajectoryStorage, trajectory_bytes
 from sami_ray.config import Config, contrast_negatives, contrast_sampler, encoder_hidden, method_parts
 from sami_ray.inputs import encoder_inputs, uses_previous_obs, uses_previous_reward
+from sami_ray.replay.samplers import ContrastSampler, sample_contrast, window_starts
+from sami_ray.replay.storage import TrajectoryStorage, trajectory_bytes
 from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch, SequenceBatch, Trajectory
 
 

@@ -26,8 +26,8 @@ import json
 import logging
 import os
 import re
+from collections.abc import Iterator
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -95,7 +95,7 @@ def fsync_dir(path: Path) -> None:
 class SnapshotWriter:
     """One snapshot, written a chunk at a time (off the insert path's critical cost) and then committed."""
 
-    def __init__(self, owner: "TrajectoryLog", number: int, inserted: int):
+    def __init__(self, owner: TrajectoryLog, number: int, inserted: int):
         self.owner, self.number, self.inserted = owner, number, inserted
         self.final = owner.path("snapshot", number)
         self.tmp = self.final.with_suffix(".arrow.tmp")

@@ -3,8 +3,8 @@ directly). No Ray: how batches and trajectories travel is the caller's business.
 from __future__ import annotations
 
 import uuid
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import torch

@@ -15,10 +15,11 @@ import torch
 
 from sami_ray.config import Config
 from sami_ray.replay.buffer import TrajectoryReplay
-from sami_ray.replay.replay_files import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
+from sami_ray.replay.replay_files import TrajectoryLog
 from sami_ray.runtime.actor_logic import LearnerPart, RolloutPart
 from sami_ray.stopping import guard_swallowed_stops
+from sami_ray.types import EnvSpec
 
 # Batches per replay round trip: the fetch (submit, get) costs ~0.3 ms, ~3% of a small SAC update.
 PREFETCH_BATCHES = 4

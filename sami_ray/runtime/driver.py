@@ -13,24 +13,30 @@ import atexit
 import contextlib
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import ray
 from ray._private import ray_constants
 from ray._private import utils as ray_utils
-from ray.exceptions import (ActorUnavailableError, GetTimeoutError, NodeDiedError, ObjectLostError,
-                            RayActorError, WorkerCrashedError)
+from ray.exceptions import (
+    ActorUnavailableError,
+    GetTimeoutError,
+    NodeDiedError,
+    ObjectLostError,
+    RayActorError,
+    WorkerCrashedError,
+)
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
 from sami_ray import stopping
 from sami_ray.algo.task_envs import EnvSpec
 from sami_ray.config import Config, learner_resources
+from sami_ray.rundir import RunDir
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.dispatch import TrainingStopped
 from sami_ray.runtime.session import OnCheckpoint, run_session
-from sami_ray.rundir import RunDir
 
 # Where each actor goes, for a caller that runs the driver inside something else (a Tune trial):
 # (role, index) -> Ray actor options, e.g. a placement-group bundle.
@@ -46,8 +52,8 @@ WORKER_SETUP_HOOK = f"{stopping.__name__}.{stopping.guard_swallowed_stops.__name
 
 @dataclass
 class Actors:
-    replay: "ray.actor.ActorHandle"
-    learner: "ray.actor.ActorHandle"
+    replay: ray.actor.ActorHandle
+    learner: ray.actor.ActorHandle
     workers: list
 
 

@@ -6,11 +6,10 @@ import argparse
 import dataclasses
 from pathlib import Path
 
-from sami_ray.config import EVAL_WIDTH_MAX as WIDTH_MAX
 from sami_ray.command_output import eval_ending, json_text, stdout_for_json
+from sami_ray.config import EVAL_WIDTH_MAX as WIDTH_MAX
 from sami_ray.eval.runs import EvalError, Run, open_run, resolve_checkpoint
-from sami_ray.eval.targets import (SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target,
-                                   task_file_target)
+from sami_ray.eval.targets import SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target, task_file_target
 from sami_ray.tasks.tasksets import TaskSet
 
 

@@ -11,7 +11,6 @@ from __future__ import annotations
 import ray
 from tqdm import tqdm
 
-from sami_ray.types import EnvSpec
 from sami_ray.algo.policy import Policy
 from sami_ray.config import Config
 from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner
@@ -20,6 +19,7 @@ from sami_ray.eval.runs import Weights
 from sami_ray.eval.targets import make_target_env
 from sami_ray.runtime.actors import setup_actor_process
 from sami_ray.tasks.tasksets import TaskSet
+from sami_ray.types import EnvSpec
 
 CHUNKS_PER_WORKER = 8   # enough chunks to balance uneven episode lengths (early success ends Fetch)
 AHEAD = 2               # chunks in flight per worker: the next is queued while one runs

@@ -14,11 +14,11 @@ import torch
 from sami_ray.algo.task_envs import EnvSpec
 from sami_ray.config import Config
 from sami_ray.replay.buffer import TrajectoryReplay
-from sami_ray.replay.replay_files import TrajectoryLog
 from sami_ray.replay.durable_replay import DurableReplay
+from sami_ray.replay.replay_files import TrajectoryLog
+from sami_ray.rundir import RunDir
 from sami_ray.runtime.actor_logic import LearnerPart, RolloutPart
 from sami_ray.runtime.session import OnCheckpoint, run_session
-from sami_ray.rundir import RunDir
 
 
 class Done:

@@ -10,18 +10,18 @@ still give them.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
-from typing import Callable
 
 from sami_ray.algo.task_envs import EnvSpec, probe_env
 from sami_ray.checkpoint import load_checkpoint, save_checkpoint
 from sami_ray.config import Config, to_yaml
 from sami_ray.eval.protocol import evaluate_final
+from sami_ray.rundir import RunDir
 from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
 from sami_ray.runtime.reporter import Reporter
 from sami_ray.runtime.schedule import Schedule, worker_chunk
-from sami_ray.rundir import RunDir
 from sami_ray.tasks.tasksets import freeze_task_sets
 
 log = logging.getLogger("sami_ray")

@@ -22,15 +22,37 @@ import ray
 from ray import tune
 
 from sami_ray import stopping
-from sami_ray.config import (Config, ConfigError, config_from_dict, merge_overrides, preset_values,
-                             read_config_data, read_yaml)
+from sami_ray.config import (
+    Config,
+    ConfigError,
+    config_from_dict,
+    merge_overrides,
+    preset_values,
+    read_config_data,
+    read_yaml,
+)
 from sami_ray.rundir import read_summary
 from sami_ray.runtime.driver import init_ray, shutdown_ray
-from sami_ray.runtime.experiment import (ExperimentFile, axis_bases, check_all, grid_combinations,
-                                         read_search_file, read_sweep_file, search_combinations, validate_trial)
+from sami_ray.runtime.experiment import (
+    ExperimentFile,
+    axis_bases,
+    check_all,
+    grid_combinations,
+    read_search_file,
+    read_sweep_file,
+    search_combinations,
+    validate_trial,
+)
 from sami_ray.runtime.index import IndexCallback, print_ending
-from sami_ray.runtime.result_storage import (RESULTS_LINE, experiment_uri, filesystem, in_ray_job, job_log_root,
-                                      job_submission_id, write_bytes)
+from sami_ray.runtime.result_storage import (
+    RESULTS_LINE,
+    experiment_uri,
+    filesystem,
+    in_ray_job,
+    job_log_root,
+    job_submission_id,
+    write_bytes,
+)
 from sami_ray.runtime.trial import BASE_AXIS, train_trial, trial_resources
 
 log = logging.getLogger("sami_ray")
@@ -97,8 +119,8 @@ def _searcher(exp: ExperimentFile):
     if exp.searcher != "optuna":
         return None
     try:
-        from ray.tune.search.optuna import OptunaSearch
         import optuna  # noqa: F401
+        from ray.tune.search.optuna import OptunaSearch
     except ImportError:
         raise ConfigError(f"{exp.path}: searcher=optuna needs the tune extra: pip install '.[tune]'") from None
     return OptunaSearch()

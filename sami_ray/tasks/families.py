@@ -14,14 +14,24 @@ Walker, Ant) and 5 (Humanoid), contact costs as gymnasium. Ant keeps gymnasium's
 from __future__ import annotations
 
 import importlib.util
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 import gymnasium as gym
 
-from sami_ray.tasks.features import (ContextFeature, TaskError, attribute_scale, body_mass_absolute,
-                                     contact_friction, cripple, damping_scale, leg_damping_scale,
-                                     leg_mass_scale, mass_scale)
+from sami_ray.tasks.features import (
+    ContextFeature,
+    TaskError,
+    attribute_scale,
+    body_mass_absolute,
+    contact_friction,
+    cripple,
+    damping_scale,
+    leg_damping_scale,
+    leg_mass_scale,
+    mass_scale,
+)
 
 
 @dataclass(frozen=True)

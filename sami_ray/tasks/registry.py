@@ -12,7 +12,7 @@ def env_id(family: str) -> str:
 
 def register_envs() -> None:
     """``gymnasium.make("sami/HalfCheetah-v0", split="extreme")`` works after ``import sami_ray.tasks``."""
-    for name, fam in FAMILIES.items():
+    for name in FAMILIES:
         if env_id(name) in gym.registry:
             continue
         # TimeLimit is applied by make_task_env itself, so the spec carries no max_episode_steps.

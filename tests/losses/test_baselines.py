@@ -14,6 +14,7 @@ import copy
 import numpy as np
 import pytest
 import torch
+from test_learner_step import _adam_step, _adam_update, _windows
 from torch.distributions import Normal, kl_divergence
 
 from sami_ray.algo.learner import Learner
@@ -26,8 +27,6 @@ from sami_ray.losses.latent import kl_to_standard_normal
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models import GaussianFactorEncoder
 from sami_ray.replay.buffer import TrajectoryReplay
-
-from test_learner_step import _adam_step, _adam_update, _windows
 
 EPISODE, STRIDE = 24, 4
 

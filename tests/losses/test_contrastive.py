@@ -6,13 +6,18 @@ import math
 import numpy as np
 import pytest
 import torch
+from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
 
 from sami_ray.algo.optim import optimiser_step
-from sami_ray.losses.contrastive import (LOSS_FORMS, contrastive_weight, infonce_estimate, infonce_loss,
-                                         nce_loss, similarity)
+from sami_ray.losses.contrastive import (
+    LOSS_FORMS,
+    contrastive_weight,
+    infonce_estimate,
+    infonce_loss,
+    nce_loss,
+    similarity,
+)
 from sami_ray.models.encoder import ContextEncoder
-
-from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
 
 
 # ---- independent numpy references (float64, explicit loops where cheap) --------------------------

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from sami_ray.losses.estimators import (gaussian_mi, gaussian_optimal_scores, infonce_bound, infonce_terms)
+from sami_ray.losses.estimators import gaussian_mi, gaussian_optimal_scores, infonce_bound, infonce_terms
 
 KS = (2, 4, 16, 64, 256)
 

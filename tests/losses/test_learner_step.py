@@ -13,6 +13,7 @@ import copy
 import numpy as np
 import pytest
 import torch
+from _learner_fixtures import DATA, ENV, learner_and_batch, tensors, tiny_config
 from torch import nn
 
 from sami_ray.algo.learner import Learner
@@ -20,8 +21,6 @@ from sami_ray.eval.synthetic_skills import make_replay, make_skill_data
 from sami_ray.losses.contrastive import LOSS_FORMS
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
 from sami_ray.models.actor import TanhGaussianActor
-
-from _learner_fixtures import DATA, ENV, learner_and_batch, tensors, tiny_config
 
 
 def _adam_step(params, loss, state, lr):

@@ -4,11 +4,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
 
 from sami_ray.algo.optim import optimiser_step
 from sami_ray.losses.sac import actor_loss, alpha_loss, critic_loss, td_target
-
-from _learner_fixtures import grads, is_zero, learner_and_batch, sac_losses, snapshot, tensors, zero_grads
 
 
 def t(x):

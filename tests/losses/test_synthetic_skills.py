@@ -24,8 +24,16 @@ import numpy as np
 import pytest
 import torch
 
-from sami_ray.eval.synthetic_skills import (ContrastiveTrainer, SkillDataSpec, make_replay, make_skill_data,
-                                     nearest_centroid_accuracy, silhouette, train, within_group_silhouette)
+from sami_ray.eval.synthetic_skills import (
+    ContrastiveTrainer,
+    SkillDataSpec,
+    make_replay,
+    make_skill_data,
+    nearest_centroid_accuracy,
+    silhouette,
+    train,
+    within_group_silhouette,
+)
 
 METHODS = {"sance": ("one", "nce", "return_gap"), "ccm": ("env_diff", "infonce", "constant")}
 

@@ -12,7 +12,8 @@ from sami_ray.tasks.env import TaskEnv
 from sami_ray.tasks.tasksets import parse_task_sets
 
 from .fetch_scripts import strike
-from .panda_scripts import push as panda_push, run as panda_run
+from .panda_scripts import push as panda_push
+from .panda_scripts import run as panda_run
 
 SCALES = [0.3, 0.75, 1.0, 1.6, 2.5]
 MUJOCO_SCALED = ["HalfCheetah", "Hopper", "Walker", "SlimHumanoid", "HumanoidStandup"]

@@ -6,7 +6,6 @@ import mujoco
 import numpy as np
 import pytest
 
-import sami_ray.tasks as T
 from sami_ray.tasks import make_task_env
 
 from .fetch_scripts import pick_and_lift, slow_push, strike
@@ -44,7 +43,7 @@ def test_goal_on_table_reward_and_termination():
 def test_episode_is_50_steps():
     env = make_task_env("Fetch", "moderate")
     env.reset(seed=0)
-    for t in range(50):
+    for t in range(50):  # noqa: B007  (the last t is asserted below)
         _, _, term, trunc, _ = env.step(np.zeros(4, dtype=np.float32))
         assert not term
     assert trunc and t == 49

@@ -45,7 +45,6 @@ CHECKED_LOSSES = ("critic", "actor", "alpha", "contrastive")
 def cell(method: str, mode: str, updates: int, data_steps: int) -> dict:
     """One cell, in this process: compile time, CPU ms per update, the first updates' losses."""
     import torch
-
     from bench_configs import config
     from bench_throughput import _premade_batches
 

@@ -122,7 +122,7 @@ def main(argv=None) -> list[dict]:
     args = ap.parse_args(argv)
     import mujoco
     info = {**machine(), "gymnasium": gym.__version__, "mujoco": mujoco.__version__}
-    date = dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds")
+    date = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     rows = []
     tmp = Path(tempfile.mkdtemp()) / "default.yaml"
     for name in args.families.split(","):

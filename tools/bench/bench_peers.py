@@ -32,9 +32,9 @@ _DEFAULT_THREADS = int(os.environ.get("BENCH_THREADS", "2"))
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, str(_DEFAULT_THREADS))
 
-import json
-import time
-from typing import Any
+import json  # noqa: E402
+import time  # noqa: E402
+from typing import Any  # noqa: E402
 
 ENV_ID = "HalfCheetah-v5"
 HIDDEN = [256, 256]
@@ -93,7 +93,8 @@ def bench_sb3(schedule: str = "utd1", steps: int | None = None,
     """
     import gymnasium as gym
     import torch
-    from stable_baselines3 import SAC, __version__ as sb3_version
+    from stable_baselines3 import SAC
+    from stable_baselines3 import __version__ as sb3_version
 
     every, grads = _check_schedule(schedule)
     steps = DEFAULT_STEPS[schedule] if steps is None else int(steps)

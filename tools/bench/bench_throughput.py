@@ -58,7 +58,13 @@ from sami_ray.config import Config  # noqa: E402
 from sami_ray.replay.buffer import TrajectoryReplay  # noqa: E402
 from sami_ray.runtime.actors import PREFETCH_BATCHES  # noqa: E402
 from sami_ray.types import LearnerBatch  # noqa: E402
-from tools.bench.bench_configs import MANIPULATION_DATA_STEPS, SAC_DATA_STEPS, config, learner_config, manipulation_tasks_dir  # noqa: E402
+from tools.bench.bench_configs import (  # noqa: E402
+    MANIPULATION_DATA_STEPS,
+    SAC_DATA_STEPS,
+    config,
+    learner_config,
+    manipulation_tasks_dir,
+)
 from tools.bench.throughput_report import write  # noqa: E402
 from tools.common import ROOT, Timer, emit, guarded, machine, start_ray, today  # noqa: E402
 
@@ -408,8 +414,10 @@ def phase_sac_against_peers(b: Bench) -> None:
         return
     for schedule in ("utd1", "reference"):
         steps, ours, sb3 = b.system_steps(schedule), [], []
-        measure = {"sb3-sac": (sb3, lambda: guarded(bench_peer, "sb3-sac", schedule, steps, STARTS, b.threads)),
-                   "sami-ray": (ours, lambda: guarded(bench_system, "sac", schedule, steps, STARTS, b.threads))}
+        measure = {"sb3-sac": (sb3, lambda schedule=schedule, steps=steps: guarded(bench_peer, "sb3-sac", schedule, steps,
+                                                                               STARTS, b.threads)),
+                   "sami-ray": (ours, lambda schedule=schedule, steps=steps: guarded(bench_system, "sac", schedule, steps,
+                                                                                 STARTS, b.threads))}
         for system in ("sb3-sac", "sami-ray", "sami-ray", "sb3-sac"):
             if b.wants(system):
                 rows, measured = measure[system]

@@ -55,7 +55,7 @@ def lstm_rates(lstm: torch.nn.LSTM, sequences: int, steps: int, n: int = 200) ->
     mac = 4 * lstm.hidden_size * (lstm.input_size + lstm.hidden_size) * sequences * steps
     out = {}
     for label, passes in (("forward", 1), ("forward_backward", 3)):
-        def step():
+        def step(passes=passes):
             if passes == 1:
                 with torch.no_grad():
                     lstm(x)

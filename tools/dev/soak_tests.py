@@ -57,7 +57,7 @@ class Burner:
     def __init__(self, cores: int):
         self.procs = [multiprocessing.Process(target=_burn, daemon=True) for _ in range(cores)]
 
-    def __enter__(self) -> "Burner":
+    def __enter__(self) -> Burner:
         for p in self.procs:
             p.start()
         return self

@@ -30,8 +30,16 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from sami_ray.eval.synthetic_skills import (ContrastiveTrainer, SkillDataSpec, make_replay, make_skill_data, silhouette,
-                                     to_tensors, train, within_group_silhouette)
+from sami_ray.eval.synthetic_skills import (
+    ContrastiveTrainer,
+    SkillDataSpec,
+    make_replay,
+    make_skill_data,
+    silhouette,
+    to_tensors,
+    train,
+    within_group_silhouette,
+)
 from sami_ray.losses.estimators import gaussian_mi, gaussian_optimal_scores, infonce_bound
 from sami_ray.types import ContrastBatch
 from tools.common import ROOT
@@ -42,7 +50,9 @@ OUT = ROOT / "results"
 
 
 def _batch(replay, pos, neg):
-    f = lambda s: to_tensors(replay.sequences(s, np.zeros(len(s), np.int64), int(replay.storage.length[s].max()), 0))
+    def f(s):
+        return to_tensors(replay.sequences(s, np.zeros(len(s), np.int64), int(replay.storage.length[s].max()), 0))
+
     return ContrastBatch(f(pos), f(neg))
 
 
