@@ -4,6 +4,7 @@ Importing the package registers the task families with gymnasium (``sami/<Family
 process can build them by id; from a process that has not imported sami_ray, use gymnasium's
 ``module:id`` form, ``gymnasium.make("sami_ray:sami/HalfCheetah-v0")``.
 """
+
 __version__ = "0.1.0"
 
 from sami_ray.tasks.registry import register_envs  # noqa: E402

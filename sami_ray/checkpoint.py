@@ -13,6 +13,7 @@ is first moved aside (``.old-ckpt-*``) and moved back at the next start if the c
 ``.tmp-*`` leftovers are removed then (:func:`clean_leftovers`). Loading a run directory takes its newest
 *readable* checkpoint: an empty or corrupt newest one is skipped with a warning.
 """
+
 from __future__ import annotations
 
 import json
@@ -49,8 +50,11 @@ def list_checkpoints(run_dir: Path) -> list[Path]:
 
 def network_shapes(learner_state: dict) -> dict[str, dict[str, list[int]]]:
     """Parameter shapes of every network in a learner state (the entries that map names to tensors)."""
-    return {k: {n: list(t.shape) for n, t in v.items()} for k, v in learner_state.items()
-            if isinstance(v, dict) and v and all(isinstance(t, torch.Tensor) for t in v.values())}
+    return {
+        k: {n: list(t.shape) for n, t in v.items()}
+        for k, v in learner_state.items()
+        if isinstance(v, dict) and v and all(isinstance(t, torch.Tensor) for t in v.values())
+    }
 
 
 def _fsync_dir(path: Path) -> None:
@@ -65,17 +69,25 @@ def _write_files(tmp: Path, env_steps: int, learner_state: dict, counters: dict,
     torch.save(learner_state, tmp / "learner.pt")
     (tmp / "counters.json").write_text(json.dumps(counters, indent=1))
     (tmp / "config.yaml").write_text(config_yaml)
-    (tmp / "metadata.json").write_text(json.dumps({"format_version": FORMAT_VERSION, "time": time.time(),
-                                                   "env_steps": env_steps,
-                                                   "shapes": network_shapes(learner_state)}))
+    (tmp / "metadata.json").write_text(
+        json.dumps(
+            {
+                "format_version": FORMAT_VERSION,
+                "time": time.time(),
+                "env_steps": env_steps,
+                "shapes": network_shapes(learner_state),
+            }
+        )
+    )
     for f in tmp.iterdir():
         with open(f, "rb") as fh:
             os.fsync(fh.fileno())
     _fsync_dir(tmp)
 
 
-def save_checkpoint(run_dir: Path, env_steps: int, learner_state: dict, counters: dict,
-                    config_yaml: str, keep: int) -> Path:
+def save_checkpoint(
+    run_dir: Path, env_steps: int, learner_state: dict, counters: dict, config_yaml: str, keep: int
+) -> Path:
     root = checkpoint_dir(run_dir)
     root.mkdir(parents=True, exist_ok=True)
     final = root / f"{PREFIX}{env_steps:012d}"
@@ -107,7 +119,7 @@ def clean_leftovers(run_dir: Path) -> None:
         if p.name.startswith(TMP_PREFIX):
             shutil.rmtree(p, ignore_errors=True)
         elif p.name.startswith(OLD_PREFIX):
-            kept = root / p.name[len(OLD_PREFIX):]
+            kept = root / p.name[len(OLD_PREFIX) :]
             if kept.exists():
                 shutil.rmtree(p, ignore_errors=True)
             else:
@@ -162,10 +174,10 @@ def load_checkpoint(path: Path) -> tuple[dict, dict, str]:
         return _read(path)
     found = list_checkpoints(path)
     if not found:
-        raise CheckpointError(f"no checkpoint at {path}: expected a {PREFIX}* directory or a run "
-                              f"directory with checkpoints/{PREFIX}*")
+        raise CheckpointError(
+            f"no checkpoint at {path}: expected a {PREFIX}* directory or a run directory with checkpoints/{PREFIX}*"
+        )
     readable = newest_readable(path)
     if readable is None:
-        raise CheckpointError(f"no readable checkpoint in {path}: all {len(found)} are unreadable "
-                              f"(see the warnings)")
+        raise CheckpointError(f"no readable checkpoint in {path}: all {len(found)} are unreadable (see the warnings)")
     return readable[1]

@@ -1,6 +1,7 @@
 """`sami-ray`: train, sweep, tune, evaluate, report, render, reproduce a claim of the paper, submit a
 command to a cluster and fetch its results, list task families, describe config fields.
 Parsing only; no logic: each command's module is imported when it runs."""
+
 from __future__ import annotations
 
 import argparse
@@ -18,8 +19,10 @@ from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.runtime.result_storage import job_log_root
 from sami_ray.tasks import FAMILIES, TaskError
 
-PRESET_HELP = ("a family's preset as the base config: <family>[-<method>][-cpu], e.g. halfcheetah-satesac-cpu "
-               "(with --config, in place of the file's own preset key)")
+PRESET_HELP = (
+    "a family's preset as the base config: <family>[-<method>][-cpu], e.g. halfcheetah-satesac-cpu "
+    "(with --config, in place of the file's own preset key)"
+)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -28,30 +31,56 @@ def _parser() -> argparse.ArgumentParser:
     t = sub.add_parser("train", help="train an agent")
     t.add_argument("--config", type=Path, help="YAML config (configs/*.yaml); defaults if omitted")
     t.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
-    t.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                   help="override one config field (repeatable), e.g. --set algo.seed=3")
+    t.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="SECTION.FIELD=VALUE",
+        help="override one config field (repeatable), e.g. --set algo.seed=3",
+    )
     t.add_argument("--dry-run", action="store_true", help="validate and print the resolved config, then exit")
     t.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a run from its newest checkpoint")
     t.add_argument("--address", help="Ray address to join (same as --set runtime.address=...)")
-    t.add_argument("--eval-episodes", type=int, default=None,
-                   help="episodes per task in the final evaluation (default: eval.episodes, 100)")
+    t.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=None,
+        help="episodes per task in the final evaluation (default: eval.episodes, 100)",
+    )
     t.add_argument("--json", action="store_true", help="print the full run summary as JSON (stdout: JSON only)")
-    for name, flag, what in (("sweep", "--grid", "a grid of runs (configs/sweeps/*.yaml)"),
-                             ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)")):
+    for name, flag, what in (
+        ("sweep", "--grid", "a grid of runs (configs/sweeps/*.yaml)"),
+        ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)"),
+    ):
         e = sub.add_parser(name, help=f"{what}, scheduled by Ray Tune")
         e.add_argument("--config", type=Path, help="base YAML config every trial starts from")
         e.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
         e.add_argument(flag, dest="experiment", type=Path, required=True, help=what)
-        e.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE",
-                       help="override one base config field (repeatable)")
-        e.add_argument("--name", default="", help="experiment directory under log.root; default: the file's "
-                                                  "name. The same name again continues the experiment")
+        e.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="SECTION.FIELD=VALUE",
+            help="override one base config field (repeatable)",
+        )
+        e.add_argument(
+            "--name",
+            default="",
+            help="experiment directory under log.root; default: the file's "
+            "name. The same name again continues the experiment",
+        )
         e.add_argument("--address", help="Ray address to join, e.g. auto (same as --set runtime.address=...)")
         e.add_argument("--json", action="store_true", help="print the index's rows as JSON (stdout: JSON only)")
         if name == "sweep":
-            e.add_argument("--reuse", type=Path, help="a folder of completed run directories: a trial whose "
-                                                      "config matches one (but for log and runtime) copies it "
-                                                      "instead of training")
+            e.add_argument(
+                "--reuse",
+                type=Path,
+                help="a folder of completed run directories: a trial whose "
+                "config matches one (but for log and runtime) copies it "
+                "instead of training",
+            )
     _eval_parsers(sub)
     _product_parsers(sub)
     sub.add_parser("envs", help="list the task families and their features")
@@ -72,39 +101,48 @@ def _product_parsers(sub: argparse._SubParsersAction) -> None:
     from sami_ray.reproduce.command import add_arguments as add_reproduce_arguments  # imports no pandas
     from sami_ray.runtime.jobs import add_fetch_arguments, add_submit_arguments  # imports no Ray
 
-    add_reproduce_arguments(sub.add_parser("reproduce", help="test one of the paper's claims: its sweep, "
-                                                             "evaluation, report and verdict (resumable)"))
+    add_reproduce_arguments(
+        sub.add_parser(
+            "reproduce", help="test one of the paper's claims: its sweep, evaluation, report and verdict (resumable)"
+        )
+    )
     add_submit_arguments(sub.add_parser("submit", help="run a command on a Ray cluster as a Ray job"))
     add_fetch_arguments(sub.add_parser("fetch", help="copy a finished sweep's index and results here"))
 
 
 def _reproduce(args: argparse.Namespace) -> int:
     from sami_ray.reproduce.command import reproduce_command
+
     return reproduce_command(args)
 
 
 def _submit(args: argparse.Namespace) -> int:
     from sami_ray.runtime.jobs import submit_command
+
     return submit_command(args)
 
 
 def _fetch(args: argparse.Namespace) -> int:
     from sami_ray.runtime.jobs import fetch_command
+
     return fetch_command(args)
 
 
 def _eval(args: argparse.Namespace) -> int:
     from sami_ray.runtime.eval_cli import eval_command
+
     return eval_command(args)
 
 
 def _report(args: argparse.Namespace) -> int:
     from sami_ray.eval.report_cli import report_command
+
     return report_command(args)
 
 
 def _render(args: argparse.Namespace) -> int:
     from sami_ray.eval.report_cli import render_command
+
     return render_command(args)
 
 
@@ -126,6 +164,7 @@ def _train(args: argparse.Namespace) -> int:
 
 def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int, as_json: bool) -> int:
     from sami_ray.runtime.driver import run  # imports Ray only when training
+
     with stdout_for_json(as_json) as out:
         summary = run(cfg, resume=run_path, eval_episodes=eval_episodes)
     print(json_text(summary) if as_json else train_ending(summary), file=out)
@@ -137,11 +176,20 @@ def _start_run(cfg: Config, run_path: Path | None, eval_episodes: int, as_json: 
 
 def _experiment(args: argparse.Namespace) -> int:
     from sami_ray.runtime import sweep  # imports Ray and Tune only for these commands
+
     reuse = {"reuse": args.reuse} if args.command == "sweep" else {}
     run = sweep.sweep if args.command == "sweep" else sweep.search
     with stdout_for_json(args.json) as out:
-        return run(args.config, args.experiment, args.overrides, args.name, args.address,
-                   json_out=out if args.json else None, preset=args.preset, **reuse)
+        return run(
+            args.config,
+            args.experiment,
+            args.overrides,
+            args.name,
+            args.address,
+            json_out=out if args.json else None,
+            preset=args.preset,
+            **reuse,
+        )
 
 
 def _envs() -> int:
@@ -151,8 +199,14 @@ def _envs() -> int:
     return 0
 
 
-HANDLERS = {"eval": _eval, "report": _report, "render": _render, "reproduce": _reproduce, "submit": _submit,
-            "fetch": _fetch}
+HANDLERS = {
+    "eval": _eval,
+    "report": _report,
+    "render": _render,
+    "reproduce": _reproduce,
+    "submit": _submit,
+    "fetch": _fetch,
+}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -186,8 +240,11 @@ def _command(args: argparse.Namespace) -> int:
         print(f"sami-ray: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"sami-ray: stopped ({args.command}); what was written stands: checkpoints are written "
-              f"atomically, and the same command continues a run, sweep or search", file=sys.stderr)
+        print(
+            f"sami-ray: stopped ({args.command}); what was written stands: checkpoints are written "
+            f"atomically, and the same command continues a run, sweep or search",
+            file=sys.stderr,
+        )
         return stopping.EXIT_CODE
 
 

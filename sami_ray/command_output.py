@@ -2,6 +2,7 @@
 where the files are, what to run next), or with ``--json`` the full data for scripts. Pure text from
 the dicts the commands already produce (a run's summary, an evaluation's per-split results, a sweep's
 index rows, a reproduction's verdict); no Ray."""
+
 from __future__ import annotations
 
 import contextlib
@@ -18,6 +19,7 @@ Lines = list[str]
 
 
 # ---- numbers ----
+
 
 def sig(x: float | None, digits: int = 3) -> str:
     """``x`` to ``digits`` significant figures, with thousands separators: 5871.2 -> 5,870; 0.01234 -> 0.0123."""
@@ -48,6 +50,7 @@ def duration(seconds: float | None) -> str:
 
 # ---- blocks ----
 
+
 def key_values(rows: list[tuple[str, str | Lines]], indent: int = 2) -> Lines:
     """Keys padded to one column; a value given as lines continues under the first, in the value column."""
     width = max((len(k) for k, _ in rows), default=0)
@@ -71,8 +74,10 @@ def split_table(per_split: dict) -> Lines:
         tasks = r.get("tasks", 0)
         std = r.get("success_task_std") if success else r.get("task_std")
         std_text = _or_dash(std if tasks > 1 else None, ".2f" if success else ".1f")  # one task: no std
-        lines.append(f"{split:{width}s}  {tasks:>5d}  {r['episodes'] / max(tasks, 1):>13g}  "
-                     f"{means[split]:>{mean_width}s} ± {std_text}")
+        lines.append(
+            f"{split:{width}s}  {tasks:>5d}  {r['episodes'] / max(tasks, 1):>13g}  "
+            f"{means[split]:>{mean_width}s} ± {std_text}"
+        )
     return lines
 
 
@@ -87,6 +92,7 @@ def _eval_dir(checkpoint: str | Path) -> Path:
 
 # ---- commands ----
 
+
 def train_ending(summary: dict) -> str:
     """The end of ``sami-ray train``: status, counters, wall time and rates, the zero-shot table, paths
     and the next commands (a run that did not complete: how to resume it)."""
@@ -94,14 +100,24 @@ def train_ending(summary: dict) -> str:
     rows: list[tuple[str, str | Lines]] = [
         ("run directory", run),
         ("checkpoint", summary.get("checkpoint") or "none written at the end (the newest earlier one stands)"),
-        ("env steps", count(c.get("env_steps", 0))), ("updates", count(c.get("updates", 0))),
-        ("wall time", duration(summary.get("wall_s")))]
+        ("env steps", count(c.get("env_steps", 0))),
+        ("updates", count(c.get("updates", 0))),
+        ("wall time", duration(summary.get("wall_s"))),
+    ]
     rows.append(_rates(summary))
     completed = summary["status"] == "completed"
     if completed:
         rows += _zero_shot(summary)
-        rows.append(("next", [f"tensorboard --logdir {run}/tb --host 127.0.0.1", f"sami-ray eval {run}",
-                              f"sami-ray report {run} --out report/"]))
+        rows.append(
+            (
+                "next",
+                [
+                    f"tensorboard --logdir {run}/tb --host 127.0.0.1",
+                    f"sami-ray eval {run}",
+                    f"sami-ray report {run} --out report/",
+                ],
+            )
+        )
     else:
         rows.append(("next", [f"sami-ray train --resume {run}", f"tensorboard --logdir {run}/tb --host 127.0.0.1"]))
     return "\n".join([f"sami-ray train: {summary['status']}", *key_values(rows)])
@@ -111,16 +127,20 @@ def _rates(summary: dict) -> tuple[str, str]:
     steady, whole = summary.get("steady") or {}, summary.get("rates") or {}
     if steady:  # a run too short to reach the steady regime has none
         return "steady rates", f"{sig(steady['env_steps_per_s'])} env steps/s, {sig(steady['updates_per_s'])} updates/s"
-    return ("rates (whole run)", f"{sig(whole.get('perf/env_steps_per_s'))} env steps/s, "
-                                 f"{sig(whole.get('perf/updates_per_s'))} updates/s")
+    return (
+        "rates (whole run)",
+        f"{sig(whole.get('perf/env_steps_per_s'))} env steps/s, {sig(whole.get('perf/updates_per_s'))} updates/s",
+    )
 
 
 def _zero_shot(summary: dict) -> list[tuple[str, str | Lines]]:
     results = summary.get("eval")
     if not results:
         return [("zero-shot", "not run (0 episodes per task)")]
-    return [("zero-shot", split_table(results)),
-            ("evaluation", f"{_eval_dir(summary['checkpoint'])}/ (per_split.json, episodes.parquet)")]
+    return [
+        ("zero-shot", split_table(results)),
+        ("evaluation", f"{_eval_dir(summary['checkpoint'])}/ (per_split.json, episodes.parquet)"),
+    ]
 
 
 def eval_ending(evaluated: list[dict], plot: str | None = None) -> str:
@@ -129,8 +149,12 @@ def eval_ending(evaluated: list[dict], plot: str | None = None) -> str:
     lines = []
     for e in evaluated:
         lines.append(f"sami-ray eval: {e['run_dir']}  {Path(e['checkpoint']).name}")
-        lines += key_values([("zero-shot", split_table(e["per_split"])),
-                             ("written", f"{e['eval_dir']}/ (per_split.json, episodes.parquet)")])
+        lines += key_values(
+            [
+                ("zero-shot", split_table(e["per_split"])),
+                ("written", f"{e['eval_dir']}/ (per_split.json, episodes.parquet)"),
+            ]
+        )
     if plot:
         lines += key_values([("curve", str(plot))], indent=0)
     runs = " ".join(dict.fromkeys(str(e["run_dir"]) for e in evaluated))
@@ -144,14 +168,29 @@ def sweep_ending(directory: Path, index: Path, rows: list[dict]) -> str:
     status = [r.get("status") for r in rows]
     finished, errored = status.count("TERMINATED"), status.count("ERROR")
     other = len(rows) - finished - errored
-    trials = f"{finished} finished, {errored} errored" + (f", {other} not finished" if other else "") + \
-        f" (of {len(rows)})"
+    trials = (
+        f"{finished} finished, {errored} errored" + (f", {other} not finished" if other else "") + f" (of {len(rows)})"
+    )
     failures = _failures(rows)
-    return "\n".join(key_values([
-        ("trials", trials), *([("errors", failures)] if failures else []),
-        ("experiment", str(directory)), ("index", str(index)),
-        ("next", [f"sami-ray report {directory} --out report/", f"sami-ray eval {directory}/trials/*",
-                  f"tensorboard --logdir {directory}/trials --host 127.0.0.1"])], indent=0))
+    return "\n".join(
+        key_values(
+            [
+                ("trials", trials),
+                *([("errors", failures)] if failures else []),
+                ("experiment", str(directory)),
+                ("index", str(index)),
+                (
+                    "next",
+                    [
+                        f"sami-ray report {directory} --out report/",
+                        f"sami-ray eval {directory}/trials/*",
+                        f"tensorboard --logdir {directory}/trials --host 127.0.0.1",
+                    ],
+                ),
+            ],
+            indent=0,
+        )
+    )
 
 
 def _failures(rows: list[dict]) -> Lines:
@@ -175,23 +214,37 @@ def empty_sweep_ending(directory: Path, index: Path | None, outcome: tuple[int, 
         why = f"{trials} trials ended ({errored} errored) before the index listed them"
     else:
         why = "no trial started"
-    return "\n".join(key_values([
-        ("trials", f"none in the index: {why}"), ("experiment", str(directory)),
-        ("index", str(index) if index else "none written")], indent=0))
+    return "\n".join(
+        key_values(
+            [
+                ("trials", f"none in the index: {why}"),
+                ("experiment", str(directory)),
+                ("index", str(index) if index else "none written"),
+            ],
+            indent=0,
+        )
+    )
 
 
 def reproduce_ending(verdict: dict | None, report: Path) -> str:
     """The end of ``sami-ray reproduce``: the claim, runs evaluated of total, the verdict and the report."""
     if verdict is None:
-        return "\n".join(key_values([("verdict", "none yet: no run was evaluated"), ("report", str(report))],
-                                    indent=0))
-    return "\n".join(key_values([
-        ("claim", f"{verdict['claim']} ({verdict['budget']} budget)"),
-        ("runs", f"{verdict['runs']} of {verdict['of']} evaluated"),
-        ("verdict", f"{verdict['verdict']}: {verdict['why']}"), ("report", str(report))], indent=0))
+        return "\n".join(key_values([("verdict", "none yet: no run was evaluated"), ("report", str(report))], indent=0))
+    return "\n".join(
+        key_values(
+            [
+                ("claim", f"{verdict['claim']} ({verdict['budget']} budget)"),
+                ("runs", f"{verdict['runs']} of {verdict['of']} evaluated"),
+                ("verdict", f"{verdict['verdict']}: {verdict['why']}"),
+                ("report", str(report)),
+            ],
+            indent=0,
+        )
+    )
 
 
 # ---- --json ----
+
 
 def json_text(data) -> str:
     """JSON as summary.json holds it (NaN stays NaN; paths and other objects as text)."""

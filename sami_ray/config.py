@@ -20,6 +20,7 @@ choices come from where they are defined: samplers from ``ContrastSampler`` and 
 ``LOSS_FORMS`` (``sami_ray.config_choices``, each checked against its implementation by the tests), families
 from ``FAMILIES``, methods from ``METHOD_SAMPLER``.
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -71,14 +72,17 @@ class EnvConfig:
     eval_splits: tuple[str, ...] = _f(("train", "moderate", "extreme"), "splits evaluated zero-shot")
     max_episode_steps: int = _f(0, "episode length; 0 = the family's default", low=0)
     expose_context: bool = _f(False, "append the true feature values to observations (oracle baseline)")
-    early_termination: str = _f("reference", "end episodes when a Hopper/Walker/Humanoid/Ant falls: "
-                                    "reference = as the reference (never for Hopper, Walker, SlimHumanoid; "
-                                    "gymnasium's for Ant), enabled, disabled",
-                                choices=("reference", "enabled", "disabled"))
-    crash_probability: float = _f(0.0, "fault injection: probability that an env step raises", low=0.0,
-                                  high=1.0)
-    crash_workers: tuple[int, ...] = _f((), "fault injection: worker ids whose envs crash; empty = all",
-                                       items={"low": 0})
+    early_termination: str = _f(
+        "reference",
+        "end episodes when a Hopper/Walker/Humanoid/Ant falls: "
+        "reference = as the reference (never for Hopper, Walker, SlimHumanoid; "
+        "gymnasium's for Ant), enabled, disabled",
+        choices=("reference", "enabled", "disabled"),
+    )
+    crash_probability: float = _f(0.0, "fault injection: probability that an env step raises", low=0.0, high=1.0)
+    crash_workers: tuple[int, ...] = _f(
+        (), "fault injection: worker ids whose envs crash; empty = all", items={"low": 0}
+    )
 
 
 @dataclass(frozen=True)
@@ -96,8 +100,12 @@ class SACConfig:
     gamma: float = _f(0.95, "discount", low=0.0, high=1.0, low_open=True)
     tau: float = _f(0.05, "Polyak rate of the target critics per gradient step", low=0.0, high=1.0, low_open=True)
     lr: float = _f(1e-3, "Adam learning rate of actor, critics and alpha", low=0.0, high=1.0, low_open=True)
-    hidden: tuple[int, ...] = _f((512, 512, 512), "MLP hidden sizes of the actor and each critic",
-                                 items={"low": 1, "high": SIZE_MAX}, nonempty=True)
+    hidden: tuple[int, ...] = _f(
+        (512, 512, 512),
+        "MLP hidden sizes of the actor and each critic",
+        items={"low": 1, "high": SIZE_MAX},
+        nonempty=True,
+    )
     init_alpha: float = _f(1.0, "initial entropy coefficient", low=0.0, high=1e3, low_open=True)
     target_entropy_scale: float = _f(1.0, "target entropy = -scale * dim(A)", low=0.0, high=100.0)
 
@@ -114,10 +122,15 @@ class EncoderConfig:
 @dataclass(frozen=True)
 class PEARLConfig:
     latent_dim: int = _f(5, "algo.method=pearl: size of the latent task variable z", low=1, high=SIZE_MAX)
-    hidden: tuple[int, ...] = _f((200, 200, 200), "algo.method=pearl: MLP hidden sizes of the factor network",
-                                 items={"low": 1, "high": SIZE_MAX}, nonempty=True)
-    kl_lambda: float = _f(0.1, "algo.method=pearl: weight of KL(q(z|c) || N(0, I)) in the encoder's loss",
-                          low=0.0, high=1e3)
+    hidden: tuple[int, ...] = _f(
+        (200, 200, 200),
+        "algo.method=pearl: MLP hidden sizes of the factor network",
+        items={"low": 1, "high": SIZE_MAX},
+        nonempty=True,
+    )
+    kl_lambda: float = _f(
+        0.1, "algo.method=pearl: weight of KL(q(z|c) || N(0, I)) in the encoder's loss", low=0.0, high=1e3
+    )
 
 
 @dataclass(frozen=True)
@@ -125,13 +138,12 @@ class ContrastConfig:
     sampler: str = _f("auto", "contrastive sampler; auto = the method's own", choices=("auto",) + SAMPLERS)
     form: str = _f("nce", "estimator: binary NCE (reference) or K-sample softmax InfoNCE", choices=LOSS_FORMS)
     k: int = _f(16, "contrastive batch size in trajectories", low=2, high=SIZE_MAX)
-    negative_ratio: float = _f(0.5, "fraction of the K trajectories used as negatives", low=0.0, high=1.0,
-                               low_open=True)
+    negative_ratio: float = _f(
+        0.5, "fraction of the K trajectories used as negatives", low=0.0, high=1.0, low_open=True
+    )
     temperature: float = _f(0.1, "cosine-similarity temperature", low=0.0, high=100.0, low_open=True)
-    weight_coef: float = _f(0.1, "loss weight: clip(coef * return gap, 0, 1), or coef for CCM", low=0.0,
-                            high=1e3)
-    weight_rule: str = _f("auto", "auto = constant for ccm, return_gap otherwise",
-                          choices=("auto",) + WEIGHT_RULES)
+    weight_coef: float = _f(0.1, "loss weight: clip(coef * return gap, 0, 1), or coef for CCM", low=0.0, high=1e3)
+    weight_rule: str = _f("auto", "auto = constant for ccm, return_gap otherwise", choices=("auto",) + WEIGHT_RULES)
     window: int = _f(64, "time steps per contrastive trajectory (0 = whole trajectory)", low=0)
 
 
@@ -139,40 +151,48 @@ class ContrastConfig:
 class ReplayConfig:
     capacity_per_task: int = _f(100, "trajectories kept per task (ring)", low=1)
     capacity_bytes: int = _f(4 << 30, "upper bound of stored trajectory bytes over all tasks", low=1 << 20)
-    batch_mode: str = _f("window", "RL batch: sequence windows (+burn-in) or whole trajectories",
-                         choices=BATCH_MODES)
+    batch_mode: str = _f("window", "RL batch: sequence windows (+burn-in) or whole trajectories", choices=BATCH_MODES)
     batch_trajectories: int = _f(16, "trajectories (windows) per RL batch", low=1, high=SIZE_MAX)
     window: int = _f(32, "time steps per RL window (batch_mode=window)", low=1)
     burn_in: int = _f(16, "LSTM burn-in steps before each window, from the stored state", low=0)
     state_stride: int = _f(16, "acting-time LSTM state stored every N steps", low=1)
-    durable: bool = _f(True, "log every acknowledged trajectory to <run>/replay (Arrow) and reload it on "
-                             "restart or resume")
+    durable: bool = _f(
+        True, "log every acknowledged trajectory to <run>/replay (Arrow) and reload it on restart or resume"
+    )
     fsync: bool = _f(False, "fsync the replay log before each acknowledgement (survives power loss, slower)")
-    snapshot_every: int = _f(0, "inserts between replay snapshots that bound the log; 0 = one ring's worth",
-                             low=0)
+    snapshot_every: int = _f(0, "inserts between replay snapshots that bound the log; 0 = one ring's worth", low=0)
 
 
 @dataclass(frozen=True)
 class RuntimeConfig:
-    backend: str = _f("ray", "ray = actors on Ray; inprocess = the same parts in one process, no Ray "
-                             "(debugging, fast tests; one worker at a time)", choices=("ray", "inprocess"))
+    backend: str = _f(
+        "ray",
+        "ray = actors on Ray; inprocess = the same parts in one process, no Ray "
+        "(debugging, fast tests; one worker at a time)",
+        choices=("ray", "inprocess"),
+    )
     address: str = _f("", "Ray address to join; empty = start Ray in-process")
     num_cpus: int = _f(0, "CPUs for the in-process Ray; 0 = all of this machine's", low=0)
     num_workers: int = _f(1, "rollout worker actors", low=1, high=SIZE_MAX)
-    envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1,
-                              high=SIZE_MAX)
+    envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1, high=SIZE_MAX)
     chunk_steps: int = _f(200, "env steps per worker call between weight pick-ups", low=1)
     max_inflight_inserts: int = _f(4, "trajectory inserts a worker may have unacknowledged", low=1)
     max_actor_restarts: int = _f(-1, "restarts Ray may make of a crashed actor; -1 = unlimited", low=-1)
     max_consecutive_skips: int = _f(100, "non-finite updates in a row that stop the run", low=1)
     learner_threads: int = _f(1, "torch threads of the learner actor", low=1, high=SIZE_MAX)
     device: str = _f("cpu", "torch device of the learner", choices=("cpu", "cuda", "auto"))
-    learner_resources: tuple[str, ...] = _f((), "Ray resources the learner actor (and its bundle in a Tune "
-                                            "trial) asks for beside its CPUs, as NAME=AMOUNT: e.g. "
-                                            "[GPU=1] or a custom [learner=1] that only learner nodes have")
-    learner_precision: str = _f("fp32", "learner arithmetic: fp32, or bf16 mixed precision (bf16 matmuls, "
-                                        "fp32 weights, optimisers and losses; ~2.5x on CPUs with AMX)",
-                                choices=PRECISIONS)
+    learner_resources: tuple[str, ...] = _f(
+        (),
+        "Ray resources the learner actor (and its bundle in a Tune "
+        "trial) asks for beside its CPUs, as NAME=AMOUNT: e.g. "
+        "[GPU=1] or a custom [learner=1] that only learner nodes have",
+    )
+    learner_precision: str = _f(
+        "fp32",
+        "learner arithmetic: fp32, or bf16 mixed precision (bf16 matmuls, "
+        "fp32 weights, optimisers and losses; ~2.5x on CPUs with AMX)",
+        choices=PRECISIONS,
+    )
 
 
 EVAL_WIDTH_MAX = 1024
@@ -180,23 +200,37 @@ EVAL_WIDTH_MAX = 1024
 
 @dataclass(frozen=True)
 class EvalConfig:
-    episodes: int = _f(100, "episodes per task in the run's final zero-shot evaluation (the paper's 100); "
-                            "0 = none", low=0)
+    episodes: int = _f(
+        100, "episodes per task in the run's final zero-shot evaluation (the paper's 100); 0 = none", low=0
+    )
     workers: int = _f(0, "evaluation worker actors; 0 = one per CPU of the cluster", low=0)
-    width: int = _f(16, "episodes each evaluation worker runs in lockstep, one policy call per step for "
-                        "all (speed only: an episode's result does not depend on it)", low=1, high=EVAL_WIDTH_MAX)
+    width: int = _f(
+        16,
+        "episodes each evaluation worker runs in lockstep, one policy call per step for "
+        "all (speed only: an episode's result does not depend on it)",
+        low=1,
+        high=EVAL_WIDTH_MAX,
+    )
 
 
 @dataclass(frozen=True)
 class LogConfig:
-    root: str = _f("runs", "directory under which run directories are made; inside a Ray job a relative "
-                           "root is taken under $SAMI_RAY_RESULTS (default ~/sami-ray-results)", nonempty=True)
-    storage: str = _f("", "sweeps and searches: an absolute path every node shares or a URI (s3://, gs://, "
-                          "file://) where Tune keeps the experiment (its checkpoints, index.parquet, each "
-                          "trial's results); empty = log.root")
+    root: str = _f(
+        "runs",
+        "directory under which run directories are made; inside a Ray job a relative "
+        "root is taken under $SAMI_RAY_RESULTS (default ~/sami-ray-results)",
+        nonempty=True,
+    )
+    storage: str = _f(
+        "",
+        "sweeps and searches: an absolute path every node shares or a URI (s3://, gs://, "
+        "file://) where Tune keeps the experiment (its checkpoints, index.parquet, each "
+        "trial's results); empty = log.root",
+    )
     name: str = _f("", "run directory name, relative to log.root; empty = <family>-<method>-<time>-<random>")
-    log_every_s: float = _f(10.0, "seconds between TensorBoard flushes of scalars", low=0.0, high=86400.0,
-                            low_open=True)
+    log_every_s: float = _f(
+        10.0, "seconds between TensorBoard flushes of scalars", low=0.0, high=86400.0, low_open=True
+    )
     checkpoint_every: int = _f(0, "env steps between checkpoints; 0 = only at the end", low=0)
     keep_checkpoints: int = _f(3, "newest checkpoints kept", low=1)
     progress: bool = _f(True, "show a progress bar")
@@ -245,7 +279,8 @@ def _context_sizes(cfg: Config) -> tuple[int, int]:
     sit below the kinds' classes, so the config that both read states them."""
     kind, e, latent = method_parts(cfg).context, cfg.encoder, cfg.pearl.latent_dim
     return {ContextKind.NONE: (0, 0), ContextKind.GAUSSIAN_FACTORS: (latent, latent)}.get(
-        kind, (e.hidden, e.context_dim))
+        kind, (e.hidden, e.context_dim)
+    )
 
 
 def contrast_negatives(cfg: Config) -> int:
@@ -316,24 +351,33 @@ def _validate_cross_fields(cfg: Config) -> None:
     if missing_extra(cfg.env.family):
         raise ConfigError(missing_extra(cfg.env.family))
     if cfg.env.family not in FAMILIES:
-        raise ConfigError(f"env.family={cfg.env.family!r} is not allowed: choose one of "
-                          f"{', '.join(sorted(FAMILIES))}")
+        raise ConfigError(f"env.family={cfg.env.family!r} is not allowed: choose one of {', '.join(sorted(FAMILIES))}")
     if cfg.env.early_termination != "reference" and FAMILIES[cfg.env.family].terminate_when_unhealthy is None:
-        raise ConfigError(f"env.early_termination={cfg.env.early_termination}: env.family="
-                          f"{cfg.env.family} has no health check; use reference")
+        raise ConfigError(
+            f"env.early_termination={cfg.env.early_termination}: env.family="
+            f"{cfg.env.family} has no health check; use reference"
+        )
     if cfg.replay.batch_mode == "window" and cfg.replay.burn_in % cfg.replay.state_stride:
-        raise ConfigError(f"replay.burn_in={cfg.replay.burn_in} must be a multiple of replay.state_stride="
-                          f"{cfg.replay.state_stride} (windows start where an LSTM state is stored)")
+        raise ConfigError(
+            f"replay.burn_in={cfg.replay.burn_in} must be a multiple of replay.state_stride="
+            f"{cfg.replay.state_stride} (windows start where an LSTM state is stored)"
+        )
     if cfg.replay.batch_mode == "window" and cfg.replay.window % cfg.replay.state_stride and cfg.replay.window > 1:
-        raise ConfigError(f"replay.window={cfg.replay.window} must be 1 or a multiple of replay.state_stride="
-                          f"{cfg.replay.state_stride}")
+        raise ConfigError(
+            f"replay.window={cfg.replay.window} must be 1 or a multiple of replay.state_stride="
+            f"{cfg.replay.state_stride}"
+        )
     n_neg = round(cfg.contrast.k * cfg.contrast.negative_ratio)
     if contrast_sampler(cfg) != "none" and not 1 <= n_neg <= cfg.contrast.k - 1:
-        raise ConfigError(f"contrast.k={cfg.contrast.k} with contrast.negative_ratio="
-                          f"{cfg.contrast.negative_ratio} leaves no positives or no negatives")
+        raise ConfigError(
+            f"contrast.k={cfg.contrast.k} with contrast.negative_ratio="
+            f"{cfg.contrast.negative_ratio} leaves no positives or no negatives"
+        )
     if contrast_sampler(cfg) != "none" and method_parts(cfg).context is not ContextKind.SHARED_LSTM:
-        raise ConfigError(f"contrast.sampler needs the LSTM context encoder: algo.method={cfg.algo.method} has "
-                          f"none (use tesac, or contrast.sampler=none)")
+        raise ConfigError(
+            f"contrast.sampler needs the LSTM context encoder: algo.method={cfg.algo.method} has "
+            f"none (use tesac, or contrast.sampler=none)"
+        )
     _check_log_paths(cfg.log)
     _check_address(cfg.runtime.address)
     learner_resources(cfg)
@@ -348,9 +392,11 @@ def learner_resources(cfg: Config) -> dict[str, float]:
     for item in cfg.runtime.learner_resources:
         m = _RESOURCE.fullmatch(item)
         if not m or m.group(1) == "CPU" or float(m.group(2)) <= 0 or m.group(1) in out:
-            raise ConfigError(f"runtime.learner_resources: {short(item)} is not allowed: expected NAME=AMOUNT "
-                              f"with a positive amount, each name once, e.g. GPU=1 or learner=1 (the CPUs "
-                              f"come from runtime.learner_threads)")
+            raise ConfigError(
+                f"runtime.learner_resources: {short(item)} is not allowed: expected NAME=AMOUNT "
+                f"with a positive amount, each name once, e.g. GPU=1 or learner=1 (the CPUs "
+                f"come from runtime.learner_threads)"
+            )
         out[m.group(1)] = float(m.group(2))
     return out
 
@@ -372,8 +418,10 @@ def _check_storage(storage: str) -> None:
     """A relative path would mean a different place on every node, and inside a Ray job Ray's copy of
     the working directory, which goes with the cluster."""
     if storage and not (storage.startswith("/") or _URI.fullmatch(storage)) or len(storage) > 4096:
-        raise ConfigError(f"log.storage={short(storage)} is not allowed: expected empty, an absolute path or "
-                          f"a URI such as s3://bucket/dir or file:///abs/dir")
+        raise ConfigError(
+            f"log.storage={short(storage)} is not allowed: expected empty, an absolute path or "
+            f"a URI such as s3://bucket/dir or file:///abs/dir"
+        )
 
 
 _ADDRESS = re.compile(r"(auto|local|(ray://)?[A-Za-z0-9_.\-]{1,253}:[0-9]{1,5})")
@@ -381,8 +429,10 @@ _ADDRESS = re.compile(r"(auto|local|(ray://)?[A-Za-z0-9_.\-]{1,253}:[0-9]{1,5})"
 
 def _check_address(address: str) -> None:
     if address and not _ADDRESS.fullmatch(address):
-        raise ConfigError(f"runtime.address={short(address)} is not allowed: expected empty, auto, local, "
-                          f"host:port or ray://host:port")
+        raise ConfigError(
+            f"runtime.address={short(address)} is not allowed: expected empty, auto, local, "
+            f"host:port or ray://host:port"
+        )
 
 
 def config_from_dict(data: dict) -> Config:
@@ -449,8 +499,9 @@ def read_config_data(path: str | Path | None, preset: str | None = None) -> dict
     return preset_values(preset) if preset is not None else {}
 
 
-def load_config(path: str | Path | None = None, overrides: list[str] | None = None,
-                preset: str | None = None) -> Config:
+def load_config(
+    path: str | Path | None = None, overrides: list[str] | None = None, preset: str | None = None
+) -> Config:
     """Reads a YAML config and/or a preset (or the defaults), applies overrides and validates everything once."""
     data = read_config_data(path, preset)
     return config_from_dict(merge_overrides(data, overrides or []))
@@ -461,8 +512,11 @@ def to_dict(cfg: Config) -> dict:
         if isinstance(v, tuple):
             return [plain(x) for x in v]
         return v
-    return {sec.name: {k: plain(v) for k, v in dataclasses.asdict(getattr(cfg, sec.name)).items()}
-            for sec in dataclasses.fields(cfg)}
+
+    return {
+        sec.name: {k: plain(v) for k, v in dataclasses.asdict(getattr(cfg, sec.name)).items()}
+        for sec in dataclasses.fields(cfg)
+    }
 
 
 def to_yaml(cfg: Config) -> str:
@@ -476,4 +530,3 @@ def field_help(cfg_cls: type = Config) -> list[tuple[str, str]]:
         for f in dataclasses.fields(typing.get_type_hints(cfg_cls)[sec.name]):
             rows.append((f"{sec.name}.{f.name}", f.metadata.get("help", "")))
     return rows
-

@@ -4,6 +4,7 @@
 its field's type and metadata: type, NaN and +-inf, range (via :mod:`sami_ray.ranges`), choices, empty
 strings or lists, and sizes no machine has (every integer fits int64, strings fit a path).
 """
+
 from __future__ import annotations
 
 import typing
@@ -13,21 +14,36 @@ from typing import Any
 from sami_ray.ranges import range_violation
 
 INT64_MAX = (1 << 63) - 1  # every integer ends up in numpy/torch int64 (seeds, counters, sizes)
-SIZE_MAX = 1 << 16        # layer widths and per-batch counts: far beyond any machine's memory already
-MAX_PATH = 4096           # Linux PATH_MAX; one path component is at most 255 bytes
+SIZE_MAX = 1 << 16  # layer widths and per-batch counts: far beyond any machine's memory already
+MAX_PATH = 4096  # Linux PATH_MAX; one path component is at most 255 bytes
 
 
 class ConfigError(ValueError):
     """A config value is unknown, mistyped or out of range. The message is one line."""
 
 
-def setting(default: Any, help: str, *, low: float | None = None, high: float | None = None,
-            low_open: bool = False, choices: tuple | None = None, items: dict | None = None,
-            nonempty: bool = False):
+def setting(
+    default: Any,
+    help: str,
+    *,
+    low: float | None = None,
+    high: float | None = None,
+    low_open: bool = False,
+    choices: tuple | None = None,
+    items: dict | None = None,
+    nonempty: bool = False,
+):
     """A field with its help and what is allowed: a range, choices, the range of each list item
     (``items``), and whether an empty string or list is refused."""
-    meta = {"help": help, "low": low, "high": high, "low_open": low_open, "choices": choices,
-            "items": items or {}, "nonempty": nonempty}
+    meta = {
+        "help": help,
+        "low": low,
+        "high": high,
+        "low_open": low_open,
+        "choices": choices,
+        "items": items or {},
+        "nonempty": nonempty,
+    }
     return field(default=default, metadata=meta)
 
 

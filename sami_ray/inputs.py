@@ -9,6 +9,7 @@ used online equals the one computed in training.
 
 At an episode's first step the previous action, reward and observation are zeros.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -17,8 +18,11 @@ INPUT_KINDS = ("action_obs", "action_reward_obs", "transition")
 
 
 def input_dim(kind: str, obs_dim: int, act_dim: int) -> int:
-    return {"action_obs": act_dim + obs_dim, "action_reward_obs": act_dim + 1 + obs_dim,
-            "transition": 2 * obs_dim + act_dim + 2}[kind]
+    return {
+        "action_obs": act_dim + obs_dim,
+        "action_reward_obs": act_dim + 1 + obs_dim,
+        "transition": 2 * obs_dim + act_dim + 2,
+    }[kind]
 
 
 def uses_previous_obs(kind: str) -> bool:
@@ -29,9 +33,15 @@ def uses_previous_reward(kind: str) -> bool:
     return kind != "action_obs"
 
 
-def encoder_inputs(kind: str, obs: np.ndarray, prev_action: np.ndarray, prev_reward: np.ndarray | None = None,
-                   prev_obs: np.ndarray | None = None, has_prev: np.ndarray | None = None,
-                   *trailing: np.ndarray) -> np.ndarray:
+def encoder_inputs(
+    kind: str,
+    obs: np.ndarray,
+    prev_action: np.ndarray,
+    prev_reward: np.ndarray | None = None,
+    prev_obs: np.ndarray | None = None,
+    has_prev: np.ndarray | None = None,
+    *trailing: np.ndarray,
+) -> np.ndarray:
     """The encoder's rows [..., input_dim] from arrays with the same leading shape: obs [..., O],
     prev_action [..., A], prev_reward [...], prev_obs [..., O]; ``has_prev`` [...] is False where a step
     begins its episode (the previous values there must already be zeros; for ``transition`` it also

@@ -1,4 +1,5 @@
 """Metric names and the TensorBoard writer. The x-axis of every scalar is environment steps."""
+
 from __future__ import annotations
 
 import time
@@ -7,7 +8,7 @@ from pathlib import Path
 RETURN_TASK = "return/task_{task}"
 RETURN_MEAN = "return/mean"
 EPISODE_LENGTH = "episode/length"
-LOSS = "losses/{name}"          # critic, actor, alpha, encoder_td, contrastive
+LOSS = "losses/{name}"  # critic, actor, alpha, encoder_td, contrastive
 ALPHA = "charts/alpha"
 CONTRAST_WEIGHT = "charts/contrastive_weight"
 Q_MEAN = "charts/q_mean"
@@ -39,8 +40,12 @@ class ScalarLog:
 
     def learner_metrics(self, metrics: dict[str, float], step: int) -> None:
         out = {LOSS.format(name=k): v for k, v in metrics.items() if k in LEARNER_LOSSES}
-        for key, name in (("alpha_value", ALPHA), ("contrastive_weight", CONTRAST_WEIGHT),
-                          ("q", Q_MEAN), ("entropy", ENTROPY)):
+        for key, name in (
+            ("alpha_value", ALPHA),
+            ("contrastive_weight", CONTRAST_WEIGHT),
+            ("q", Q_MEAN),
+            ("entropy", ENTROPY),
+        ):
             if key in metrics:
                 out[name] = metrics[key]
         self.scalars(out, step)

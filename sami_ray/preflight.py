@@ -6,6 +6,7 @@ is :func:`check_runnable`, called once at the start of each run by what starts i
 ``--resume``, ``--dry-run``) and a Tune trial (:mod:`sami_ray.runtime.trial`), never by the config or the
 run directory below.
 """
+
 from __future__ import annotations
 
 import os
@@ -19,8 +20,13 @@ from sami_ray.config import Config, ConfigError, learner_resources, to_dict
 # What a resume may not change: the run's identity (it names the run directory), whatever the shapes.
 IDENTITY_FIELDS = (("env", "family"), ("algo", "method"))
 # Config fields that decide a network's shape: what a resume may not change either.
-SHAPE_FIELDS = (("env", "expose_context"), ("sac", "hidden"),
-                ("encoder", "hidden"), ("encoder", "context_dim"), ("encoder", "key_projection"))
+SHAPE_FIELDS = (
+    ("env", "expose_context"),
+    ("sac", "hidden"),
+    ("encoder", "hidden"),
+    ("encoder", "context_dim"),
+    ("encoder", "key_projection"),
+)
 
 
 def check_runnable(cfg: Config, resume: str | Path | None = None, learner_placed: bool = False) -> None:
@@ -45,6 +51,7 @@ def check_runnable(cfg: Config, resume: str | Path | None = None, learner_placed
         _check_log_root(cfg)
     else:
         from sami_ray.rundir import refuse_if_in_use
+
         refuse_if_in_use(Path(resume), f"--resume {resume}")
         _check_resume_compatible(cfg, env, Path(resume))
 
@@ -56,12 +63,12 @@ def _check_splits(cfg: Config) -> None:
     splits = load_task_sets(family.name, family.features())
     allowed = ", ".join(splits)
     if cfg.env.train_split not in splits:
-        raise ConfigError(f"env.train_split={cfg.env.train_split!r} is not a split of {family.name}: "
-                          f"choose one of {allowed}")
+        raise ConfigError(
+            f"env.train_split={cfg.env.train_split!r} is not a split of {family.name}: choose one of {allowed}"
+        )
     for split in cfg.env.eval_splits:
         if split not in splits:
-            raise ConfigError(f"env.eval_splits: {split!r} is not a split of {family.name}: "
-                              f"choose from {allowed}")
+            raise ConfigError(f"env.eval_splits: {split!r} is not a split of {family.name}: choose from {allowed}")
 
 
 def _probe(cfg: Config):
@@ -79,8 +86,9 @@ def _check_replay_fits(cfg: Config, env) -> None:
     try:
         effective_capacity(cfg, env)
     except ValueError as err:
-        raise ConfigError(f"{str(err).splitlines()[0]} (one trajectory is up to {env.max_episode_steps} "
-                          f"steps)") from None
+        raise ConfigError(
+            f"{str(err).splitlines()[0]} (one trajectory is up to {env.max_episode_steps} steps)"
+        ) from None
 
 
 def _check_device(cfg: Config) -> None:
@@ -91,8 +99,10 @@ def _check_device(cfg: Config) -> None:
     extra = learner_resources(cfg)
     custom = sorted(set(extra) - {"GPU"})
     if custom:
-        raise ConfigError(f"runtime.learner_resources: a local run has no resource {custom[0]!r} (cluster nodes "
-                          f"declare those): join a cluster with runtime.address or drop it")
+        raise ConfigError(
+            f"runtime.learner_resources: a local run has no resource {custom[0]!r} (cluster nodes "
+            f"declare those): join a cluster with runtime.address or drop it"
+        )
     if cfg.runtime.device != "cuda" and "GPU" not in extra:
         return
     import torch
@@ -117,6 +127,7 @@ def _check_log_root(cfg: Config) -> None:
     if target.exists() and not target.is_dir():
         raise ConfigError(f"log.name={cfg.log.name}: {target} exists and is not a directory")
     from sami_ray.rundir import refuse_if_used
+
     refuse_if_used(target, cfg.log.name)
 
 
@@ -141,24 +152,36 @@ def _check_resume_compatible(cfg: Config, env, run_dir: Path) -> None:
     found = newest_readable(run_dir)
     if found is None:
         count = len(list_checkpoints(run_dir))
-        raise ConfigError(f"--resume {run_dir}: no readable checkpoint to resume from "
-                          f"({count} unreadable)" if count else f"--resume {run_dir}: no checkpoint yet: the "
-                          f"run stopped before its first one; start a new run instead")
+        raise ConfigError(
+            f"--resume {run_dir}: no readable checkpoint to resume from ({count} unreadable)"
+            if count
+            else f"--resume {run_dir}: no checkpoint yet: the run stopped before its first one; start a new run instead"
+        )
     path, (state, _, config_yaml) = found
     saved = to_dict_or_empty(config_yaml)
     now = to_dict(cfg)
-    renamed = [f"{s}.{f}: {saved[s][f]!r} -> {now[s][f]!r}" for s, f in IDENTITY_FIELDS
-               if f in saved.get(s, {}) and saved[s][f] != now[s][f]]
+    renamed = [
+        f"{s}.{f}: {saved[s][f]!r} -> {now[s][f]!r}"
+        for s, f in IDENTITY_FIELDS
+        if f in saved.get(s, {}) and saved[s][f] != now[s][f]
+    ]
     if renamed:
-        raise ConfigError(f"--resume {run_dir}: {'; '.join(renamed)}: a resume continues the same run; start a "
-                          f"new run for another family or method")
+        raise ConfigError(
+            f"--resume {run_dir}: {'; '.join(renamed)}: a resume continues the same run; start a "
+            f"new run for another family or method"
+        )
     if network_shapes(state) == network_shapes(_fresh_learner_state(cfg, env)):
         return
-    changed = [f"{s}.{f}: {saved.get(s, {}).get(f)!r} -> {now[s][f]!r}" for s, f in SHAPE_FIELDS
-               if saved.get(s, {}).get(f) != now[s][f]]
+    changed = [
+        f"{s}.{f}: {saved.get(s, {}).get(f)!r} -> {now[s][f]!r}"
+        for s, f in SHAPE_FIELDS
+        if saved.get(s, {}).get(f) != now[s][f]
+    ]
     detail = "; ".join(changed) or "the environment's observation or action size changed"
-    raise ConfigError(f"--resume {run_dir}: checkpoint {path.name} has other network shapes than this "
-                      f"config ({detail}); a resume keeps the run's network sizes")
+    raise ConfigError(
+        f"--resume {run_dir}: checkpoint {path.name} has other network shapes than this "
+        f"config ({detail}); a resume keeps the run's network sizes"
+    )
 
 
 def _fresh_learner_state(cfg: Config, env) -> dict:

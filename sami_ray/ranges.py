@@ -2,6 +2,7 @@
 
 NaN and +-inf are never inside a range (``nan < low`` is false, so a plain comparison would let NaN pass).
 """
+
 from __future__ import annotations
 
 import math
@@ -17,8 +18,9 @@ def describe_range(low: float | None, high: float | None, low_open: bool = False
     return " ".join(parts) if parts else "any finite number"
 
 
-def range_violation(value: float, low: float | None = None, high: float | None = None,
-                    low_open: bool = False) -> str | None:
+def range_violation(
+    value: float, low: float | None = None, high: float | None = None, low_open: bool = False
+) -> str | None:
     """Why ``value`` is outside the interval, as the tail of a one-line message, or None when inside."""
     if not math.isfinite(value):
         return "is not a finite number"

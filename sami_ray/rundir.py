@@ -12,6 +12,7 @@ A run directory belongs to one process at a time: a second run (or resume) of it
 one-line error while the first holds the lock, and a default name never repeats (time plus a random
 suffix). A new run never reuses a directory that already holds a run's files.
 """
+
 from __future__ import annotations
 
 import fcntl
@@ -48,8 +49,10 @@ def resolve_run_path(path: Path) -> Path:
     """A ``--resume`` argument as a run directory; a checkpoint directory is refused with its run named."""
     path = Path(path)
     if path.name.startswith(PREFIX) and path.parent.name == "checkpoints":
-        raise ConfigError(f"--resume {path}: this is a checkpoint, not a run directory; resume the run with "
-                          f"--resume {path.parent.parent} (it continues from its newest readable checkpoint)")
+        raise ConfigError(
+            f"--resume {path}: this is a checkpoint, not a run directory; resume the run with "
+            f"--resume {path.parent.parent} (it continues from its newest readable checkpoint)"
+        )
     if not (path / "config.yaml").is_file():
         raise ConfigError(f"--resume {path}: not a run directory (no config.yaml)")
     return path
@@ -57,16 +60,16 @@ def resolve_run_path(path: Path) -> Path:
 
 def _holds_files(path: Path) -> bool:
     """Whether any file (but the lock) lies under ``path``, following links (a ``replay`` link to a disk)."""
-    return any(f != LOCK or root != str(path) for root, _, files in os.walk(path, followlinks=True)
-               for f in files)
+    return any(f != LOCK or root != str(path) for root, _, files in os.walk(path, followlinks=True) for f in files)
 
 
 def refuse_if_used(path: Path, name: str) -> None:
     """A new run never takes a directory that holds another run's files (a crashed run's replay log).
     Empty directories are fine: e.g. ``<run>/replay`` made beforehand as a link to another disk."""
     if path.is_dir() and _holds_files(path):
-        raise ConfigError(f"log.name={name}: {path} already holds a run; resume it with --resume {path} "
-                          f"or choose another log.name")
+        raise ConfigError(
+            f"log.name={name}: {path} already holds a run; resume it with --resume {path} or choose another log.name"
+        )
 
 
 def refuse_if_in_use(path: Path, what: str) -> None:
@@ -89,8 +92,9 @@ class RunDir:
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode(errors="replace").strip() or "?"
             os.close(fd)
-            raise ConfigError(f"{what}: {path} is in use by another run (pid {holder}); wait for it to end "
-                              f"or choose another log.name") from None
+            raise ConfigError(
+                f"{what}: {path} is in use by another run (pid {holder}); wait for it to end or choose another log.name"
+            ) from None
         if create:
             os.ftruncate(fd, 0)
             os.pwrite(fd, str(os.getpid()).encode(), 0)

@@ -11,6 +11,7 @@ While a phase that has its own graceful stop runs (Ray Tune's experiment loop), 
 hands the first signal to that phase instead of raising. Nothing here imports Ray (the runtime keeps
 ``ray.init`` from replacing these handlers).
 """
+
 from __future__ import annotations
 
 import _thread

@@ -1,4 +1,5 @@
 """Typed data that crosses component boundaries: trajectories and learner batches."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -29,15 +30,15 @@ class Trajectory(NamedTuple):
     to a time-limit truncation.
     """
 
-    obs: np.ndarray          # [T + 1, O] float32
-    actions: np.ndarray      # [T, A] float32
-    rewards: np.ndarray      # [T] float32
+    obs: np.ndarray  # [T + 1, O] float32
+    actions: np.ndarray  # [T, A] float32
+    rewards: np.ndarray  # [T] float32
     terminated: bool
     task_id: int
     policy_version: int
     lstm_states: np.ndarray  # [ceil(T / stride), 2, H] float32, or [0, 2, 0]
     worker_id: int = 0
-    uid: int = 0             # random 63-bit id: the replay drops a re-sent duplicate
+    uid: int = 0  # random 63-bit id: the replay drops a re-sent duplicate
 
     @property
     def length(self) -> int:
@@ -58,17 +59,17 @@ class SequenceBatch(NamedTuple):
     state at ``seq_start`` (the LSTM's (h, c), PEARL's running sums).
     """
 
-    inputs: torch.Tensor      # [B, S, input_dim]
-    init_h: torch.Tensor      # [1, B, H] (H = 0 without encoder)
-    init_c: torch.Tensor      # [1, B, H]
-    offset: torch.Tensor      # [B] long
-    obs: torch.Tensor         # [B, W + 1, O]  s_t .. s_{t+W}
-    actions: torch.Tensor     # [B, W, A]
-    rewards: torch.Tensor     # [B, W]
+    inputs: torch.Tensor  # [B, S, input_dim]
+    init_h: torch.Tensor  # [1, B, H] (H = 0 without encoder)
+    init_c: torch.Tensor  # [1, B, H]
+    offset: torch.Tensor  # [B] long
+    obs: torch.Tensor  # [B, W + 1, O]  s_t .. s_{t+W}
+    actions: torch.Tensor  # [B, W, A]
+    rewards: torch.Tensor  # [B, W]
     terminated: torch.Tensor  # [B, W] 1.0 only on the last step of a terminated episode
-    mask: torch.Tensor        # [B, W] bool, valid transitions
-    returns: torch.Tensor     # [B] mean per-step reward of each sequence's trajectory
-    task_ids: torch.Tensor    # [B] long
+    mask: torch.Tensor  # [B, W] bool, valid transitions
+    returns: torch.Tensor  # [B] mean per-step reward of each sequence's trajectory
+    task_ids: torch.Tensor  # [B] long
 
 
 class ContrastBatch(NamedTuple):

@@ -23,11 +23,24 @@ def ray_session():
 
 # A tiny trained checkpoint of the cheap family, shared by the evaluation, report and render tests.
 TINY_PENDULUM = [
-    "env.family=Pendulum", "env.eval_splits=[train,extreme]", "algo.method=satesac", "algo.seed=3",
-    "algo.total_env_steps=1200", "algo.learning_starts=400", "algo.train_every=100", "algo.gradient_steps=4",
-    "sac.hidden=[16,16]", "encoder.hidden=8", "encoder.context_dim=4", "contrast.k=4",
-    "replay.batch_trajectories=4", "replay.window=16", "replay.burn_in=16", "runtime.envs_per_worker=4",
-    "eval.episodes=1", "log.progress=false",
+    "env.family=Pendulum",
+    "env.eval_splits=[train,extreme]",
+    "algo.method=satesac",
+    "algo.seed=3",
+    "algo.total_env_steps=1200",
+    "algo.learning_starts=400",
+    "algo.train_every=100",
+    "algo.gradient_steps=4",
+    "sac.hidden=[16,16]",
+    "encoder.hidden=8",
+    "encoder.context_dim=4",
+    "contrast.k=4",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "runtime.envs_per_worker=4",
+    "eval.episodes=1",
+    "log.progress=false",
 ]
 
 

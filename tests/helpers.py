@@ -1,4 +1,5 @@
 """Small builders shared by tests: synthetic trajectories and tiny specs."""
+
 import subprocess
 
 import numpy as np
@@ -8,8 +9,16 @@ from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.types import EnvSpec, Trajectory
 
 
-def make_traj(task_id: int, rewards, obs_dim: int = 3, act_dim: int = 2, hidden: int = 4, stride: int = 4,
-              terminated: bool = False, seed: int = 0) -> Trajectory:
+def make_traj(
+    task_id: int,
+    rewards,
+    obs_dim: int = 3,
+    act_dim: int = 2,
+    hidden: int = 4,
+    stride: int = 4,
+    terminated: bool = False,
+    seed: int = 0,
+) -> Trajectory:
     rng = np.random.default_rng(seed)
     rewards = np.asarray(rewards, np.float32)
     T = len(rewards)
@@ -26,19 +35,43 @@ def tiny_env(num_tasks=3, max_len=20, obs_dim=3, act_dim=2) -> EnvSpec:
     return EnvSpec(obs_dim, act_dim, (-1.0,) * act_dim, (1.0,) * act_dim, num_tasks, max_len)
 
 
-def replay_config(hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4, batch_mode="window",
-                  capacity=10) -> Config:
+def replay_config(
+    hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4, batch_mode="window", capacity=10
+) -> Config:
     """A validated config for a small replay; hidden 0 = plain SAC (no encoder, no contrastive draw)."""
-    return config_from_dict({
-        "algo": {"method": "satesac" if hidden else "sac"},
-        "encoder": {"hidden": max(hidden, 1)},
-        "contrast": {"sampler": sampler if hidden else "none", "k": k, "window": 0},
-        "replay": {"capacity_per_task": capacity, "capacity_bytes": 1 << 30, "batch_mode": batch_mode,
-                   "batch_trajectories": 8, "window": window, "burn_in": burn_in, "state_stride": stride}})
+    return config_from_dict(
+        {
+            "algo": {"method": "satesac" if hidden else "sac"},
+            "encoder": {"hidden": max(hidden, 1)},
+            "contrast": {"sampler": sampler if hidden else "none", "k": k, "window": 0},
+            "replay": {
+                "capacity_per_task": capacity,
+                "capacity_bytes": 1 << 30,
+                "batch_mode": batch_mode,
+                "batch_trajectories": 8,
+                "window": window,
+                "burn_in": burn_in,
+                "state_stride": stride,
+            },
+        }
+    )
 
 
-def make_replay(num_tasks=3, max_len=20, hidden=4, stride=4, window=4, burn_in=4, sampler="one", k=4,
-                batch_mode="window", capacity=10, seed=0, obs_dim=3, act_dim=2) -> TrajectoryReplay:
+def make_replay(
+    num_tasks=3,
+    max_len=20,
+    hidden=4,
+    stride=4,
+    window=4,
+    burn_in=4,
+    sampler="one",
+    k=4,
+    batch_mode="window",
+    capacity=10,
+    seed=0,
+    obs_dim=3,
+    act_dim=2,
+) -> TrajectoryReplay:
     cfg = replay_config(hidden, stride, window, burn_in, sampler, k, batch_mode, capacity)
     return TrajectoryReplay(cfg, tiny_env(num_tasks, max_len, obs_dim, act_dim), seed)
 
@@ -71,8 +104,9 @@ def sami(*args: str, cwd, timeout: float = 600) -> "subprocess.CompletedProcess"
     """``sami-ray *args`` as a user runs it: its own process, output captured."""
     import sys
 
-    return subprocess.run([sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "sami_ray.cli", *args], cwd=cwd, capture_output=True, text=True, timeout=timeout
+    )
 
 
 def exit_and_stderr(argv: list[str], cwd, capsys, as_process: bool, timeout: float = 600) -> tuple[int, str]:

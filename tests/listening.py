@@ -2,6 +2,7 @@
 ``listening`` markers): each process role with the scopes it binds in local mode and with the documented
 head command. Scopes: ``loopback`` (127.0.0.1, ::1), ``host`` (one of this machine's own addresses),
 ``all`` (0.0.0.0 or ::); ``—`` means it does not run or does not listen."""
+
 import ipaddress
 import re
 from pathlib import Path
@@ -16,15 +17,17 @@ def readme_statement() -> dict[str, dict[str, set[str]]]:
     """role -> mode -> allowed scopes, parsed from docs/clusters.md."""
     text = README.read_text()
     table = text.split("<!-- listening:start -->")[1].split("<!-- listening:end -->")[0]
-    rows = [[c.strip() for c in line.strip().strip("|").split("|")] for line in table.splitlines()
-            if line.startswith("|") and not line.startswith("|---")]
+    rows = [
+        [c.strip() for c in line.strip().strip("|").split("|")]
+        for line in table.splitlines()
+        if line.startswith("|") and not line.startswith("|---")
+    ]
     header, body = rows[0], rows[1:]
     cols = {m: header.index(m) for m in MODES}
     out = {}
     for row in body:
         role = re.sub(r"[`*]", "", row[0])
-        out[role] = {m: set() if row[cols[m]] == "—" else {s.strip() for s in row[cols[m]].split(",")}
-                     for m in MODES}
+        out[role] = {m: set() if row[cols[m]] == "—" else {s.strip() for s in row[cols[m]].split(",")} for m in MODES}
     return out
 
 
@@ -69,5 +72,4 @@ def listening(pids: set[int], dashboard_port: int | None = None) -> set[tuple[st
 def check_against_readme(seen: set[tuple[str, str]], mode: str) -> list[str]:
     """What listens beyond what docs/clusters.md states (empty when it is right)."""
     stated = readme_statement()
-    return [f"{r} listens on {s} ({mode})" for r, s in sorted(seen)
-            if r not in stated or s not in stated[r][mode]]
+    return [f"{r} listens on {s} ({mode})" for r, s in sorted(seen) if r not in stated or s not in stated[r][mode]]

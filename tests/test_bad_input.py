@@ -6,6 +6,7 @@ Cases run through ``sami_ray.cli.main`` in-process (fast; the run itself is repl
 stub, so a case that gets past validation fails loudly instead of training); a few run as real
 ``sami-ray train`` subprocesses.
 """
+
 import dataclasses
 import subprocess
 import sys
@@ -19,7 +20,14 @@ from sami_ray import cli
 from sami_ray.config import Config
 
 # Fields whose empty value is meaningful (the default or documented): "" / [] are not bad there.
-EMPTY_OK = {"runtime.address", "log.name", "log.storage", "env.eval_splits", "env.crash_workers", "runtime.learner_resources"}
+EMPTY_OK = {
+    "runtime.address",
+    "log.name",
+    "log.storage",
+    "env.eval_splits",
+    "env.crash_workers",
+    "runtime.learner_resources",
+}
 # Values that pass the type and range checks but cannot run: found by preflight.check_runnable.
 NOT_RUNNABLE = {
     "env.train_split": ["nope"],
@@ -32,7 +40,7 @@ NOT_RUNNABLE = {
 }
 if not torch.cuda.is_available():
     NOT_RUNNABLE["runtime.device"] = ["cuda"]
-HUGE_INT, HUGE_FLOAT = str(10 ** 30), "1.0e+300"
+HUGE_INT, HUGE_FLOAT = str(10**30), "1.0e+300"
 BASE = ["env.family=Pendulum"]  # the cheapest env to probe; a case on env.family overrides it
 
 
@@ -93,6 +101,7 @@ def _argv(name: str, value: str, root: Path) -> list[str]:
 def no_training(monkeypatch):
     def refuse(*_args, **_kwargs):
         raise AssertionError("validation let a bad value through to the run")
+
     monkeypatch.setattr(cli, "_start_run", refuse)
 
 
@@ -105,7 +114,8 @@ def test_the_table_covers_every_field_with_every_kind_of_bad_value():
 @pytest.mark.parametrize("dry_run", [False, True], ids=["train", "dry-run"])
 @pytest.mark.parametrize("name, value", CASES, ids=[f"{n}={v[:20]}" for n, v in CASES])
 def test_bad_value_is_one_line_exit_2_naming_the_field_and_writes_nothing(
-        name, value, dry_run, tmp_path, monkeypatch, capsys, no_training):
+    name, value, dry_run, tmp_path, monkeypatch, capsys, no_training
+):
     monkeypatch.chdir(tmp_path)
     argv = _argv(name, value, tmp_path / "runs") + (["--dry-run"] if dry_run else [])
     code = cli.main(argv)
@@ -120,12 +130,28 @@ def test_bad_value_is_one_line_exit_2_naming_the_field_and_writes_nothing(
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.mark.parametrize("override", ["algo.seed=[1", "contrast.negative_ratio=.nan", "log.name=../out",
-                                      "env.eval_splits=[train, nope]"])
+@pytest.mark.parametrize(
+    "override", ["algo.seed=[1", "contrast.negative_ratio=.nan", "log.name=../out", "env.eval_splits=[train, nope]"]
+)
 def test_real_command_line_refuses_before_ray_starts(override, tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--set", "env.family=Pendulum",
-                          "--set", f"log.root={tmp_path}/runs", "--set", override],
-                         cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sami_ray.cli",
+            "train",
+            "--set",
+            "env.family=Pendulum",
+            "--set",
+            f"log.root={tmp_path}/runs",
+            "--set",
+            override,
+        ],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2, out.stderr
     lines = out.stderr.strip().splitlines()
     assert len(lines) == 1 and override.split("=")[0] in lines[0], out.stderr
@@ -142,7 +168,7 @@ def test_a_family_whose_extra_is_missing_names_the_extra(tmp_path, monkeypatch, 
     code = cli.main(["train", "--set", "env.family=PandaPushOrPick", "--set", f"log.root={tmp_path}/runs"])
     lines = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(lines) == 1, lines
-    assert "env.family=PandaPushOrPick needs the panda extra" in lines[0] and '.[panda]' in lines[0], lines[0]
+    assert "env.family=PandaPushOrPick needs the panda extra" in lines[0] and ".[panda]" in lines[0], lines[0]
     with pytest.raises(families.TaskError, match="needs the panda extra"):
         families.get_family("PandaPushOrPick")
     assert list(tmp_path.iterdir()) == []

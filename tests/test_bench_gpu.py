@@ -1,6 +1,7 @@
 """tools/bench/bench_gpu.py's dry run on the CPU: the whole plan (every learner row, each compile mode traced
 once, the system run stopped by a signal) in one call, written as JSON and Markdown; without a GPU and
 without --dry-run, a one-line error."""
+
 import json
 import os
 import subprocess
@@ -14,8 +15,9 @@ ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 def test_the_dry_run_measures_the_whole_plan_on_the_cpu(tmp_path):
     out = tmp_path / "gpu.json"
-    done = subprocess.run(TOOL + ["--dry-run", "--out", str(out)], capture_output=True,
-                          text=True, timeout=900, cwd=tmp_path, env=ENV)
+    done = subprocess.run(
+        TOOL + ["--dry-run", "--out", str(out)], capture_output=True, text=True, timeout=900, cwd=tmp_path, env=ENV
+    )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     result = json.loads(out.read_text())
     assert result["dry_run"] and result["device"] == "cpu"
@@ -39,7 +41,13 @@ def test_the_dry_run_measures_the_whole_plan_on_the_cpu(tmp_path):
 
 def test_without_a_gpu_the_real_run_is_a_one_line_error(tmp_path):
     no_gpu = {**ENV, "CUDA_VISIBLE_DEVICES": ""}  # none visible, on any machine
-    done = subprocess.run(TOOL + ["--out", str(tmp_path / "gpu.json")], capture_output=True,
-                          text=True, timeout=300, cwd=tmp_path, env=no_gpu)
+    done = subprocess.run(
+        TOOL + ["--out", str(tmp_path / "gpu.json")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        cwd=tmp_path,
+        env=no_gpu,
+    )
     assert done.returncode == 2 and done.stderr.strip().count("\n") == 0, done.stderr
     assert "no CUDA device" in done.stderr and not (tmp_path / "gpu.json").exists()

@@ -1,5 +1,6 @@
 """The cluster definitions: both launcher YAMLs pass Ray's own validator; the KubeRay manifests parse and
 have what the sweeps rely on, and expose no port publicly."""
+
 import copy
 from pathlib import Path
 

@@ -20,20 +20,23 @@ def test_defaults_are_the_reference_hyper_parameters():
     assert cfg.algo.train_every == 128 and cfg.algo.gradient_steps == 16
 
 
-@pytest.mark.parametrize("override, fragment", [
-    (["sac.gamma=1.5"], "sac.gamma=1.5 is out of range: allowed 0.0 < x <= 1.0"),
-    (["sac.gamma=zero"], "sac.gamma: expected a number"),
-    (["algo.total_env_steps=0"], "algo.total_env_steps=0 is out of range"),
-    (["algo.method=ppo"], "choose one of sac, tesac, ccm, satesac, saccm"),
-    (["bogus.field=1"], "unknown key bogus"),
-    (["sac.bogus=1"], "unknown key sac.bogus: allowed keys are gamma"),
-    (["sac.hidden=5"], "sac.hidden: expected a list of int"),
-    (["env.family=Nope"], "env.family='Nope' is not allowed: choose one of"),
-    (["log.progress=3"], "log.progress: expected true or false"),
-    (["algo.seed"], "expected section.field=value"),
-    (["replay.burn_in=10"], "must be a multiple of replay.state_stride"),
-    (["algo.method=sac", "contrast.sampler=one"], "contrast.sampler needs the LSTM context encoder"),
-])
+@pytest.mark.parametrize(
+    "override, fragment",
+    [
+        (["sac.gamma=1.5"], "sac.gamma=1.5 is out of range: allowed 0.0 < x <= 1.0"),
+        (["sac.gamma=zero"], "sac.gamma: expected a number"),
+        (["algo.total_env_steps=0"], "algo.total_env_steps=0 is out of range"),
+        (["algo.method=ppo"], "choose one of sac, tesac, ccm, satesac, saccm"),
+        (["bogus.field=1"], "unknown key bogus"),
+        (["sac.bogus=1"], "unknown key sac.bogus: allowed keys are gamma"),
+        (["sac.hidden=5"], "sac.hidden: expected a list of int"),
+        (["env.family=Nope"], "env.family='Nope' is not allowed: choose one of"),
+        (["log.progress=3"], "log.progress: expected true or false"),
+        (["algo.seed"], "expected section.field=value"),
+        (["replay.burn_in=10"], "must be a multiple of replay.state_stride"),
+        (["algo.method=sac", "contrast.sampler=one"], "contrast.sampler needs the LSTM context encoder"),
+    ],
+)
 def test_bad_values_are_one_line_errors_naming_the_field(override, fragment):
     with pytest.raises(ConfigError) as err:
         load_config(None, override)
@@ -60,12 +63,18 @@ def test_malformed_yaml_and_missing_file(tmp_path):
         load_config(tmp_path / "missing.yaml")
 
 
-@pytest.mark.parametrize("method, encoder, sampler, rule", [
-    ("sac", False, "none", "return_gap"), ("tesac", True, "none", "return_gap"),
-    ("ccm", True, "env_diff", "constant"), ("satesac", True, "one", "return_gap"),
-    ("saccm", True, "half", "return_gap"), ("rnn_sac", True, "none", "return_gap"),
-    ("pearl", True, "none", "return_gap"),
-])
+@pytest.mark.parametrize(
+    "method, encoder, sampler, rule",
+    [
+        ("sac", False, "none", "return_gap"),
+        ("tesac", True, "none", "return_gap"),
+        ("ccm", True, "env_diff", "constant"),
+        ("satesac", True, "one", "return_gap"),
+        ("saccm", True, "half", "return_gap"),
+        ("rnn_sac", True, "none", "return_gap"),
+        ("pearl", True, "none", "return_gap"),
+    ],
+)
 def test_a_method_is_a_combination_of_parts(method, encoder, sampler, rule):
     cfg = load_config(None, [f"algo.method={method}"])
     assert uses_encoder(cfg) is encoder
@@ -80,11 +89,11 @@ def test_every_method_names_an_encoder_and_input_rows_that_exist():
     from sami_ray.inputs import INPUT_KINDS
 
     kinds = {parts.context for parts in config.METHOD_PARTS.values()}
-    assert kinds == set(ContextKind) == set(CONTEXTS)          # every kind is used and has its class
+    assert kinds == set(ContextKind) == set(CONTEXTS)  # every kind is used and has its class
     assert all(cls.kind is kind for kind, cls in CONTEXTS.items())
     assert all(parts.inputs in INPUT_KINDS for parts in config.METHOD_PARTS.values())
     pearl = load_config(None, ["algo.method=pearl", "pearl.latent_dim=7"])
-    assert config.context_dim(pearl) == config.encoder_hidden(pearl) == 7   # z and its running sums
+    assert config.context_dim(pearl) == config.encoder_hidden(pearl) == 7  # z and its running sums
     with pytest.raises(ConfigError, match="contrast.sampler needs the LSTM context encoder"):
         load_config(None, ["algo.method=pearl", "contrast.sampler=one"])
 
@@ -152,8 +161,22 @@ def test_learner_resources_are_name_amount_pairs_for_the_actor_and_its_trial_bun
 
 def test_a_local_run_refuses_resources_only_a_cluster_has(tmp_path, capsys):
     from sami_ray import cli
-    assert cli.main(["train", "--dry-run", "--set", f"log.root={tmp_path}", "--set", "env.family=Pendulum",
-                     "--set", "runtime.learner_resources=[learner=1]"]) == 2
+
+    assert (
+        cli.main(
+            [
+                "train",
+                "--dry-run",
+                "--set",
+                f"log.root={tmp_path}",
+                "--set",
+                "env.family=Pendulum",
+                "--set",
+                "runtime.learner_resources=[learner=1]",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "runtime.learner_resources" in err[0] and "'learner'" in err[0]
     assert not any(tmp_path.iterdir())

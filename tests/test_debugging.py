@@ -1,6 +1,7 @@
 """What a run's faults leave in its run directory, as docs/debugging.md describes it: the lines in
 train.log and the counters in summary.json. In-process runs of the cheap family (no Ray), with the
 faults the in-process tests of the runtime make (tests/test_local.py)."""
+
 import json
 
 from test_local import pendulum
@@ -13,16 +14,19 @@ def _log(run_dir) -> str:
 def test_a_failed_run_leaves_its_traceback_in_train_log(tmp_path, monkeypatch):
     from sami_ray.algo import task_envs
     from sami_ray.runtime.local import run
+
     made, real = [], task_envs.make_task_env
 
     def make_task_env(*args, **kwargs):
         made.append(1)
-        if len(made) > 4:     # pre-flight, probe and the worker's two envs; then every rebuild fails
+        if len(made) > 4:  # pre-flight, probe and the worker's two envs; then every rebuild fails
             raise RuntimeError("simulator would not start")
         return real(*args, **kwargs)
+
     monkeypatch.setattr(task_envs, "make_task_env", make_task_env)
-    summary = run(pendulum(tmp_path, "failed", extra=["runtime.backend=inprocess", "env.crash_probability=0.05"]),
-                  eval_episodes=0)
+    summary = run(
+        pendulum(tmp_path, "failed", extra=["runtime.backend=inprocess", "env.crash_probability=0.05"]), eval_episodes=0
+    )
     assert summary["status"] == "failed: RuntimeError: simulator would not start"
     log = _log(tmp_path / "failed")
     assert "ERROR unexpected error: RuntimeError: simulator would not start\nTraceback" in log
@@ -44,7 +48,7 @@ def test_a_restarted_worker_and_learner_leave_a_line_in_train_log_and_their_coun
 
         def sample(self, i, chunk, random_actions, weights):
             self.calls += 1
-            if self.calls == 2:   # between two calls, as Ray re-runs the constructor
+            if self.calls == 2:  # between two calls, as Ray re-runs the constructor
                 self.workers[i] = self.make_worker(i)
             return super().sample(i, chunk, random_actions, weights)
 
@@ -53,6 +57,7 @@ def test_a_restarted_worker_and_learner_leave_a_line_in_train_log_and_their_coun
                 self.restarted = True
                 self.learner = self.make_learner()
             return super().train(num_updates)
+
     run_session(pendulum(tmp_path, "restarts", extra=["log.checkpoint_every=1000"]), None, 0, Restarts)
     log = _log(tmp_path / "restarts")
     assert "WARNING rollout worker 0 was restarted between calls; its in-flight episodes are lost" in log

@@ -1,4 +1,5 @@
 """What the commands print at their end, from the summaries real tiny runs return (in process, no Ray)."""
+
 import json
 import math
 
@@ -7,10 +8,24 @@ import pytest
 from sami_ray import command_output
 from sami_ray.config import load_config
 
-TINY = ["algo.method=satesac", "algo.seed=3", "algo.learning_starts=200", "algo.train_every=100",
-        "algo.gradient_steps=2", "sac.hidden=[16,16]", "encoder.hidden=8", "encoder.context_dim=4", "contrast.k=4",
-        "replay.batch_trajectories=4", "replay.window=16", "replay.burn_in=16", "runtime.envs_per_worker=2",
-        "runtime.backend=inprocess", "eval.episodes=1", "log.progress=false"]
+TINY = [
+    "algo.method=satesac",
+    "algo.seed=3",
+    "algo.learning_starts=200",
+    "algo.train_every=100",
+    "algo.gradient_steps=2",
+    "sac.hidden=[16,16]",
+    "encoder.hidden=8",
+    "encoder.context_dim=4",
+    "contrast.k=4",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "runtime.envs_per_worker=2",
+    "runtime.backend=inprocess",
+    "eval.episodes=1",
+    "log.progress=false",
+]
 
 
 def _run(root, name: str, extra: list[str]) -> dict:
@@ -23,9 +38,16 @@ def _run(root, name: str, extra: list[str]) -> dict:
 
 @pytest.fixture(scope="module")
 def pendulum(tmp_path_factory) -> dict:
-    return _run(tmp_path_factory.mktemp("ending"), "pendulum",
-                ["env.family=Pendulum", "env.eval_splits=[train,extreme]", "algo.total_env_steps=1200",
-                 "runtime.envs_per_worker=4"])
+    return _run(
+        tmp_path_factory.mktemp("ending"),
+        "pendulum",
+        [
+            "env.family=Pendulum",
+            "env.eval_splits=[train,extreme]",
+            "algo.total_env_steps=1200",
+            "runtime.envs_per_worker=4",
+        ],
+    )
 
 
 @pytest.fixture(scope="module")
@@ -35,7 +57,7 @@ def fetch(tmp_path_factory) -> dict:
 
 def _value(lines: list[str], key: str) -> str:
     line = next(x for x in lines if x.strip().startswith(key + " "))
-    return line.strip()[len(key):].strip()
+    return line.strip()[len(key) :].strip()
 
 
 def _row(lines: list[str], split: str) -> str:
@@ -44,7 +66,13 @@ def _row(lines: list[str], split: str) -> str:
 
 def test_numbers_are_rounded_for_reading():
     assert [command_output.sig(x) for x in (5871.17, 117.42, 57.058, 0.012345, 0.0, math.nan)] == [
-        "5,870", "117", "57.1", "0.0123", "0", "-"]
+        "5,870",
+        "117",
+        "57.1",
+        "0.0123",
+        "0",
+        "-",
+    ]
     assert [command_output.duration(s) for s in (4.24, 187.0, 7530.0)] == ["4.2 s", "3 min 07 s", "2 h 05 min"]
     assert command_output.count(1234567) == "1,234,567"
 
@@ -63,12 +91,15 @@ def test_a_completed_run_ends_with_a_short_summary(pendulum):
     assert _value(lines, "env steps") == "1,200" and _value(lines, "updates") == f"{c['updates']:,}"
     assert _value(lines, "wall time").endswith(" s") and pendulum["wall_s"] > 0
     assert command_output.sig(pendulum["steady"]["env_steps_per_s"]) + " env steps/s" in _value(lines, "steady rates")
-    for split, r in pendulum["eval"].items():   # return to 1 decimal, std over tasks
+    for split, r in pendulum["eval"].items():  # return to 1 decimal, std over tasks
         row = _row(lines, split)
         assert f"{r['mean']:.1f} ± {r['task_std']:.1f}" in row and f" {r['tasks']} " in row
     assert "return (mean ± std over tasks)" in text
-    for command in (f"tensorboard --logdir {run}/tb --host 127.0.0.1", f"sami-ray eval {run}",
-                    f"sami-ray report {run} --out report/"):
+    for command in (
+        f"tensorboard --logdir {run}/tb --host 127.0.0.1",
+        f"sami-ray eval {run}",
+        f"sami-ray report {run} --out report/",
+    ):
         assert command in text
     assert "e+" not in text and "0000000000" not in text.replace(pendulum["checkpoint"], "")  # no long floats
 
@@ -94,8 +125,9 @@ def test_a_stopped_run_says_so_and_where_its_checkpoint_is(pendulum):
 def test_the_eval_ending_gives_the_table_and_where_it_was_written(pendulum):
     ckpt = pendulum["checkpoint"]
     eval_dir = ckpt.replace("/checkpoints/", "/eval/")
-    text = command_output.eval_ending([{"run_dir": pendulum["run_dir"], "checkpoint": ckpt, "eval_dir": eval_dir,
-                                "per_split": pendulum["eval"]}])
+    text = command_output.eval_ending(
+        [{"run_dir": pendulum["run_dir"], "checkpoint": ckpt, "eval_dir": eval_dir, "per_split": pendulum["eval"]}]
+    )
     assert text.splitlines()[0] == f"sami-ray eval: {pendulum['run_dir']}  ckpt-000000001200"
     assert f"{eval_dir}/ (per_split.json, episodes.parquet)" in text
     assert f"sami-ray report {pendulum['run_dir']} --out report/" in text
@@ -107,8 +139,14 @@ def test_the_json_is_the_whole_summary(pendulum):
 
 
 def test_the_reproduction_ending_names_claim_runs_verdict_and_report(tmp_path):
-    verdict = {"claim": "small-k", "budget": "smoke", "verdict": "partly", "why": "SaTESAC is ahead", "runs": 3,
-               "of": 4}
+    verdict = {
+        "claim": "small-k",
+        "budget": "smoke",
+        "verdict": "partly",
+        "why": "SaTESAC is ahead",
+        "runs": 3,
+        "of": 4,
+    }
     text = command_output.reproduce_ending(verdict, tmp_path / "report.md")
     assert "small-k (smoke budget)" in text and "3 of 4 evaluated" in text and "partly: SaTESAC is ahead" in text
     assert str(tmp_path / "report.md") in text

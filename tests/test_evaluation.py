@@ -1,5 +1,6 @@
 """Zero-shot evaluation of a real checkpoint on real Ray workers: files, rows, off-grid features, sweeps,
 videos, and one-line errors for bad input."""
+
 import json
 import shutil
 import subprocess
@@ -12,7 +13,7 @@ from helpers import exit_and_stderr
 
 from sami_ray.cli import main
 
-PENDULUM_MIN_STEP_REWARD = -(np.pi ** 2 + 0.1 * 8 ** 2 + 0.001 * 2 ** 2)  # Pendulum-v1's worst step
+PENDULUM_MIN_STEP_REWARD = -(np.pi**2 + 0.1 * 8**2 + 0.001 * 2**2)  # Pendulum-v1's worst step
 CKPT = "ckpt-000000001200"
 
 
@@ -68,6 +69,7 @@ def test_results_do_not_depend_on_where_or_on_how_many_workers_they_run(pendulum
 
     def at_width(width):
         return dataclasses.replace(run.cfg, eval=dataclasses.replace(run.cfg.eval, width=width))
+
     alone = episodes(run_in_process(at_width(1), *args, False))
     assert len(alone) == (9 + 4) * 2
     assert episodes(run_in_process(at_width(32), *args, False)) == alone
@@ -87,8 +89,25 @@ def test_eval_in_process_gives_the_ray_workers_results(pendulum_run, capsys):
     mean = json.loads((out.parent / "per_split.json").read_text())["extreme"]["mean"]
     assert ending[2].split()[:4] == ["extreme", "4", "2", f"{mean:.1f}"]
     assert f"{out.parent}/ (per_split.json, episodes.parquet)" in ending[3]
-    assert main(["eval", str(run_dir), "--split", "extreme", "--episodes", "2", "--no-progress",
-                 "--backend", "inprocess", "--json", "--width", "3"]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(run_dir),
+                "--split",
+                "extreme",
+                "--episodes",
+                "2",
+                "--no-progress",
+                "--backend",
+                "inprocess",
+                "--json",
+                "--width",
+                "3",
+            ]
+        )
+        == 0
+    )
     printed = json.loads(capsys.readouterr().out)["runs"]
     assert json.loads(out.read_text())["extreme"] == on_ray
     assert printed[0]["per_split"]["extreme"]["per_task"] == {t: v["return_mean"] for t, v in on_ray.items()}
@@ -103,7 +122,7 @@ def test_off_grid_features_change_the_simulator_and_are_recorded(pendulum_run):
     from sami_ray.eval.targets import feature_target, make_target_env
 
     run_dir, _ = pendulum_run
-    (split, task_set), = feature_target("Pendulum", "mass=0.37,length=1.9").items()
+    ((split, task_set),) = feature_target("Pendulum", "mass=0.37,length=1.9").items()
     env = make_target_env(open_run(run_dir).cfg, task_set)
     pristine_m, pristine_l = env.unwrapped.m, env.unwrapped.l
     env.reset(seed=0, options={"task_id": 0})
@@ -119,7 +138,7 @@ def test_off_grid_features_rescale_the_mujoco_model_from_its_pristine_values():
     from sami_ray.config import load_config
     from sami_ray.eval.targets import feature_target, make_target_env
 
-    (_, task_set), = feature_target("HalfCheetah", "mass=0.37,damping=1.9").items()
+    ((_, task_set),) = feature_target("HalfCheetah", "mass=0.37,damping=1.9").items()
     env = make_target_env(load_config(None, ["env.family=HalfCheetah"]), task_set)
     model = env.unwrapped.model
     mass, damping = model.body_mass.copy(), model.dof_damping.copy()
@@ -144,8 +163,22 @@ def test_sweep_feature_evaluates_along_one_axis_and_plots_it(pendulum_run, tmp_p
 
     run_dir, _ = pendulum_run
     png = tmp_path / "sweep.png"
-    assert main(["eval", str(run_dir), "--sweep-feature", "mass=0.5:2:4", "--episodes", "1", "--no-progress",
-                 "--plot", str(png)]) == 0
+    assert (
+        main(
+            [
+                "eval",
+                str(run_dir),
+                "--sweep-feature",
+                "mass=0.5:2:4",
+                "--episodes",
+                "1",
+                "--no-progress",
+                "--plot",
+                str(png),
+            ]
+        )
+        == 0
+    )
     df = pq.read_table(run_dir / "eval" / CKPT / "episodes.parquet").to_pandas()
     sweep = df[df.split == "sweep:mass"]
     assert sorted(sweep["feature.mass"]) == pytest.approx([0.5, 1.0, 1.5, 2.0])
@@ -167,8 +200,26 @@ def _frames(path):
 def test_render_writes_the_requested_frames_at_the_requested_size(pendulum_run, tmp_path):
     run_dir, _ = pendulum_run
     grid = tmp_path / "grid.mp4"
-    assert main(["render", str(run_dir), "--split", "extreme", "--tasks", "0,1,3", "--grid", "--steps", "6",
-                 "--size", "160x96", "--out", str(grid)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(run_dir),
+                "--split",
+                "extreme",
+                "--tasks",
+                "0,1,3",
+                "--grid",
+                "--steps",
+                "6",
+                "--size",
+                "160x96",
+                "--out",
+                str(grid),
+            ]
+        )
+        == 0
+    )
     size, count, last = _frames(grid)
     assert size == (160, 96) and count == 7  # the reset state and 6 steps
     assert last.std() > 10  # drawn tiles, not a blank canvas
@@ -212,14 +263,43 @@ def test_render_draws_a_mujoco_family_headless(tmp_path):
     from sami_ray.config import load_config
     from sami_ray.runtime.local import run
 
-    cfg = load_config(None, ["env.family=HalfCheetah", "env.max_episode_steps=40", "algo.method=satesac",
-                             "algo.total_env_steps=160", "algo.learning_starts=80", "sac.hidden=[16]",
-                             "encoder.hidden=8", "runtime.backend=inprocess", "log.progress=false",
-                             f"log.root={tmp_path}", "log.name=cheetah"])
+    cfg = load_config(
+        None,
+        [
+            "env.family=HalfCheetah",
+            "env.max_episode_steps=40",
+            "algo.method=satesac",
+            "algo.total_env_steps=160",
+            "algo.learning_starts=80",
+            "sac.hidden=[16]",
+            "encoder.hidden=8",
+            "runtime.backend=inprocess",
+            "log.progress=false",
+            f"log.root={tmp_path}",
+            "log.name=cheetah",
+        ],
+    )
     assert run(cfg, eval_episodes=0)["status"] == "completed"
     video = tmp_path / "cheetah.mp4"
-    assert main(["render", str(tmp_path / "cheetah"), "--split", "extreme", "--task", "1", "--steps", "3",
-                 "--size", "96x64", "--out", str(video)]) == 0
+    assert (
+        main(
+            [
+                "render",
+                str(tmp_path / "cheetah"),
+                "--split",
+                "extreme",
+                "--task",
+                "1",
+                "--steps",
+                "3",
+                "--size",
+                "96x64",
+                "--out",
+                str(video),
+            ]
+        )
+        == 0
+    )
     size, count, last = _frames(video)
     assert size == (96, 64) and count == 4
     assert last.std() > 10  # a drawn scene, not a blank frame
@@ -236,8 +316,9 @@ def test_rendering_takes_egl_when_it_opens_else_osmesa_and_keeps_a_hand_set_back
     for code, backend in ((0, "egl"), (1, "osmesa")):
         monkeypatch.delenv("MUJOCO_GL", raising=False)
         monkeypatch.delenv("PYOPENGL_PLATFORM", raising=False)
-        monkeypatch.setattr(render.subprocess, "run",
-                            lambda args, code=code, **kw: subprocess.CompletedProcess(args, code))
+        monkeypatch.setattr(
+            render.subprocess, "run", lambda args, code=code, **kw: subprocess.CompletedProcess(args, code)
+        )
         assert render.choose_gl() == backend and os.environ["PYOPENGL_PLATFORM"] == backend
 
 
@@ -252,14 +333,18 @@ def test_a_stopped_evaluation_exits_130_writes_nothing_and_leaves_no_process(pen
     run_dir = tmp_path / "run"
     shutil.copytree(pendulum_run[0], run_dir, ignore=shutil.ignore_patterns("eval"))
     err_file = tmp_path / "stderr.txt"
-    proc = subprocess.Popen([sys.executable, "-m", "sami_ray.cli", "eval", str(run_dir), "--episodes", "500",
-                             "--no-progress"], stdout=subprocess.DEVNULL, stderr=err_file.open("w"),
-                            start_new_session=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sami_ray.cli", "eval", str(run_dir), "--episodes", "500", "--no-progress"],
+        stdout=subprocess.DEVNULL,
+        stderr=err_file.open("w"),
+        start_new_session=True,
+    )
 
     def evaluating() -> list:
         try:
-            return [p for p in psutil.Process(proc.pid).children(recursive=True)
-                    if "EvalWorker" in " ".join(p.cmdline())]
+            return [
+                p for p in psutil.Process(proc.pid).children(recursive=True) if "EvalWorker" in " ".join(p.cmdline())
+            ]
         except psutil.Error:
             return []
 

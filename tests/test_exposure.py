@@ -1,5 +1,6 @@
 """A local-mode run listens where docs/clusters.md says it does ("What listens"), with token auth on: on
 loopback only."""
+
 import json
 import subprocess
 import sys
@@ -37,11 +38,16 @@ print("LISTENING " + json.dumps(seen))
 
 @pytest.mark.timeout(300)
 def test_a_local_mode_run_listens_where_the_readme_says(tmp_path):
-    done = subprocess.run([sys.executable, "-c", SCRIPT, str(tmp_path), str(ROOT / "tests")],
-                          capture_output=True, text=True, timeout=280, cwd=ROOT)
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(tmp_path), str(ROOT / "tests")],
+        capture_output=True,
+        text=True,
+        timeout=280,
+        cwd=ROOT,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     line = next(x for x in done.stdout.splitlines() if x.startswith("LISTENING "))
-    seen, token_auth = json.loads(line[len("LISTENING "):])
+    seen, token_auth = json.loads(line[len("LISTENING ") :])
     seen = {tuple(x) for x in seen}
     assert token_auth is True
     assert ("gcs_server", "loopback") in seen and ("drivers, workers and actors", "loopback") in seen

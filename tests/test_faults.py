@@ -1,6 +1,7 @@
 """Fault injection on real Ray actors and real MuJoCo: every run completes and loses no acknowledged
 trajectory. Counters come from the driver (acknowledged uids) and from the replay's Arrow log (which
 survives the replay's own restarts)."""
+
 import threading
 import time
 from pathlib import Path
@@ -13,17 +14,37 @@ from sami_ray.config import load_config
 from sami_ray.replay.replay_files import PIN_FILE
 
 TINY = [
-    "env.family=HalfCheetah", "env.max_episode_steps=50", "env.eval_splits=[]",
-    "algo.method=tesac", "algo.learning_starts=200", "algo.train_every=50", "algo.gradient_steps=4",
-    "sac.hidden=[16,16]", "encoder.hidden=8", "replay.batch_trajectories=4", "replay.window=16",
-    "replay.burn_in=16", "replay.capacity_per_task=1000", "runtime.envs_per_worker=2",
-    "runtime.chunk_steps=100", "log.progress=false",
+    "env.family=HalfCheetah",
+    "env.max_episode_steps=50",
+    "env.eval_splits=[]",
+    "algo.method=tesac",
+    "algo.learning_starts=200",
+    "algo.train_every=50",
+    "algo.gradient_steps=4",
+    "sac.hidden=[16,16]",
+    "encoder.hidden=8",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "replay.capacity_per_task=1000",
+    "runtime.envs_per_worker=2",
+    "runtime.chunk_steps=100",
+    "log.progress=false",
 ]
 
 
 def tiny(tmp_path, name, steps=3000, workers=2, extra=()):
-    return load_config(None, TINY + [f"algo.total_env_steps={steps}", f"runtime.num_workers={workers}",
-                                     f"log.root={tmp_path}", f"log.name={name}", *extra])
+    return load_config(
+        None,
+        TINY
+        + [
+            f"algo.total_env_steps={steps}",
+            f"runtime.num_workers={workers}",
+            f"log.root={tmp_path}",
+            f"log.name={name}",
+            *extra,
+        ],
+    )
 
 
 class Killer(threading.Thread):
@@ -51,8 +72,10 @@ class Killer(threading.Thread):
     def check(self) -> None:
         self.done = True
         self.join(5)
-        assert self.killed, (f"{self.actor_name} was never killed: its trigger did not hold in {self.polls} "
-                             f"polls over the run (last error: {self.last_error or 'none'})")
+        assert self.killed, (
+            f"{self.actor_name} was never killed: its trigger did not hold in {self.polls} "
+            f"polls over the run (last error: {self.last_error or 'none'})"
+        )
 
 
 def kill_when(actor_name: str, ready, no_restart: bool = False, timeout: float = 600.0) -> Killer:
@@ -65,17 +88,20 @@ def replay_inserted(run_name: str):
     def ready():
         stats = ray.get(ray.get_actor(f"sami-ray/{run_name}/replay").stats.remote(), timeout=10)
         return stats["inserted_total"] >= 10
+
     return ready
 
 
 def replay_logged(run_dir: Path):
     """The replay has logged its first trajectory (read from disk: a busy replay answers calls late,
     possibly after sampling has ended and a killed worker would get no further call)."""
+
     def ready():
         try:
             return any(p.stat().st_size > 0 for p in (run_dir / "replay").glob("log-*.arrow"))
-        except FileNotFoundError:   # a segment deleted by a compaction between listing and stat
+        except FileNotFoundError:  # a segment deleted by a compaction between listing and stat
             return False
+
     return ready
 
 
@@ -92,6 +118,7 @@ def assert_complete_and_lossless(summary, steps):
 
 def run_cfg(cfg):
     from sami_ray.runtime.driver import run
+
     return run(cfg, eval_episodes=0)
 
 
@@ -124,14 +151,14 @@ def test_killed_replay_reloads_its_log_and_loses_nothing(ray_session, tmp_path):
     summary = run_cfg(tiny(tmp_path, "rkill", extra=["replay.snapshot_every=7"]))
     killer.check()
     _, d = assert_complete_and_lossless(summary, 3000)
-    assert d["recovered_on_restart"] >= 10   # the restarted replay read its Arrow log back
+    assert d["recovered_on_restart"] >= 10  # the restarted replay read its Arrow log back
     assert summary["replay"]["inserted_total"] == d["stored"]
     files = sorted(p.name for p in (tmp_path / "rkill" / "replay").iterdir())
-    assert PIN_FILE in files                                   # the final checkpoint's position
+    assert PIN_FILE in files  # the final checkpoint's position
     files.remove(PIN_FILE)
-    assert all(f.endswith(".arrow") for f in files), files   # the run's end left no unfinished snapshot
-    assert 1 <= sum(f.startswith("snapshot-") for f in files) <= 2   # two generations of snapshots...
-    assert sum(f.startswith("log-") for f in files) <= 4             # ...and the logs from the older one
+    assert all(f.endswith(".arrow") for f in files), files  # the run's end left no unfinished snapshot
+    assert 1 <= sum(f.startswith("snapshot-") for f in files) <= 2  # two generations of snapshots...
+    assert sum(f.startswith("log-") for f in files) <= 4  # ...and the logs from the older one
 
 
 @pytest.mark.timeout(900)
@@ -144,6 +171,7 @@ def test_killed_learner_reloads_its_checkpoint(ray_session, tmp_path):
 
     def checkpoint_written():
         return any((tmp_path / "lkill" / "checkpoints").glob("ckpt-*"))
+
     killer = kill_when("sami-ray/lkill/learner", checkpoint_written)
     cfg = tiny(tmp_path, "lkill", steps=4000, extra=["log.checkpoint_every=1000", "log.keep_checkpoints=10"])
     c, _ = assert_complete_and_lossless(run_cfg(cfg), 4000)
@@ -173,10 +201,10 @@ def test_non_finite_updates_stop_the_run_with_the_last_good_weights(ray_session,
     cfg = RunDir.load_config(run_dir, ["algo.total_env_steps=3000", "runtime.max_consecutive_skips=5"])
     summary = run(cfg, resume=run_dir, eval_episodes=0)
     assert summary["status"].startswith("stopped:") and "NaN/Inf" in summary["status"], summary["status"]
-    assert summary["counters"]["updates"] == first["counters"]["updates"]   # no update was applied
+    assert summary["counters"]["updates"] == first["counters"]["updates"]  # no update was applied
     final = torch.load(summary["checkpoint"] + "/learner.pt", weights_only=True)
     for k, v in final["actor"].items():
-        assert torch.equal(v, state["actor"][k]), k                          # the weights are untouched
+        assert torch.equal(v, state["actor"][k]), k  # the weights are untouched
 
 
 @pytest.mark.timeout(900)
@@ -187,10 +215,13 @@ def test_a_full_disk_under_the_replay_log_ends_the_run_as_failed_and_loses_nothi
     import subprocess
 
     from sami_ray.replay.replay_files import TrajectoryLog
+
     small = tmp_path / "small"
     small.mkdir()
-    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(small)],
-                      capture_output=True).returncode != 0:
+    if (
+        subprocess.run(["mount", "-t", "tmpfs", "-o", "size=192k", "tmpfs", str(small)], capture_output=True).returncode
+        != 0
+    ):
         pytest.skip("mounting a tmpfs needs root")
     try:
         (tmp_path / "full").mkdir()
@@ -198,7 +229,7 @@ def test_a_full_disk_under_the_replay_log_ends_the_run_as_failed_and_loses_nothi
         summary = run_cfg(tiny(tmp_path, "full", steps=6000, workers=1))
         shutil.copytree(small, tmp_path / "copy")
     finally:
-        subprocess.run(["umount", "--lazy", str(small)], check=True)   # the killed replay may still hold it
+        subprocess.run(["umount", "--lazy", str(small)], check=True)  # the killed replay may still hold it
     status = summary["status"]
     assert status.startswith("failed: OSError") and "No space left on device" in status, status
     assert "\n" not in status and summary["checkpoint"]

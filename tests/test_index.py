@@ -1,4 +1,5 @@
 """The end-of-sweep table: mean ± sample std over the finished trials' seeds, per method x family."""
+
 from pathlib import Path
 
 import pandas as pd
@@ -8,10 +9,14 @@ from sami_ray.runtime.index import summary_table
 
 
 def test_the_summary_table_gives_mean_and_sample_std_of_finished_trials():
-    frame = pd.DataFrame({
-        "method": ["tesac", "tesac", "tesac", "satesac"], "family": ["Hopper"] * 4,
-        "status": ["TERMINATED", "TERMINATED", "ERROR", "TERMINATED"],
-        "eval_train": [100.0, 200.0, 9999.0, 50.0]})
+    frame = pd.DataFrame(
+        {
+            "method": ["tesac", "tesac", "tesac", "satesac"],
+            "family": ["Hopper"] * 4,
+            "status": ["TERMINATED", "TERMINATED", "ERROR", "TERMINATED"],
+            "eval_train": [100.0, 200.0, 9999.0, 50.0],
+        }
+    )
     rows = {line.split()[0]: line for line in summary_table(frame).splitlines()[1:]}
     assert "150.0 ±   70.7" in rows["tesac"] and "2/3" in rows["tesac"]  # sample std of 100, 200; the error left out
     assert "50.0 ±      -" in rows["satesac"]  # one seed: no std
@@ -25,13 +30,27 @@ def test_the_sweep_ends_with_the_table_the_outcomes_the_paths_and_the_next_comma
     from sami_ray.runtime.index import print_ending, trial_row, write_index
 
     bases = {"": read_yaml(Path(__file__).resolve().parents[1] / "configs" / "quickstart.yaml")}
-    done = {"status": "completed", "env_steps": 1200, "updates": 40, "time_total_s": 31.5,
-            "eval/train/return_mean": -900.0, "eval/moderate/return_mean": -1000.0,
-            "eval/extreme/return_mean": -1100.0}
-    rows = [trial_row("a", {"algo.seed": 1}, "TERMINATED", {**done, "run_dir": str(tmp_path / "trials/a")}, bases),
-            trial_row("b", {"algo.seed": 2}, "TERMINATED", {**done, "run_dir": str(tmp_path / "trials/b")}, bases),
-            trial_row("c", {"algo.seed": 3}, "ERROR", {}, bases,
-                      ("ValueError: boom", str(tmp_path / "train_trial_c" / "error.txt")))]
+    done = {
+        "status": "completed",
+        "env_steps": 1200,
+        "updates": 40,
+        "time_total_s": 31.5,
+        "eval/train/return_mean": -900.0,
+        "eval/moderate/return_mean": -1000.0,
+        "eval/extreme/return_mean": -1100.0,
+    }
+    rows = [
+        trial_row("a", {"algo.seed": 1}, "TERMINATED", {**done, "run_dir": str(tmp_path / "trials/a")}, bases),
+        trial_row("b", {"algo.seed": 2}, "TERMINATED", {**done, "run_dir": str(tmp_path / "trials/b")}, bases),
+        trial_row(
+            "c",
+            {"algo.seed": 3},
+            "ERROR",
+            {},
+            bases,
+            ("ValueError: boom", str(tmp_path / "train_trial_c" / "error.txt")),
+        ),
+    ]
     index = write_index(tmp_path, rows)
     print_ending(tmp_path)
     lines = [" ".join(x.split()) for x in capsys.readouterr().out.strip().splitlines()]
@@ -47,8 +66,10 @@ def test_the_sweep_ends_with_the_table_the_outcomes_the_paths_and_the_next_comma
     printed = json.loads(out.getvalue())  # strict JSON: the errored trial's missing scores are null
     assert [r["trial_id"] for r in printed] == ["a", "b", "c"] and printed[2]["eval_train"] is None
     assert printed[0]["run_dir"] == str(tmp_path / "trials/a") and printed[0]["env_steps"] == 1200
-    assert (printed[2]["error"], printed[2]["error_file"]) == ("ValueError: boom",
-                                                               str(tmp_path / "train_trial_c" / "error.txt"))
+    assert (printed[2]["error"], printed[2]["error_file"]) == (
+        "ValueError: boom",
+        str(tmp_path / "train_trial_c" / "error.txt"),
+    )
     assert printed[0]["error"] == printed[0]["error_file"] == ""
 
 
@@ -72,8 +93,10 @@ def test_a_run_that_failed_on_its_own_names_its_status_and_its_train_log(tmp_pat
     quiet.mkdir()
     (quiet / "summary.json").write_text(json.dumps({"status": "stopped: 3 consecutive updates were NaN/Inf"}))
     row = trial_row("b", {}, "TERMINATED", {"run_dir": str(quiet), "status": ""}, _bases())
-    assert (row["error"], row["error_file"]) == ("stopped: 3 consecutive updates were NaN/Inf",
-                                                 str(quiet / "train.log"))
+    assert (row["error"], row["error_file"]) == (
+        "stopped: 3 consecutive updates were NaN/Inf",
+        str(quiet / "train.log"),
+    )
     again = trial_row("b", {}, "RUNNING", {"run_dir": str(quiet)}, _bases())  # resumed: its old summary is past
     assert again["error"] == again["error_file"] == ""
     for fine in ({"status": "completed", "run_dir": str(tmp_path / "c")}, {"status": "interrupted"}, {}):
@@ -85,15 +108,21 @@ def test_the_last_line_of_an_error_file_is_its_exception(tmp_path):
     from sami_ray.runtime.index import last_line
 
     path = tmp_path / "error.txt"
-    path.write_text("Failure # 1 (occurred at 2026-12-24)\nray::ImplicitFunc.train()\n  File \"x.py\", line 3\n"
-                    "ValueError: boom\n\n")
+    path.write_text(
+        'Failure # 1 (occurred at 2026-12-24)\nray::ImplicitFunc.train()\n  File "x.py", line 3\nValueError: boom\n\n'
+    )
     assert last_line(str(path)) == "ValueError: boom"
     assert last_line(str(tmp_path / "missing.txt")) == "" and last_line(None) == ""
 
 
-@pytest.mark.parametrize("outcome, why", [
-    ((2, 2), "none in the index: every trial errored (2 of 2): see error.txt in each of Tune's trial directories"),
-    ((0, 0), "none in the index: no trial started"), (None, "none in the index: no trial started")])
+@pytest.mark.parametrize(
+    "outcome, why",
+    [
+        ((2, 2), "none in the index: every trial errored (2 of 2): see error.txt in each of Tune's trial directories"),
+        ((0, 0), "none in the index: no trial started"),
+        (None, "none in the index: no trial started"),
+    ],
+)
 def test_an_index_without_rows_ends_with_why(tmp_path, capsys, outcome, why):
     import io
     import json

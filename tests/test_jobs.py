@@ -1,6 +1,7 @@
 """A real head on loopback: a sweep submitted as a Ray job (its results outlive the head's temp dir),
 `sami-ray submit` (and `sami-ray fetch`), `train --address auto`, what the head listens on, and `ray stop`.
 The README's commands, on free ports."""
+
 import json
 import shutil
 import subprocess
@@ -39,10 +40,31 @@ def _submit_sweep(head, results: Path, storage: Path) -> subprocess.CompletedPro
     """The README's smoke sweep as a job, with the default (relative) log.root, $SAMI_RAY_RESULTS set
     for the job, and a local directory as the "shared" log.storage."""
     env_vars = json.dumps({"env_vars": {"SAMI_RAY_RESULTS": str(results)}})
-    sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--grid", "configs/sweeps/smoke.yaml",
-             "--set", f"log.storage=file://{storage}"]
-    return _ray(head, "job", "submit", "--address", head.address, "--submission-id", "smoke-sweep",
-                "--working-dir", ".", "--runtime-env-json", env_vars, "--", *sweep)
+    sweep = [
+        "sami-ray",
+        "sweep",
+        "--config",
+        "configs/quickstart.yaml",
+        "--grid",
+        "configs/sweeps/smoke.yaml",
+        "--set",
+        f"log.storage=file://{storage}",
+    ]
+    return _ray(
+        head,
+        "job",
+        "submit",
+        "--address",
+        head.address,
+        "--submission-id",
+        "smoke-sweep",
+        "--working-dir",
+        ".",
+        "--runtime-env-json",
+        env_vars,
+        "--",
+        *sweep,
+    )
 
 
 def _check_kept(stored: Path, run_dirs: Path) -> None:
@@ -68,6 +90,7 @@ def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
     try:
         done = _submit_sweep(head, tmp_path / "results", tmp_path / "shared")
         from ray.job_submission import JobStatus, JobSubmissionClient
+
         info = JobSubmissionClient(head.address).get_job_info("smoke-sweep")
         logs = _ray(head, "job", "logs", "--address", head.address, "smoke-sweep").stdout
         assert info.status == JobStatus.SUCCEEDED, f"{info.message}\n{logs[-3000:]}\n{done.stderr[-2000:]}"
@@ -77,9 +100,24 @@ def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
         groups = _nested_actor_groups(head)
         assert len(groups) == 2 and all(len(g) == 1 and None not in g for g in groups.values())
         assert len(set.union(*groups.values())) == 2
-        fetched = subprocess.run([sys.executable, "-m", "sami_ray.cli", "fetch", "smoke-sweep", "--address",
-                                  head.address, "--to", str(tmp_path / "fetched")], env=head.env, cwd=ROOT,
-                                 capture_output=True, text=True, timeout=120)
+        fetched = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "sami_ray.cli",
+                "fetch",
+                "smoke-sweep",
+                "--address",
+                head.address,
+                "--to",
+                str(tmp_path / "fetched"),
+            ],
+            env=head.env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=120,
+        )
         assert fetched.returncode == 0, fetched.stderr
         assert list(head.temp_dir.glob("session_*/runtime_resources/working_dir_files/_ray_pkg_*"))
         assert head.stop()["left"] == []
@@ -94,22 +132,65 @@ def test_a_sweep_submitted_as_a_ray_job_keeps_its_results(tmp_path):
 
 def test_submit_reports_the_job_status(loopback_head):
     head = loopback_head
-    base = [sys.executable, "-m", "sami_ray.cli", "submit", "--address", head.address, "--no-requirements",
-            "--entrypoint-num-cpus", "0.1", "--"]
+    base = [
+        sys.executable,
+        "-m",
+        "sami_ray.cli",
+        "submit",
+        "--address",
+        head.address,
+        "--no-requirements",
+        "--entrypoint-num-cpus",
+        "0.1",
+        "--",
+    ]
     # the task ids work in the job's own process after `import sami_ray` only (the gymnasium convention)
-    ok = subprocess.run(base + ["python", "-c", "import gymnasium; gymnasium.make('sami_ray:sami/Pendulum-v0')"
-                                ".reset(seed=0); print('made')"],
-                        env=head.env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+    ok = subprocess.run(
+        base
+        + [
+            "python",
+            "-c",
+            "import gymnasium; gymnasium.make('sami_ray:sami/Pendulum-v0').reset(seed=0); print('made')",
+        ],
+        env=head.env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert ok.returncode == 0 and "submission id: raysubmit_" in ok.stdout and "made" in ok.stdout, ok.stdout
-    failed = subprocess.run(base + ["python", "-c", "raise SystemExit(4)"], env=head.env, cwd=ROOT,
-                            capture_output=True, text=True, timeout=300)
+    failed = subprocess.run(
+        base + ["python", "-c", "raise SystemExit(4)"],
+        env=head.env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert failed.returncode == 1 and "FAILED" in failed.stdout
     # the README's `ray job stop` of a running job: `sami-ray submit`, following it, exits 3
-    stopped = subprocess.Popen(base[:-1] + ["--submission-id", "stop-me", "--", "python", "-c",
-                                            "import time; print('started', flush=True); time.sleep(300)"],
-                               env=head.env, cwd=ROOT, stdout=subprocess.PIPE, text=True)
-    wait_for(lambda: "RUNNING" in _ray(head, "job", "status", "--address", head.address, "stop-me").stdout, 120,
-             stopped, "job stop-me RUNNING", poll=1)
+    stopped = subprocess.Popen(
+        base[:-1]
+        + [
+            "--submission-id",
+            "stop-me",
+            "--",
+            "python",
+            "-c",
+            "import time; print('started', flush=True); time.sleep(300)",
+        ],
+        env=head.env,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    wait_for(
+        lambda: "RUNNING" in _ray(head, "job", "status", "--address", head.address, "stop-me").stdout,
+        120,
+        stopped,
+        "job stop-me RUNNING",
+        poll=1,
+    )
     assert _ray(head, "job", "stop", "--address", head.address, "stop-me").returncode == 0
     out, _ = stopped.communicate(timeout=120)
     assert stopped.returncode == 3 and "STOPPED" in out, out
@@ -118,11 +199,40 @@ def test_submit_reports_the_job_status(loopback_head):
 def test_train_joins_a_running_head_with_address_auto(loopback_head, tmp_path):
     head = loopback_head
     done = subprocess.run(
-        [sys.executable, "-m", "sami_ray.cli", "train", "--config", "configs/quickstart.yaml", "--address", "auto",
-         "--eval-episodes", "0", "--set", "algo.total_env_steps=400", "--set", "algo.learning_starts=200",
-         "--set", "sac.hidden=[16,16]", "--set", "encoder.hidden=8", "--set", "contrast.k=4",
-         "--set", "log.progress=false", "--set", f"log.root={tmp_path}", "--set", "log.name=joined"],
-        env=head.env, cwd=ROOT, capture_output=True, text=True, timeout=300)
+        [
+            sys.executable,
+            "-m",
+            "sami_ray.cli",
+            "train",
+            "--config",
+            "configs/quickstart.yaml",
+            "--address",
+            "auto",
+            "--eval-episodes",
+            "0",
+            "--set",
+            "algo.total_env_steps=400",
+            "--set",
+            "algo.learning_starts=200",
+            "--set",
+            "sac.hidden=[16,16]",
+            "--set",
+            "encoder.hidden=8",
+            "--set",
+            "contrast.k=4",
+            "--set",
+            "log.progress=false",
+            "--set",
+            f"log.root={tmp_path}",
+            "--set",
+            "log.name=joined",
+        ],
+        env=head.env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert done.returncode == 0, done.stderr[-3000:]
     assert "Connecting to existing Ray cluster" in done.stderr
     assert json.loads((tmp_path / "joined" / "summary.json").read_text())["status"] == "completed"

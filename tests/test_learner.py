@@ -1,4 +1,5 @@
 """The learner in isolation: a gradient step changes the right parameters; non-finite input changes none."""
+
 import copy
 
 import numpy as np
@@ -8,8 +9,15 @@ from helpers import make_replay, make_traj, tiny_env
 from sami_ray.algo.learner import Learner
 from sami_ray.config import load_config
 
-TINY = ["algo.method=satesac", "sac.hidden=[16,16]", "sac.gamma=0.9", "sac.init_alpha=1.0", "encoder.hidden=4",
-        "encoder.context_dim=3", "contrast.weight_coef=0.1"]
+TINY = [
+    "algo.method=satesac",
+    "sac.hidden=[16,16]",
+    "sac.gamma=0.9",
+    "sac.init_alpha=1.0",
+    "encoder.hidden=4",
+    "encoder.context_dim=3",
+    "contrast.weight_coef=0.1",
+]
 
 
 def make_learner(*overrides: str) -> Learner:
@@ -31,8 +39,7 @@ def params(module):
 
 def test_one_update_moves_every_trained_network_and_the_targets():
     learner = make_learner()
-    before = {n: params(getattr(learner, n)) for n in ("actor", "critic", "encoder", "critic_target",
-                                                        "encoder_target")}
+    before = {n: params(getattr(learner, n)) for n in ("actor", "critic", "encoder", "critic_target", "encoder_target")}
     metrics = learner.update(batch())
     for name, old in before.items():
         new = params(getattr(learner, name))
@@ -44,8 +51,9 @@ def test_one_update_moves_every_trained_network_and_the_targets():
 def test_a_nan_in_the_batch_skips_the_update_and_touches_nothing():
     learner = make_learner()
     b = batch()
-    rl = b.rl._replace(rewards=np.where(np.arange(b.rl.rewards.size).reshape(b.rl.rewards.shape) == 3,
-                                        np.nan, b.rl.rewards))
+    rl = b.rl._replace(
+        rewards=np.where(np.arange(b.rl.rewards.size).reshape(b.rl.rewards.shape) == 3, np.nan, b.rl.rewards)
+    )
     state = copy.deepcopy(learner.state_dict())
     assert learner.update(b._replace(rl=rl)) == {"skipped": 1.0}
     assert learner.skipped_updates == 1 and learner.updates == 0
@@ -88,8 +96,10 @@ def test_bf16_precision_tracks_fp32_and_keeps_fp32_weights_and_optimiser_state()
             assert abs(m_mixed[k] - m_full[k]) <= 0.02 * abs(m_full[k]) + 1e-3, (step, k)
     for name in names:
         assert all(p.dtype == torch.float32 for p in getattr(mixed, name).parameters())
-        moved = [torch.cat([p.detach().flatten() for p in getattr(learner, name).parameters()]) - start[name]
-                 for learner in (full, mixed)]
+        moved = [
+            torch.cat([p.detach().flatten() for p in getattr(learner, name).parameters()]) - start[name]
+            for learner in (full, mixed)
+        ]
         assert not torch.equal(*moved), name  # bf16 matmuls really ran, and moved the weights the same way:
         assert torch.nn.functional.cosine_similarity(*moved, dim=0) > 0.95, name
     adam = mixed.critic_opt.state[next(iter(mixed.critic.parameters()))]
@@ -101,8 +111,8 @@ def test_a_cpu_learner_flushes_denormal_floats():
     torch.set_flush_denormal(False)
     try:
         tiny = torch.full((4,), 1e-39)  # denormal in float32
-        assert (tiny * 1.0).ne(0).all()   # kept while flushing is off
+        assert (tiny * 1.0).ne(0).all()  # kept while flushing is off
         make_learner()
-        assert (tiny * 1.0).eq(0).all()   # flushed to zero once a learner is built
+        assert (tiny * 1.0).eq(0).all()  # flushed to zero once a learner is built
     finally:
         torch.set_flush_denormal(True)

@@ -2,6 +2,7 @@
 family beats a uniformly random policy. (The bf16 learner's updates are checked against fp32 ones in
 tests/test_learner.py: a bf16 run here would only re-prove that, at five times the cost on a CPU without
 native bf16.)"""
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -10,11 +11,23 @@ import sami_ray.tasks  # noqa: F401
 from sami_ray.config import load_config
 
 QUICK_TESAC = [
-    "env.family=Pendulum", "env.eval_splits=[train]", "algo.method=tesac", "algo.seed=1",
-    "algo.total_env_steps=6000", "algo.learning_starts=800", "algo.train_every=16", "algo.gradient_steps=16",
-    "sac.gamma=0.99", "sac.hidden=[64,64]", "encoder.hidden=16",
-    "replay.batch_trajectories=16", "replay.window=16", "replay.burn_in=16",
-    "runtime.num_workers=1", "runtime.envs_per_worker=4", "log.progress=false",
+    "env.family=Pendulum",
+    "env.eval_splits=[train]",
+    "algo.method=tesac",
+    "algo.seed=1",
+    "algo.total_env_steps=6000",
+    "algo.learning_starts=800",
+    "algo.train_every=16",
+    "algo.gradient_steps=16",
+    "sac.gamma=0.99",
+    "sac.hidden=[64,64]",
+    "encoder.hidden=16",
+    "replay.batch_trajectories=16",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "runtime.num_workers=1",
+    "runtime.envs_per_worker=4",
+    "log.progress=false",
 ]
 
 
@@ -39,12 +52,13 @@ def test_tesac_beats_random_on_pendulum_tasks(ray_session, tmp_path, precision):
     from sami_ray.runtime.driver import run
 
     baseline = random_policy_return("train")
-    cfg = load_config(None, QUICK_TESAC + [f"log.root={tmp_path}", "log.name=learn",
-                                           f"runtime.learner_precision={precision}"])
+    cfg = load_config(
+        None, QUICK_TESAC + [f"log.root={tmp_path}", "log.name=learn", f"runtime.learner_precision={precision}"]
+    )
     summary = run(cfg, eval_episodes=2)
     trained = summary["eval"]["train"]["mean"]
     print(f"{precision}: random {baseline:.1f}  trained {trained:.1f}")
-    assert baseline < -900          # sanity: the random baseline does not swing the pole up
+    assert baseline < -900  # sanity: the random baseline does not swing the pole up
     assert trained > baseline + 400  # a clear margin: the trained policy swings up and balances
 
 
@@ -61,10 +75,18 @@ def test_the_baselines_beat_random_on_pendulum_tasks(tmp_path, method, env_steps
     from sami_ray.runtime.driver import run
 
     baseline = random_policy_return("train")
-    cfg = load_config(None, QUICK_TESAC + ["pearl.hidden=[64,64]", f"algo.method={method}",
-                                           "runtime.backend=inprocess",
-                                           f"algo.total_env_steps={env_steps}", f"log.root={tmp_path}",
-                                           f"log.name={method}"])
+    cfg = load_config(
+        None,
+        QUICK_TESAC
+        + [
+            "pearl.hidden=[64,64]",
+            f"algo.method={method}",
+            "runtime.backend=inprocess",
+            f"algo.total_env_steps={env_steps}",
+            f"log.root={tmp_path}",
+            f"log.name={method}",
+        ],
+    )
     summary = run(cfg, eval_episodes=2)
     trained = summary["eval"]["train"]["mean"]
     print(f"{method}: random {baseline:.1f}  trained {trained:.1f}")

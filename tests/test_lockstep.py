@@ -1,5 +1,6 @@
 """Evaluation episodes in lockstep: one policy call per step for all of them, and an episode's numbers
 independent of its batch-mates, of the width and of torch's thread count (real MuJoCo simulators)."""
+
 import numpy as np
 import pytest
 import torch
@@ -11,8 +12,15 @@ from sami_ray.eval.evaluate import ACT_BLOCK, EpisodeRunner, episode_jobs, run_l
 from sami_ray.eval.targets import make_target_env, run_splits
 
 # Hopper ends an episode when it falls, so the episodes of a lockstep end at different steps
-HOPPER = ["env.family=Hopper", "env.early_termination=enabled", "env.max_episode_steps=400",
-          "algo.method=satesac", "sac.hidden=[32,32]", "encoder.hidden=8", "encoder.context_dim=4"]
+HOPPER = [
+    "env.family=Hopper",
+    "env.early_termination=enabled",
+    "env.max_episode_steps=400",
+    "algo.method=satesac",
+    "sac.hidden=[32,32]",
+    "encoder.hidden=8",
+    "encoder.context_dim=4",
+]
 
 
 def _setup(overrides, gain=4.0):
@@ -21,9 +29,17 @@ def _setup(overrides, gain=4.0):
     policy = Policy(cfg, probe_env(cfg))
     # an untrained actor's actions are near 0, and a Hopper that does nothing never falls: larger
     # weights make it flail and fall, each episode at its own step
-    policy.load_weights(0, {"actor": {k: v.numpy() * gain for k, v in policy.actor.state_dict().items()},
-                            **({"encoder": {k: v.numpy() for k, v in policy.encoder.state_dict().items()}}
-                               if policy.encoder is not None else {})})
+    policy.load_weights(
+        0,
+        {
+            "actor": {k: v.numpy() * gain for k, v in policy.actor.state_dict().items()},
+            **(
+                {"encoder": {k: v.numpy() for k, v in policy.encoder.state_dict().items()}}
+                if policy.encoder is not None
+                else {}
+            ),
+        },
+    )
     task_sets = run_splits(cfg, ["train", "extreme"])
     jobs = episode_jobs({s: len(t) for s, t in task_sets.items()}, 2, base_seed=7)
     return cfg, policy, task_sets, jobs
@@ -81,7 +97,7 @@ def test_one_policy_call_per_step_for_every_episode_in_the_lockstep(monkeypatch)
     calls = []
     act = policy.act
     monkeypatch.setattr(policy, "act", lambda obs, *a: calls.append(len(obs)) or act(obs, *a))
-    jobs = episode_jobs({"train": 3}, 3, base_seed=1)   # 9 Pendulum episodes, all 200 steps long
+    jobs = episode_jobs({"train": 3}, 3, base_seed=1)  # 9 Pendulum episodes, all 200 steps long
     env_list = [make_target_env(cfg, task_sets["train"]) for _ in range(9)]
     finished = []
     results = run_lockstep(policy, env_list, jobs, on_result=finished.append)
@@ -121,6 +137,7 @@ def test_evaluation_envs_end_episodes_as_the_runs_own_envs_do(rule, ends):
     target = make_target_env(cfg, run_splits(cfg, ["train"])["train"])
     for env in (make_env(cfg), target):
         env.reset(seed=0, options={"task_id": 0})
-        env.unwrapped.set_state(env.unwrapped.init_qpos + np.r_[0.0, -0.6, 0.0, 0.0, 0.0, 0.0],
-                                env.unwrapped.init_qvel)  # the torso down: unhealthy
+        env.unwrapped.set_state(
+            env.unwrapped.init_qpos + np.r_[0.0, -0.6, 0.0, 0.0, 0.0, 0.0], env.unwrapped.init_qvel
+        )  # the torso down: unhealthy
         assert env.step(np.zeros(3))[2] is ends

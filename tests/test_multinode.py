@@ -5,6 +5,7 @@ SPREAD over the head and two worker nodes. Mid-run, one worker node that hosts a
 removed: its raylet and every process on it die. The run must complete, the learner must keep
 updating, the loss must be booked as a worker failure, and no acknowledged trajectory may be lost.
 """
+
 import contextlib
 import os
 import threading
@@ -22,6 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 @ray.remote(num_cpus=0)
 def _where():
     import sami_ray
+
     return sami_ray.__file__, ray.get_runtime_context().get_node_id()
 
 
@@ -37,29 +39,35 @@ def _node_of_actor(name: str) -> str | None:
 def make_cluster(head_cpus: int):
     """A head (the driver's node) with ``head_cpus`` CPUs and two worker nodes with 1 CPU each."""
     from ray.cluster_utils import Cluster
+
     had_ray = ray.is_initialized()
-    if had_ray:          # the session-wide local Ray (conftest.ray_session): give way, restored below
+    if had_ray:  # the session-wide local Ray (conftest.ray_session): give way, restored below
         ray.shutdown()
     old_path = os.environ.get("PYTHONPATH")
     # raylets (and so every worker process) inherit the driver's environment: make them import this tree
     os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (str(ROOT), old_path) if p)
-    small = 150 << 20    # a small object store per node keeps three raylets cheap on this machine
-    c = Cluster(initialize_head=True, connect=False,
-                head_node_args={"num_cpus": head_cpus, "include_dashboard": False, "object_store_memory": small})
+    small = 150 << 20  # a small object store per node keeps three raylets cheap on this machine
+    c = Cluster(
+        initialize_head=True,
+        connect=False,
+        head_node_args={"num_cpus": head_cpus, "include_dashboard": False, "object_store_memory": small},
+    )
     try:
         workers = [c.add_node(num_cpus=1, object_store_memory=small) for _ in range(2)]
         c.wait_for_nodes()
         ray.init(address=c.address, log_to_driver=False)
         # every node imports sami_ray from this worktree
         nodes = {n.node_id for n in [c.head_node, *workers]}
-        refs = [_where.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n, soft=False)).remote() for n in nodes]
+        refs = [
+            _where.options(scheduling_strategy=NodeAffinitySchedulingStrategy(n, soft=False)).remote() for n in nodes
+        ]
         for path, _ in ray.get(refs, timeout=60):
             assert Path(path).resolve().is_relative_to(ROOT), path
         yield c, workers
     finally:
         ray.shutdown()
         c.shutdown()
-        marker = Path("/tmp/ray/ray_current_cluster")   # points at this (now dead) cluster
+        marker = Path("/tmp/ray/ray_current_cluster")  # points at this (now dead) cluster
         if marker.exists() and marker.read_text().strip() == c.address:
             marker.unlink()
         if old_path is None:
@@ -70,8 +78,9 @@ def make_cluster(head_cpus: int):
             ray.init(num_cpus=2, include_dashboard=False, ignore_reinit_error=True, log_to_driver=False)
 
 
-def remove_node_when_ready(c, workers: list, run_name: str, num_workers: int, seen: dict,
-                           timeout: float = 400.0) -> threading.Thread:
+def remove_node_when_ready(
+    c, workers: list, run_name: str, num_workers: int, seen: dict, timeout: float = 400.0
+) -> threading.Thread:
     """Once the replay holds >= 10 trajectories, removes a worker node that hosts a rollout worker;
     then watches where (whether) that worker comes back."""
     by_id = {n.node_id: n for n in workers}
@@ -106,6 +115,7 @@ def remove_node_when_ready(c, workers: list, run_name: str, num_workers: int, se
                 if "removed" in seen and not ray.is_initialized():
                     return
             time.sleep(0.2)
+
     thread = threading.Thread(target=go, daemon=True)
     thread.start()
     return thread
@@ -113,6 +123,7 @@ def remove_node_when_ready(c, workers: list, run_name: str, num_workers: int, se
 
 def run_losing_a_node(tmp_path, head_cpus: int, name: str, steps: int = 4000, workers: int = 3):
     from sami_ray.runtime.driver import run
+
     with make_cluster(head_cpus) as (c, nodes):
         seen: dict = {}
         thread = remove_node_when_ready(c, nodes, name, workers, seen)
@@ -121,19 +132,23 @@ def run_losing_a_node(tmp_path, head_cpus: int, name: str, steps: int = 4000, wo
         seconds = time.monotonic() - t0
         thread.join(2)
         alive = sum(nd["Alive"] for nd in ray.nodes())
-    assert "removed" in seen, ("no worker node was removed: none hosted a rollout worker (SPREAD placed none off "
-                               "the head) or the replay never held 10 trajectories while the run lasted")
+    assert "removed" in seen, (
+        "no worker node was removed: none hosted a rollout worker (SPREAD placed none off "
+        "the head) or the replay never held 10 trajectories while the run lasted"
+    )
     counters, delivery = assert_complete_and_lossless(summary, steps)
     assert alive == 2
-    assert counters["worker_failures"] >= 1                      # the node's worker was booked as failed
-    assert counters["updates"] > seen["updates_before"]          # the learner kept updating after the loss
-    assert counters["updates"] == ((counters["env_steps"] - 200) // 50 + 1) * 4   # on schedule to the end
+    assert counters["worker_failures"] >= 1  # the node's worker was booked as failed
+    assert counters["updates"] > seen["updates_before"]  # the learner kept updating after the loss
+    assert counters["updates"] == ((counters["env_steps"] - 200) // 50 + 1) * 4  # on schedule to the end
     assert delivery["produced"] >= delivery["acknowledged"] > 0
-    assert delivery["recovered_on_restart"] == 0                 # the replay (on the head) never restarted
-    print(f"\n[{name}] run {seconds:.1f} s; node of worker {seen['worker']} removed "
-          f"{seen['removed'] - t0:.1f} s in; restarted on another node: {'restarted_on' in seen}; "
-          f"worker failures {counters['worker_failures']}; updates {seen['updates_before']} -> "
-          f"{counters['updates']}; worker versions {counters['worker_versions']}; delivery {delivery}")
+    assert delivery["recovered_on_restart"] == 0  # the replay (on the head) never restarted
+    print(
+        f"\n[{name}] run {seconds:.1f} s; node of worker {seen['worker']} removed "
+        f"{seen['removed'] - t0:.1f} s in; restarted on another node: {'restarted_on' in seen}; "
+        f"worker failures {counters['worker_failures']}; updates {seen['updates_before']} -> "
+        f"{counters['updates']}; worker versions {counters['worker_versions']}; delivery {delivery}"
+    )
     return summary, seen
 
 
@@ -144,6 +159,7 @@ def test_worker_of_a_lost_node_is_dropped_when_no_node_has_room(tmp_path, monkey
     # The give-up rule (5 failures over 60 s) shortened to 2 failures over 1 s: a dead worker's calls
     # fail about every 2 s, so it is given up ~4 s after the loss, well inside the run on any machine.
     from sami_ray.runtime import dispatch
+
     monkeypatch.setattr(dispatch, "MAX_WORKER_FAILURES", 2)
     monkeypatch.setattr(dispatch, "WORKER_GIVE_UP_S", 1.0)
     summary, seen = run_losing_a_node(tmp_path, head_cpus=2, name="nodedrop", steps=16000)

@@ -8,6 +8,7 @@ another summation order, as another CPU's kernels may take, then move a value by
 1e-7, so the comparison holds to 1e-6 on any host after 200 updates. Re-record only for a change that is
 meant to move the numbers, and say so where the change is described.
 """
+
 from __future__ import annotations
 
 import sys
@@ -28,10 +29,23 @@ from sami_ray.types import LearnerBatch, SequenceBatch, Trajectory  # noqa: E402
 DATA = Path(__file__).parent / "data" / "learner_trace.npz"
 UPDATES = 200
 TOLERANCE = 1e-6
-OVERRIDES = ["sac.hidden=[16,16]", "sac.init_alpha=0.5", "encoder.hidden=4", "encoder.context_dim=3",
-             "pearl.hidden=[8]", "pearl.latent_dim=3", "contrast.k=4", "contrast.window=0",
-             "contrast.weight_coef=0.5", "replay.capacity_per_task=10", "replay.batch_trajectories=6",
-             "replay.window=4", "replay.burn_in=4", "replay.state_stride=4", "algo.seed=3"]
+OVERRIDES = [
+    "sac.hidden=[16,16]",
+    "sac.init_alpha=0.5",
+    "encoder.hidden=4",
+    "encoder.context_dim=3",
+    "pearl.hidden=[8]",
+    "pearl.latent_dim=3",
+    "contrast.k=4",
+    "contrast.window=0",
+    "contrast.weight_coef=0.5",
+    "replay.capacity_per_task=10",
+    "replay.batch_trajectories=6",
+    "replay.window=4",
+    "replay.burn_in=4",
+    "replay.state_stride=4",
+    "algo.seed=3",
+]
 
 
 def _trajectories(method_state_width: int, rng: np.random.Generator) -> list[Trajectory]:
@@ -42,17 +56,25 @@ def _trajectories(method_state_width: int, rng: np.random.Generator) -> list[Tra
         states = rng.uniform(0.0, 1.0, size=(-(-length // 4), 2, method_state_width)).astype(np.float32)
         if method_state_width:
             states[0] = 0.0
-        out.append(Trajectory(obs=rng.normal(size=(length + 1, 3)).astype(np.float32),
-                              actions=rng.uniform(-1, 1, size=(length, 2)).astype(np.float32),
-                              rewards=(rng.normal(size=length) + i % 3).astype(np.float32),
-                              terminated=bool(i % 4 == 0), task_id=i % 2, policy_version=0,
-                              lstm_states=states, uid=i + 1))
+        out.append(
+            Trajectory(
+                obs=rng.normal(size=(length + 1, 3)).astype(np.float32),
+                actions=rng.uniform(-1, 1, size=(length, 2)).astype(np.float32),
+                rewards=(rng.normal(size=length) + i % 3).astype(np.float32),
+                terminated=bool(i % 4 == 0),
+                task_id=i % 2,
+                policy_version=0,
+                lstm_states=states,
+                uid=i + 1,
+            )
+        )
     return out
 
 
 def _float64(batch: LearnerBatch) -> LearnerBatch:
     def cast(seq: SequenceBatch) -> SequenceBatch:
         return SequenceBatch(*(x.astype(np.float64) if x.dtype == np.float32 else x for x in seq))
+
     contrast = None if batch.contrast is None else type(batch.contrast)(*(cast(s) for s in batch.contrast))
     return LearnerBatch(cast(batch.rl), contrast)
 
@@ -72,8 +94,10 @@ def trace(method: str) -> dict[str, np.ndarray]:
     finally:
         torch.set_default_dtype(previous)
     names = sorted(rows[0])
-    out = {f"{method}/metrics": np.array([[row.get(n, np.nan) for n in names] for row in rows]),
-           f"{method}/metric_names": np.array(names)}
+    out = {
+        f"{method}/metrics": np.array([[row.get(n, np.nan) for n in names] for row in rows]),
+        f"{method}/metric_names": np.array(names),
+    }
     for module, state in learner.state_dict().items():
         if isinstance(state, dict) and all(isinstance(v, torch.Tensor) for v in state.values()) and state:
             out.update({f"{method}/{module}.{k}": v.numpy() for k, v in state.items()})

@@ -1,5 +1,6 @@
 """Every runtime dependency is pinned exactly, pyarrow to a version that does not unpickle IPC files, and
 the lock files agree with those pins."""
+
 import re
 import tomllib
 from pathlib import Path
@@ -17,8 +18,13 @@ def _requirements() -> list[str]:
 
 def test_every_dependency_is_pinned_exactly():
     # an exact pin, optionally for some platforms only (an environment marker after ";")
-    loose = [r for r in _requirements()
-             if not re.fullmatch(r"[A-Za-z0-9_.\-\[\],]+==[0-9][0-9A-Za-z.+]*(; [a-z_]+ == '[^']+'( and [a-z_]+ == '[^']+')*)?", r)]
+    loose = [
+        r
+        for r in _requirements()
+        if not re.fullmatch(
+            r"[A-Za-z0-9_.\-\[\],]+==[0-9][0-9A-Za-z.+]*(; [a-z_]+ == '[^']+'( and [a-z_]+ == '[^']+')*)?", r
+        )
+    ]
     assert not loose, loose
 
 
@@ -60,10 +66,10 @@ def _locked(lock: str) -> dict[str, str]:
 @pytest.mark.parametrize("lock", sorted(LOCKS))
 def test_the_lock_holds_every_pin_of_pyproject_at_its_version(lock):
     pins, locked = _pins(LOCKS[lock]), _locked(lock)
-    differ = {n: (v, locked.get(n, "missing")) for n, v in pins.items()
-              if n not in UNLOCKED and locked.get(n) != v}
-    assert not differ, (f"{lock} does not match pyproject.toml (pin, lock): {differ}; regenerate it "
-                        f"with the command in its header")
+    differ = {n: (v, locked.get(n, "missing")) for n, v in pins.items() if n not in UNLOCKED and locked.get(n) != v}
+    assert not differ, (
+        f"{lock} does not match pyproject.toml (pin, lock): {differ}; regenerate it with the command in its header"
+    )
     assert not UNLOCKED & set(locked), f"{lock} locks {UNLOCKED & set(locked)}, whose build is the installer's"
     # present only when pip-compile saw torch's CUDA build; that build's wheel pins them itself
     cuda = sorted(n for n in locked if re.match(r"(nvidia|cuda|triton)\b", n))
@@ -83,8 +89,11 @@ def test_ray_jobs_install_the_runtime_lock_and_the_torch_pin():
     from sami_ray.runtime import jobs
 
     pip = jobs.runtime_env(ROOT, requirements=True)["pip"]
-    (torch,) = [r for r in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
-                if _name(r) == "torch"]
+    (torch,) = [
+        r
+        for r in tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
+        if _name(r) == "torch"
+    ]
     assert pip[-1] == torch, pip[-1]
     locked = _locked("requirements/lock.txt")
     assert {_name(e): e.split()[0].split("==")[1] for e in pip[:-1]} == locked
@@ -95,8 +104,11 @@ def test_ray_jobs_install_the_runtime_lock_and_the_torch_pin():
 
 
 def test_ci_installs_what_the_readme_test_command_installs():
-    (command,) = [line for line in (ROOT / "README.md").read_text().splitlines()
-                  if line.endswith("&& python -m pytest -q --durations=15")]
+    (command,) = [
+        line
+        for line in (ROOT / "README.md").read_text().splitlines()
+        if line.endswith("&& python -m pytest -q --durations=15")
+    ]
     installs = re.findall(r"pip install (.+?) &&", command)
     assert installs == ["-r requirements/lock-dev.txt", '-e ".[dev]"'], command
     ci = (ROOT / ".ci" / "run").read_text()

@@ -1,4 +1,5 @@
 """The acting step (numpy, on copies of the weights) computes what the training modules compute."""
+
 import numpy as np
 import pytest
 import torch
@@ -10,8 +11,7 @@ from sami_ray.config import load_config
 
 
 def _policy(method: str) -> Policy:
-    cfg = load_config(None, ["env.family=Pendulum", f"algo.method={method}", "encoder.hidden=16",
-                             "sac.hidden=[32,32]"])
+    cfg = load_config(None, ["env.family=Pendulum", f"algo.method={method}", "encoder.hidden=16", "sac.hidden=[32,32]"])
     learner = Learner(cfg, probe_env(cfg))
     for p in list(learner.actor.parameters()) + list((learner.encoder or learner.actor).parameters()):
         p.data.normal_(0, 0.5)  # away from the init, so that a wrong gate order or layer would show
@@ -43,7 +43,7 @@ def test_act_equals_encoder_and_actor_modules_over_episodes_with_resets(determin
         for i in range(n):
             begin = [t for t in range(T) if starts[t, i]] + [T]
             for b, e in zip(begin[:-1], begin[1:]):
-                prev_seq = np.concatenate([np.zeros((1, A), np.float32), acts[b:e - 1, i]])
+                prev_seq = np.concatenate([np.zeros((1, A), np.float32), acts[b : e - 1, i]])
                 seq = torch.as_tensor(np.concatenate([prev_seq, obs[b:e, i]], -1))[None]
                 ctx[b:e, i] = policy.encoder(seq)[0][0].numpy()
         for t in range(T):
@@ -71,8 +71,7 @@ def test_act_follows_every_weight_broadcast():
     obs = np.random.default_rng(2).normal(size=(4, 3)).astype(np.float32)
     args = (obs, np.zeros((4, 1), np.float32), policy.initial_state(4), np.ones(4, bool), True)
     before, _ = policy.act(*args)
-    cfg = load_config(None, ["env.family=Pendulum", "algo.method=satesac", "encoder.hidden=16",
-                             "sac.hidden=[32,32]"])
+    cfg = load_config(None, ["env.family=Pendulum", "algo.method=satesac", "encoder.hidden=16", "sac.hidden=[32,32]"])
     other = Learner(cfg, probe_env(cfg))
     for p in list(other.actor.parameters()) + list(other.encoder.parameters()):
         p.data.normal_(0, 0.1)  # small: actions away from the bounds, where tanh would saturate

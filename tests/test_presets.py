@@ -4,6 +4,7 @@ generated file gave, and every shipped config still resolves to what it did befo
 ``data/suite_presets.json`` was recorded from the generated files (``configs/suite/*.yaml``, by stem)
 and the shipped configs before the presets replaced them: each run config's resolved fields, and per
 sweep or search file the SHA-256 of every trial's resolved config (canonical JSON), sorted."""
+
 import hashlib
 import json
 from pathlib import Path
@@ -59,8 +60,9 @@ def _trial_configs(path: Path) -> list:
 @pytest.mark.parametrize("rel", sorted(RECORDED["experiments"]))
 def test_every_sweep_and_search_runs_the_trials_it_ran_before(rel, monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
-    digests = sorted(hashlib.sha256(json.dumps(to_dict(c), sort_keys=True).encode()).hexdigest()
-                     for c in _trial_configs(ROOT / rel))
+    digests = sorted(
+        hashlib.sha256(json.dumps(to_dict(c), sort_keys=True).encode()).hexdigest() for c in _trial_configs(ROOT / rel)
+    )
     assert digests == RECORDED["experiments"][rel]
 
 
@@ -80,8 +82,10 @@ def test_the_kept_reproduction_runs_are_still_trials_of_their_sweeps(monkeypatch
     kept = sorted((ROOT / "results" / "reproduction").glob("*/*/runs/*/config.yaml"))
     assert len(kept) >= 60
     for budget in sorted({p.parents[2] for p in kept}):
-        trials = [_what_runs(c) for c in _trial_configs(
-            ROOT / "configs" / "reproduction" / f"{budget.parent.name}-{budget.name}.yaml")]
+        trials = [
+            _what_runs(c)
+            for c in _trial_configs(ROOT / "configs" / "reproduction" / f"{budget.parent.name}-{budget.name}.yaml")
+        ]
         for config_file in sorted(budget.glob("runs/*/config.yaml")):
             assert _what_runs(load_config(config_file)) in trials, config_file
 
@@ -110,13 +114,24 @@ def test_a_file_builds_on_its_preset_and_the_command_line_on_both(tmp_path):
         read_yaml(tmp_path / "both.yaml")
 
 
-@pytest.mark.parametrize("args", [["--preset", "halfcheetah-sac-gpu"], ["--preset", "HalfCheetah"],
-                                  ["--preset", "pendulum"], ["--config", "bad.yaml"]])
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["--preset", "halfcheetah-sac-gpu"],
+        ["--preset", "HalfCheetah"],
+        ["--preset", "pendulum"],
+        ["--config", "bad.yaml"],
+    ],
+)
 def test_a_bad_preset_is_one_line_exit_2_naming_preset_and_the_allowed_names(args, tmp_path, capsys):
     (tmp_path / "bad.yaml").write_text("preset: [ant]\n")
     args = [str(tmp_path / a) if a == "bad.yaml" else a for a in args]
-    code, err = exit_and_stderr(["train", *args, "--set", f"log.root={tmp_path}/runs", "--dry-run"], tmp_path,
-                                capsys, as_process=args[1] == "pendulum")
+    code, err = exit_and_stderr(
+        ["train", *args, "--set", f"log.root={tmp_path}/runs", "--dry-run"],
+        tmp_path,
+        capsys,
+        as_process=args[1] == "pendulum",
+    )
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1, err
     where = f"config file {args[1]}: " if args[0] == "--config" else ""  # a file's own preset is named with it
@@ -128,16 +143,25 @@ def test_a_preset_of_a_family_whose_extra_is_missing_names_the_extra(tmp_path, m
     from sami_ray.tasks import families
 
     monkeypatch.delitem(families.FAMILIES, "PandaPushOrPick", raising=False)
-    code, err = exit_and_stderr(["train", "--preset", "pandapushorpick-cpu", "--dry-run"], tmp_path, capsys,
-                                as_process=False)
+    code, err = exit_and_stderr(
+        ["train", "--preset", "pandapushorpick-cpu", "--dry-run"], tmp_path, capsys, as_process=False
+    )
     assert code == 2 and "env.family=PandaPushOrPick needs the panda extra" in err, err
 
 
 def test_the_train_command_takes_a_preset(tmp_path, capsys):
     from sami_ray.cli import main
 
-    argv = ["train", "--preset", "crippledhopper-saccm-cpu", "--set", "algo.seed=2", "--set",
-            f"log.root={tmp_path}/runs", "--dry-run"]
+    argv = [
+        "train",
+        "--preset",
+        "crippledhopper-saccm-cpu",
+        "--set",
+        "algo.seed=2",
+        "--set",
+        f"log.root={tmp_path}/runs",
+        "--dry-run",
+    ]
     assert main(argv) == 0
     want = json.loads(json.dumps(RECORDED["presets"]["crippledhopper-saccm-cpu"]))
     want["algo"]["seed"], want["log"]["root"] = 2, f"{tmp_path}/runs"
@@ -159,8 +183,10 @@ def _trials(text: str, tmp_path: Path, preset: str | None = None) -> list:
     search = "space" in yaml.safe_load(text)
     exp = read_search_file(path) if search else read_sweep_file(path)
     combos = (search_combinations if search else grid_combinations)(exp)
-    return [(c.env.family, c.algo.seed, c.sac.hidden[0]) for c in check_all(load_bases(None, [], exp, None, preset),
-                                                                             exp, combos)]
+    return [
+        (c.env.family, c.algo.seed, c.sac.hidden[0])
+        for c in check_all(load_bases(None, [], exp, None, preset), exp, combos)
+    ]
 
 
 def test_a_sweep_or_search_takes_its_base_from_a_preset_key_axis_or_option(tmp_path, monkeypatch):
@@ -180,8 +206,12 @@ def test_a_sweep_or_search_takes_its_base_from_a_preset_key_axis_or_option(tmp_p
 
 def test_a_bad_preset_of_a_sweep_is_one_line_exit_2_before_ray_starts(tmp_path, capsys):
     (tmp_path / "grid.yaml").write_text("grid: {algo.seed: [1]}\n")
-    code, err = exit_and_stderr(["sweep", "--grid", str(tmp_path / "grid.yaml"), "--preset", "nope-cpu",
-                                 "--set", f"log.root={tmp_path}/runs"], tmp_path, capsys, as_process=False)
+    code, err = exit_and_stderr(
+        ["sweep", "--grid", str(tmp_path / "grid.yaml"), "--preset", "nope-cpu", "--set", f"log.root={tmp_path}/runs"],
+        tmp_path,
+        capsys,
+        as_process=False,
+    )
     lines = err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and lines[0].startswith("sami-ray: error: preset='nope-cpu'"), err
     assert not (tmp_path / "runs").exists()

@@ -1,20 +1,50 @@
 """The maths never imports Ray: only sami_ray.runtime may. And the package's modules form layers: no
 import circle, and no module imports one from a higher layer (LAYERS below)."""
+
 import ast
 import subprocess
 import sys
 from pathlib import Path
 
-PURE = ["sami_ray.config_choices", "sami_ray.config", "sami_ray.preflight", "sami_ray.tasks", "sami_ray.models",
-        "sami_ray.losses.sac", "sami_ray.losses.contrastive", "sami_ray.algo.learner", "sami_ray.algo.policy",
-        "sami_ray.algo.rollout", "sami_ray.algo.task_envs", "sami_ray.replay", "sami_ray.eval.evaluate",
-        "sami_ray.eval.targets", "sami_ray.eval.runs", "sami_ray.eval.store", "sami_ray.eval.stats",
-        "sami_ray.eval.protocol", "sami_ray.eval.collect", "sami_ray.eval.report", "sami_ray.eval.figures",
-        "sami_ray.eval.plots", "sami_ray.eval.render", "sami_ray.eval.report_cli",
-        "sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.command_output", "sami_ray.replay.durable_replay",
-        "sami_ray.runtime.schedule", "sami_ray.runtime.reporter", "sami_ray.runtime.dispatch",
-        "sami_ray.runtime.actor_logic", "sami_ray.runtime.session", "sami_ray.runtime.local",
-        "sami_ray.runtime.jobs", "sami_ray.reproduce.command", "sami_ray.reproduce.verdicts"]
+PURE = [
+    "sami_ray.config_choices",
+    "sami_ray.config",
+    "sami_ray.preflight",
+    "sami_ray.tasks",
+    "sami_ray.models",
+    "sami_ray.losses.sac",
+    "sami_ray.losses.contrastive",
+    "sami_ray.algo.learner",
+    "sami_ray.algo.policy",
+    "sami_ray.algo.rollout",
+    "sami_ray.algo.task_envs",
+    "sami_ray.replay",
+    "sami_ray.eval.evaluate",
+    "sami_ray.eval.targets",
+    "sami_ray.eval.runs",
+    "sami_ray.eval.store",
+    "sami_ray.eval.stats",
+    "sami_ray.eval.protocol",
+    "sami_ray.eval.collect",
+    "sami_ray.eval.report",
+    "sami_ray.eval.figures",
+    "sami_ray.eval.plots",
+    "sami_ray.eval.render",
+    "sami_ray.eval.report_cli",
+    "sami_ray.checkpoint",
+    "sami_ray.rundir",
+    "sami_ray.command_output",
+    "sami_ray.replay.durable_replay",
+    "sami_ray.runtime.schedule",
+    "sami_ray.runtime.reporter",
+    "sami_ray.runtime.dispatch",
+    "sami_ray.runtime.actor_logic",
+    "sami_ray.runtime.session",
+    "sami_ray.runtime.local",
+    "sami_ray.runtime.jobs",
+    "sami_ray.reproduce.command",
+    "sami_ray.reproduce.verdicts",
+]
 
 
 def test_pure_modules_import_without_ray():
@@ -25,8 +55,12 @@ def test_pure_modules_import_without_ray():
 def test_no_ray_import_outside_runtime():
     root = Path(__file__).resolve().parents[1] / "sami_ray"
     ray_free = {"schedule.py", "reporter.py", "dispatch.py", "actor_logic.py", "session.py", "local.py"}
-    offenders = [str(p) for p in root.rglob("*.py") if ("runtime" not in p.parts or p.name in ray_free)
-                 and any(line.strip().startswith(("import ray", "from ray")) for line in p.read_text().splitlines())]
+    offenders = [
+        str(p)
+        for p in root.rglob("*.py")
+        if ("runtime" not in p.parts or p.name in ray_free)
+        and any(line.strip().startswith(("import ray", "from ray")) for line in p.read_text().splitlines())
+    ]
     assert offenders == []
 
 
@@ -47,8 +81,17 @@ def test_no_ray_import_outside_runtime():
 #   reproduce a claim of the paper tested through the project's commands (sweep, eval, report)
 #   cli       the command line: the one caller of preflight for train, --resume and --dry-run
 LAYERS = [
-    ("base", ["sami_ray.ranges", "sami_ray.types", "sami_ray.fieldspec", "sami_ray.config_choices", "sami_ray.metrics",
-              "sami_ray.inputs"]),
+    (
+        "base",
+        [
+            "sami_ray.ranges",
+            "sami_ray.types",
+            "sami_ray.fieldspec",
+            "sami_ray.config_choices",
+            "sami_ray.metrics",
+            "sami_ray.inputs",
+        ],
+    ),
     ("tasks", ["sami_ray", "sami_ray.tasks"]),
     ("config", ["sami_ray.config", "sami_ray.presets"]),
     ("parts", ["sami_ray.models", "sami_ray.losses", "sami_ray.replay"]),
@@ -73,7 +116,7 @@ def _imported(node: ast.AST, package: str) -> list[str]:
         return []
     base = node.module or ""
     if node.level:  # relative: from the package, less one level per extra dot
-        anchor = package.split(".")[:len(package.split(".")) - node.level + 1]
+        anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
         base = ".".join(anchor + ([base] if base else []))
     return [base] + [f"{base}.{alias.name}" for alias in node.names]  # `from pkg import module` too
 
@@ -85,15 +128,23 @@ def _import_graph() -> dict[str, set[str]]:
     graph = {}
     for name, path in files.items():
         package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-        graph[name] = {target for node in ast.walk(ast.parse(path.read_text()))
-                       for target in _imported(node, package) if target in files and target != name}
+        graph[name] = {
+            target
+            for node in ast.walk(ast.parse(path.read_text()))
+            for target in _imported(node, package)
+            if target in files and target != name
+        }
     return graph
 
 
 def _layer(module: str) -> int:
     """The room of a module: the longest prefix named in LAYERS."""
-    matches = [(len(prefix), i) for i, (_, prefixes) in enumerate(LAYERS) for prefix in prefixes
-               if module == prefix or module.startswith(prefix + ".")]
+    matches = [
+        (len(prefix), i)
+        for i, (_, prefixes) in enumerate(LAYERS)
+        for prefix in prefixes
+        if module == prefix or module.startswith(prefix + ".")
+    ]
     assert matches, f"{module} is in no layer of LAYERS: place it there"
     return max(matches)[1]
 
@@ -108,12 +159,13 @@ def _cycle(graph: dict[str, set[str]]) -> list[str]:
         stack.append(module)
         for target in sorted(graph[module]):
             if state.get(target) == "open":
-                return stack[stack.index(target):] + [target]
+                return stack[stack.index(target) :] + [target]
             if target not in state and (found := visit(target)):
                 return found
         state[module] = "done"
         stack.pop()
         return []
+
     return next((found for module in sorted(graph) if module not in state and (found := visit(module))), [])
 
 
@@ -130,6 +182,10 @@ def test_no_import_cycle_between_modules():
 
 def test_no_module_imports_from_a_higher_layer():
     graph = _import_graph()
-    climbs = sorted(f"{m} ({LAYERS[_layer(m)][0]}) imports {t} ({LAYERS[_layer(t)][0]})"
-                    for m, targets in graph.items() for t in targets if _layer(t) > _layer(m))
+    climbs = sorted(
+        f"{m} ({LAYERS[_layer(m)][0]}) imports {t} ({LAYERS[_layer(t)][0]})"
+        for m, targets in graph.items()
+        for t in targets
+        if _layer(t) > _layer(m)
+    )
     assert climbs == [], "\n".join(climbs)

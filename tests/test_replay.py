@@ -6,10 +6,10 @@ from helpers import make_replay, make_traj
 def test_mean_step_reward_is_the_mean_of_exactly_the_episode_rewards():
     replay = make_replay(max_len=20)
     short = make_traj(0, [1.0, 2.0, 3.0])
-    slot = replay.add(make_traj(0, np.full(20, 100.0)))      # fill the ring slot with a long episode first
+    slot = replay.add(make_traj(0, np.full(20, 100.0)))  # fill the ring slot with a long episode first
     for _ in range(replay.storage.capacity - 1):
         replay.add(make_traj(0, [0.0]))
-    slot2 = replay.add(short)                                # overwrites the long one in the same slot
+    slot2 = replay.add(short)  # overwrites the long one in the same slot
     assert slot2 == slot
     assert replay.storage.mean_step_reward[slot] == pytest.approx(2.0)
     assert replay.storage.length[slot] == 3
@@ -43,7 +43,7 @@ def test_window_batch_aligns_observations_actions_and_encoder_inputs():
     replay.add(make_traj(0, np.arange(10, dtype=np.float32), terminated=True))
     b = replay.sample_rl()
     for i in range(len(b.offset)):
-        start = int(b.obs[i, 0, 0])                               # obs[t] == t by construction
+        start = int(b.obs[i, 0, 0])  # obs[t] == t by construction
         assert start % 4 == 0
         t = start + np.arange(4)
         valid = t < 10
@@ -56,9 +56,9 @@ def test_window_batch_aligns_observations_actions_and_encoder_inputs():
         assert seq_start == max(start - 4, 0)
         p = seq_start + np.arange(b.inputs.shape[1])
         inside = p <= 10
-        np.testing.assert_allclose(b.inputs[i, inside, 2], p[inside])              # s_t
+        np.testing.assert_allclose(b.inputs[i, inside, 2], p[inside])  # s_t
         prev = np.where((p - 1 >= 0) & (p - 1 < 10), p - 1 + 0.5, 0.0)
-        np.testing.assert_allclose(b.inputs[i, :, 0], prev)                        # a_{t-1}
+        np.testing.assert_allclose(b.inputs[i, :, 0], prev)  # a_{t-1}
         np.testing.assert_allclose(b.init_h[0, i], replay.storage.states[0, seq_start // 4, 0])
 
 
@@ -86,11 +86,12 @@ def test_capacity_is_bounded_in_bytes_too():
 
     replay = make_replay(max_len=1000, capacity=100)
     cfg, env = replay.cfg, replay.env
-    per_traj_bytes = 4 * (1001 * 3 + 1000 * 3 + (1000 // 4 + 1) * 2 * 4)   # obs, actions+rewards, states
+    per_traj_bytes = 4 * (1001 * 3 + 1000 * 3 + (1000 // 4 + 1) * 2 * 4)  # obs, actions+rewards, states
 
     def with_bytes(n):  # below the config's 1 MiB floor: built around the validator, for this unit test
         return replace(cfg, replay=replace(cfg.replay, capacity_bytes=n))
-    small = with_bytes(per_traj_bytes * 3 * 10)   # room for 10 per task, 3 tasks
+
+    small = with_bytes(per_traj_bytes * 3 * 10)  # room for 10 per task, 3 tasks
     assert effective_capacity(small, env) == 10
     assert TrajectoryReplay(small, env).storage.capacity == 10
     with pytest.raises(ValueError, match="replay.capacity_bytes"):

@@ -1,5 +1,6 @@
 """`sami-ray report`: statistics checked against scipy and rliable on fixed numbers, figures that are real
 PNGs of the expected size with something drawn on them, and the Markdown report over real runs."""
+
 import json
 import shutil
 
@@ -24,8 +25,16 @@ def fixed_episodes() -> pd.DataFrame:
             for task in range(4):
                 for ep in range(2):
                     ret = -100.0 * (task + 1) + 40.0 * m * (task % 3) + 7.0 * seed * (ep - 0.5) + 3.0 * seed
-                    rows.append({"method": method, "run": f"{method}-{seed}", "split": "train", "task_id": task,
-                                 "return": ret, "success": None})
+                    rows.append(
+                        {
+                            "method": method,
+                            "run": f"{method}-{seed}",
+                            "split": "train",
+                            "task_id": task,
+                            "return": ret,
+                            "success": None,
+                        }
+                    )
     return pd.DataFrame(rows)
 
 
@@ -41,8 +50,10 @@ def test_table_and_tests_match_numpy_and_scipy_on_fixed_numbers():
 
     df = fixed_episodes()
     per_task = report.per_task_scores(df, "return")
-    seed_scores = {m: [df[(df.method == m) & (df.run == f"{m}-{s}")].groupby("task_id")["return"].mean().mean()
-                       for s in range(3)] for m in ("tesac", "satesac")}
+    seed_scores = {
+        m: [df[(df.method == m) & (df.run == f"{m}-{s}")].groupby("task_id")["return"].mean().mean() for s in range(3)]
+        for m in ("tesac", "satesac")
+    }
     table = report.split_table(per_task, ["train"])
     for m in ("tesac", "satesac"):
         assert table[m]["train"].mean == pytest.approx(np.mean(seed_scores[m]))
@@ -96,10 +107,12 @@ def test_the_detectable_difference_is_found_with_80_percent_power(n, sd):
     # Welch's from samples: equal sample spreads and sizes give Welch's degrees of freedom 2n - 2
     sample = rng.normal(0, sd, n)
     assert stats.welch_detectable(sample, sample + 10) == pytest.approx(
-        stats.detectable_difference(sample.std(ddof=1) * np.sqrt(2 / n), 2 * n - 2))
+        stats.detectable_difference(sample.std(ddof=1) * np.sqrt(2 / n), 2 * n - 2)
+    )
     paired_spread = {s: v for s, v in enumerate(sample)}
     assert stats.paired_detectable(paired_spread, {s: 0.0 for s in range(n)}) == pytest.approx(
-        stats.detectable_difference(sample.std(ddof=1) / np.sqrt(n), n - 1))
+        stats.detectable_difference(sample.std(ddof=1) / np.sqrt(n), n - 1)
+    )
     # large samples: the normal approximation (z_0.975 + z_0.8) x se
     assert stats.detectable_difference(1.0, 1e6) == pytest.approx(1.959964 + 0.841621, rel=1e-4)
     assert stats.detectable_difference(0.0, 4) == 0.0 and np.isnan(stats.detectable_difference(1.0, float("nan")))
@@ -116,7 +129,7 @@ def test_iqm_and_improvement_match_rliable_on_fixed_numbers():
     assert x.shape == (3, 4)
     point, low, high = iqm["train"]["satesac"]
     assert point == pytest.approx(metrics.aggregate_iqm(x)) and low <= point <= high
-    (p, p_low, p_high), = improvement.values()
+    ((p, p_low, p_high),) = improvement.values()
     assert p == pytest.approx(metrics.probability_of_improvement(x, y)) and p_low <= p <= p_high
 
 
@@ -137,12 +150,14 @@ def test_bootstrap_intervals_do_not_depend_on_where_the_runs_lie():
     df = fixed_episodes()
     here = df.assign(run="/runs/" + df["run"])
     moved = here.assign(run=here["run"].where(here["run"] != "/runs/satesac-2", "/committed/satesac-2"))
-    first, second = (report.rliable_estimates(report.per_task_scores(d, "return"), ["train"], reps=300)
-                     for d in (here, moved))
+    first, second = (
+        report.rliable_estimates(report.per_task_scores(d, "return"), ["train"], reps=300) for d in (here, moved)
+    )
     assert first == second
     per_task = report.per_task_scores(moved, "return")
     assert report.run_task_matrix(per_task, "satesac", "train")[-1].tolist() == (
-        report.run_task_matrix(report.per_task_scores(here, "return"), "satesac", "train")[-1].tolist())
+        report.run_task_matrix(report.per_task_scores(here, "return"), "satesac", "train")[-1].tolist()
+    )
 
 
 @pytest.mark.parametrize("runs_x, runs_y, tasks, levels", [(3, 3, 4, 0), (5, 2, 7, 3), (1, 4, 1, 2), (6, 6, 3, 0)])
@@ -151,22 +166,35 @@ def test_probability_of_improvement_is_rliables_number(runs_x, runs_y, tasks, le
     from rliable import metrics
 
     rng = np.random.default_rng(runs_x * 100 + tasks)
-    draw = (lambda n: rng.integers(0, levels, (n, tasks)).astype(float)) if levels else (
-        lambda n: rng.normal(size=(n, tasks)))
+    draw = (
+        (lambda n: rng.integers(0, levels, (n, tasks)).astype(float))
+        if levels
+        else (lambda n: rng.normal(size=(n, tasks)))
+    )
     x, y = draw(runs_x), draw(runs_y)
     if runs_x == runs_y:
         y[:, 0] = x[:, 0]  # rliable's special case: equal columns are 0.5
-    assert stats.probability_of_improvement(x, y) == pytest.approx(metrics.probability_of_improvement(x, y),
-                                                                   rel=1e-12, abs=1e-12)
+    assert stats.probability_of_improvement(x, y) == pytest.approx(
+        metrics.probability_of_improvement(x, y), rel=1e-12, abs=1e-12
+    )
     x[0, 0] = np.nan
     assert np.isnan(stats.probability_of_improvement(x, y)) and np.isnan(metrics.probability_of_improvement(x, y))
 
 
 def test_fetch_heatmap_counts_success_and_skills_per_cell(tmp_path):
-    cells = [(0.1, 1.0, True, "push"), (0.1, 1.0, False, "push"), (0.1, 1.0, True, "pick&place"),
-             (30.0, 30.0, False, "roll"), (1.0, 30.0, True, "pick&place")]
-    df = pd.DataFrame([{"feature.friction": f, "feature.mass": m, "success": s, "skill": k, "return": -float(i)}
-                       for i, (f, m, s, k) in enumerate(cells)])
+    cells = [
+        (0.1, 1.0, True, "push"),
+        (0.1, 1.0, False, "push"),
+        (0.1, 1.0, True, "pick&place"),
+        (30.0, 30.0, False, "roll"),
+        (1.0, 30.0, True, "pick&place"),
+    ]
+    df = pd.DataFrame(
+        [
+            {"feature.friction": f, "feature.mass": m, "success": s, "skill": k, "return": -float(i)}
+            for i, (f, m, s, k) in enumerate(cells)
+        ]
+    )
     grid, xs, ys = heatmap_grid(df, "feature.friction", "feature.mass", "success")
     assert xs == [0.1, 1.0, 30.0] and ys == [1.0, 30.0]
     assert set(grid) == {"return", "success rate", "pick&place rate", "push rate", "roll rate"}
@@ -184,8 +212,8 @@ def test_embedding_panels_score_separated_clusters(tmp_path):
     colourings = {"task": tasks, "skill": np.tile(["x", "y"], 18)}
     path, scores = plots.embedding_figure(contexts, colourings, tmp_path / "e.png", "clusters")
     assert set(scores["task"]) == {"UMAP", "t-SNE", "PCA"}
-    assert min(scores["task"].values()) > 0.5      # the three clusters separate in every projection
-    assert max(scores["skill"].values()) < 0.2     # a label unrelated to the clusters does not
+    assert min(scores["task"].values()) > 0.5  # the three clusters separate in every projection
+    assert max(scores["skill"].values()) < 0.2  # a label unrelated to the clusters does not
     assert png(path).size == (1200, 760)
 
 
@@ -208,17 +236,28 @@ def test_report_over_a_sweep_index_writes_markdown_and_figures(pendulum_run, tmp
     trials = [("tesac", 0, 0.0), ("tesac", 1, -20.0), ("satesac", 0, 30.0), ("satesac", 1, 45.0)]
     for i, (method, seed, shift) in enumerate(trials):
         _copy_run(run_dir, sweep / "trials" / f"t{i}", method, seed, shift)
-    pq.write_table(pa.Table.from_pylist([{"trial_id": i, "method": m, "family": "Pendulum", "seed": s,
-                                          "run_dir": f"trials/t{i}"} for i, (m, s, _) in enumerate(trials)]),
-                   sweep / "index.parquet")
+    pq.write_table(
+        pa.Table.from_pylist(
+            [
+                {"trial_id": i, "method": m, "family": "Pendulum", "seed": s, "run_dir": f"trials/t{i}"}
+                for i, (m, s, _) in enumerate(trials)
+            ]
+        ),
+        sweep / "index.parquet",
+    )
     out = report.build_report([sweep], tmp_path / "report", reps=200, note="Budget: tiny test runs.")
     text = out.read_text()
     assert "| TESAC (2 seeds) |" in text and "| SaTESAC (2 seeds) |" in text and "Budget: tiny test runs." in text
     assert "SaTESAC vs TESAC" in text and "Probability of improvement" in text
     figures = sorted((tmp_path / "report").glob("*.png"))
     names = {p.name for p in figures}
-    assert {"learning_Pendulum.png", "iqm_Pendulum.png", "poi_Pendulum.png", "heatmap_Pendulum_satesac.png",
-            "embeddings_Pendulum_tesac.png"} <= names
+    assert {
+        "learning_Pendulum.png",
+        "iqm_Pendulum.png",
+        "poi_Pendulum.png",
+        "heatmap_Pendulum_satesac.png",
+        "embeddings_Pendulum_tesac.png",
+    } <= names
     for p in figures:
         png(p)
         assert f"]({p.name})" in text  # every figure is embedded in the Markdown
@@ -232,13 +271,18 @@ def test_report_grouped_by_a_field_tests_each_pair_within_its_value(pendulum_run
     for i, (method, k, shift) in enumerate(trials):
         for seed in (0, 1):
             _copy_run(run_dir, runs / f"t{i}-{seed}", method, seed, shift + 7.0 * seed, k=k)
-    out = report.build_report([runs], tmp_path / "report", reps=200, group_by="contrast.k",
-                              pairs=(("satesac", "ccm"),), embeddings=False)
+    out = report.build_report(
+        [runs], tmp_path / "report", reps=200, group_by="contrast.k", pairs=(("satesac", "ccm"),), embeddings=False
+    )
     text = out.read_text()
     rows = [line for line in text.splitlines() if line.startswith("| CCM (k=") or line.startswith("| SaTESAC (k=")]
     # variants in the paper's method order, then numerically by k (8 before 64)
-    assert [r.split(" (2 seeds)")[0] for r in rows[:4]] == ["| CCM (k=8)", "| CCM (k=64)", "| SaTESAC (k=8)",
-                                                            "| SaTESAC (k=64)"]
+    assert [r.split(" (2 seeds)")[0] for r in rows[:4]] == [
+        "| CCM (k=8)",
+        "| CCM (k=64)",
+        "| SaTESAC (k=8)",
+        "| SaTESAC (k=64)",
+    ]
     assert "| SaTESAC (k=8) vs CCM (k=8) |" in text and "| SaTESAC (k=64) vs CCM (k=64) |" in text
     assert "SaTESAC (k=8) vs CCM (k=64)" not in text and "vs TESAC" not in text
     numbers = json.loads((tmp_path / "report" / "results.json").read_text())["Pendulum"]
@@ -253,6 +297,7 @@ def test_report_refuses_an_unknown_group_field_and_pair(pendulum_run, tmp_path):
     with pytest.raises(EvalError, match="--group-by 'contrast.kk'"):
         report.build_report([run_dir], tmp_path / "r", reps=200, group_by="contrast.kk")
     from sami_ray.eval.report_cli import _pairs
+
     with pytest.raises(EvalError, match="--pair 'satesac-ccm'"):
         _pairs(["satesac-ccm"])
 
@@ -265,11 +310,25 @@ def _strict_json(text: str):
 def test_numbers_files_are_strict_json_with_null_where_a_number_is_undefined():
     from sami_ray.eval import store
 
-    data = {"std": float("nan"), "p": np.float32("nan"), "mean": np.float64(2.5), "t": float("inf"), "n": 1,
-            "rows": [1, (2.0, float("nan"))], "text": "t(1) = n/a"}
+    data = {
+        "std": float("nan"),
+        "p": np.float32("nan"),
+        "mean": np.float64(2.5),
+        "t": float("inf"),
+        "n": 1,
+        "rows": [1, (2.0, float("nan"))],
+        "text": "t(1) = n/a",
+    }
     text = store.dumps(data)
-    assert _strict_json(text) == {"std": None, "p": None, "mean": 2.5, "t": None, "n": 1, "rows": [1, [2.0, None]],
-                                  "text": "t(1) = n/a"}
+    assert _strict_json(text) == {
+        "std": None,
+        "p": None,
+        "mean": 2.5,
+        "t": None,
+        "n": 1,
+        "rows": [1, [2.0, None]],
+        "text": "t(1) = n/a",
+    }
     back = store.loads(text)  # read back, an undefined number is NaN again, so sums and comparisons stay NaN
     assert np.isnan(back["std"]) and np.isnan(back["p"]) and np.isnan(back["rows"][1][1])
     assert back["mean"] == 2.5 and back["n"] == 1 and back["text"] == "t(1) = n/a"
@@ -301,8 +360,14 @@ def test_a_kept_copy_of_the_events_holds_the_returns_alone_and_copies_to_the_sam
     for step in range(0, 20_000, 200):  # a loss every update window, a return every episode
         log.learner_metrics({"critic": 1.0 / (step + 1), "actor": -step / 1e3, "q": 2.0, "entropy": 0.5}, step)
         if step % 1000 == 0:
-            log.scalars({metrics.RETURN_MEAN: step / 7.0, metrics.RETURN_TASK.format(task=step % 3): step / 7.0,
-                         metrics.EPISODE_LENGTH: 1000}, step)
+            log.scalars(
+                {
+                    metrics.RETURN_MEAN: step / 7.0,
+                    metrics.RETURN_TASK.format(task=step % 3): step / 7.0,
+                    metrics.EPISODE_LENGTH: 1000,
+                },
+                step,
+            )
     log.close()
 
     kept = collect.copy_curves(run / "tb", tmp_path / "kept" / "tb")
@@ -314,10 +379,12 @@ def test_a_kept_copy_of_the_events_holds_the_returns_alone_and_copies_to_the_sam
     assert kept.stat().st_size * 5 < source_bytes
 
     from tensorboard.backend.event_processing import event_accumulator
+
     acc = event_accumulator.EventAccumulator(str(kept.parent))
     acc.Reload()
-    assert sorted(acc.Tags()["scalars"]) == sorted({metrics.RETURN_MEAN} | {
-        metrics.RETURN_TASK.format(task=t) for t in range(3)})
+    assert sorted(acc.Tags()["scalars"]) == sorted(
+        {metrics.RETURN_MEAN} | {metrics.RETURN_TASK.format(task=t) for t in range(3)}
+    )
 
     first = kept.read_bytes()
     again = collect.copy_curves(kept.parent, tmp_path / "again" / "tb")

@@ -1,4 +1,5 @@
 """`sami-ray reproduce`: a claim's sweep, evaluation, report and verdict, resumable, committed as it goes."""
+
 import json
 import os
 import shutil
@@ -18,11 +19,15 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def _numbers(table: dict, welch: list[tuple], splits=("train", "moderate", "extreme"), std=5.0, n=5) -> dict:
     """A family's entry of results.json: method -> split -> mean (sample std, seeds), and Welch rows."""
-    return {"splits": list(splits),
-            "table": {m: {s: {"mean": v, "std": std, "n": n} for s, v in zip(splits, values)}
-                      for m, values in table.items()},
-            "welch": [{"methods": list(methods), "split": split, "p": p, "detectable": 4 * std}
-                      for methods, split, p in welch]}
+    return {
+        "splits": list(splits),
+        "table": {
+            m: {s: {"mean": v, "std": std, "n": n} for s, v in zip(splits, values)} for m, values in table.items()
+        },
+        "welch": [
+            {"methods": list(methods), "split": split, "p": p, "detectable": 4 * std} for methods, split, p in welch
+        ],
+    }
 
 
 PAIR = [("satesac", "tesac")]
@@ -34,15 +39,18 @@ def test_each_claim_evaluates_as_many_episodes_as_its_budget_states():
     assert medium == {"generalisation": (100, 20), "small-k": (100, 20), "skills": (100, 20), "one-skill": (20, 10)}
     assert claims.CLAIMS["one-skill"].evaluation_episodes("small") == (10, 0)
     rep = Reproduction("one-skill", "medium", root=Path("runs"), out=Path("report"))
-    assert publish.episodes_text(rep) == ("20 deterministic episodes per task at the final checkpoint, 10 at 100,000, "
-                                    "200,000 env steps")
+    assert publish.episodes_text(rep) == (
+        "20 deterministic episodes per task at the final checkpoint, 10 at 100,000, 200,000 env steps"
+    )
 
 
 def test_a_verdict_read_from_strict_json_takes_null_for_a_missing_test():
     from sami_ray.eval import store
 
-    numbers = _numbers({"tesac": [100, 50, 20], "satesac": [110, 80, 60]},
-                       [(("satesac", "tesac"), "moderate", float("nan")), (("satesac", "tesac"), "extreme", 0.01)])
+    numbers = _numbers(
+        {"tesac": [100, 50, 20], "satesac": [110, 80, 60]},
+        [(("satesac", "tesac"), "moderate", float("nan")), (("satesac", "tesac"), "extreme", 0.01)],
+    )
     text = store.dumps(numbers)
     assert "NaN" not in text and '"p": null' in text
     word, why = verdicts.verdict_generalisation(store.loads(text), PAIR)
@@ -65,8 +73,7 @@ def test_generalisation_verdicts_follow_the_stated_rule():
 
 def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
     rows = [(("satesac", "tesac"), s, 0.01) for s in ("train", "moderate", "extreme")]
-    word, why = verdicts.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows),
-                                            PAIR)
+    word, why = verdicts.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, rows), PAIR)
     # no loss seen: the reason says how large a loss the seeds could have shown
     assert word == "reproduced" and "extreme: +0.5 (p = 0.010, detectable 20.0)" in why
     word, why = verdicts.verdict_one_skill(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 9]}, rows), PAIR)
@@ -75,13 +82,17 @@ def test_one_skill_is_not_reproduced_by_a_significant_loss_only():
 
 def test_small_k_needs_sance_ahead_at_small_k_and_ccm_losing_more():
     welch = [(("satesac k=8", "ccm k=8"), s, 0.01) for s in ("train", "moderate", "extreme")]
-    holds = {"ccm k=8": [50, 40, 30], "ccm k=64": [90, 80, 70], "satesac k=8": [95, 85, 75],
-             "satesac k=64": [96, 86, 76]}
+    holds = {
+        "ccm k=8": [50, 40, 30],
+        "ccm k=64": [90, 80, 70],
+        "satesac k=8": [95, 85, 75],
+        "satesac k=64": [96, 86, 76],
+    }
     word, why = verdicts.verdict_small_k(_numbers(holds, welch), [])
     assert word == "reproduced" and "ccm from K=64 to K=8 on train: -40.0" in why
     noisy = verdicts.verdict_small_k(_numbers(holds, welch, std=60.0, n=3), [])  # CCM's fall within noise
     assert noisy[0] == "partly"
-    ccm_robust = dict(holds, **{"ccm k=64": [50, 40, 30]})       # CCM loses nothing: only one half holds
+    ccm_robust = dict(holds, **{"ccm k=64": [50, 40, 30]})  # CCM loses nothing: only one half holds
     assert verdicts.verdict_small_k(_numbers(ccm_robust, welch), [])[0] == "partly"
     neither = dict(ccm_robust, **{"satesac k=8": [40, 30, 20]})
     assert verdicts.verdict_small_k(_numbers(neither, welch), [])[0] == "not reproduced"
@@ -109,9 +120,12 @@ def test_every_claim_has_a_sweep_file_per_budget_and_they_validate():
             if budget == "medium":  # 5 seeds a cell, and the trend's checkpoints are kept
                 steps = {c.algo.total_env_steps for c in configs}
                 assert steps == {400_000} and {c.algo.seed for c in configs} == {100, 101, 102, 103, 104}
-                assert all(set(claims.TREND_STEPS["medium"]) <= set(range(c.log.checkpoint_every, 400_001,
-                                                                             c.log.checkpoint_every))
-                           and c.log.keep_checkpoints * c.log.checkpoint_every >= 400_000 for c in configs)
+                assert all(
+                    set(claims.TREND_STEPS["medium"])
+                    <= set(range(c.log.checkpoint_every, 400_001, c.log.checkpoint_every))
+                    and c.log.keep_checkpoints * c.log.checkpoint_every >= 400_000
+                    for c in configs
+                )
             assert {c.env.family for c in configs} >= {claims.CLAIMS[claim].family}
 
 
@@ -143,11 +157,13 @@ def test_git_commit_commits_the_output_folder_alone(tmp_path, monkeypatch):
         monkeypatch.setenv(f"GIT_{who}_NAME", "t")
         monkeypatch.setenv(f"GIT_{who}_EMAIL", "t@t")
     children.git_commit(out, "one finished run", repo=repo)
-    files = subprocess.run(["git", "show", "--name-only", "--format=%s", "HEAD"], cwd=repo, capture_output=True,
-                           text=True, check=True).stdout.split()
+    files = subprocess.run(
+        ["git", "show", "--name-only", "--format=%s", "HEAD"], cwd=repo, capture_output=True, text=True, check=True
+    ).stdout.split()
     assert files[:3] == ["one", "finished", "run"] and files[3:] == ["results/claim/report.md"]
-    staged = subprocess.run(["git", "diff", "--cached", "--name-only"], cwd=repo, capture_output=True,
-                            text=True, check=True).stdout.split()
+    staged = subprocess.run(
+        ["git", "diff", "--cached", "--name-only"], cwd=repo, capture_output=True, text=True, check=True
+    ).stdout.split()
     assert staged == ["other.txt"]  # the user's staged work is left as it was
 
 
@@ -161,8 +177,14 @@ def _stop_after_first_report(command: list[str], out: Path, cwd: Path) -> str:
 
     with open(cwd / "stderr.txt", "w") as err:
         proc = subprocess.Popen(command, cwd=cwd, stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
-        wait_for((out / "verdict.json").is_file, 600, proc, "a first report (verdict.json)", poll=1,
-                 seen=lambda: (cwd / "stderr.txt").read_text()[-3000:])
+        wait_for(
+            (out / "verdict.json").is_file,
+            600,
+            proc,
+            "a first report (verdict.json)",
+            poll=1,
+            seen=lambda: (cwd / "stderr.txt").read_text()[-3000:],
+        )
         started = psutil.Process(proc.pid).children(recursive=True)
         proc.send_signal(signal.SIGTERM)
         assert proc.wait(timeout=180) == 130
@@ -180,8 +202,20 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     continues the experiment. On a machine without the run directories and with two runs' results kept
     in the output folder, it trains only the two others and evaluates nothing twice."""
     out, root = tmp_path / "out", tmp_path / "runs"
-    command = [sys.executable, "-m", "sami_ray.cli", "reproduce", "--claim", "small-k", "--budget", "smoke",
-               "--root", str(root), "--out", str(out)]
+    command = [
+        sys.executable,
+        "-m",
+        "sami_ray.cli",
+        "reproduce",
+        "--claim",
+        "small-k",
+        "--budget",
+        "smoke",
+        "--root",
+        str(root),
+        "--out",
+        str(out),
+    ]
     stderr = _stop_after_first_report(command, out, tmp_path)
     assert "reproduce: stopped" in stderr and "Traceback" not in stderr, stderr[-3000:]
     first = {p: p.stat().st_mtime_ns for p in root.glob("small-k-smoke/trials/*/eval/*/episodes.parquet")}
@@ -196,7 +230,11 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     assert "| SaTESAC (k=4) vs CCM (k=4) |" in report and "## Verdict: " in report
     verdict = json.loads((out / "verdict.json").read_text())
     assert verdict["runs"] == verdict["of"] == 4 and verdict["verdict"] in (
-        "reproduced", "partly", "not reproduced", "not run")
+        "reproduced",
+        "partly",
+        "not reproduced",
+        "not run",
+    )
     index = pd.read_parquet(out / "index.parquet")
     assert sorted(index["k"]) == [4, 4, 8, 8] and index["eval_extreme"].notna().all()
     assert (index["env_steps"] == 1200).all()
@@ -206,13 +244,15 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
     assert len(episodes) == 8  # each run's final checkpoint (1200) and its trend checkpoint (600)
     gaps = json.loads((out / "trend.json").read_text())
     assert {(r["pair"], r["env_steps"]) for r in gaps} == {
-        (f"SaTESAC (k={k}) - CCM (k={k})", steps) for k in (4, 8) for steps in (600, 1200)}
+        (f"SaTESAC (k={k}) - CCM (k={k})", steps) for k in (4, 8) for steps in (600, 1200)
+    }
     assert "## The gap over training" in report and (out / "trend.png").is_file()
     assert report.index("## The gap over training") < report.index("## CrippledHalfCheetah")  # the headline
     # another sitting: no run directories, and the results of two runs kept (committed) in the output
     kept = sorted((out / "runs").iterdir())
-    assert [p.name for p in kept] == sorted(Path(json.loads((r / "summary.json").read_text())["run_dir"]).name
-                                            for r in root.glob("small-k-smoke/trials/*"))
+    assert [p.name for p in kept] == sorted(
+        Path(json.loads((r / "summary.json").read_text())["run_dir"]).name for r in root.glob("small-k-smoke/trials/*")
+    )
     assert not list((out / "runs").glob("*/checkpoints")) and not list((out / "runs").glob("*/replay"))
     assert all([p.name for p in (k / "tb").iterdir()] == [CURVES_FILE] for k in kept)  # the returns alone
     curves = {k: (k / "tb" / CURVES_FILE).read_bytes() for k in kept[:2]}
@@ -231,29 +271,37 @@ def test_a_smoke_reproduction_runs_end_to_end_and_resumes(tmp_path):
 
 
 def test_skill_rates_per_method_and_feature_cell():
-    episodes = pd.DataFrame({"method": ["saccm"] * 4 + ["tesac"] * 2,
-                             "feature.mass": [1, 1, 30, 30, 1, 1], "feature.friction": [0.1] * 6,
-                             "skill": ["push", "pick_and_place", "push", "push", "push", "push"]})
+    episodes = pd.DataFrame(
+        {
+            "method": ["saccm"] * 4 + ["tesac"] * 2,
+            "feature.mass": [1, 1, 30, 30, 1, 1],
+            "feature.friction": [0.1] * 6,
+            "skill": ["push", "pick_and_place", "push", "push", "push", "push"],
+        }
+    )
     rates = verdicts.skill_rates(episodes).set_index(["method", "cell"])
     assert rates.loc[("saccm", "1, 0.1"), "pick_and_place"] == 0.5
     assert rates.loc[("saccm", "30, 0.1"), "push"] == 1.0 and rates.loc[("tesac", "1, 0.1"), "push"] == 1.0
-    numbers = _numbers({"tesac": [0.5, 0.3, 0.2], "saccm": [0.9, 0.6, 0.4]},
-                       [(("saccm", "tesac"), "moderate", 0.01), (("saccm", "tesac"), "extreme", 0.01)])
+    numbers = _numbers(
+        {"tesac": [0.5, 0.3, 0.2], "saccm": [0.9, 0.6, 0.4]},
+        [(("saccm", "tesac"), "moderate", 0.01), (("saccm", "tesac"), "extreme", 0.01)],
+    )
     numbers["score"] = "success"
     word, why = verdicts.verdict_skills(numbers, [("saccm", "tesac")], verdicts.skill_rates(episodes))
     assert word == "reproduced" and "saccm uses 2 skills in at least 10% of its episodes (pick_and_place, push;" in why
-    assert "SaCCM vs TESAC on extreme: +0.200 (p = 0.010)" in why       # a rate's difference, to 3 digits
+    assert "SaCCM vs TESAC on extreme: +0.200 (p = 0.010)" in why  # a rate's difference, to 3 digits
     one_skill = episodes.assign(skill="push")
     word, why = verdicts.verdict_skills(numbers, [("saccm", "tesac")], verdicts.skill_rates(one_skill))
-    assert word == "partly" and why.endswith("saccm uses 1 skill in at least 10% of its episodes (push; the rule asks for 2)")
+    assert word == "partly" and why.endswith(
+        "saccm uses 1 skill in at least 10% of its episodes (push; the rule asks for 2)"
+    )
 
 
 def test_a_partial_report_has_no_verdict_below_two_seeds_a_side():
     one_seed = _numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=1)
     assert "fewer than 2 evaluated seeds of satesac, tesac" == verdicts.too_few_seeds(one_seed, PAIR)
     assert verdicts.too_few_seeds(_numbers({"tesac": [10, 10, 10]}, []), []) != ""  # no pair yet
-    assert verdicts.too_few_seeds(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=2),
-                                   PAIR) == ""
+    assert verdicts.too_few_seeds(_numbers({"tesac": [10, 10, 10], "satesac": [12, 11, 10.5]}, [], n=2), PAIR) == ""
 
 
 def test_the_reproduction_ends_with_its_claim_runs_verdict_and_report(tmp_path, capsys):
@@ -265,5 +313,9 @@ def test_the_reproduction_ends_with_its_claim_runs_verdict_and_report(tmp_path, 
     publish.append_verdict(rep, "partly", "SaTESAC is ahead of CCM at K=4", 3, 4)
     running.print_ending(rep)
     lines = [" ".join(x.split()) for x in capsys.readouterr().out.splitlines()]
-    assert lines == ["claim small-k (smoke budget)", "runs 3 of 4 evaluated",
-                     "verdict partly: SaTESAC is ahead of CCM at K=4", f"report {rep.out / 'report.md'}"]
+    assert lines == [
+        "claim small-k (smoke budget)",
+        "runs 3 of 4 evaluated",
+        "verdict partly: SaTESAC is ahead of CCM at K=4",
+        f"report {rep.out / 'report.md'}",
+    ]

@@ -1,5 +1,6 @@
 """Where results go inside a Ray job (log.root under $SAMI_RAY_RESULTS, or refused), log.storage's
 values, and `sami-ray fetch` from an experiment directory. Fast: no Ray starts."""
+
 import json
 import subprocess
 import sys
@@ -67,10 +68,12 @@ def _as_job(monkeypatch, cwd: Path, results: str) -> None:
 
 
 def test_a_sweep_in_a_job_refuses_a_log_root_it_cannot_keep_in_one_line_exit_2_writing_nothing(
-        ray_copy, monkeypatch, capsys):
+    ray_copy, monkeypatch, capsys
+):
     _as_job(monkeypatch, ray_copy, "relative/results")
-    code = cli.main(["sweep", "--config", str(ROOT / "configs/quickstart.yaml"),
-                     "--grid", str(ROOT / "configs/sweeps/smoke.yaml")])
+    code = cli.main(
+        ["sweep", "--config", str(ROOT / "configs/quickstart.yaml"), "--grid", str(ROOT / "configs/sweeps/smoke.yaml")]
+    )
     lines = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(lines) == 1 and lines[0].startswith("sami-ray: error: log.root="), lines
     assert list(ray_copy.iterdir()) == []
@@ -112,8 +115,16 @@ def test_download_copies_the_index_and_each_trials_results_only(tmp_path):
     source = _experiment(tmp_path / "exp")
     copied = download_results(f"file://{source}", tmp_path / "here")
     got = sorted(str(p.relative_to(tmp_path / "here")) for p in (tmp_path / "here").rglob("*") if p.is_file())
-    assert got == ["index.parquet", "trials/run-0/config.yaml", "trials/run-0/eval/ckpt-000000000600/per_split.json",
-                   "trials/run-0/summary.json"] and len(copied) == 4
+    assert (
+        got
+        == [
+            "index.parquet",
+            "trials/run-0/config.yaml",
+            "trials/run-0/eval/ckpt-000000000600/per_split.json",
+            "trials/run-0/summary.json",
+        ]
+        and len(copied) == 4
+    )
     with pytest.raises(ResultsError, match="no index.parquet"):
         download_results(str(tmp_path / "here" / "trials"), tmp_path / "again")
 
@@ -128,14 +139,28 @@ def test_the_results_line_is_found_in_a_jobs_logs():
 def test_fetch_from_a_path_and_its_errors(tmp_path):
     source = _experiment(tmp_path / "exp")
     fetch = [sys.executable, "-m", "sami_ray.cli", "fetch"]
-    ok = subprocess.run(fetch + [str(source), "--to", str(tmp_path / "got")],
-                        cwd=ROOT, capture_output=True, text=True, timeout=120)
+    ok = subprocess.run(
+        fetch + [str(source), "--to", str(tmp_path / "got")], cwd=ROOT, capture_output=True, text=True, timeout=120
+    )
     assert ok.returncode == 0 and (tmp_path / "got" / "trials" / "run-0" / "summary.json").is_file(), ok.stderr
-    bad = subprocess.run(fetch + [str(tmp_path / "got" / "trials"), "--to", str(tmp_path / "x")],
-                         cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and bad.stderr.startswith("sami-ray fetch: error: ") and \
-        len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+    bad = subprocess.run(
+        fetch + [str(tmp_path / "got" / "trials"), "--to", str(tmp_path / "x")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert (
+        bad.returncode == 2
+        and bad.stderr.startswith("sami-ray fetch: error: ")
+        and len(bad.stderr.strip().splitlines()) == 1
+    ), bad.stderr
     # the older spelling, `python cluster/submit.py fetch`, runs the same command
-    shim = subprocess.run([sys.executable, "cluster/submit.py", "fetch", str(source), "--to", str(tmp_path / "shim")],
-                          cwd=ROOT, capture_output=True, text=True, timeout=120)
+    shim = subprocess.run(
+        [sys.executable, "cluster/submit.py", "fetch", str(source), "--to", str(tmp_path / "shim")],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert shim.returncode == 0 and (tmp_path / "shim" / "trials" / "run-0" / "summary.json").is_file(), shim.stderr

@@ -1,5 +1,6 @@
 """Stop + resume continues from the last checkpoint and the replay log and reproduces the counters of an
 uninterrupted run exactly (on a config whose checkpoints fall on episode boundaries)."""
+
 import json
 import subprocess
 import sys
@@ -10,10 +11,21 @@ from sami_ray.config import load_config
 from sami_ray.replay.replay_files import PIN_FILE
 
 DETERMINISTIC = [
-    "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.learning_starts=400",
-    "algo.train_every=100", "algo.gradient_steps=8", "sac.hidden=[16,16]", "encoder.hidden=8",
-    "contrast.k=4", "contrast.window=16", "replay.batch_trajectories=4", "replay.window=16",
-    "replay.burn_in=16", "runtime.num_workers=1", "runtime.envs_per_worker=2",
+    "env.family=Pendulum",
+    "env.eval_splits=[]",
+    "algo.method=satesac",
+    "algo.learning_starts=400",
+    "algo.train_every=100",
+    "algo.gradient_steps=8",
+    "sac.hidden=[16,16]",
+    "encoder.hidden=8",
+    "contrast.k=4",
+    "contrast.window=16",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "runtime.num_workers=1",
+    "runtime.envs_per_worker=2",
     "runtime.chunk_steps=400",  # one whole 200-step episode per env per chunk
     "log.progress=false",
 ]
@@ -25,10 +37,14 @@ def test_stop_and_resume_reproduces_the_uninterrupted_counters(ray_session, tmp_
     from sami_ray.rundir import RunDir
     from sami_ray.runtime.driver import run
 
-    full = run(load_config(None, DETERMINISTIC + ["algo.total_env_steps=2400", f"log.root={tmp_path}",
-                                                  "log.name=full"]), eval_episodes=0)
-    half = run(load_config(None, DETERMINISTIC + ["algo.total_env_steps=1200", f"log.root={tmp_path}",
-                                                  "log.name=split"]), eval_episodes=0)
+    full = run(
+        load_config(None, DETERMINISTIC + ["algo.total_env_steps=2400", f"log.root={tmp_path}", "log.name=full"]),
+        eval_episodes=0,
+    )
+    half = run(
+        load_config(None, DETERMINISTIC + ["algo.total_env_steps=1200", f"log.root={tmp_path}", "log.name=split"]),
+        eval_episodes=0,
+    )
     # a status first: a run that ended otherwise (a fault, a test timeout caught as one) says how
     assert (full["status"], half["status"]) == ("completed", "completed")
     assert half["counters"]["env_steps"] == 1200
@@ -38,15 +54,19 @@ def test_stop_and_resume_reproduces_the_uninterrupted_counters(ray_session, tmp_
     for key in KEYS:
         assert resumed["counters"][key] == full["counters"][key], key
     assert resumed["replay"]["trajectories"] == full["replay"]["trajectories"] == 2400 // 200
-    assert resumed["replay"]["recovered"] == 1200 // 200      # the first half came back from the Arrow log
+    assert resumed["replay"]["recovered"] == 1200 // 200  # the first half came back from the Arrow log
     assert resumed["delivery"]["lost_acknowledged"] == 0
-    pin = json.loads((tmp_path / "split" / "replay" / PIN_FILE).read_text())   # the final checkpoint's
+    pin = json.loads((tmp_path / "split" / "replay" / PIN_FILE).read_text())  # the final checkpoint's
     assert pin["inserted"] == resumed["counters"]["replay_position"] == 2400 // 200
 
 
 def test_resume_of_a_missing_run_is_a_clear_error(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(tmp_path / "nope")],
-                         capture_output=True, text=True, timeout=120)
+    out = subprocess.run(
+        [sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(tmp_path / "nope")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 2 and "not a run directory" in out.stderr
 
 
@@ -57,14 +77,15 @@ def _logged_beyond_checkpoint(run_dir) -> bool:
 
     from sami_ray.checkpoint import list_checkpoints
     from sami_ray.replay.replay_files import TrajectoryLog
+
     found = list_checkpoints(run_dir)
     if not found or not (run_dir / "replay").is_dir():
         return False
     position = json.loads((found[-1] / "counters.json").read_text())["replay_position"]
-    with tempfile.TemporaryDirectory() as tmp:   # a copy: opening a log removes its unfinished snapshots
+    with tempfile.TemporaryDirectory() as tmp:  # a copy: opening a log removes its unfinished snapshots
         try:
             shutil.copytree(run_dir / "replay", f"{tmp}/replay")
-        except (shutil.Error, FileNotFoundError):   # a file the running replay deleted while it was copied
+        except (shutil.Error, FileNotFoundError):  # a file the running replay deleted while it was copied
             return False
         return any(seq >= position for seq, _ in TrajectoryLog(f"{tmp}/replay").recover())
 
@@ -81,21 +102,37 @@ def test_resume_after_kill_9_of_the_process_group_keeps_only_what_the_checkpoint
     from sami_ray.rundir import RunDir
     from sami_ray.runtime.driver import run
 
-    overrides = DETERMINISTIC + ["algo.total_env_steps=4000", "log.checkpoint_every=800", f"log.root={tmp_path}",
-                                 "log.name=killed"]
-    proc = subprocess.Popen([sys.executable, "-m", "sami_ray.cli", "train", *sum((["--set", o] for o in overrides), []),
-                             "--eval-episodes", "0"], start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL)
+    overrides = DETERMINISTIC + [
+        "algo.total_env_steps=4000",
+        "log.checkpoint_every=800",
+        f"log.root={tmp_path}",
+        "log.name=killed",
+    ]
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "sami_ray.cli",
+            "train",
+            *sum((["--set", o] for o in overrides), []),
+            "--eval-episodes",
+            "0",
+        ],
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     run_dir = tmp_path / "killed"
-    wait_for(lambda: _logged_beyond_checkpoint(run_dir), 240, proc, "a replay log beyond the first checkpoint",
-             poll=0.2)
+    wait_for(
+        lambda: _logged_beyond_checkpoint(run_dir), 240, proc, "a replay log beyond the first checkpoint", poll=0.2
+    )
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(30)
     assert not (run_dir / "summary.json").exists()
     resumed = run(RunDir.load_config(run_dir), resume=run_dir, eval_episodes=0)
     c, r = resumed["counters"], resumed["replay"]
     assert resumed["status"] == "completed" and resumed["resume"]["replay_dropped_after_checkpoint"] > 0
-    assert r["inserted_total"] == c["acknowledged"] == c["episodes"] == 4000 // 200   # nothing twice
+    assert r["inserted_total"] == c["acknowledged"] == c["episodes"] == 4000 // 200  # nothing twice
     assert r["trajectories"] == 4000 // 200 and c["env_steps"] == 4000
     assert c["updates"] == ((4000 - 400) // 100 + 1) * 8
 
@@ -119,7 +156,7 @@ def test_a_resume_whose_replay_lost_what_the_checkpoint_covers_learns_from_new_e
     counters = list_checkpoints(run_dir)[-1] / "counters.json"
     saved = json.loads(counters.read_text())
     assert saved["acknowledged"] == 1200 // 200 and saved["updates"] == ((1200 - 400) // 100 + 1) * 8
-    saved["updates"] -= 16   # as a checkpoint taken while the learner owed more than one chunk's updates
+    saved["updates"] -= 16  # as a checkpoint taken while the learner owed more than one chunk's updates
     counters.write_text(json.dumps(saved))
     cfg = RunDir.load_config(run_dir, ["algo.total_env_steps=2400"])
     with caplog.at_level("WARNING", logger="sami_ray"):

@@ -1,5 +1,6 @@
 """The environment loop: weights are picked up between episodes, and at once by a fresh loop; what it stores
 is what the learner bootstraps from and the encoder state it would recompute."""
+
 import numpy as np
 import pytest
 import torch
@@ -26,24 +27,25 @@ def make():
 def test_a_fresh_or_restarted_loop_resyncs_before_it_samples():
     learner, loop = make()
     loop.set_weights(7, learner.acting_weights())
-    assert loop.policy.version == 7   # applied at once: no episode has acted yet
+    assert loop.policy.version == 7  # applied at once: no episode has acted yet
 
 
 def test_weights_arrive_only_at_an_episode_boundary_and_stamp_trajectories():
     learner, loop = make()
-    loop.collect(20)                  # mid-episode (Pendulum episodes are 200 steps)
+    loop.collect(20)  # mid-episode (Pendulum episodes are 200 steps)
     loop.set_weights(3, learner.acting_weights())
-    assert loop.policy.version == 0   # pending until an episode ends
+    assert loop.policy.version == 0  # pending until an episode ends
     trajs, _ = loop.collect(2 * 200)
     assert loop.policy.version == 3
-    assert [t.policy_version for t in trajs] == [0, 0]   # both episodes began under version 0
+    assert [t.policy_version for t in trajs] == [0, 0]  # both episodes began under version 0
     assert all(t.length == 200 and np.isfinite(t.rewards).all() for t in trajs)
 
 
 # ---- from the env loop to the TD target ---------------------------------------------------------
 def _loop_and_learner(overrides, num_envs=1, stride=4):
-    cfg = load_config(None, CFG + ["replay.batch_mode=full", f"replay.state_stride={stride}",
-                                   "replay.burn_in=0"] + overrides)
+    cfg = load_config(
+        None, CFG + ["replay.batch_mode=full", f"replay.state_stride={stride}", "replay.burn_in=0"] + overrides
+    )
     env = probe_env(cfg)
     learner = Learner(cfg, env)
     loop = EnvLoop(env_factory(cfg), num_envs, Policy.from_learner(learner), stride, seed=0)
@@ -58,18 +60,24 @@ def _last_step_targets(learner, replay, slot):
     x, x_next = learner._sac_inputs(rl)
     with torch.no_grad():
         next_a, next_logp = learner.actor(x_next)
-        y = td_target(rl.rewards[rl.mask], rl.terminated[rl.mask], learner.critic_target(x_next, next_a),
-                      next_logp, learner.log_alpha.exp(), learner.sac.gamma)
+        y = td_target(
+            rl.rewards[rl.mask],
+            rl.terminated[rl.mask],
+            learner.critic_target(x_next, next_a),
+            next_logp,
+            learner.log_alpha.exp(),
+            learner.sac.gamma,
+        )
     return float(rl.rewards[rl.mask][-1]), rl.terminated[rl.mask], float(y[-1])
 
 
 def test_a_time_limited_episode_is_stored_unterminated_and_bootstraps():
     _, learner, loop, replay = _loop_and_learner([])
-    trajs, _ = loop.collect(200)                     # one whole Pendulum episode: truncated at 200
+    trajs, _ = loop.collect(200)  # one whole Pendulum episode: truncated at 200
     assert len(trajs) == 1 and trajs[0].length == 200 and not trajs[0].terminated
     slot = replay.add(trajs[0])
     reward, terminated, target = _last_step_targets(learner, replay, slot)
-    assert not terminated.any()                       # every step, the last one included, bootstraps
+    assert not terminated.any()  # every step, the last one included, bootstraps
     assert abs(target - reward) > 1e-3
 
 
@@ -93,7 +101,7 @@ def test_stored_lstm_states_equal_the_encoder_state_recomputed_from_the_trajecto
     assert len(trajs) == 2
     for traj in trajs:
         prev = np.concatenate([np.zeros((1, traj.actions.shape[1]), np.float32), traj.actions[:-1]])
-        stream = torch.as_tensor(np.concatenate([prev, traj.obs[:-1]], -1))[None]       # [1, T, A + O]
+        stream = torch.as_tensor(np.concatenate([prev, traj.obs[:-1]], -1))[None]  # [1, T, A + O]
         assert len(traj.lstm_states) == 200 // stride
         with torch.no_grad():
             for j, stored in enumerate(traj.lstm_states):

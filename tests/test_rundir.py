@@ -1,5 +1,6 @@
 """Run directories and checkpoints on real files, without Ray: one process per run directory, unique
 names, a resume that cannot load its weights refused up front, crashes that never leave no checkpoint."""
+
 import json
 import logging
 import os
@@ -15,8 +16,7 @@ from sami_ray.config import ConfigError, load_config, to_yaml
 from sami_ray.preflight import check_runnable
 from sami_ray.rundir import RunDir, default_name, is_completed, read_summary
 
-SMALL = ["env.family=Pendulum", "algo.method=tesac", "sac.hidden=[16,16]", "encoder.hidden=8",
-         "env.eval_splits=[]"]
+SMALL = ["env.family=Pendulum", "algo.method=tesac", "sac.hidden=[16,16]", "encoder.hidden=8", "env.eval_splits=[]"]
 
 
 def _cfg(tmp_path, *extra):
@@ -25,6 +25,7 @@ def _cfg(tmp_path, *extra):
 
 def _learner_state(cfg) -> dict:
     from sami_ray.preflight import _fresh_learner_state, _probe
+
     return _fresh_learner_state(cfg, _probe(cfg))
 
 
@@ -49,13 +50,19 @@ def test_resume_with_other_network_shapes_is_refused_before_anything_starts(tmp_
         check_runnable(load_config(path / "config.yaml", ["encoder.hidden=4"]), resume=path)
 
 
-@pytest.mark.parametrize("change, named", [("algo.method=satesac", "algo.method: 'tesac' -> 'satesac'"),
-                                           ("env.family=HalfCheetah", "env.family: 'Pendulum' -> 'HalfCheetah'")])
+@pytest.mark.parametrize(
+    "change, named",
+    [
+        ("algo.method=satesac", "algo.method: 'tesac' -> 'satesac'"),
+        ("env.family=HalfCheetah", "env.family: 'Pendulum' -> 'HalfCheetah'"),
+    ],
+)
 def test_resume_as_another_method_or_family_is_refused(tmp_path, capsys, change, named):
     path = _run_with_checkpoints(tmp_path)
     if change.startswith("algo."):  # TESAC and SaTESAC build the same networks: shapes alone would allow it
         assert _learner_state_shapes(load_config(path / "config.yaml")) == _learner_state_shapes(
-            load_config(path / "config.yaml", [change]))
+            load_config(path / "config.yaml", [change])
+        )
     assert cli.main(["train", "--resume", str(path), "--set", change, "--dry-run"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and named in err[0] and "start a new run" in err[0]
@@ -63,6 +70,7 @@ def test_resume_as_another_method_or_family_is_refused(tmp_path, capsys, change,
 
 def _learner_state_shapes(cfg) -> dict:
     from sami_ray.checkpoint import network_shapes
+
     return network_shapes(_learner_state(cfg))
 
 
@@ -78,7 +86,7 @@ def test_unreadable_newest_checkpoint_falls_back_to_the_older_one_with_a_warning
     run.close()
     assert "ckpt-000000000200" in caplog.text and "unreadable" in caplog.text
     assert [p.name for p in ck.list_checkpoints(path)] == ["ckpt-000000000100"]  # every reader agrees
-    assert (path / "checkpoints" / "unreadable-ckpt-000000000200").is_dir()     # kept for inspection
+    assert (path / "checkpoints" / "unreadable-ckpt-000000000200").is_dir()  # kept for inspection
 
 
 def test_resume_with_no_readable_checkpoint_is_refused_and_renames_nothing(tmp_path, capsys):
@@ -106,8 +114,15 @@ def test_train_and_resume_run_the_checks_before_a_run_once(tmp_path, monkeypatch
 
     checked, real = [], preflight._check_splits  # the first of check_runnable's checks, whoever calls it
     monkeypatch.setattr(preflight, "_check_splits", lambda cfg: (checked.append(cfg.log.name), real(cfg))[1])
-    run = SMALL + [f"log.root={tmp_path}", "log.name=r", "runtime.backend=inprocess", "log.progress=false",
-                   "eval.episodes=0", "algo.total_env_steps=200", "algo.learning_starts=200"]
+    run = SMALL + [
+        f"log.root={tmp_path}",
+        "log.name=r",
+        "runtime.backend=inprocess",
+        "log.progress=false",
+        "eval.episodes=0",
+        "algo.total_env_steps=200",
+        "algo.learning_starts=200",
+    ]
     assert cli.main(["train", *[a for item in run for a in ("--set", item)]]) == 0, capsys.readouterr().err
     assert checked == ["r"]
     assert cli.main(["train", "--resume", str(tmp_path / "r"), "--set", "algo.total_env_steps=400"]) == 0
@@ -118,8 +133,12 @@ def test_train_and_resume_run_the_checks_before_a_run_once(tmp_path, monkeypatch
 def test_a_second_process_on_a_running_directory_is_refused(tmp_path):
     run = RunDir.resume(_run_with_checkpoints(tmp_path))
     try:
-        out = subprocess.run([sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(run.path)],
-                             capture_output=True, text=True, timeout=180)
+        out = subprocess.run(
+            [sys.executable, "-m", "sami_ray.cli", "train", "--resume", str(run.path)],
+            capture_output=True,
+            text=True,
+            timeout=180,
+        )
         assert out.returncode == 2, out.stderr
         lines = out.stderr.strip().splitlines()
         assert len(lines) == 1 and f"in use by another run (pid {os.getpid()})" in lines[0], out.stderr
@@ -135,8 +154,21 @@ def test_a_new_run_never_reuses_a_directory_with_a_run_in_it(tmp_path):
     (tmp_path / "r" / "replay" / "log-000000.arrow").write_bytes(b"\0" * 64)
     with pytest.raises(ConfigError, match="already holds a run; resume it with --resume"):
         RunDir.create(_cfg(tmp_path))
-    assert cli.main(["train", "--dry-run", "--set", f"log.root={tmp_path}", "--set", "log.name=r",
-                     "--set", "env.family=Pendulum"]) == 2  # --dry-run says so too
+    assert (
+        cli.main(
+            [
+                "train",
+                "--dry-run",
+                "--set",
+                f"log.root={tmp_path}",
+                "--set",
+                "log.name=r",
+                "--set",
+                "env.family=Pendulum",
+            ]
+        )
+        == 2
+    )  # --dry-run says so too
     assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["replay"]
 
 
@@ -182,6 +214,7 @@ def test_keep_one_never_leaves_no_checkpoint_when_the_new_one_fails(tmp_path, mo
         if Path(src).name.startswith(ck.TMP_PREFIX):
             raise OSError(28, "No space left on device")
         real_replace(src, dst)
+
     monkeypatch.setattr(ck.os, "replace", crash_on_rename_into_place)
     for step in (200, 100):  # a new step, and the same step saved again (moved aside first)
         with pytest.raises(OSError):
@@ -198,11 +231,11 @@ def test_the_directory_is_fsynced_after_the_rename_and_before_old_ones_go(tmp_pa
     cfg = _cfg(tmp_path)
     events = []
     real_replace, real_fsync_dir, real_rmtree = os.replace, ck._fsync_dir, ck.shutil.rmtree
-    monkeypatch.setattr(ck.os, "replace", lambda s, d: (events.append(("rename", Path(d).name)),
-                                                        real_replace(s, d)))
+    monkeypatch.setattr(ck.os, "replace", lambda s, d: (events.append(("rename", Path(d).name)), real_replace(s, d)))
     monkeypatch.setattr(ck, "_fsync_dir", lambda p: (events.append(("fsync", Path(p).name)), real_fsync_dir(p)))
-    monkeypatch.setattr(ck.shutil, "rmtree", lambda p, **kw: (events.append(("delete", Path(p).name)),
-                                                              real_rmtree(p, **kw)))
+    monkeypatch.setattr(
+        ck.shutil, "rmtree", lambda p, **kw: (events.append(("delete", Path(p).name)), real_rmtree(p, **kw))
+    )
     state = _learner_state(cfg)
     ck.save_checkpoint(path, 200, state, {"env_steps": 200}, to_yaml(cfg), keep=1)
     renamed = events.index(("rename", "ckpt-000000000200"))

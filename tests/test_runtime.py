@@ -1,4 +1,5 @@
 """Real Ray actors, real MuJoCo: trajectories reach the replay, the learner updates, workers get weights."""
+
 import json
 
 import pytest
@@ -6,12 +7,24 @@ import pytest
 from sami_ray.config import load_config
 
 TINY_HALFCHEETAH = [
-    "env.family=HalfCheetah", "env.max_episode_steps=100", "env.eval_splits=[extreme]",
-    "algo.method=satesac", "algo.total_env_steps=2400", "algo.learning_starts=400",
-    "algo.train_every=100", "algo.gradient_steps=8",
-    "sac.hidden=[32,32]", "encoder.hidden=16", "contrast.k=4", "contrast.window=16",
-    "replay.batch_trajectories=4", "replay.window=16", "replay.burn_in=16",
-    "runtime.num_workers=2", "runtime.envs_per_worker=2", "runtime.chunk_steps=200",
+    "env.family=HalfCheetah",
+    "env.max_episode_steps=100",
+    "env.eval_splits=[extreme]",
+    "algo.method=satesac",
+    "algo.total_env_steps=2400",
+    "algo.learning_starts=400",
+    "algo.train_every=100",
+    "algo.gradient_steps=8",
+    "sac.hidden=[32,32]",
+    "encoder.hidden=16",
+    "contrast.k=4",
+    "contrast.window=16",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "runtime.num_workers=2",
+    "runtime.envs_per_worker=2",
+    "runtime.chunk_steps=200",
     "log.progress=false",
 ]
 
@@ -48,12 +61,29 @@ def test_learning_may_start_before_the_first_episode_ends(ray_session, tmp_path)
     learner waits for data instead of failing."""
     from sami_ray.runtime.driver import run
 
-    cfg = load_config(None, [
-        "env.family=Pendulum", "env.eval_splits=[]", "algo.method=satesac", "algo.total_env_steps=1200",
-        "algo.learning_starts=100", "algo.train_every=100", "algo.gradient_steps=4", "sac.hidden=[16,16]",
-        "encoder.hidden=8", "contrast.k=4", "replay.batch_trajectories=4", "replay.window=16",
-        "replay.burn_in=16", "runtime.envs_per_worker=4", "runtime.chunk_steps=200", "log.progress=false",
-        f"log.root={tmp_path}", "log.name=early"])
+    cfg = load_config(
+        None,
+        [
+            "env.family=Pendulum",
+            "env.eval_splits=[]",
+            "algo.method=satesac",
+            "algo.total_env_steps=1200",
+            "algo.learning_starts=100",
+            "algo.train_every=100",
+            "algo.gradient_steps=4",
+            "sac.hidden=[16,16]",
+            "encoder.hidden=8",
+            "contrast.k=4",
+            "replay.batch_trajectories=4",
+            "replay.window=16",
+            "replay.burn_in=16",
+            "runtime.envs_per_worker=4",
+            "runtime.chunk_steps=200",
+            "log.progress=false",
+            f"log.root={tmp_path}",
+            "log.name=early",
+        ],
+    )
     summary = run(cfg, eval_episodes=0)
     assert summary["status"] == "completed"
     assert summary["counters"]["updates"] == ((1200 - 100) // 100 + 1) * 4

@@ -1,4 +1,5 @@
 """The contrastive samplers of CCM (`env_diff`) and SaCCM (`half`) on hand-built storages."""
+
 import numpy as np
 from helpers import make_traj
 
@@ -9,8 +10,15 @@ CHI2_CRITICAL_3DF_P001 = 16.27  # chi-square quantile 0.999 at 3 degrees of free
 
 
 def storage_with(returns_per_task: list[list[float]]) -> TrajectoryStorage:
-    st = TrajectoryStorage(num_tasks=len(returns_per_task), capacity=max(map(len, returns_per_task)),
-                           max_len=5, obs_dim=3, act_dim=2, hidden=0, state_stride=4)
+    st = TrajectoryStorage(
+        num_tasks=len(returns_per_task),
+        capacity=max(map(len, returns_per_task)),
+        max_len=5,
+        obs_dim=3,
+        act_dim=2,
+        hidden=0,
+        state_stride=4,
+    )
     for task, returns in enumerate(returns_per_task):
         for i, r in enumerate(returns):
             st.add(make_traj(task, [r] * 5, hidden=0, seed=i))
@@ -21,7 +29,7 @@ def skewed_storage() -> TrajectoryStorage:
     """Task 0 holds ten high-return trajectories, tasks 1-3 two high and eight low ones each."""
     rng = np.random.default_rng(0)
     high = lambda n: list(5 + rng.random(n))  # noqa: E731
-    low = lambda n: list(rng.random(n))       # noqa: E731
+    low = lambda n: list(rng.random(n))  # noqa: E731
     return storage_with([high(10)] + [high(2) + low(8) for _ in range(3)])
 
 

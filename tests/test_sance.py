@@ -1,4 +1,5 @@
 """The reference SaNCE "nce" form against hand-computed values, and masking of padded steps."""
+
 import math
 
 import torch
@@ -16,15 +17,16 @@ def test_nce_matches_a_hand_computed_value():
     k_pos = torch.tensor([[1.0, 0.0]])
     k_neg = torch.tensor([[0.0, 1.0]])
     # pos logits: q0.k+ = 1 -> 2, q1.k+ = 0 -> 0 ; neg logits: q0.k- = 0 -> 0, q1.k- = 1 -> 2
-    expected = (-(math.log(_sig(2.0)) + math.log(_sig(0.0))) / 2
-                - (math.log(1 - _sig(0.0)) + math.log(1 - _sig(2.0))) / 2)
+    expected = (
+        -(math.log(_sig(2.0)) + math.log(_sig(0.0))) / 2 - (math.log(1 - _sig(0.0)) + math.log(1 - _sig(2.0))) / 2
+    )
     got = nce_loss(q, k_pos, k_neg, temperature=0.5)
     assert abs(float(got) - expected) < 1e-6
 
 
 def test_padded_steps_do_not_enter_the_loss():
     g = torch.Generator().manual_seed(0)
-    q = torch.randn(3, 5, 6, generator=g)        # [K, T, D]
+    q = torch.randn(3, 5, 6, generator=g)  # [K, T, D]
     kp = torch.randn(3, 5, 6, generator=g)
     kn = torch.randn(2, 5, 6, generator=g)
     qmask = torch.tensor([[1, 1, 1, 0, 0], [1, 1, 1, 1, 1], [1, 0, 0, 0, 0]], dtype=torch.bool)

@@ -1,5 +1,6 @@
 """`sami-ray tune`: a 2-sample ASHA search and a 2-member PBT search with tiny budgets complete; PBT's
 exploit step makes a trial adopt another trial's checkpoint."""
+
 import json
 import sys
 from pathlib import Path
@@ -12,24 +13,43 @@ ROOT = Path(__file__).resolve().parents[1]
 TINY = yaml.safe_load((ROOT / "configs" / "sweeps" / "smoke.yaml").read_text())
 # one episode per 200-step chunk: a training return at every checkpoint; each trial in its own process
 # (the schedulers act on trials: their nested actors are the sweep tests' subject)
-SET = {**TINY["set"], "algo.total_env_steps": 600, "env.eval_splits": ["extreme"],
-       "runtime.envs_per_worker": 1, "runtime.backend": "inprocess"}
+SET = {
+    **TINY["set"],
+    "algo.total_env_steps": 600,
+    "env.eval_splits": ["extreme"],
+    "runtime.envs_per_worker": 1,
+    "runtime.backend": "inprocess",
+}
 
 
 def _search(tmp_path: Path, scheduler: dict, space: dict) -> pd.DataFrame:
     from sami_ray.runtime.sweep import search
 
     path = tmp_path / "search.yaml"
-    path.write_text(yaml.safe_dump({"space": space, "metric": "return_recent", "mode": "max", "num_samples": 2,
-                                    "scheduler": scheduler, "set": SET, "resources": TINY["resources"]}))
+    path.write_text(
+        yaml.safe_dump(
+            {
+                "space": space,
+                "metric": "return_recent",
+                "mode": "max",
+                "num_samples": 2,
+                "scheduler": scheduler,
+                "set": SET,
+                "resources": TINY["resources"],
+            }
+        )
+    )
     assert search(ROOT / "configs" / "quickstart.yaml", path, [f"log.root={tmp_path}"], "s") == 0
     return pd.read_parquet(tmp_path / "s" / "index.parquet")
 
 
 @pytest.mark.timeout(900)
 def test_an_asha_search_completes(ray_session, tmp_path, caplog):
-    index = _search(tmp_path, {"type": "asha", "max_t": 5, "grace_period": 1, "reduction_factor": 2},
-                    {"contrast.temperature": {"loguniform": [0.05, 0.5]}, "contrast.k": {"choice": [4, 6]}})
+    index = _search(
+        tmp_path,
+        {"type": "asha", "max_t": 5, "grace_period": 1, "reduction_factor": 2},
+        {"contrast.temperature": {"loguniform": [0.05, 0.5]}, "contrast.k": {"choice": [4, 6]}},
+    )
     assert list(index["status"]) == ["TERMINATED"] * 2
     assert index["contrast.temperature"].between(0.05, 0.5).all() and set(index["contrast.k"]) <= {4, 6}
     # ASHA may stop the weaker trial at its first rung; the other one runs to the end and is evaluated
@@ -42,11 +62,18 @@ def test_an_asha_search_completes(ray_session, tmp_path, caplog):
 @pytest.mark.timeout(900)
 def test_pbt_exploit_loads_another_trials_checkpoint(ray_session, tmp_path):
     mutations = {"contrast.weight_coef": {"loguniform": [0.01, 1.0]}}
-    index = _search(tmp_path, {"type": "pbt", "perturbation_interval": 2, "mutations": mutations},
-                    {"contrast.weight_coef": {"loguniform": [0.01, 1.0]}})
+    index = _search(
+        tmp_path,
+        {"type": "pbt", "perturbation_interval": 2, "mutations": mutations},
+        {"contrast.weight_coef": {"loguniform": [0.01, 1.0]}},
+    )
     assert list(index["status"]) == ["TERMINATED"] * 2
-    exploits = [json.loads(line) for d in index["run_dir"] if (Path(d) / "exploits.jsonl").is_file()
-                for line in (Path(d) / "exploits.jsonl").read_text().splitlines()]
+    exploits = [
+        json.loads(line)
+        for d in index["run_dir"]
+        if (Path(d) / "exploits.jsonl").is_file()
+        for line in (Path(d) / "exploits.jsonl").read_text().splitlines()
+    ]
     assert exploits, "no trial adopted another trial's checkpoint"
     by_id = dict(zip(index["trial_id"], index["run_dir"]))
     for step in exploits:
@@ -57,6 +84,7 @@ def test_pbt_exploit_loads_another_trials_checkpoint(ray_session, tmp_path):
     # it kept its own replay: the log it wrote before its first exploit is still there, and its replay
     # reloaded from its own directory what it holds
     from sami_ray.replay.replay_files import TrajectoryLog
+
     first_exploit = json.loads((adopter / "exploits.jsonl").read_text().splitlines()[0])["time"]
     assert (adopter / "replay" / "log-000000.arrow").stat().st_mtime < first_exploit
     logged = sum(1 for _ in TrajectoryLog(adopter / "replay").recover())

@@ -1,6 +1,7 @@
 """sami_ray.stopping on real signals, in a child process of its own: the first signal interrupts,
 later ones wait for the clean-up, a deferred phase gets the signal instead, and an exit code once
 decided stands against a late SIGTERM."""
+
 import signal
 import subprocess
 import sys
@@ -46,8 +47,9 @@ CHILD = textwrap.dedent("""
 
 
 def _child(mode: str) -> subprocess.Popen:
-    proc = subprocess.Popen([sys.executable, "-c", CHILD, mode], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", CHILD, mode], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+    )
     assert proc.stdout.readline().strip() == "ready"
     return proc
 
@@ -200,8 +202,9 @@ def test_after_a_stop_the_local_ray_ends_without_a_worker_traceback(mode, tmp_pa
     (a trial Tune ends, before the trial's code has run) ends at once, printing nothing."""
     from pathlib import Path
 
-    done = subprocess.run([sys.executable, "-c", BUSY_RAY, mode, str(tmp_path / "busy")], capture_output=True,
-                          text=True, timeout=240)
+    done = subprocess.run(
+        [sys.executable, "-c", BUSY_RAY, mode, str(tmp_path / "busy")], capture_output=True, text=True, timeout=240
+    )
     assert done.returncode == 0 and (tmp_path / "busy").exists(), done.stderr[-3000:]
     logs = "".join(p.read_text() for p in (Path(done.stdout.splitlines()[0]) / "logs").glob("worker-*.err"))
     if mode == "plain":  # the failure it prevents

@@ -1,6 +1,7 @@
 """`sami-ray sweep`: every trial checked before Ray starts; an interrupted sweep continues where it stopped,
 and an errored trial resumes from its checkpoint; each trial's nested actors live in that trial's placement
 group."""
+
 import json
 import os
 import signal
@@ -43,8 +44,7 @@ def test_one_bad_value_in_the_grid_stops_everything_before_it_starts(tmp_path, c
 
 def test_a_split_missing_from_the_task_sets_is_a_config_error(tmp_path, capsys):
     grid = _grid_file(tmp_path, grid={"env.eval_splits": [["extreme"], ["nowhere"]]})
-    assert main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid),
-                 "--set", f"log.root={tmp_path}/out"]) == 2
+    assert main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid), "--set", f"log.root={tmp_path}/out"]) == 2
     assert "'nowhere'" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
@@ -56,14 +56,28 @@ def test_search_file_errors_are_one_line(tmp_path, capsys):
     path.write_text(yaml.safe_dump({"space": {"contrast.temperature": {"choice": [0.1, -1.0]}}}))
     assert main(["tune", "--config", str(QUICKSTART), "--search", str(path)]) == 2
     assert "contrast.temperature=-1.0" in capsys.readouterr().err
-    path.write_text(yaml.safe_dump({"space": {"contrast.k": {"choice": [4]}}, "scheduler": {"type": "asha", "max_T": 3}}))
+    path.write_text(
+        yaml.safe_dump({"space": {"contrast.k": {"choice": [4]}}, "scheduler": {"type": "asha", "max_T": 3}})
+    )
     assert main(["tune", "--config", str(QUICKSTART), "--search", str(path)]) == 2
     assert "scheduler.max_T is not an option of the asha scheduler" in capsys.readouterr().err
 
 
 def _sweep_cmd(grid: Path, root: Path) -> list[str]:
-    return [sys.executable, "-m", "sami_ray.cli", "sweep", "--config", str(QUICKSTART), "--grid", str(grid),
-            "--name", "sweep", "--set", f"log.root={root}"]
+    return [
+        sys.executable,
+        "-m",
+        "sami_ray.cli",
+        "sweep",
+        "--config",
+        str(QUICKSTART),
+        "--grid",
+        str(grid),
+        "--name",
+        "sweep",
+        "--set",
+        f"log.root={root}",
+    ]
 
 
 def _trial_dirs(root: Path) -> list[Path]:
@@ -72,8 +86,22 @@ def _trial_dirs(root: Path) -> list[Path]:
 
 def test_a_cuda_learner_needs_a_gpu_in_its_bundle(tmp_path, capsys):
     grid = _grid_file(tmp_path, grid={"algo.seed": [100]})  # the smoke file's learner bundle: {CPU: 0.3}
-    assert main(["sweep", "--config", str(QUICKSTART), "--grid", str(grid), "--set", "runtime.device=cuda",
-                 "--set", f"log.root={tmp_path}/out"]) == 2
+    assert (
+        main(
+            [
+                "sweep",
+                "--config",
+                str(QUICKSTART),
+                "--grid",
+                str(grid),
+                "--set",
+                "runtime.device=cuda",
+                "--set",
+                f"log.root={tmp_path}/out",
+            ]
+        )
+        == 2
+    )
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "runtime.device=cuda" in err[0] and "resources.learner" in err[0]
     assert not (tmp_path / "out").exists()
@@ -88,11 +116,18 @@ def test_a_trial_learner_runs_with_the_resource_its_bundle_reserved(tmp_path):
     resources = {k: v for k, v in yaml.safe_load(SMOKE.read_text())["resources"].items() if k != "learner"}
     grid = _grid_file(tmp_path, grid={"algo.seed": [100]}, eval_episodes=0, resources=resources)
     root = tmp_path / "runs"
-    script = ("import sys, ray; from sami_ray.cli import main; "
-              "ray.init(num_cpus=2, resources={'learner': 1}, include_dashboard=False); "
-              f"sys.exit(main({_sweep_cmd(grid, root)[3:] + ['--set', 'runtime.learner_resources=[learner=1]', '--json']!r}))")
-    done = subprocess.run([sys.executable, "-c", script], env={**os.environ, "PYTHONPATH": str(ROOT)},
-                          capture_output=True, text=True, timeout=280)
+    script = (
+        "import sys, ray; from sami_ray.cli import main; "
+        "ray.init(num_cpus=2, resources={'learner': 1}, include_dashboard=False); "
+        f"sys.exit(main({_sweep_cmd(grid, root)[3:] + ['--set', 'runtime.learner_resources=[learner=1]', '--json']!r}))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", script],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        capture_output=True,
+        text=True,
+        timeout=280,
+    )
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     (run,) = _trial_dirs(root)
     assert json.loads((run / "summary.json").read_text())["status"] == "completed"
@@ -107,13 +142,26 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400}
     grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0, set=fixed)
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
-    proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.DEVNULL, start_new_session=True, preexec_fn=as_foreground_job)
+    proc = subprocess.Popen(
+        _sweep_cmd(grid, root),
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+        preexec_fn=as_foreground_job,
+    )
     try:
         # stop it once the first trial has finished and the second has written a checkpoint
-        wait_for(lambda: len(_trial_dirs(root)) == 2 and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))
-                 and (_trial_dirs(root)[0] / "summary.json").is_file(), 420, proc,
-                 "a finished first trial and a checkpoint of the second")
+        wait_for(
+            lambda: (
+                len(_trial_dirs(root)) == 2
+                and list((_trial_dirs(root)[1] / "checkpoints").glob("ckpt-*"))
+                and (_trial_dirs(root)[0] / "summary.json").is_file()
+            ),
+            420,
+            proc,
+            "a finished first trial and a checkpoint of the second",
+        )
         os.killpg(proc.pid, signal.SIGINT)
         proc.wait(timeout=120)
     finally:
@@ -190,22 +238,38 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
     output = tmp_path / "first.out"  # a file, not a pipe: nobody reads while the sweep runs
     with output.open("w") as out:
-        proc = subprocess.Popen(_sweep_cmd(grid, root), env=env, stdout=out, stderr=subprocess.STDOUT,
-                                start_new_session=True)
+        proc = subprocess.Popen(
+            _sweep_cmd(grid, root), env=env, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
+        )
     paused = False
     try:
         # Tune asked the trial for its first result (the trial process executes ``train``)
-        (trial,) = wait_for(lambda: _trial_processes(proc, "ImplicitFunc.train"), 420, proc,
-                            "the trial computing its first result", poll=0.05, seen=lambda: output.read_text()[-3000:])
+        (trial,) = wait_for(
+            lambda: _trial_processes(proc, "ImplicitFunc.train"),
+            420,
+            proc,
+            "the trial computing its first result",
+            poll=0.05,
+            seen=lambda: output.read_text()[-3000:],
+        )
         assert _node_addresses(proc) == {"127.0.0.1"}  # the sweep's own Ray listens on loopback, as train's
         os.kill(proc.pid, signal.SIGSTOP)  # Tune's controller only; its Ray (raylet, GCS) and the trial go on
         paused = True
         # the first checkpoint's complete copy in the experiment, written by the trial before it reports
         copied = {"learner.pt", "counters.json", "config.yaml", "metadata.json", "trial.json"}
-        wait_for(lambda: _alive(trial) and any(copied <= {f.name for f in d.iterdir()}
-                                               for d in (root / "sweep").glob("train_trial_*/checkpoint_000000")),
-                 420, None, "Tune's complete copy of the first checkpoint while the trial runs",
-                 seen=lambda: f"trial alive: {_alive(trial)}\n" + output.read_text()[-3000:])
+        wait_for(
+            lambda: (
+                _alive(trial)
+                and any(
+                    copied <= {f.name for f in d.iterdir()}
+                    for d in (root / "sweep").glob("train_trial_*/checkpoint_000000")
+                )
+            ),
+            420,
+            None,
+            "Tune's complete copy of the first checkpoint while the trial runs",
+            seen=lambda: f"trial alive: {_alive(trial)}\n" + output.read_text()[-3000:],
+        )
         trial.kill()
         trial.wait(timeout=60)
         os.kill(proc.pid, signal.SIGCONT)
@@ -233,8 +297,9 @@ def test_an_errored_trial_resumes_from_its_newest_checkpoint_on_a_rerun(tmp_path
     assert resumed["status"] == "TERMINATED" and resumed["error"] == resumed["error_file"] == ""
 
 
-@pytest.mark.parametrize("name, trials", [("paper-mujoco", 300), ("paper-fetch", 30), ("smoke", 2),
-                                          ("methods-pendulum", 21)])
+@pytest.mark.parametrize(
+    "name, trials", [("paper-mujoco", 300), ("paper-fetch", 30), ("smoke", 2), ("methods-pendulum", 21)]
+)
 def test_shipped_grids_validate_every_trial(name, trials, monkeypatch):
     from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
     from sami_ray.runtime.sweep import load_bases
@@ -271,16 +336,21 @@ def test_a_trial_counts_as_finished_only_with_a_completed_run(tmp_path):
         return str(path)
 
     final = {"final": True, "status": "completed"}
-    results = [Result({**final, "run_dir": run_dir("done", "completed")}, None, None, "t/done"),
-               Result({**final, "run_dir": run_dir("no-summary", None)}, None, None, "t/no-summary"),
-               Result({**final, "run_dir": run_dir("stopped", "interrupted")}, None, None, "t/stopped"),
-               Result({"final": False, "run_dir": str(tmp_path / "elsewhere")}, None, None, "t/mid-run"),
-               Result({**final, "run_dir": str(tmp_path / "on-another-node")}, None, None, "t/remote"),
-               Result(None, None, None, "t/never-reported"),
-               Result({"final": False}, None, RuntimeError("boom"), "t/errored")]
+    results = [
+        Result({**final, "run_dir": run_dir("done", "completed")}, None, None, "t/done"),
+        Result({**final, "run_dir": run_dir("no-summary", None)}, None, None, "t/no-summary"),
+        Result({**final, "run_dir": run_dir("stopped", "interrupted")}, None, None, "t/stopped"),
+        Result({"final": False, "run_dir": str(tmp_path / "elsewhere")}, None, None, "t/mid-run"),
+        Result({**final, "run_dir": str(tmp_path / "on-another-node")}, None, None, "t/remote"),
+        Result(None, None, None, "t/never-reported"),
+        Result({"final": False}, None, RuntimeError("boom"), "t/errored"),
+    ]
     assert unfinished_trials(results, early_stopping=False) == [
-        f"{tmp_path / 'no-summary'}: no final summary", f"{tmp_path / 'stopped'}: interrupted",
-        f"{tmp_path / 'elsewhere'}: no final summary", "never-reported: no final summary"]
+        f"{tmp_path / 'no-summary'}: no final summary",
+        f"{tmp_path / 'stopped'}: interrupted",
+        f"{tmp_path / 'elsewhere'}: no final summary",
+        "never-reported: no final summary",
+    ]
     assert unfinished_trials(results, early_stopping=True) == []
 
 
@@ -313,9 +383,16 @@ def test_reuse_must_be_a_folder(tmp_path, capsys):
 def test_a_rerun_forgets_tunes_decisions_for_saves_that_ended_with_the_last_run(tmp_path):
     from sami_ray.runtime.sweep import forget_pending_decisions
 
-    state = {"trial_data": [["{\"trial_id\": \"a\"}", "{}"]], "stats": {"start_time": 1.5},
-             "runner_data": {"_cached_trial_decisions": {"a_00000": "STOP"}, "_queued_trial_decisions": {},
-                             "_iteration": 7, "payload": {"_type": "CLOUDPICKLE_FALLBACK", "value": "8005"}}}
+    state = {
+        "trial_data": [['{"trial_id": "a"}', "{}"]],
+        "stats": {"start_time": 1.5},
+        "runner_data": {
+            "_cached_trial_decisions": {"a_00000": "STOP"},
+            "_queued_trial_decisions": {},
+            "_iteration": 7,
+            "payload": {"_type": "CLOUDPICKLE_FALLBACK", "value": "8005"},
+        },
+    }
     newest = tmp_path / "experiment_state-2026-12-18_10-00-00.json"
     newest.write_text(json.dumps(state))
     untouched = tmp_path / "experiment_state-2026-12-18_09-00-00.json"
@@ -326,5 +403,6 @@ def test_a_rerun_forgets_tunes_decisions_for_saves_that_ended_with_the_last_run(
     assert cleaned["runner_data"] == {**state["runner_data"], "_cached_trial_decisions": {}}
     assert cleaned["trial_data"] == state["trial_data"] and cleaned["stats"] == state["stats"]
     assert untouched.read_text() == before and sorted(p.name for p in tmp_path.iterdir()) == sorted(
-        [newest.name, untouched.name])  # no temporary file left
+        [newest.name, untouched.name]
+    )  # no temporary file left
     assert forget_pending_decisions(str(tmp_path)) == []

@@ -1,6 +1,7 @@
 """tools/bench/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
 machine never stay beside new ones (no ratio may be formed across machines); tools/bench/bench_throughput.py
 refuses at start a peer that is not installed."""
+
 import importlib.util
 
 import pytest
@@ -12,8 +13,14 @@ THERE = {"cores": 2, "cpu": "Intel(R) Xeon(R) Processor @ 2.00GHz", "gpu": None}
 
 
 def _row(system: str, rate: float, machine: dict, schedule: str = "utd1") -> dict:
-    return {"system": system, "schedule": schedule, "env_steps_per_s": rate, "updates_per_s": rate,
-            "machine": machine, "date": "2026-12-22"}
+    return {
+        "system": system,
+        "schedule": schedule,
+        "env_steps_per_s": rate,
+        "updates_per_s": rate,
+        "machine": machine,
+        "date": "2026-12-22",
+    }
 
 
 def test_a_remeasured_row_replaces_the_old_one_and_the_others_stay():
@@ -41,9 +48,13 @@ def test_the_benchmark_refuses_a_peer_that_is_not_installed(monkeypatch, capsys)
     from tools.bench import bench_throughput
 
     real = importlib.util.find_spec
-    monkeypatch.setattr(importlib.util, "find_spec",
-                        lambda name, *a: None if name == "stable_baselines3" else real(name, *a))
+    monkeypatch.setattr(
+        importlib.util, "find_spec", lambda name, *a: None if name == "stable_baselines3" else real(name, *a)
+    )
     with pytest.raises(SystemExit) as stop:
         bench_throughput.parse_args([])
-    assert stop.value.code == 2 and "pip install -e \".[bench]\"" in capsys.readouterr().err
-    assert bench_throughput.parse_args(["--systems", "bare-env,rollout-worker"]).systems == ["bare-env", "rollout-worker"]
+    assert stop.value.code == 2 and 'pip install -e ".[bench]"' in capsys.readouterr().err
+    assert bench_throughput.parse_args(["--systems", "bare-env,rollout-worker"]).systems == [
+        "bare-env",
+        "rollout-worker",
+    ]

@@ -1,5 +1,6 @@
 """The gap's trend over training: per-checkpoint scores of real run directories' evaluation files,
 the difference of means with its bootstrap CI, the table and the figure."""
+
 import json
 
 import numpy as np
@@ -17,8 +18,9 @@ def _run(root, method: str, seed: int, scores: dict[int, dict[str, float]], vari
     for steps, per_split in scores.items():
         d = path / "eval" / f"ckpt-{steps:012d}"
         d.mkdir(parents=True)
-        (d / "per_split.json").write_text(json.dumps({s: {"tasks": 3, "episodes": 3, "mean": v, "task_std": 1.0}
-                                                      for s, v in per_split.items()}))
+        (d / "per_split.json").write_text(
+            json.dumps({s: {"tasks": 3, "episodes": 3, "mean": v, "task_std": 1.0} for s, v in per_split.items()})
+        )
     return Run(path, load_config(None, [f"algo.method={method}", f"algo.seed={seed}"]), variant)
 
 
@@ -35,11 +37,27 @@ def test_the_difference_and_its_ci_over_seeds():
 
 
 def test_the_trend_pairs_each_method_with_its_base_at_each_checkpoint(tmp_path):
-    runs = [_run(tmp_path, "satesac", s, {100: {"train": 10.0 + s, "extreme": 1.0 + s},
-                                          400: {"train": 30.0 + s, "extreme": 9.0 + s}}) for s in (100, 101, 102)]
-    runs += [_run(tmp_path, "tesac", s, {100: {"train": 10.0 + s, "extreme": 1.0 + s},
-                                         **({400: {"train": 20.0 + s, "extreme": 2.0 + s}} if s != 102 else {})})
-             for s in (100, 101, 102)]
+    runs = [
+        _run(
+            tmp_path,
+            "satesac",
+            s,
+            {100: {"train": 10.0 + s, "extreme": 1.0 + s}, 400: {"train": 30.0 + s, "extreme": 9.0 + s}},
+        )
+        for s in (100, 101, 102)
+    ]
+    runs += [
+        _run(
+            tmp_path,
+            "tesac",
+            s,
+            {
+                100: {"train": 10.0 + s, "extreme": 1.0 + s},
+                **({400: {"train": 20.0 + s, "extreme": 2.0 + s}} if s != 102 else {}),
+            },
+        )
+        for s in (100, 101, 102)
+    ]
     rows = trend.trend(trend.run_scores(runs), reps=500)
     cell = {(r["split"], r["env_steps"]): r for r in rows}
     assert {r["pair"] for r in rows} == {"SaTESAC - TESAC"} and len(cell) == 4
@@ -48,14 +66,22 @@ def test_the_trend_pairs_each_method_with_its_base_at_each_checkpoint(tmp_path):
     assert cell[("extreme", 400)]["n"] == [3, 2]
     lines = trend.trend_markdown(rows, "trend.png")
     assert lines[lines.index("**SaTESAC - TESAC**") + 2] == "| env steps | train | extreme |"  # the paper's order
-    assert "| 400 | " in "\n".join(lines) and "(3 vs 2)" in "\n".join(lines) and lines[-2] == "![The gap over training](trend.png)"
+    assert (
+        "| 400 | " in "\n".join(lines)
+        and "(3 vs 2)" in "\n".join(lines)
+        and lines[-2] == "![The gap over training](trend.png)"
+    )
     figure = plots.gap_trend(rows, tmp_path / "trend.png")
     assert np.asarray(Image.open(figure).convert("L")).std() > 10
 
 
 def test_variants_are_paired_within_their_value(tmp_path):
-    runs = [_run(tmp_path, m, s, {600: {"train": v + s}}, f"k={k}")
-            for m, v in (("satesac", 5.0), ("ccm", 1.0)) for k in (4, 8) for s in (100, 101)]
+    runs = [
+        _run(tmp_path, m, s, {600: {"train": v + s}}, f"k={k}")
+        for m, v in (("satesac", 5.0), ("ccm", 1.0))
+        for k in (4, 8)
+        for s in (100, 101)
+    ]
     rows = trend.trend(trend.run_scores(runs), pairs=(("satesac", "ccm"),), reps=200)
     assert sorted(r["pair"] for r in rows) == ["SaTESAC (k=4) - CCM (k=4)", "SaTESAC (k=8) - CCM (k=8)"]
     assert all(r["difference"] == pytest.approx(4.0) for r in rows)

@@ -5,6 +5,7 @@ writing JSON + Markdown.
 that ``tools`` and ``sami_ray`` import from the checkout; no tool edits ``sys.path``. Each benchmark
 writes its rows to ``results/bench/<name>.json`` and a Markdown table beside it.
 """
+
 from __future__ import annotations
 
 import datetime
@@ -34,8 +35,13 @@ def machine() -> dict:
     import torch
 
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else None
-    return {"cores": os.cpu_count(), "cpu": cpu_model(), "gpu": gpu, "torch": torch.__version__,
-            "python": platform.python_version()}
+    return {
+        "cores": os.cpu_count(),
+        "cpu": cpu_model(),
+        "gpu": gpu,
+        "torch": torch.__version__,
+        "python": platform.python_version(),
+    }
 
 
 def machine_line(m: dict) -> str:
@@ -101,7 +107,8 @@ def markdown_table(header: list[str], align: str, rows: list[list]) -> list[str]
     """Lines of a Markdown table; ``align`` has one letter per column: l (left) or r (right)."""
     rule = ["---:" if a == "r" else "---" for a in align]
     return ["| " + " | ".join(header) + " |", "|" + "|".join(rule) + "|"] + [
-        "| " + " | ".join("" if v is None else str(v) for v in r) + " |" for r in rows]
+        "| " + " | ".join("" if v is None else str(v) for v in r) + " |" for r in rows
+    ]
 
 
 def write_results(out: Path, data, markdown: list[str]) -> None:
@@ -109,4 +116,3 @@ def write_results(out: Path, data, markdown: list[str]) -> None:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(data, indent=1) + "\n")
     out.with_suffix(".md").write_text("\n".join(markdown) + "\n")
-

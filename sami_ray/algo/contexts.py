@@ -17,6 +17,7 @@ groups, the inputs the SAC losses read (``sac_inputs``), and its acting step: th
 worker takes at each weight load, one step of the recurrent state (``state_width`` wide) and the actor's
 input. A policy builds its context with ``training=False``: the acting encoder only.
 """
+
 from __future__ import annotations
 
 import copy
@@ -36,7 +37,7 @@ from sami_ray.losses.latent import kl_to_standard_normal, sample_latent
 from sami_ray.models import ContextEncoder, GaussianFactorEncoder, product_of_gaussians
 from sami_ray.types import ContrastBatch, EnvSpec, SequenceBatch
 
-ActorOperands = tuple[Layers, np.ndarray, np.ndarray]   # (layers, action scale, action bias)
+ActorOperands = tuple[Layers, np.ndarray, np.ndarray]  # (layers, action scale, action bias)
 
 
 class SACInputs(NamedTuple):
@@ -56,8 +57,11 @@ def numpy_copy(t: torch.Tensor) -> np.ndarray:
 
 def actor_operands(actor: nn.Module) -> ActorOperands:
     """((bias, weight^T) per layer, action scale, action bias) of the actor as numpy copies."""
-    layers = tuple((numpy_copy(m.bias), np.ascontiguousarray(numpy_copy(m.weight).T))
-                   for m in actor.net if isinstance(m, nn.Linear))
+    layers = tuple(
+        (numpy_copy(m.bias), np.ascontiguousarray(numpy_copy(m.weight).T))
+        for m in actor.net
+        if isinstance(m, nn.Linear)
+    )
     return layers, numpy_copy(actor.action_scale), numpy_copy(actor.action_bias)
 
 
@@ -75,8 +79,10 @@ def zero_at_starts(episode_start: np.ndarray, state: np.ndarray, *previous: np.n
     if not episode_start.any():
         return (state, *previous)
     keep = ~episode_start
-    return tuple(None if x is None else x * keep.reshape((-1,) + (1,) * (x.ndim - 1)).astype(np.float32)
-                 for x in (state, *previous))
+    return tuple(
+        None if x is None else x * keep.reshape((-1,) + (1,) * (x.ndim - 1)).astype(np.float32)
+        for x in (state, *previous)
+    )
 
 
 class Steps(NamedTuple):
@@ -147,8 +153,7 @@ class Context:
         """The actor's operands as the acting step reads them, copied at each weight load."""
         return actor_operands(actor)
 
-    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         """(the actor's input [n, O + D], the new state [n, 2, H]) for one step."""
         return s.obs, s.state
 
@@ -171,8 +176,9 @@ class SharedLSTMContext(Context):
 
     def _build_encoder(self) -> ContextEncoder:
         e = self.cfg.encoder
-        return ContextEncoder(input_dim(self.inputs, self.env.obs_dim, self.env.act_dim), e.hidden,
-                              e.context_dim, e.key_projection)
+        return ContextEncoder(
+            input_dim(self.inputs, self.env.obs_dim, self.env.act_dim), e.hidden, e.context_dim, e.key_projection
+        )
 
     def _build_training_parts(self) -> None:
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
@@ -186,10 +192,10 @@ class SharedLSTMContext(Context):
 
     def sac_inputs(self, b: SequenceBatch, obs: torch.Tensor, next_obs: torch.Tensor) -> SACInputs:
         m, state = b.mask, (b.init_h, b.init_c)
-        online, _ = self.encoder(b.inputs, state)                                # [B, S, D]
+        online, _ = self.encoder(b.inputs, state)  # [B, S, D]
         with torch.no_grad():
-            momentum, _ = self.encoder_target(b.inputs, state)                   # [B, S, D]
-        ctx, next_ctx = window_steps(online, b)[0][m], window_steps(momentum, b)[1][m]   # [N, D]
+            momentum, _ = self.encoder_target(b.inputs, state)  # [B, S, D]
+        ctx, next_ctx = window_steps(online, b)[0][m], window_steps(momentum, b)[1][m]  # [N, D]
         x, x_next = torch.cat([obs, ctx], -1), torch.cat([next_obs, next_ctx], -1)
         # the actor reads a detached c_t: only the TD loss and the contrastive term train the encoder
         return SACInputs(x, x_next, x.detach(), x_next)
@@ -217,20 +223,19 @@ class SharedLSTMContext(Context):
         lstm, head = self.encoder.lstm, self.encoder.head
         self._cell_weight = cell_operands(numpy_copy(lstm.weight_ih_l0), numpy_copy(lstm.weight_hh_l0))
         layers, scale, bias = actor_operands(actor)
-        b1, w1_t = layers[0]                                             # W1^T [O + D, H1]
-        w1_ctx_t = w1_t[self.env.obs_dim:]                               # W1_c^T [D, H1]
-        w_t = np.concatenate([w1_t[:self.env.obs_dim], numpy_copy(head.weight).T @ w1_ctx_t])   # [O + H, H1]
+        b1, w1_t = layers[0]  # W1^T [O + D, H1]
+        w1_ctx_t = w1_t[self.env.obs_dim :]  # W1_c^T [D, H1]
+        w_t = np.concatenate([w1_t[: self.env.obs_dim], numpy_copy(head.weight).T @ w1_ctx_t])  # [O + H, H1]
         first = (b1 + numpy_copy(head.bias) @ w1_ctx_t, np.ascontiguousarray(w_t))
         return (first, *layers[1:]), scale, bias
 
-    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         # previous values zero and a zero state at an episode start; the encoder's input and recurrent
         # rows side by side in one copy
-        state, prev_action, prev_reward, prev_obs = zero_at_starts(s.episode_start, s.state, s.prev_action,
-                                                                   s.prev_reward, s.prev_obs)
-        x_and_h = encoder_inputs(self.inputs, s.obs, prev_action, prev_reward, prev_obs, ~s.episode_start,
-                                 state[:, 0])
+        state, prev_action, prev_reward, prev_obs = zero_at_starts(
+            s.episode_start, s.state, s.prev_action, s.prev_reward, s.prev_obs
+        )
+        x_and_h = encoder_inputs(self.inputs, s.obs, prev_action, prev_reward, prev_obs, ~s.episode_start, state[:, 0])
         h, c = lstm_cell(x_and_h, state[:, 1], self._cell_weight)
         # the actor's first layer has the context head folded in: it reads (s_t, relu(h_t))
         return np.concatenate([s.obs, np.maximum(h, 0.0)], 1), np.stack([h, c], 1)
@@ -241,8 +246,16 @@ class SharedLSTMContext(Context):
         return ctx[:, 0].numpy()
 
     def _one_more_step(self, s: Steps) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        x = torch.from_numpy(encoder_inputs(self.inputs, np.asarray(s.obs, np.float32), s.prev_action,
-                                            s.prev_reward, s.prev_obs, np.ones(len(s.obs), bool)))
+        x = torch.from_numpy(
+            encoder_inputs(
+                self.inputs,
+                np.asarray(s.obs, np.float32),
+                s.prev_action,
+                s.prev_reward,
+                s.prev_obs,
+                np.ones(len(s.obs), bool),
+            )
+        )
         h = torch.as_tensor(s.state[:, 0])[None].contiguous()
         c = torch.as_tensor(s.state[:, 1])[None].contiguous()
         return x[:, None], (h, c)
@@ -259,8 +272,11 @@ class PerNetworkLSTMContext(SharedLSTMContext):
         self.critic_encoder_target = copy.deepcopy(self.critic_encoder).requires_grad_(False)
 
     def modules(self) -> dict[str, nn.Module]:
-        return {"encoder": self.encoder, "critic_encoder": self.critic_encoder,
-                "critic_encoder_target": self.critic_encoder_target}
+        return {
+            "encoder": self.encoder,
+            "critic_encoder": self.critic_encoder,
+            "critic_encoder_target": self.critic_encoder_target,
+        }
 
     def make_optimisers(self) -> dict[str, torch.optim.Optimizer]:
         lr = self.cfg.encoder.lr
@@ -276,8 +292,12 @@ class PerNetworkLSTMContext(SharedLSTMContext):
         ctx_q = window_steps(self.critic_encoder(b.inputs)[0], b)[0]
         with torch.no_grad():
             next_ctx_q = window_steps(self.critic_encoder_target(b.inputs)[0], b)[1]
-        return SACInputs(torch.cat([obs, ctx_q[m]], -1), torch.cat([next_obs, next_ctx_q[m]], -1),
-                         torch.cat([obs, ctx_pi[m]], -1), torch.cat([next_obs, next_ctx_pi[m].detach()], -1))
+        return SACInputs(
+            torch.cat([obs, ctx_q[m]], -1),
+            torch.cat([next_obs, next_ctx_q[m]], -1),
+            torch.cat([obs, ctx_pi[m]], -1),
+            torch.cat([next_obs, next_ctx_pi[m].detach()], -1),
+        )
 
     def td_optimisers(self) -> tuple[torch.optim.Optimizer, ...]:
         return (self.critic_encoder_opt,)
@@ -301,8 +321,7 @@ class GaussianFactorContext(Context):
 
     def _build_encoder(self) -> GaussianFactorEncoder:
         p = self.cfg.pearl
-        return GaussianFactorEncoder(input_dim(self.inputs, self.env.obs_dim, self.env.act_dim), p.hidden,
-                                     p.latent_dim)
+        return GaussianFactorEncoder(input_dim(self.inputs, self.env.obs_dim, self.env.act_dim), p.hidden, p.latent_dim)
 
     def modules(self) -> dict[str, nn.Module]:
         return {"encoder": self.encoder}
@@ -315,7 +334,7 @@ class GaussianFactorContext(Context):
         # q(z | transitions up to t) at every step in one pass; z_{t+1} for the target from the same
         # pass, detached (PEARL's target reads the task's z without a gradient)
         posterior, next_posterior = window_steps(self.encoder(b.inputs, (b.init_h, b.init_c))[0], b)
-        posterior = posterior[b.mask]                                    # [N, 2L]
+        posterior = posterior[b.mask]  # [N, 2L]
         z, z_next = sample_latent(posterior), sample_latent(next_posterior[b.mask].detach())
         x, x_next = torch.cat([obs, z], -1), torch.cat([next_obs, z_next], -1)
         return SACInputs(x, x_next, x.detach(), x_next, kl_to_standard_normal(posterior).mean())
@@ -323,8 +342,7 @@ class GaussianFactorContext(Context):
     def td_optimisers(self) -> tuple[torch.optim.Optimizer, ...]:
         return (self.encoder_opt,)
 
-    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator
-                     ) -> tuple[np.ndarray, np.ndarray]:
+    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
         z, state = self._posterior_step(s, deterministic)
         return np.concatenate([s.obs, z], 1), state
 
@@ -332,22 +350,24 @@ class GaussianFactorContext(Context):
     def _posterior_step(self, s: Steps, deterministic: bool) -> tuple[np.ndarray, np.ndarray]:
         """The newest transition's factor joins the running sums; z from the posterior (its noise from
         torch's generator)."""
-        state, prev_action, prev_reward, prev_obs = zero_at_starts(s.episode_start, s.state, s.prev_action,
-                                                                   s.prev_reward, s.prev_obs)
+        state, prev_action, prev_reward, prev_obs = zero_at_starts(
+            s.episode_start, s.state, s.prev_action, s.prev_reward, s.prev_obs
+        )
         rows = encoder_inputs(self.inputs, s.obs, prev_action, prev_reward, prev_obs, ~s.episode_start)
         precision, weighted = self.encoder.factors(torch.from_numpy(rows))
-        sums = torch.from_numpy(state) + torch.stack([precision, weighted], 1)     # [n, 2, L]
+        sums = torch.from_numpy(state) + torch.stack([precision, weighted], 1)  # [n, 2, L]
         z = sample_latent(torch.cat(product_of_gaussians(sums[:, 0], sums[:, 1]), -1), deterministic)
         return z.numpy(), sums.numpy()
 
     @torch.no_grad()
     def acting_context(self, s: Steps) -> np.ndarray:
         ctx, _ = self.encoder(*SharedLSTMContext._one_more_step(self, s))
-        return ctx[:, 0, :self.encoder.context_dim].numpy()   # the posterior's mean
+        return ctx[:, 0, : self.encoder.context_dim].numpy()  # the posterior's mean
 
 
 CONTEXTS: dict[ContextKind, type[Context]] = {
-    c.kind: c for c in (NoContext, SharedLSTMContext, PerNetworkLSTMContext, GaussianFactorContext)}
+    c.kind: c for c in (NoContext, SharedLSTMContext, PerNetworkLSTMContext, GaussianFactorContext)
+}
 
 
 def make_context(cfg: Config, env: EnvSpec, training: bool = True) -> Context:

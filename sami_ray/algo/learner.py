@@ -6,6 +6,7 @@ then Polyak. Where the context comes from, which encoder each loss trains and wh
 the context kind's (``sami_ray.algo.contexts``): the learner reads ``SACInputs`` and steps the
 optimisers the context names. No Ray here: the runtime wraps this class in an actor.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -88,11 +89,14 @@ class Learner:
         self.low_precision = low_precision
         # oneDNN has no bf16 LSTM for a CPU without native bf16 ("could not create a primitive descriptor
         # for the LSTM forward propagation primitive"): there the region runs on torch's own kernels
-        self.without_onednn = (self.low_precision and self.device.type == "cpu"
-                               and not torch.ops.mkldnn._is_mkldnn_bf16_supported())
+        self.without_onednn = (
+            self.low_precision and self.device.type == "cpu" and not torch.ops.mkldnn._is_mkldnn_bf16_supported()
+        )
         if self.without_onednn:
-            log.warning("learner_precision=bf16 on a CPU without native bf16 (AVX512-BF16/AMX): the updates "
-                        "will be slower than in fp32")
+            log.warning(
+                "learner_precision=bf16 on a CPU without native bf16 (AVX512-BF16/AMX): the updates "
+                "will be slower than in fp32"
+            )
 
     # the context's networks under the names the tests, tools and checkpoints use
     encoder = property(lambda self: self.context.encoder)
@@ -116,47 +120,66 @@ class Learner:
         return self
 
     def _modules(self) -> dict[str, nn.Module]:
-        return {"actor": self.actor, "critic": self.critic, "critic_target": self.critic_target,
-                **self.context.modules()}
+        return {
+            "actor": self.actor,
+            "critic": self.critic,
+            "critic_target": self.critic_target,
+            **self.context.modules(),
+        }
 
     def _optimizers(self) -> dict[str, torch.optim.Optimizer]:
-        return {"critic_opt": self.critic_opt, "actor_opt": self.actor_opt, "alpha_opt": self.alpha_opt,
-                **self.context_opts}
+        return {
+            "critic_opt": self.critic_opt,
+            "actor_opt": self.actor_opt,
+            "alpha_opt": self.alpha_opt,
+            **self.context_opts,
+        }
 
     # ---- the maths of one gradient step ---------------------------------------------------------
     def _method_inputs(self, b: SequenceBatch) -> SACInputs:
         """The SAC losses' inputs for this method, over the valid transitions."""
-        m = b.mask                                                       # [B, W] valid steps only
-        return self.context.sac_inputs(b, b.obs[:, :-1][m], b.obs[:, 1:][m])   # s_t, s_{t+1} [N, O]
+        m = b.mask  # [B, W] valid steps only
+        return self.context.sac_inputs(b, b.obs[:, :-1][m], b.obs[:, 1:][m])  # s_t, s_{t+1} [N, O]
 
     def _sac_inputs(self, b: SequenceBatch) -> tuple[torch.Tensor, torch.Tensor]:
         """(s_t, c_t) and (s_{t+1}, c'_{t+1}) of the critic over the valid transitions: [N, O + D] each."""
         inputs = self._method_inputs(b)
         return inputs.critic, inputs.critic_next
 
-    def _critic_loss(self, b: SequenceBatch, x: torch.Tensor, x_next: torch.Tensor,
-                     alpha: torch.Tensor, actor_next: torch.Tensor | None = None
-                     ) -> tuple[torch.Tensor, torch.Tensor]:
+    def _critic_loss(
+        self,
+        b: SequenceBatch,
+        x: torch.Tensor,
+        x_next: torch.Tensor,
+        alpha: torch.Tensor,
+        actor_next: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """The TD loss (through the encoder: TESAC trains it this way) and Q [E, N]; the target's next
         action from the actor on ``actor_next`` (default: the critic's ``x_next``)."""
         with torch.no_grad():
             next_a, next_logp = self.actor(x_next if actor_next is None else actor_next)
-            y = td_target(b.rewards[b.mask], b.terminated[b.mask], self.critic_target(x_next, next_a),
-                          next_logp, alpha, self.sac.gamma)
+            y = td_target(
+                b.rewards[b.mask],
+                b.terminated[b.mask],
+                self.critic_target(x_next, next_a),
+                next_logp,
+                alpha,
+                self.sac.gamma,
+            )
         q = self.critic(x, b.actions[b.mask])
         return critic_loss(q, y), q
 
     def _contrastive_loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
         with self._autocast():
             loss = self.context.contrastive_loss(cb)
-        w = contrastive_weight(self.weight_rule, self.contrast.weight_coef,
-                               cb.positives.returns, cb.negatives.returns)
+        w = contrastive_weight(self.weight_rule, self.contrast.weight_coef, cb.positives.returns, cb.negatives.returns)
         return loss, w
 
     def to_device(self, batch: LearnerBatch) -> LearnerBatch:
         """The batch as tensors on the learner's device (copied from numpy; tensors already there pass)."""
-        contrast = None if batch.contrast is None else ContrastBatch(
-            *(_as_tensors(x, self.device) for x in batch.contrast))
+        contrast = (
+            None if batch.contrast is None else ContrastBatch(*(_as_tensors(x, self.device) for x in batch.contrast))
+        )
         return LearnerBatch(_as_tensors(batch.rl, self.device), contrast)
 
     def _skip(self) -> dict[str, float]:
@@ -181,11 +204,11 @@ class Learner:
             return self._skip()
         metrics: dict[str, float] | None = {}
         if batch.contrast is not None and self.context.learns_contrast:
-            metrics = self._contrastive_step(batch.contrast)                                          # 1.
-        sac = None if metrics is None else self._sac_step(rl)                                         # 2.-4.
+            metrics = self._contrastive_step(batch.contrast)  # 1.
+        sac = None if metrics is None else self._sac_step(rl)  # 2.-4.
         if sac is None:
             return self._skip()
-        self._polyak()                                                                                # 5.
+        self._polyak()  # 5.
         self.updates += 1
         self.version += 1
         return {**metrics, **sac}
@@ -222,10 +245,14 @@ class Learner:
         if not torch.isfinite(loss_actor):
             return None
         optimiser_step(loss_actor, self.actor_opt, *self.context.actor_optimisers())
-        metrics = {"critic": float(loss_critic.detach()), "actor": float(loss_actor.detach()),
-                   "alpha": float(loss_alpha.detach()), "q": float(q.detach().mean()),
-                   "entropy": float(-logp.detach().mean()),
-                   "alpha_value": float(self.log_alpha.detach().exp())}
+        metrics = {
+            "critic": float(loss_critic.detach()),
+            "actor": float(loss_actor.detach()),
+            "alpha": float(loss_alpha.detach()),
+            "q": float(q.detach().mean()),
+            "entropy": float(-logp.detach().mean()),
+            "alpha_value": float(self.log_alpha.detach().exp()),
+        }
         if self.encoder is not None:
             metrics["encoder_td"] = metrics["critic"]  # the TD loss is what trains the (critic's) encoder
         if inputs.kl is not None:
@@ -242,15 +269,13 @@ class Learner:
         mods = {"actor": self.actor}
         if self.encoder is not None:
             mods["encoder"] = self.encoder
-        return {k: {n: t.detach().cpu().numpy().copy() for n, t in m.state_dict().items()}
-                for k, m in mods.items()}
+        return {k: {n: t.detach().cpu().numpy().copy() for n, t in m.state_dict().items()} for k, m in mods.items()}
 
     def state_dict(self) -> dict:
         state = {k: m.state_dict() for k, m in self._modules().items()}
         state.update({k: o.state_dict() for k, o in self._optimizers().items()})
         state["log_alpha"] = self.log_alpha.detach().cpu()
-        state["counters"] = {"version": self.version, "updates": self.updates,
-                             "skipped_updates": self.skipped_updates}
+        state["counters"] = {"version": self.version, "updates": self.updates, "skipped_updates": self.skipped_updates}
         state["torch_rng"] = torch.get_rng_state()
         return state
 

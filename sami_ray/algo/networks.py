@@ -1,4 +1,5 @@
 """The actor and critic on (s_t, context): built alike by the learner and by every rollout worker."""
+
 from __future__ import annotations
 
 import torch
@@ -10,8 +11,13 @@ from sami_ray.types import EnvSpec
 
 def make_actor(cfg: Config, env: EnvSpec) -> TanhGaussianActor:
     """The policy on (s_t, c_t)."""
-    return TanhGaussianActor(env.obs_dim + context_dim(cfg), env.act_dim, cfg.sac.hidden,
-                             torch.tensor(env.action_low), torch.tensor(env.action_high))
+    return TanhGaussianActor(
+        env.obs_dim + context_dim(cfg),
+        env.act_dim,
+        cfg.sac.hidden,
+        torch.tensor(env.action_low),
+        torch.tensor(env.action_high),
+    )
 
 
 def make_critic(cfg: Config, env: EnvSpec) -> TwinQ:

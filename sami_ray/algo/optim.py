@@ -1,4 +1,5 @@
 """Optimiser steps and target averaging, shared by the learner and the contrastive-only trainer."""
+
 from __future__ import annotations
 
 from collections.abc import Iterable

@@ -1,4 +1,5 @@
 """Batched acting with explicit recurrent state: act(obs, prev_action, state, episode_start, ...)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -56,9 +57,16 @@ class Policy:
         """[n, 2, H]: the (h, c) rows per environment."""
         return np.zeros((n, 2, self.hidden), np.float32)
 
-    def act(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
-            episode_start: np.ndarray, deterministic: bool = False, prev_reward: np.ndarray | None = None,
-            prev_obs: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def act(
+        self,
+        obs: np.ndarray,
+        prev_action: np.ndarray,
+        state: np.ndarray,
+        episode_start: np.ndarray,
+        deterministic: bool = False,
+        prev_reward: np.ndarray | None = None,
+        prev_obs: np.ndarray | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """obs [n, O], prev_action [n, A], state [n, 2, H], episode_start [n] -> (action [n, A], state);
         ``prev_reward`` [n] and ``prev_obs`` [n, O] where the method's encoder reads them
         (``needs_reward``, ``needs_prev_obs``)."""
@@ -68,9 +76,14 @@ class Policy:
         x, state = self.context.acting_input(steps, deterministic, self.rng)
         return actor_action(x, *self._actor_operands, noise), state
 
-    def context_embedding(self, obs: np.ndarray, prev_action: np.ndarray, state: np.ndarray,
-                          prev_reward: np.ndarray | None = None, prev_obs: np.ndarray | None = None
-                          ) -> np.ndarray:
+    def context_embedding(
+        self,
+        obs: np.ndarray,
+        prev_action: np.ndarray,
+        state: np.ndarray,
+        prev_reward: np.ndarray | None = None,
+        prev_obs: np.ndarray | None = None,
+    ) -> np.ndarray:
         """The context after ``state`` has read one more step (the last observation of an episode) for
         plots and evaluation: [n, D]; c_t of the LSTM, PEARL's posterior mean."""
         steps = Steps(obs, prev_action, prev_reward, prev_obs, state, np.zeros(len(obs), bool))

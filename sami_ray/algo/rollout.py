@@ -7,6 +7,7 @@ picked up at an episode boundary (the next time any environment finishes an epis
 trajectory is stamped with the oldest weight version that acted in it. An environment that raises in
 ``step`` or ``reset`` is rebuilt, and only its in-flight episode is lost.
 """
+
 from __future__ import annotations
 
 import logging
@@ -54,8 +55,9 @@ class Lockstep:
     evaluation therefore keeps each episode at a row position of its own (``EpisodeJob.row``). Without
     ``block``, one call on exactly M rows (training: the fewest operations)."""
 
-    def __init__(self, policy: Policy, envs: list[gym.Env | None], block: int = 0,
-                 obs_shape: tuple[int, ...] | None = None):
+    def __init__(
+        self, policy: Policy, envs: list[gym.Env | None], block: int = 0, obs_shape: tuple[int, ...] | None = None
+    ):
         n = len(envs)
         self.rows = -(-n // block) * block if block else n
         self.block = block or self.rows
@@ -105,29 +107,41 @@ class Lockstep:
 
     def _rows(self, b: int, e: int) -> tuple:
         """The policy's arguments for rows [b, e) beside the state: obs, prev_action, and what it reads."""
-        return (self.obs[b:e], self.prev_action[b:e],
-                None if self.prev_reward is None else self.prev_reward[b:e],
-                None if self.prev_obs is None else self.prev_obs[b:e])
+        return (
+            self.obs[b:e],
+            self.prev_action[b:e],
+            None if self.prev_reward is None else self.prev_reward[b:e],
+            None if self.prev_obs is None else self.prev_obs[b:e],
+        )
 
     def context(self, i: int) -> np.ndarray:
         """Row ``i``'s context once its encoder has read the newest step (an episode's last): [D]."""
         obs, prev_action, prev_reward, prev_obs = self._rows(i, i + 1)
-        return self.policy.context_embedding(obs, prev_action, self.state[i:i + 1], prev_reward, prev_obs)[0]
+        return self.policy.context_embedding(obs, prev_action, self.state[i : i + 1], prev_reward, prev_obs)[0]
 
     def act(self, deterministic: bool = False) -> np.ndarray:
         """One policy call per block for every row; the state moves on, ``state_before`` keeps the old one."""
         self.state_before = self.state
         if self.block == self.rows:
             obs, prev_action, prev_reward, prev_obs = self._rows(0, self.rows)
-            action, self.state = self.policy.act(obs, prev_action, self.state, self.episode_start,
-                                                 deterministic, prev_reward, prev_obs)
+            action, self.state = self.policy.act(
+                obs, prev_action, self.state, self.episode_start, deterministic, prev_reward, prev_obs
+            )
         else:
             parts = []
             for b in range(0, self.rows, self.block):
                 obs, prev_action, prev_reward, prev_obs = self._rows(b, b + self.block)
-                parts.append(self.policy.act(obs, prev_action, self.state[b:b + self.block],
-                                             self.episode_start[b:b + self.block], deterministic, prev_reward,
-                                             prev_obs))
+                parts.append(
+                    self.policy.act(
+                        obs,
+                        prev_action,
+                        self.state[b : b + self.block],
+                        self.episode_start[b : b + self.block],
+                        deterministic,
+                        prev_reward,
+                        prev_obs,
+                    )
+                )
             action = np.concatenate([a for a, _ in parts])
             self.state = np.concatenate([h for _, h in parts])
         self.episode_start[:] = False
@@ -160,8 +174,15 @@ class Lockstep:
 
 
 class EnvLoop:
-    def __init__(self, make_env: Callable[[int], gym.Env], num_envs: int, policy: Policy,
-                 state_stride: int, seed: int, worker_id: int = 0):
+    def __init__(
+        self,
+        make_env: Callable[[int], gym.Env],
+        num_envs: int,
+        policy: Policy,
+        state_stride: int,
+        seed: int,
+        worker_id: int = 0,
+    ):
         self.make_env = make_env
         self.envs = [make_env(i) for i in range(num_envs)]
         self.policy, self.stride, self.worker_id = policy, state_stride, worker_id
@@ -184,8 +205,9 @@ class EnvLoop:
 
     def _begin(self, i: int, obs: np.ndarray, info: dict) -> None:
         self.acting.begin(i, obs)
-        self.eps[i] = _Episode(obs=[np.asarray(obs, np.float32)], task_id=int(info.get("task_id", 0)),
-                               version=self.policy.version)
+        self.eps[i] = _Episode(
+            obs=[np.asarray(obs, np.float32)], task_id=int(info.get("task_id", 0)), version=self.policy.version
+        )
 
     def set_weights(self, version: int, weights: dict) -> None:
         if version > max(self.policy.version, self.pending[0] if self.pending else -1):
@@ -198,8 +220,7 @@ class EnvLoop:
             self.policy.load_weights(*self.pending)
             self.pending = None
 
-    def collect(self, num_steps: int, random_actions: bool = False
-                ) -> tuple[list[Trajectory], list[EpisodeStats]]:
+    def collect(self, num_steps: int, random_actions: bool = False) -> tuple[list[Trajectory], list[EpisodeStats]]:
         """Steps every env ``ceil(num_steps / M)`` times; returns the episodes that finished."""
         trajs, stats = [], []
         recurrent, acting = bool(self.policy.hidden), self.acting
@@ -239,13 +260,18 @@ class EnvLoop:
     def _rebuild(self, i: int, err: Exception) -> None:
         """Replaces a crashed environment; its in-flight episode is dropped."""
         self.env_crashes += 1
-        log.warning("worker %d env %d crashed (%s: %s); rebuilding it, its episode is lost",
-                    self.worker_id, i, type(err).__name__, err)
+        log.warning(
+            "worker %d env %d crashed (%s: %s); rebuilding it, its episode is lost",
+            self.worker_id,
+            i,
+            type(err).__name__,
+            err,
+        )
         try:
             self.envs[i].close()
         except Exception:  # noqa: BLE001 - a broken env may fail to close too
             pass
-        self.envs[i] = self.make_env(i)   # the same list the lockstep steps
+        self.envs[i] = self.make_env(i)  # the same list the lockstep steps
         seed = int(self.rng.integers(2**31))
         self._begin(i, *self.envs[i].reset(seed=seed))
 
@@ -253,7 +279,14 @@ class EnvLoop:
         self.episodes_done += 1
         hidden = self.policy.hidden
         states = np.stack(ep.states) if hidden else np.zeros((0, 2, 0), np.float32)
-        return Trajectory(obs=np.stack(ep.obs), actions=np.stack(ep.actions),
-                          rewards=np.asarray(ep.rewards, np.float32), terminated=terminated,
-                          task_id=ep.task_id, policy_version=ep.version, lstm_states=states,
-                          worker_id=self.worker_id, uid=int(self.uid_rng.integers(1, 2**63 - 1)))
+        return Trajectory(
+            obs=np.stack(ep.obs),
+            actions=np.stack(ep.actions),
+            rewards=np.asarray(ep.rewards, np.float32),
+            terminated=terminated,
+            task_id=ep.task_id,
+            policy_version=ep.version,
+            lstm_states=states,
+            worker_id=self.worker_id,
+            uid=int(self.uid_rng.integers(1, 2**63 - 1)),
+        )

@@ -1,5 +1,6 @@
 """The report's inputs: run directories (given, found under a folder, or listed by a sweep's
 ``index.parquet``), their newest evaluation's episodes, and their TensorBoard learning curves."""
+
 from __future__ import annotations
 
 from pathlib import Path

@@ -12,6 +12,7 @@ its job names (``EpisodeJob.row``, from the job alone), so its numbers depend ne
 batch-mates nor on the width, the number of workers or the backend: they are computed by products of
 one shape, at one position, on one thread.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -55,8 +56,8 @@ class EpisodeResult:
     episode_return: float
     length: int
     features: dict[str, Any]
-    success: bool | None = None          # families that report ``info["is_success"]`` (Fetch)
-    skill: str | None = None             # families that label skills (Fetch): the label at the last step
+    success: bool | None = None  # families that report ``info["is_success"]`` (Fetch)
+    skill: str | None = None  # families that label skills (Fetch): the label at the last step
     context: list[float] = field(default_factory=list)  # the encoder's context after the whole episode
 
 
@@ -78,13 +79,18 @@ def episode_row(task_id: int, episode: int, episodes: int) -> int:
 
 def episode_jobs(splits: dict[str, int], episodes: int, base_seed: int) -> list[EpisodeJob]:
     """Every (split, task, episode) of ``splits`` (split name -> number of tasks)."""
-    return [EpisodeJob(split, t, e, episode_seed(base_seed, split, t, e), episode_row(t, e, episodes))
-            for split, n in splits.items() for t in range(n) for e in range(episodes)]
+    return [
+        EpisodeJob(split, t, e, episode_seed(base_seed, split, t, e), episode_row(t, e, episodes))
+        for split, n in splits.items()
+        for t in range(n)
+        for e in range(episodes)
+    ]
 
 
 @dataclass
 class _Running:
     """An episode in progress in one environment of the lockstep."""
+
     job: EpisodeJob
     features: dict[str, Any]
     total: float = 0.0
@@ -102,9 +108,13 @@ def one_thread() -> Iterator[None]:
         torch.set_num_threads(threads)
 
 
-def run_lockstep(policy: Policy, envs: list[gym.Env], jobs: Iterable[EpisodeJob],
-                 on_step: Callable[[int, gym.Env, dict], None] | None = None,
-                 on_result: Callable[[EpisodeResult], None] | None = None) -> list[EpisodeResult]:
+def run_lockstep(
+    policy: Policy,
+    envs: list[gym.Env],
+    jobs: Iterable[EpisodeJob],
+    on_step: Callable[[int, gym.Env, dict], None] | None = None,
+    on_result: Callable[[EpisodeResult], None] | None = None,
+) -> list[EpisodeResult]:
     """Every episode of ``jobs``, ``len(envs)`` at a time (all jobs of the environments' split), in
     the order they finish. ``on_step(row, env, info)`` sees every state (render); ``on_result`` each
     finished episode (progress)."""
@@ -133,8 +143,14 @@ class _LockstepRun:
     def start_episodes(self) -> None:
         """Gives each idle environment the first queued episode whose row position is free."""
         while self.idle and self.queue:
-            pick = next(((k, row) for k, job in enumerate(islice(self.queue, _LOOKAHEAD))
-                         if (row := self._free_row(job)) is not None), None)
+            pick = next(
+                (
+                    (k, row)
+                    for k, job in enumerate(islice(self.queue, _LOOKAHEAD))
+                    if (row := self._free_row(job)) is not None
+                ),
+                None,
+            )
             if pick is None:
                 self.acting.add_block()
                 continue
@@ -174,9 +190,18 @@ def _result(acting: Lockstep, i: int, episode: _Running, info: dict) -> EpisodeR
     """The finished episode in row ``i``, with the encoder's context after its last state."""
     context = acting.context(i)
     success, job = info.get("is_success"), episode.job
-    return EpisodeResult(job.split, job.task_id, job.episode, job.seed, episode.total, episode.length,
-                         episode.features, None if success is None else bool(success), info.get("skill"),
-                         [float(x) for x in context])
+    return EpisodeResult(
+        job.split,
+        job.task_id,
+        job.episode,
+        job.seed,
+        episode.total,
+        episode.length,
+        episode.features,
+        None if success is None else bool(success),
+        info.get("skill"),
+        [float(x) for x in context],
+    )
 
 
 class EpisodeRunner:
@@ -187,15 +212,16 @@ class EpisodeRunner:
         self.policy, self.make_env, self.width = policy, make_env, width
         self.envs: dict[str, list[gym.Env]] = {}
 
-    def run(self, jobs: Sequence[EpisodeJob], on_result: Callable[[EpisodeResult], None] | None = None
-            ) -> list[EpisodeResult]:
+    def run(
+        self, jobs: Sequence[EpisodeJob], on_result: Callable[[EpisodeResult], None] | None = None
+    ) -> list[EpisodeResult]:
         """Every job, split by split; results in the jobs' order."""
         out: list[EpisodeResult] = []
         for split in dict.fromkeys(job.split for job in jobs):
             mine = [job for job in jobs if job.split == split]
             envs = self.envs.setdefault(split, [])
             envs += [self.make_env(split) for _ in range(min(self.width, len(mine)) - len(envs))]
-            out += run_lockstep(self.policy, envs[:len(mine)], mine, on_result=on_result)
+            out += run_lockstep(self.policy, envs[: len(mine)], mine, on_result=on_result)
         order = {(job.split, job.task_id, job.episode): n for n, job in enumerate(jobs)}
         return sorted(out, key=lambda r: order[(r.split, r.task_id, r.episode)])
 

@@ -1,4 +1,5 @@
 """The report's figures for one task family, from the evaluation rows and the runs' TensorBoard logs."""
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -57,18 +58,23 @@ def _embedding(df, method: str, out: Path, family: str) -> tuple[str, Path] | No
     if first["skill"].notna().any():
         colourings["skill"] = first["skill"].fillna("none").to_numpy()
     title = f"{family} {label(method)} (seed {first['run_seed'].iloc[0]}): final-step contexts"
-    path, _ = plots.embedding_figure(np.stack(first["context"].map(np.asarray)), colourings,
-                                     out / f"embeddings_{family}_{_file_part(method)}.png", title)
+    path, _ = plots.embedding_figure(
+        np.stack(first["context"].map(np.asarray)),
+        colourings,
+        out / f"embeddings_{family}_{_file_part(method)}.png",
+        title,
+    )
     return f"Context embeddings, {label(method)}", path
 
 
 def _sweeps(df, runs: list[Run], out: Path, family: str) -> dict[str, Path]:
     figs = {}
     for split in sorted(s for s in df["split"].unique() if s.startswith(SWEEP_PREFIX)):
-        feature = split[len(SWEEP_PREFIX):]
+        feature = split[len(SWEEP_PREFIX) :]
         rows = df[df["split"] == split].to_dict("records")
         figs[f"Generalisation along {feature}"] = plots.generalisation_curve(
-            rows, feature, train_range(runs[0].cfg, feature), out / f"sweep_{family}_{feature}.png")
+            rows, feature, train_range(runs[0].cfg, feature), out / f"sweep_{family}_{feature}.png"
+        )
     return figs
 
 
@@ -84,8 +90,17 @@ def _learning(runs: list[Run], out: Path, family: str) -> dict[str, Path]:
     return {"Learning curves (mean ± std over seeds)": path}
 
 
-def family_figures(df, runs: list[Run], out: Path, family: str, score: str, splits: list[str],
-                   iqm: dict, improvement: dict, embeddings: bool = True) -> dict[str, Path]:
+def family_figures(
+    df,
+    runs: list[Run],
+    out: Path,
+    family: str,
+    score: str,
+    splits: list[str],
+    iqm: dict,
+    improvement: dict,
+    embeddings: bool = True,
+) -> dict[str, Path]:
     """Title -> PNG of every figure for one family (``embeddings`` False: without the context embeddings)."""
     figs = _learning(runs, out, family)
     std = df[df["split"].isin(splits)]
@@ -99,12 +114,19 @@ def family_figures(df, runs: list[Run], out: Path, family: str, score: str, spli
         for method in sorted(std["method"].unique(), key=method_key):
             grid, xs, ys = heatmap_grid(std[std["method"] == method], x_col, y_col, score)
             name = f"heatmap_{family}_{_file_part(method)}.png"
-            figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX):]} x {y_col[len(FEATURE_PREFIX):]} grid"] = \
-                plots.heatmaps(grid, xs, ys, x_col[len(FEATURE_PREFIX):], y_col[len(FEATURE_PREFIX):], out / name,
-                               f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes")
+            figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX) :]} x {y_col[len(FEATURE_PREFIX) :]} grid"] = (
+                plots.heatmaps(
+                    grid,
+                    xs,
+                    ys,
+                    x_col[len(FEATURE_PREFIX) :],
+                    y_col[len(FEATURE_PREFIX) :],
+                    out / name,
+                    f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes",
+                )
+            )
     if embeddings:
-        for method in tqdm(sorted(std["method"].unique(), key=method_key), desc=f"{family} embeddings",
-                           unit="method"):
+        for method in tqdm(sorted(std["method"].unique(), key=method_key), desc=f"{family} embeddings", unit="method"):
             emb = _embedding(std, method, out, family)
             if emb:
                 figs[emb[0]] = emb[1]

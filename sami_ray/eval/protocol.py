@@ -2,6 +2,7 @@
 job runner (in this process, or on Ray actors: :mod:`sami_ray.runtime.evaluation`), then the episode
 rows and summaries in ``<run>/eval/<checkpoint>/``. ``sami-ray eval`` and a training run's final
 evaluation both come here."""
+
 from __future__ import annotations
 
 from collections.abc import Callable
@@ -19,12 +20,19 @@ from sami_ray.tasks.tasksets import TaskSet
 from sami_ray.types import EnvSpec
 
 # (config, env shapes, (version, weights), task sets, jobs, progress) -> results in any order
-JobRunner = Callable[[Config, EnvSpec, tuple[int, Weights], dict[str, TaskSet], list[EpisodeJob], bool],
-                     list[EpisodeResult]]
+JobRunner = Callable[
+    [Config, EnvSpec, tuple[int, Weights], dict[str, TaskSet], list[EpisodeJob], bool], list[EpisodeResult]
+]
 
 
-def run_in_process(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
-                   jobs: list[EpisodeJob], progress: bool) -> list[EpisodeResult]:
+def run_in_process(
+    cfg: Config,
+    env: EnvSpec,
+    weights: tuple[int, Weights],
+    task_sets: dict[str, TaskSet],
+    jobs: list[EpisodeJob],
+    progress: bool,
+) -> list[EpisodeResult]:
     """Every job here, ``eval.width`` at a time (no Ray: the in-process backend's final evaluation)."""
     policy = Policy(cfg, env)
     policy.load_weights(*weights)
@@ -36,9 +44,15 @@ def run_in_process(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task
             runner.close()
 
 
-def evaluate_checkpoint(run: Run, ckpt: Path, task_sets: dict[str, TaskSet], episodes: int,
-                        run_jobs: JobRunner = run_in_process, weights: tuple[int, Weights] | None = None,
-                        progress: bool = True) -> dict:
+def evaluate_checkpoint(
+    run: Run,
+    ckpt: Path,
+    task_sets: dict[str, TaskSet],
+    episodes: int,
+    run_jobs: JobRunner = run_in_process,
+    weights: tuple[int, Weights] | None = None,
+    progress: bool = True,
+) -> dict:
     """Evaluates ``ckpt`` of ``run`` on ``task_sets``; writes ``<run>/eval/<ckpt>/``; returns per split
     ``{"mean", "tasks", "episodes", ..., "per_task" (task id -> mean return)}`` of the splits evaluated now."""
     jobs = episode_jobs({s: len(ts) for s, ts in task_sets.items()}, episodes, eval_seed(run.seed))
@@ -46,20 +60,26 @@ def evaluate_checkpoint(run: Run, ckpt: Path, task_sets: dict[str, TaskSet], epi
         return {}
     results = run_jobs(run.cfg, run_env(run), weights or acting_weights(ckpt), task_sets, jobs, progress)
     results.sort(key=lambda r: (r.split, r.task_id, r.episode))
-    meta = {"method": run.method, "family": run.family, "run_seed": run.seed, "checkpoint": ckpt.name,
-            "env_steps": checkpoint_steps(ckpt)}
+    meta = {
+        "method": run.method,
+        "family": run.family,
+        "run_seed": run.seed,
+        "checkpoint": ckpt.name,
+        "env_steps": checkpoint_steps(ckpt),
+    }
     rows = store.to_rows(results, meta)
     table = store.write_episodes(run.path / "eval" / ckpt.name, rows)
     per_split = store.write_summaries(run.path / "eval" / ckpt.name, table)
     per_task, _ = store.summarize(rows)
-    return {s: {**per_split[s], "per_task": {t: v["return_mean"] for t, v in per_task[s].items()}}
-            for s in task_sets}
+    return {s: {**per_split[s], "per_task": {t: v["return_mean"] for t, v in per_task[s].items()}} for s in task_sets}
 
 
-def evaluate_final(cfg: Config, ckpt: Path, weights: tuple[int, Weights], episodes: int,
-                   run_jobs: JobRunner | None = None) -> dict:
+def evaluate_final(
+    cfg: Config, ckpt: Path, weights: tuple[int, Weights], episodes: int, run_jobs: JobRunner | None = None
+) -> dict:
     """A training run's final evaluation: ``cfg.env.eval_splits`` of its last checkpoint ``ckpt``."""
     run = Run(Path(ckpt).parent.parent, cfg)
     splits = run_splits(cfg, None, run.path)
-    return evaluate_checkpoint(run, Path(ckpt), splits, episodes, run_jobs or run_in_process,
-                               weights, progress=cfg.log.progress)
+    return evaluate_checkpoint(
+        run, Path(ckpt), splits, episodes, run_jobs or run_in_process, weights, progress=cfg.log.progress
+    )

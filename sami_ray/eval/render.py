@@ -6,6 +6,7 @@ task's feature values and, where the family labels skills (Fetch), the skill det
 plays episode 0 of its evaluation (the same reset seed as ``sami-ray eval``); a task whose episode ends
 first holds its last frame.
 """
+
 from __future__ import annotations
 
 import math
@@ -32,8 +33,12 @@ def choose_gl() -> str:
     if "MUJOCO_GL" in os.environ:
         return os.environ["MUJOCO_GL"]
     probe = "import mujoco; c = mujoco.GLContext(16, 16); c.make_current(); c.free()"
-    ok = subprocess.run([sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"},
-                        capture_output=True, timeout=60).returncode == 0
+    ok = (
+        subprocess.run(
+            [sys.executable, "-c", probe], env={**os.environ, "MUJOCO_GL": "egl"}, capture_output=True, timeout=60
+        ).returncode
+        == 0
+    )
     os.environ["MUJOCO_GL"] = "egl" if ok else "osmesa"
     os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
     return os.environ["MUJOCO_GL"]
@@ -41,8 +46,7 @@ def choose_gl() -> str:
 
 def quiet_pygame() -> None:
     """Off-screen pygame (classic-control rendering): no display, no audio device, no banner."""
-    for key, value in (("SDL_VIDEODRIVER", "dummy"), ("SDL_AUDIODRIVER", "dummy"),
-                       ("PYGAME_HIDE_SUPPORT_PROMPT", "1")):
+    for key, value in (("SDL_VIDEODRIVER", "dummy"), ("SDL_AUDIODRIVER", "dummy"), ("PYGAME_HIDE_SUPPORT_PROMPT", "1")):
         os.environ.setdefault(key, value)
 
 
@@ -81,7 +85,7 @@ def tile(frames: list[np.ndarray], size: tuple[int, int]) -> np.ndarray:
     th, tw = frames[0].shape[:2]
     for i, f in enumerate(frames):
         r, c = divmod(i, cols)
-        canvas[r * th:(r + 1) * th, c * tw:(c + 1) * tw] = f
+        canvas[r * th : (r + 1) * th, c * tw : (c + 1) * tw] = f
     return canvas
 
 
@@ -99,8 +103,9 @@ def write_mp4(frames: list[np.ndarray], out: Path, fps: int) -> Path:
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.stem}.tmp{out.suffix or '.mp4'}")
     h, w = frames[0].shape[:2]
-    writer = imageio_ffmpeg.write_frames(str(tmp), (w, h), fps=fps, macro_block_size=1, pix_fmt_out="yuv420p",
-                                         ffmpeg_log_level="error")
+    writer = imageio_ffmpeg.write_frames(
+        str(tmp), (w, h), fps=fps, macro_block_size=1, pix_fmt_out="yuv420p", ffmpeg_log_level="error"
+    )
     writer.send(None)
     for f in frames:
         writer.send(np.ascontiguousarray(f, np.uint8))
@@ -122,8 +127,17 @@ def record(policy: Policy, env, job: EpisodeJob, tile_size: tuple[int, int], max
     return frames
 
 
-def render_tasks(run: Run, ckpt: Path, task_set: TaskSet, task_ids: list[int], size: tuple[int, int],
-                 max_steps: int, fps: int, out: Path, grid: bool) -> Path:
+def render_tasks(
+    run: Run,
+    ckpt: Path,
+    task_set: TaskSet,
+    task_ids: list[int],
+    size: tuple[int, int],
+    max_steps: int,
+    fps: int,
+    out: Path,
+    grid: bool,
+) -> Path:
     """Episode 0 of each task (the evaluation's seed), side by side (``grid``) or one after another."""
     choose_gl()
     quiet_pygame()
@@ -135,8 +149,13 @@ def render_tasks(run: Run, ckpt: Path, task_set: TaskSet, task_ids: list[int], s
     try:
         for task_id in tqdm(task_ids, desc="render", unit="task"):
             # the run's final evaluation's episode 0 of the task: its seed and its row position
-            job = EpisodeJob(task_set.split, task_id, 0, episode_seed(eval_seed(run.seed), task_set.split, task_id, 0),
-                             episode_row(task_id, 0, run.cfg.eval.episodes))
+            job = EpisodeJob(
+                task_set.split,
+                task_id,
+                0,
+                episode_seed(eval_seed(run.seed), task_set.split, task_id, 0),
+                episode_row(task_id, 0, run.cfg.eval.episodes),
+            )
             episodes.append(record(policy, env, job, tile_size, max_steps))
     finally:
         env.close()

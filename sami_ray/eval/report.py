@@ -5,6 +5,7 @@ t-test of each Sa-method against its base with the difference each could detect,
 improvement, and the figures (learning curves, feature-grid heatmaps, context embeddings,
 generalisation curves of feature sweeps). ``results.json`` holds every number of the report.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -49,12 +50,26 @@ def pair_tests(per_task, splits: list[str], seeds: dict[str, int], pairs=PAIRS) 
             a, b = (per_run.xs((m, split), level=("method", "split")) for m in (sa, base))
             by_seed_a, by_seed_b = ({seeds[run]: float(v) for run, v in x.items()} for x in (a, b))
             w, pt = stats.welch(a.values, b.values), stats.paired(by_seed_a, by_seed_b)
-            rows.append({"pair": f"{label(sa)} vs {label(base)}", "methods": [sa, base], "split": split,
-                         "t": w.t, "p": w.p, "n": [w.n_a, w.n_b], "text": str(w),
-                         "difference": float(a.mean() - b.mean()),
-                         "detectable": stats.welch_detectable(a.values, b.values),
-                         "paired": {"t": pt.t, "p": pt.p, "n": pt.n, "text": str(pt),
-                                    "detectable": stats.paired_detectable(by_seed_a, by_seed_b)}})
+            rows.append(
+                {
+                    "pair": f"{label(sa)} vs {label(base)}",
+                    "methods": [sa, base],
+                    "split": split,
+                    "t": w.t,
+                    "p": w.p,
+                    "n": [w.n_a, w.n_b],
+                    "text": str(w),
+                    "difference": float(a.mean() - b.mean()),
+                    "detectable": stats.welch_detectable(a.values, b.values),
+                    "paired": {
+                        "t": pt.t,
+                        "p": pt.p,
+                        "n": pt.n,
+                        "text": str(pt),
+                        "detectable": stats.paired_detectable(by_seed_a, by_seed_b),
+                    },
+                }
+            )
     return rows
 
 
@@ -86,10 +101,18 @@ def _table_md(table: dict, splits: list[str], score: str) -> list[str]:
     lines = ["| method | " + " | ".join(splits) + " |", "|---|" + "---|" * len(splits)]
     for method, cells in table.items():
         seeds = max(c.n for c in cells.values())
-        lines.append(f"| {label(method)} ({seeds} seed{'s' if seeds > 1 else ''}) | "
-                     + " | ".join(str(cells.get(s, "")) for s in splits) + " |")
-    return [f"Zero-shot {score} (per run: the mean over a split's tasks of the per-task mean; then mean ± "
-            f"sample std over seeds):", "", *lines, ""]
+        lines.append(
+            f"| {label(method)} ({seeds} seed{'s' if seeds > 1 else ''}) | "
+            + " | ".join(str(cells.get(s, "")) for s in splits)
+            + " |"
+        )
+    return [
+        f"Zero-shot {score} (per run: the mean over a split's tasks of the per-task mean; then mean ± "
+        f"sample std over seeds):",
+        "",
+        *lines,
+        "",
+    ]
 
 
 def _num(x: float, digits: int) -> str:
@@ -99,20 +122,28 @@ def _num(x: float, digits: int) -> str:
 def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]:
     lines = []
     if welch_rows:
-        lines += ["Tests over seeds: Welch's (scipy.stats.ttest_ind, equal_var=False) and the paired t-test over "
-                  "the seeds both ran (scipy.stats.ttest_rel); *detectable*: the smallest true difference each "
-                  "test finds with 80% power at p < 0.05, given the measured spread.", "",
-                  "| pair | split | difference | Welch t | p | detectable | paired t | p | detectable | seeds |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]
-        lines += [f"| {r['pair']} | {r['split']} | {_num(r['difference'], 2)} | {_num(r['t'], 2)} | {_num(r['p'], 3)} | "
-                  f"{_num(r['detectable'], 2)} | {_num(r['paired']['t'], 2)} | {_num(r['paired']['p'], 3)} | "
-                  f"{_num(r['paired']['detectable'], 2)} | {r['n'][0]} vs {r['n'][1]} ({r['paired']['n']} paired) |"
-                  for r in welch_rows]
+        lines += [
+            "Tests over seeds: Welch's (scipy.stats.ttest_ind, equal_var=False) and the paired t-test over "
+            "the seeds both ran (scipy.stats.ttest_rel); *detectable*: the smallest true difference each "
+            "test finds with 80% power at p < 0.05, given the measured spread.",
+            "",
+            "| pair | split | difference | Welch t | p | detectable | paired t | p | detectable | seeds |",
+            "|---|---|---|---|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {r['pair']} | {r['split']} | {_num(r['difference'], 2)} | {_num(r['t'], 2)} | {_num(r['p'], 3)} | "
+            f"{_num(r['detectable'], 2)} | {_num(r['paired']['t'], 2)} | {_num(r['paired']['p'], 3)} | "
+            f"{_num(r['paired']['detectable'], 2)} | {r['n'][0]} vs {r['n'][1]} ({r['paired']['n']} paired) |"
+            for r in welch_rows
+        ]
         lines.append("")
     if iqm:
-        lines += ["Interquartile mean over runs x tasks, 95% stratified-bootstrap CI (rliable):", "",
-                  "| split | " + " | ".join(label(m) for m in next(iter(iqm.values()))) + " |",
-                  "|---|" + "---|" * len(next(iter(iqm.values())))]
+        lines += [
+            "Interquartile mean over runs x tasks, 95% stratified-bootstrap CI (rliable):",
+            "",
+            "| split | " + " | ".join(label(m) for m in next(iter(iqm.values()))) + " |",
+            "|---|" + "---|" * len(next(iter(iqm.values()))),
+        ]
         for split, est in iqm.items():
             cells = (f"{v[0]:.2f} [{v[1]:.2f}, {v[2]:.2f}]" for v in est.values())
             lines.append(f"| {split} | " + " | ".join(cells) + " |")
@@ -124,8 +155,9 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
     return lines
 
 
-def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS,
-                   embeddings: bool = True) -> tuple[list[str], dict]:
+def family_section(
+    df, runs: list[Run], out: Path, reps: int, pairs=PAIRS, embeddings: bool = True
+) -> tuple[list[str], dict]:
     family = df["family"].iloc[0]
     score = score_column(df)
     splits = collect.split_order(df["split"])
@@ -139,9 +171,15 @@ def family_section(df, runs: list[Run], out: Path, reps: int, pairs=PAIRS,
         lines += [*_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
     figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement, embeddings)
     lines += [f"### {title}\n\n![{title}]({path.name})\n" for title, path in figs.items()]
-    numbers = {"score": score, "splits": splits, "welch": welch_rows, "iqm": iqm, "improvement": improvement,
-               "table": {m: {s: vars(c) for s, c in cells.items()} for m, cells in table.items()},
-               "figures": {t: p.name for t, p in figs.items()}}
+    numbers = {
+        "score": score,
+        "splits": splits,
+        "welch": welch_rows,
+        "iqm": iqm,
+        "improvement": improvement,
+        "table": {m: {s: vars(c) for s, c in cells.items()} for m, cells in table.items()},
+        "figures": {t: p.name for t, p in figs.items()},
+    }
     return lines, numbers
 
 
@@ -150,12 +188,21 @@ def _protocol_line(df) -> str:
     splits = df[df["split"].isin(collect.split_order(df["split"]))]
     eps = (splits if len(splits) else df).groupby(["run", "split", "task_id"]).size()
     per_task = f"{eps.min()}" if eps.min() == eps.max() else f"{eps.min()}-{eps.max()}"
-    return (f"{df['run'].nunique()} evaluated runs; {per_task} deterministic episodes per task of each split, the "
-            f"context encoder updated online (checkpoints {', '.join(sorted(df['checkpoint'].unique()))}).")
+    return (
+        f"{df['run'].nunique()} evaluated runs; {per_task} deterministic episodes per task of each split, the "
+        f"context encoder updated online (checkpoints {', '.join(sorted(df['checkpoint'].unique()))})."
+    )
 
 
-def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "", group_by: str = "",
-                 pairs=PAIRS, embeddings: bool = True) -> Path:
+def build_report(
+    paths: list[Path],
+    out: Path,
+    reps: int = 2000,
+    note: str = "",
+    group_by: str = "",
+    pairs=PAIRS,
+    embeddings: bool = True,
+) -> Path:
     """The report of the runs under ``paths``; ``group_by`` splits methods by a config field (e.g.
     ``contrast.k``), ``pairs`` are the (method, base) pairs tested, within each variant; ``embeddings``
     False leaves out the context-embedding figures."""
@@ -169,8 +216,9 @@ def build_report(paths: list[Path], out: Path, reps: int = 2000, note: str = "",
     lines += [f"Not evaluated (no eval/ yet): {', '.join(str(r.path) for r in missing)}." if missing else "", ""]
     numbers = {}
     for family, fdf in df.groupby("family"):
-        section, numbers[family] = family_section(fdf, [r for r in runs if r.family == family], out, reps, pairs,
-                                                  embeddings)
+        section, numbers[family] = family_section(
+            fdf, [r for r in runs if r.family == family], out, reps, pairs, embeddings
+        )
         lines += section
     (out / "results.json").write_text(store.dumps(numbers))
     path = out / "report.md"

@@ -3,6 +3,7 @@
 The heavy libraries (pandas, matplotlib, rliable, scikit-learn, umap-learn, imageio-ffmpeg: the
 ``report`` extra) are imported only when a command runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -12,20 +13,38 @@ from sami_ray.eval.runs import EvalError
 
 
 def add_report_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("paths", nargs="+", type=Path, metavar="RUN_DIR_OR_SWEEP",
-                   help="run directories, sweep folders (index.parquet) or folders of runs")
+    p.add_argument(
+        "paths",
+        nargs="+",
+        type=Path,
+        metavar="RUN_DIR_OR_SWEEP",
+        help="run directories, sweep folders (index.parquet) or folders of runs",
+    )
     p.add_argument("--out", type=Path, default=Path("report"), help="output folder (default ./report)")
     p.add_argument("--bootstrap", type=int, default=2000, help="bootstrap replications of the CIs")
     p.add_argument("--note", default="", help="a paragraph put under the title (e.g. the budget)")
-    p.add_argument("--group-by", default="", metavar="SECTION.FIELD",
-                   help="split each method's runs by a config field, e.g. contrast.k (SaTESAC (k=8), ...)")
-    p.add_argument("--pair", action="append", default=[], metavar="METHOD:BASE",
-                   help="a pair to test, e.g. satesac:ccm (repeatable; default each Sa-method against its "
-                        "base, PEARL and RNN-SAC: satesac:tesac, saccm:ccm, satesac:pearl, ...; with "
-                        "--group-by, within each value)")
-    p.add_argument("--no-embeddings", dest="embeddings", action="store_false",
-                   help="leave out the context-embedding figures (UMAP, t-SNE, PCA); UMAP's first fit in a "
-                        "process compiles for ~10-20 s")
+    p.add_argument(
+        "--group-by",
+        default="",
+        metavar="SECTION.FIELD",
+        help="split each method's runs by a config field, e.g. contrast.k (SaTESAC (k=8), ...)",
+    )
+    p.add_argument(
+        "--pair",
+        action="append",
+        default=[],
+        metavar="METHOD:BASE",
+        help="a pair to test, e.g. satesac:ccm (repeatable; default each Sa-method against its "
+        "base, PEARL and RNN-SAC: satesac:tesac, saccm:ccm, satesac:pearl, ...; with "
+        "--group-by, within each value)",
+    )
+    p.add_argument(
+        "--no-embeddings",
+        dest="embeddings",
+        action="store_false",
+        help="leave out the context-embedding figures (UMAP, t-SNE, PCA); UMAP's first fit in a "
+        "process compiles for ~10-20 s",
+    )
 
 
 def _pairs(specs: list[str]) -> tuple:
@@ -45,8 +64,9 @@ def report_command(args: argparse.Namespace) -> int:
 
     if args.bootstrap < 100:
         raise EvalError(f"--bootstrap={args.bootstrap} is out of range: allowed 100 <= x")
-    path = build_report(args.paths, args.out, args.bootstrap, args.note, args.group_by, _pairs(args.pair),
-                        args.embeddings)
+    path = build_report(
+        args.paths, args.out, args.bootstrap, args.note, args.group_by, _pairs(args.pair), args.embeddings
+    )
     print(f"report -> {path}")
     return 0
 

@@ -1,4 +1,5 @@
 """Finished runs as evaluation inputs: their config, a chosen checkpoint, and its acting weights."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -66,9 +67,9 @@ def resolve_checkpoint(run: Run, which: str = "latest") -> Path:
     if not which.isdigit():
         raise CheckpointError(f"--checkpoint {which!r}: expected latest or a number of env steps")
     for ckpt in found:
-        if int(ckpt.name[len(PREFIX):]) == int(which):
+        if int(ckpt.name[len(PREFIX) :]) == int(which):
             return ckpt
-    steps = ", ".join(str(int(c.name[len(PREFIX):])) for c in found)
+    steps = ", ".join(str(int(c.name[len(PREFIX) :])) for c in found)
     raise CheckpointError(f"--checkpoint {which}: {run.path} has checkpoints at env steps {steps} (or latest)")
 
 
@@ -85,4 +86,4 @@ def run_env(run: Run) -> EnvSpec:
 
 
 def checkpoint_steps(ckpt: Path) -> int:
-    return int(ckpt.name[len(PREFIX):])
+    return int(ckpt.name[len(PREFIX) :])

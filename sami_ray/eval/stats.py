@@ -12,6 +12,7 @@
   probability of improvement, both by ``rliable``'s bootstrap (the probability itself computed here,
   checked against ``rliable.metrics.probability_of_improvement`` in the tests).
 """
+
 from __future__ import annotations
 
 import math
@@ -22,10 +23,23 @@ import numpy as np
 
 # Each Sa-method against the method it adds SaNCE to, then against the other baselines of the paper's tables
 # and its reviewers (PEARL, a recurrent SAC); a report tests the pairs whose two methods it has runs of.
-PAIRS = (("satesac", "tesac"), ("saccm", "ccm"), ("satesac", "pearl"), ("saccm", "pearl"),
-         ("satesac", "rnn_sac"), ("saccm", "rnn_sac"))
-LABELS = {"sac": "SAC", "tesac": "TESAC", "ccm": "CCM", "satesac": "SaTESAC", "saccm": "SaCCM",
-          "pearl": "PEARL", "rnn_sac": "RNN-SAC"}
+PAIRS = (
+    ("satesac", "tesac"),
+    ("saccm", "ccm"),
+    ("satesac", "pearl"),
+    ("saccm", "pearl"),
+    ("satesac", "rnn_sac"),
+    ("saccm", "rnn_sac"),
+)
+LABELS = {
+    "sac": "SAC",
+    "tesac": "TESAC",
+    "ccm": "CCM",
+    "satesac": "SaTESAC",
+    "saccm": "SaCCM",
+    "pearl": "PEARL",
+    "rnn_sac": "RNN-SAC",
+}
 METHOD_ORDER = ("sac", "rnn_sac", "pearl", "tesac", "ccm", "satesac", "saccm")
 
 
@@ -45,8 +59,11 @@ def _number_or_text(value: str) -> tuple:
 def method_key(method: str) -> tuple:
     """The paper's method order, then a variant's value in numeric order (k=8 before k=64)."""
     base, _, variant = method.partition(" ")
-    return (METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER), base,
-            _number_or_text(variant.partition("=")[2]))
+    return (
+        METHOD_ORDER.index(base) if base in METHOD_ORDER else len(METHOD_ORDER),
+        base,
+        _number_or_text(variant.partition("=")[2]),
+    )
 
 
 def variant_pairs(methods, pairs=PAIRS) -> list[tuple[str, str]]:
@@ -172,7 +189,7 @@ def welch_detectable(a, b, alpha: float = 0.05, power: float = 0.8) -> float:
     va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
     if va + vb == 0:
         return 0.0
-    df = (va + vb) ** 2 / (va ** 2 / (len(a) - 1) + vb ** 2 / (len(b) - 1))
+    df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
     return detectable_difference(math.sqrt(va + vb), df, alpha, power)
 
 
@@ -196,14 +213,14 @@ def _bootstrap(score_dict: dict, func, reps: int, seed: int) -> tuple[dict, dict
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FutureWarning)
-            return library.get_interval_estimates(score_dict, func, reps=reps,
-                                                  random_state=np.random.RandomState(seed))
+            return library.get_interval_estimates(score_dict, func, reps=reps, random_state=np.random.RandomState(seed))
     finally:
         np.random.set_state(outside)
 
 
-def iqm_intervals(scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
-                  ) -> dict[str, tuple[float, float, float]]:
+def iqm_intervals(
+    scores: dict[str, np.ndarray], reps: int = 2000, seed: int = 0
+) -> dict[str, tuple[float, float, float]]:
     """method -> (IQM, CI low, CI high) over a (runs x tasks) score matrix, stratified bootstrap."""
     from rliable import metrics
 
@@ -224,9 +241,9 @@ def probability_of_improvement(x: np.ndarray, y: np.ndarray) -> float:
     return float(per_task.mean())
 
 
-def improvement_probability(x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
-                            ) -> tuple[float, float, float]:
+def improvement_probability(
+    x: np.ndarray, y: np.ndarray, reps: int = 2000, seed: int = 0
+) -> tuple[float, float, float]:
     """P(X > Y) (rliable's probability of improvement) with its bootstrap CI; x, y are (runs x tasks)."""
-    point, interval = _bootstrap({"x,y": (x, y)}, lambda a, b: np.array([probability_of_improvement(a, b)]),
-                                 reps, seed)
+    point, interval = _bootstrap({"x,y": (x, y)}, lambda a, b: np.array([probability_of_improvement(a, b)]), reps, seed)
     return float(point["x,y"][0]), float(interval["x,y"][0, 0]), float(interval["x,y"][1, 0])

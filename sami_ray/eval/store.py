@@ -10,6 +10,7 @@
 Evaluating a split again replaces that split's rows and keeps the others, so the standard splits,
 off-grid features and sweeps of one checkpoint live side by side. Every file is written atomically.
 """
+
 from __future__ import annotations
 
 import json
@@ -56,9 +57,18 @@ def _plain(value: Any) -> Any:
 def to_rows(results: Iterable[EpisodeResult], meta: dict[str, Any]) -> list[dict]:
     rows = []
     for r in results:
-        row = {"split": r.split, "task_id": r.task_id, "episode": r.episode, "seed": r.seed,
-               "return": r.episode_return, "length": r.length, "success": r.success, "skill": r.skill,
-               "context": r.context, **meta}
+        row = {
+            "split": r.split,
+            "task_id": r.task_id,
+            "episode": r.episode,
+            "seed": r.seed,
+            "return": r.episode_return,
+            "length": r.length,
+            "success": r.success,
+            "skill": r.skill,
+            "context": r.context,
+            **meta,
+        }
         row.update({FEATURE_PREFIX + k: _plain(v) for k, v in r.features.items()})
         rows.append(row)
     return rows
@@ -85,11 +95,15 @@ def write_episodes(out_dir: Path, rows: list[dict]) -> pa.Table:
 
 def _task_stats(rows: list[dict]) -> dict:
     returns = np.asarray([r["return"] for r in rows], float)
-    out = {"episodes": len(rows), "return_mean": float(returns.mean()),
-           "return_std": float(returns.std(ddof=1)) if len(rows) > 1 else 0.0,
-           "return_min": float(returns.min()), "return_max": float(returns.max()),
-           "length_mean": float(np.mean([r["length"] for r in rows])),
-           "features": {k[len(FEATURE_PREFIX):]: v for k, v in rows[0].items() if k.startswith(FEATURE_PREFIX)}}
+    out = {
+        "episodes": len(rows),
+        "return_mean": float(returns.mean()),
+        "return_std": float(returns.std(ddof=1)) if len(rows) > 1 else 0.0,
+        "return_min": float(returns.min()),
+        "return_max": float(returns.max()),
+        "length_mean": float(np.mean([r["length"] for r in rows])),
+        "features": {k[len(FEATURE_PREFIX) :]: v for k, v in rows[0].items() if k.startswith(FEATURE_PREFIX)},
+    }
     if rows[0]["success"] is not None:
         out["success_rate"] = float(np.mean([bool(r["success"]) for r in rows]))
     if rows[0]["skill"] is not None:
@@ -107,8 +121,12 @@ def summarize(rows: list[dict]) -> tuple[dict, dict]:
     per_split = {}
     for split, tasks in per_task.items():
         means = [t["return_mean"] for t in tasks.values()]
-        entry = {"tasks": len(tasks), "episodes": sum(t["episodes"] for t in tasks.values()),
-                 "mean": float(np.mean(means)), "task_std": float(np.std(means, ddof=1)) if len(means) > 1 else 0.0}
+        entry = {
+            "tasks": len(tasks),
+            "episodes": sum(t["episodes"] for t in tasks.values()),
+            "mean": float(np.mean(means)),
+            "task_std": float(np.std(means, ddof=1)) if len(means) > 1 else 0.0,
+        }
         rates = [t["success_rate"] for t in tasks.values() if "success_rate" in t]
         if rates:
             entry["success_rate"] = float(np.mean(rates))

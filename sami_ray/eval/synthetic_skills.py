@@ -19,6 +19,7 @@ valid step of each trajectory, so an InfoNCE row has exactly K = 1 + (negative t
 Scores. ``silhouette`` (Euclidean on L2-normalised embeddings, i.e. the geometry the cosine loss sees)
 and ``nearest_centroid_accuracy`` (leave-one-out), both numpy only.
 """
+
 from __future__ import annotations
 
 import copy
@@ -44,11 +45,11 @@ from sami_ray.types import ContrastBatch, EnvSpec, SequenceBatch, Trajectory
 @dataclass(frozen=True)
 class SkillDataSpec:
     num_tasks: int = 4
-    per_behaviour: int = 16          # trajectories per (task, behaviour)
+    per_behaviour: int = 16  # trajectories per (task, behaviour)
     length: int = 12
     obs_dim: int = 4
     act_dim: int = 2
-    action_offset: float = 0.3       # m: behaviours differ by 2m along v, under action noise sigma_a
+    action_offset: float = 0.3  # m: behaviours differ by 2m along v, under action noise sigma_a
     drift_scale: float = 0.3
     action_noise: float = 0.6
     state_noise: float = 0.1
@@ -60,17 +61,17 @@ class SkillDataSpec:
 class SkillData:
     spec: SkillDataSpec
     trajectories: list[Trajectory]
-    task: np.ndarray        # [N]
-    behaviour: np.ndarray   # [N] 1 = the high-return behaviour
+    task: np.ndarray  # [N]
+    behaviour: np.ndarray  # [N] 1 = the high-return behaviour
 
 
 def make_skill_data(spec: SkillDataSpec) -> SkillData:
     rng = np.random.default_rng(spec.seed)
     O, A, T = spec.obs_dim, spec.act_dim, spec.length
-    v = np.ones(A) / np.sqrt(A)                                           # action direction
-    gains = rng.normal(0.0, 0.6, (spec.num_tasks, O, A))                  # task responses G_k
-    drifts = rng.normal(0.0, spec.drift_scale, (spec.num_tasks, O))       # task drifts c_k
-    base = rng.uniform(-0.5, 0.5, spec.num_tasks)                         # task reward offsets
+    v = np.ones(A) / np.sqrt(A)  # action direction
+    gains = rng.normal(0.0, 0.6, (spec.num_tasks, O, A))  # task responses G_k
+    drifts = rng.normal(0.0, spec.drift_scale, (spec.num_tasks, O))  # task drifts c_k
+    base = rng.uniform(-0.5, 0.5, spec.num_tasks)  # task reward offsets
     trajs, tasks, behaviours = [], [], []
     for k in range(spec.num_tasks):
         for b in (0, 1):
@@ -79,26 +80,47 @@ def make_skill_data(spec: SkillDataSpec) -> SkillData:
                 obs[0] = spec.state_noise * rng.standard_normal(O)
                 acts = (2 * b - 1) * spec.action_offset * v + spec.action_noise * rng.standard_normal((T, A))
                 for t in range(T):
-                    obs[t + 1] = (0.7 * obs[t] + gains[k] @ acts[t] + drifts[k]
-                                  + spec.state_noise * rng.standard_normal(O))
+                    obs[t + 1] = (
+                        0.7 * obs[t] + gains[k] @ acts[t] + drifts[k] + spec.state_noise * rng.standard_normal(O)
+                    )
                 rewards = base[k] + b + spec.reward_noise * rng.standard_normal(T)
-                trajs.append(Trajectory(obs=obs.astype(np.float32), actions=acts.astype(np.float32),
-                                        rewards=rewards.astype(np.float32), terminated=False, task_id=k,
-                                        policy_version=0, lstm_states=np.zeros((0, 2, 0), np.float32)))
+                trajs.append(
+                    Trajectory(
+                        obs=obs.astype(np.float32),
+                        actions=acts.astype(np.float32),
+                        rewards=rewards.astype(np.float32),
+                        terminated=False,
+                        task_id=k,
+                        policy_version=0,
+                        lstm_states=np.zeros((0, 2, 0), np.float32),
+                    )
+                )
                 tasks.append(k)
                 behaviours.append(b)
     return SkillData(spec, trajs, np.asarray(tasks), np.asarray(behaviours))
 
 
-def make_replay(data: SkillData, hidden: int, sampler: str, k: int, n_neg: int, seed: int = 0
-                ) -> tuple[TrajectoryReplay, np.ndarray]:
+def make_replay(
+    data: SkillData, hidden: int, sampler: str, k: int, n_neg: int, seed: int = 0
+) -> tuple[TrajectoryReplay, np.ndarray]:
     """A TrajectoryReplay holding every trajectory (zero acting-time LSTM state at t=0), and the slot of each."""
     s = data.spec
-    cfg = config_from_dict({
-        "algo": {"method": "satesac"}, "encoder": {"hidden": hidden},
-        "contrast": {"sampler": sampler, "k": k, "negative_ratio": n_neg / k, "window": 0},
-        "replay": {"capacity_per_task": 2 * s.per_behaviour, "capacity_bytes": 1 << 34, "batch_mode": "full",
-                   "batch_trajectories": 8, "window": s.length, "burn_in": 0, "state_stride": s.length}})
+    cfg = config_from_dict(
+        {
+            "algo": {"method": "satesac"},
+            "encoder": {"hidden": hidden},
+            "contrast": {"sampler": sampler, "k": k, "negative_ratio": n_neg / k, "window": 0},
+            "replay": {
+                "capacity_per_task": 2 * s.per_behaviour,
+                "capacity_bytes": 1 << 34,
+                "batch_mode": "full",
+                "batch_trajectories": 8,
+                "window": s.length,
+                "burn_in": 0,
+                "state_stride": s.length,
+            },
+        }
+    )
     env = EnvSpec(s.obs_dim, s.act_dim, (-1.0,) * s.act_dim, (1.0,) * s.act_dim, s.num_tasks, s.length)
     replay = TrajectoryReplay(cfg, env, seed)
     zero_state = np.zeros((1, 2, hidden), np.float32)
@@ -123,10 +145,21 @@ def last_step_mask(mask: torch.Tensor) -> torch.Tensor:
 class ContrastiveTrainer:
     """The learner's contrastive step alone: the same loss function, optimiser step and Polyak update."""
 
-    def __init__(self, in_dim: int, hidden: int = 32, context_dim: int = 6, form: str = "nce",
-                 temperature: float = 0.1, weight_rule: str = "return_gap", weight_coef: float = 1.0,
-                 lr: float = 1e-3, encoder_tau: float = 0.05, key_projection: bool = False,
-                 final_step_only: bool = False, seed: int = 0):
+    def __init__(
+        self,
+        in_dim: int,
+        hidden: int = 32,
+        context_dim: int = 6,
+        form: str = "nce",
+        temperature: float = 0.1,
+        weight_rule: str = "return_gap",
+        weight_coef: float = 1.0,
+        lr: float = 1e-3,
+        encoder_tau: float = 0.05,
+        key_projection: bool = False,
+        final_step_only: bool = False,
+        seed: int = 0,
+    ):
         torch.manual_seed(seed)
         self.encoder = ContextEncoder(in_dim, hidden, context_dim, key_projection)
         self.encoder_target = copy.deepcopy(self.encoder).requires_grad_(False)
@@ -137,8 +170,9 @@ class ContrastiveTrainer:
         self.step_mask = last_step_mask if final_step_only else None
 
     def loss(self, cb: ContrastBatch) -> tuple[torch.Tensor, float]:
-        loss = encoder_contrastive_loss(self.encoder, self.encoder_target, cb, self.form, self.temperature,
-                                        self.step_mask)
+        loss = encoder_contrastive_loss(
+            self.encoder, self.encoder_target, cb, self.form, self.temperature, self.step_mask
+        )
         w = contrastive_weight(self.weight_rule, self.weight_coef, cb.positives.returns, cb.negatives.returns)
         return loss, w
 
@@ -189,7 +223,7 @@ def silhouette(x: np.ndarray, labels: np.ndarray) -> float:
     if len(classes) < 2:
         raise ValueError("silhouette needs at least two clusters")
     d = np.sqrt(np.maximum(((x[:, None] - x[None]) ** 2).sum(-1), 0.0))
-    onehot = labels[:, None] == classes[None]                           # [N, C]
+    onehot = labels[:, None] == classes[None]  # [N, C]
     sums, counts = d @ onehot, onehot.sum(0)
     own = onehot.argmax(1)
     n_own = counts[own] - 1
@@ -205,9 +239,9 @@ def nearest_centroid_accuracy(x: np.ndarray, labels: np.ndarray) -> float:
     x, labels = _normalise(x), np.asarray(labels)
     classes = np.unique(labels)
     onehot = (labels[:, None] == classes[None]).astype(np.float64)
-    sums, counts = onehot.T @ x, onehot.sum(0)                         # [C, D], [C]
+    sums, counts = onehot.T @ x, onehot.sum(0)  # [C, D], [C]
     own = onehot.argmax(1)
-    cent = np.broadcast_to(sums, (len(x),) + sums.shape).copy()        # [N, C, D]
+    cent = np.broadcast_to(sums, (len(x),) + sums.shape).copy()  # [N, C, D]
     cnt = np.broadcast_to(counts, (len(x), len(classes))).copy()
     cent[np.arange(len(x)), own] -= x
     cnt[np.arange(len(x)), own] -= 1

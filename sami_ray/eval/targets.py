@@ -3,6 +3,7 @@
 Each target is a named :class:`TaskSet` of the run's family; every value is checked against the
 feature's physical range, and a split or feature the family lacks is a one-line :class:`TaskError`.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -40,8 +41,7 @@ def _single_task_set(family: str, split: str, rows: list[dict[str, float]]) -> T
     return TaskSet(family, split, tasks)
 
 
-def run_splits(cfg: Config, names: list[str] | None, run_dir: str | Path | None = None
-               ) -> dict[str, TaskSet]:
+def run_splits(cfg: Config, names: list[str] | None, run_dir: str | Path | None = None) -> dict[str, TaskSet]:
     """The run family's splits named in ``names`` (default: the run's ``env.eval_splits``), from the task
     sets saved in ``run_dir`` when it has them (what the run trained on), else from the task files."""
     fam = get_family(cfg.env.family)
@@ -116,6 +116,11 @@ def train_range(cfg: Config, feature: str) -> tuple[float, float]:
 def make_target_env(cfg: Config, task_set: TaskSet, render_mode: str | None = None) -> gym.Env:
     """TimeLimit(TaskEnv(base)) on any task set of the run's family, built like the run's own envs
     (episode length, the context in the observation, early termination)."""
-    return task_set_env(get_family(cfg.env.family), task_set, max_episode_steps=cfg.env.max_episode_steps or None,
-                        expose_context=cfg.env.expose_context, render_mode=render_mode,
-                        terminate_when_unhealthy=terminate_when_unhealthy(cfg))
+    return task_set_env(
+        get_family(cfg.env.family),
+        task_set,
+        max_episode_steps=cfg.env.max_episode_steps or None,
+        expose_context=cfg.env.expose_context,
+        render_mode=render_mode,
+        terminate_when_unhealthy=terminate_when_unhealthy(cfg),
+    )

@@ -13,6 +13,7 @@ The paper's estimators are these losses over the draws of ``sami_ray.replay.samp
     InfoNCE (CCM)           sample_cross_task (env_diff)       the same two forms
     Sa+InfoNCE (SaCCM)      sample_sa_infonce (half)           the same two forms
 """
+
 from __future__ import annotations
 
 import math
@@ -58,7 +59,7 @@ class _PairwiseLogSigmoidMean(torch.autograd.Function):
         total = 0.0
         kt = k.T
         for i in range(0, q.shape[0], rows):
-            s = torch.mm(q[i:i + rows], kt)                              # [rows, Nk] q_i . k_j
+            s = torch.mm(q[i : i + rows], kt)  # [rows, Nk] q_i . k_j
             if in_place:
                 total -= float(s.mul_(-scale).exp_().log1p_().sum(dtype=torch.float64))
             else:
@@ -76,10 +77,10 @@ class _PairwiseLogSigmoidMean(torch.autograd.Function):
         dk = torch.zeros_like(k) if ctx.needs_input_grad[1] else None
         kt = k.T
         for i in range(0, q.shape[0], rows):
-            qi = q[i:i + rows]
-            w = torch.mm(qi, kt).mul_(-scale).sigmoid_().mul_(coef)        # [rows, Nk] dL/d(q_i . k_j)
+            qi = q[i : i + rows]
+            w = torch.mm(qi, kt).mul_(-scale).sigmoid_().mul_(coef)  # [rows, Nk] dL/d(q_i . k_j)
             if dq is not None:
-                torch.mm(w, k, out=dq[i:i + rows])
+                torch.mm(w, k, out=dq[i : i + rows])
             if dk is not None:
                 dk.addmm_(w.T, qi)
         return dq, dk, None
@@ -90,9 +91,15 @@ def pairwise_logsigmoid_mean(q: torch.Tensor, k: torch.Tensor, scale: float) -> 
     return _PairwiseLogSigmoidMean.apply(q, k, scale)
 
 
-def nce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperature: float,
-             q_mask: torch.Tensor | None = None, pos_mask: torch.Tensor | None = None,
-             neg_mask: torch.Tensor | None = None) -> torch.Tensor:
+def nce_loss(
+    q: torch.Tensor,
+    k_pos: torch.Tensor,
+    k_neg: torch.Tensor,
+    temperature: float,
+    q_mask: torch.Tensor | None = None,
+    pos_mask: torch.Tensor | None = None,
+    neg_mask: torch.Tensor | None = None,
+) -> torch.Tensor:
     """Binary (logistic) NCE over all pairs, the reference form:
 
     L = - mean_{i,j} log sigma(q_i . k+_j / tau) - mean_{i,m} log(1 - sigma(q_i . k-_m / tau)).
@@ -103,13 +110,18 @@ def nce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperat
     q, k_pos, k_neg = _valid(q, q_mask), _valid(k_pos, pos_mask), _valid(k_neg, neg_mask)
     qn, kp, kn = F.normalize(q, dim=-1), F.normalize(k_pos, dim=-1), F.normalize(k_neg, dim=-1)
     # log(1 - sigma(s)) = log sigma(-s)
-    return (-pairwise_logsigmoid_mean(qn, kp, 1.0 / temperature)
-            - pairwise_logsigmoid_mean(qn, kn, -1.0 / temperature))
+    return -pairwise_logsigmoid_mean(qn, kp, 1.0 / temperature) - pairwise_logsigmoid_mean(qn, kn, -1.0 / temperature)
 
 
-def infonce_loss(q: torch.Tensor, k_pos: torch.Tensor, k_neg: torch.Tensor, temperature: float,
-                 q_mask: torch.Tensor | None = None, pos_mask: torch.Tensor | None = None,
-                 neg_mask: torch.Tensor | None = None) -> torch.Tensor:
+def infonce_loss(
+    q: torch.Tensor,
+    k_pos: torch.Tensor,
+    k_neg: torch.Tensor,
+    temperature: float,
+    q_mask: torch.Tensor | None = None,
+    pos_mask: torch.Tensor | None = None,
+    neg_mask: torch.Tensor | None = None,
+) -> torch.Tensor:
     """K-sample softmax InfoNCE: every (query, positive key) pair against all negatives of that query.
 
     L = - mean_{i,j} log( exp(s_ij) / (exp(s_ij) + sum_m exp(s_im)) ), with K = 1 + N_neg samples.
@@ -129,8 +141,9 @@ def infonce_estimate(loss: torch.Tensor | float, num_negatives: int) -> float:
 LOSS_FORMS = {"nce": nce_loss, "infonce": infonce_loss}
 
 
-def contrastive_embeddings(encoder: nn.Module, momentum_encoder: nn.Module, batch: ContrastBatch
-                           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def contrastive_embeddings(
+    encoder: nn.Module, momentum_encoder: nn.Module, batch: ContrastBatch
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Queries [Kp, W, D] from the online encoder on the positives; positive and negative keys from the
     momentum encoder (no gradient), through ``encoder.keys``. Step t reads (a_{t-1}, s_t)."""
     pos, neg = batch.positives, batch.negatives
@@ -141,9 +154,14 @@ def contrastive_embeddings(encoder: nn.Module, momentum_encoder: nn.Module, batc
     return queries[:, :-1], encoder.keys(pos_keys[:, :-1]), encoder.keys(neg_keys[:, :-1])
 
 
-def encoder_contrastive_loss(encoder: nn.Module, momentum_encoder: nn.Module, batch: ContrastBatch,
-                             form: str, temperature: float,
-                             step_mask: Callable[[torch.Tensor], torch.Tensor] | None = None) -> torch.Tensor:
+def encoder_contrastive_loss(
+    encoder: nn.Module,
+    momentum_encoder: nn.Module,
+    batch: ContrastBatch,
+    form: str,
+    temperature: float,
+    step_mask: Callable[[torch.Tensor], torch.Tensor] | None = None,
+) -> torch.Tensor:
     """The encoder's contrastive loss (``form`` = nce | infonce) over every valid step of the draw, or
     over the steps ``step_mask`` keeps of each side's valid mask. The similarities are computed in fp32
     even inside a bf16 autocast region (their cost is small next to the encoder passes)."""
@@ -152,8 +170,7 @@ def encoder_contrastive_loss(encoder: nn.Module, momentum_encoder: nn.Module, ba
     if step_mask is not None:
         pos_mask, neg_mask = step_mask(pos_mask), step_mask(neg_mask)
     with torch.autocast(q.device.type, enabled=False):
-        return LOSS_FORMS[form](q.float(), k_pos.float(), k_neg.float(), temperature, pos_mask, pos_mask,
-                                neg_mask)
+        return LOSS_FORMS[form](q.float(), k_pos.float(), k_neg.float(), temperature, pos_mask, pos_mask, neg_mask)
 
 
 def contrastive_weight(rule: str, coef: float, pos_return: torch.Tensor, neg_return: torch.Tensor) -> float:

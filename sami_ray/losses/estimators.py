@@ -10,6 +10,7 @@ large the true MI is: the log-K curse.
 
 The Gaussian helpers give a case where the true MI and the optimal critic are known in closed form.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -51,13 +52,12 @@ def gaussian_log_density_ratio(x: np.ndarray, y: np.ndarray, rho: float) -> np.n
     x [..., d], y [..., d] broadcast -> [...]."""
     s2 = 1.0 - rho * rho
     d = x.shape[-1]
-    return (-0.5 * d * np.log(s2) - np.sum((y - rho * x) ** 2, -1) / (2.0 * s2)
-            + 0.5 * np.sum(y ** 2, -1))
+    return -0.5 * d * np.log(s2) - np.sum((y - rho * x) ** 2, -1) / (2.0 * s2) + 0.5 * np.sum(y**2, -1)
 
 
 def gaussian_optimal_scores(rng: np.random.Generator, n: int, k: int, rho: float, dim: int) -> np.ndarray:
     """[n, k] optimal-critic scores: column 0 the paired y, columns 1.. fresh y's from the marginal."""
     x, y_pos = gaussian_pairs(rng, n, rho, dim)
     y_neg = rng.standard_normal((n, k - 1, dim))
-    y = np.concatenate([y_pos[:, None], y_neg], axis=1)          # [n, k, d]
+    y = np.concatenate([y_pos[:, None], y_neg], axis=1)  # [n, k, d]
     return gaussian_log_density_ratio(x[:, None], y, rho)

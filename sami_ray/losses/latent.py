@@ -1,5 +1,6 @@
 """PEARL's latent task variable: sampling z from q(z | c) and its KL to the N(0, I) prior (Rakelly et al.
 2019, Eq. 3's information bottleneck)."""
+
 from __future__ import annotations
 
 import torch

@@ -2,13 +2,20 @@
 
 All per-sample tensors are flat over the valid (unpadded) transitions: shape [N].
 """
+
 from __future__ import annotations
 
 import torch
 
 
-def td_target(reward: torch.Tensor, terminated: torch.Tensor, next_q: torch.Tensor,
-              next_log_prob: torch.Tensor, alpha: torch.Tensor, gamma: float) -> torch.Tensor:
+def td_target(
+    reward: torch.Tensor,
+    terminated: torch.Tensor,
+    next_q: torch.Tensor,
+    next_log_prob: torch.Tensor,
+    alpha: torch.Tensor,
+    gamma: float,
+) -> torch.Tensor:
     """y = r + gamma * (1 - terminated) * (min_i Q'_i(s', a') - alpha * log pi(a'|s')), a' ~ pi(s').
 
     ``next_q`` [E, N] from the target critics. Time-limit truncation is not termination: it bootstraps.

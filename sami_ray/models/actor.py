@@ -1,4 +1,5 @@
 """Tanh-squashed Gaussian policy (SAC)."""
+
 from __future__ import annotations
 
 import math
@@ -12,8 +13,14 @@ LOG_STD_MIN, LOG_STD_MAX = -20.0, 2.0
 
 
 class TanhGaussianActor(nn.Module):
-    def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...],
-                 action_low: torch.Tensor | None = None, action_high: torch.Tensor | None = None):
+    def __init__(
+        self,
+        obs_dim: int,
+        act_dim: int,
+        hidden: tuple[int, ...],
+        action_low: torch.Tensor | None = None,
+        action_high: torch.Tensor | None = None,
+    ):
         super().__init__()
         self.net = mlp(obs_dim, hidden, 2 * act_dim)
         low = torch.full((act_dim,), -1.0) if action_low is None else torch.as_tensor(action_low).float()
@@ -21,8 +28,9 @@ class TanhGaussianActor(nn.Module):
         self.register_buffer("action_scale", (high - low) / 2)
         self.register_buffer("action_bias", (high + low) / 2)
 
-    def forward(self, obs: torch.Tensor, deterministic: bool = False, noise: torch.Tensor | None = None
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(
+        self, obs: torch.Tensor, deterministic: bool = False, noise: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
         """obs [N, O] -> (action [N, A] in the env's bounds, log pi [N] of the tanh output in [-1, 1]);
         ``noise`` [N, A]: the standard-normal draw to use (default: a fresh one)."""
         # the distribution maths in fp32 even when the MLP ran under bf16 autocast

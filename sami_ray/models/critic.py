@@ -1,4 +1,5 @@
 """Twin Q-functions as one batched network (both critics in one matmul per layer)."""
+
 from __future__ import annotations
 
 import torch
@@ -23,5 +24,5 @@ class TwinQ(nn.Module):
         """
         x = torch.cat([obs, action], dim=-1).unsqueeze(0).expand(self.ensemble, -1, -1)  # [E, N, O + A]
         for layer in self.hidden:
-            x = layer(x, frozen).relu_()                                                 # [E, N, H]
+            x = layer(x, frozen).relu_()  # [E, N, H]
         return self.out(x, frozen).squeeze(-1).float()  # fp32 for the losses, also under bf16 autocast

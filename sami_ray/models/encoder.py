@@ -1,5 +1,6 @@
 """Context encoders with explicit recurrent state: the LSTM on (a_{t-1}, s_t) -> context c_t, and PEARL's
 product of per-transition Gaussian factors -> a posterior over z."""
+
 from __future__ import annotations
 
 import torch
@@ -36,8 +37,9 @@ class ContextEncoder(nn.Module):
         return contexts if self.key_projection is None else self.key_projection(contexts).float()
 
 
-def product_of_gaussians(precision_sum: torch.Tensor, weighted_mean_sum: torch.Tensor
-                         ) -> tuple[torch.Tensor, torch.Tensor]:
+def product_of_gaussians(
+    precision_sum: torch.Tensor, weighted_mean_sum: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
     """The N(0, I) prior times the factors N(mu_i, sigma_i^2) whose sums of 1 / sigma_i^2 and
     mu_i / sigma_i^2 are given: (mean, variance) of the normalised product, elementwise per latent unit."""
     var = 1.0 / (1.0 + precision_sum)
@@ -75,7 +77,7 @@ class GaussianFactorEncoder(nn.Module):
         """seq [B, T, in] -> (posterior [B, T, 2L] = (mean, variance) of q(z | transitions up to t),
         final sums)."""
         precision, weighted = self.factors(seq)
-        precision, weighted = precision.cumsum(1), weighted.cumsum(1)   # [B, T, L]
+        precision, weighted = precision.cumsum(1), weighted.cumsum(1)  # [B, T, L]
         if state is not None:
             precision = precision + state[0].transpose(0, 1)
             weighted = weighted + state[1].transpose(0, 1)

@@ -1,4 +1,5 @@
 """TrajectoryReplay: storage + RL window sampling + contrastive draws, returning typed batches."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -14,12 +15,15 @@ def effective_capacity(cfg: Config, env: EnvSpec) -> int:
     """Trajectories per task: ``replay.capacity_per_task``, lowered so that all rings fit in
     ``replay.capacity_bytes``."""
     hidden, stride = encoder_hidden(cfg), cfg.replay.state_stride
-    per_traj = trajectory_bytes(env.max_episode_steps, env.obs_dim, env.act_dim,
-                                env.max_episode_steps // stride + 1, hidden)
+    per_traj = trajectory_bytes(
+        env.max_episode_steps, env.obs_dim, env.act_dim, env.max_episode_steps // stride + 1, hidden
+    )
     fit = cfg.replay.capacity_bytes // (per_traj * env.num_tasks)
     if fit < 2:
-        raise ValueError(f"replay.capacity_bytes={cfg.replay.capacity_bytes} holds fewer than 2 trajectories "
-                         f"per task ({per_traj} bytes each, {env.num_tasks} tasks): raise it")
+        raise ValueError(
+            f"replay.capacity_bytes={cfg.replay.capacity_bytes} holds fewer than 2 trajectories "
+            f"per task ({per_traj} bytes each, {env.num_tasks} tasks): raise it"
+        )
     return int(min(cfg.replay.capacity_per_task, fit))
 
 
@@ -31,8 +35,9 @@ class TrajectoryReplay:
         self.cfg, self.env, self.r, self.seed = cfg, env, cfg.replay, seed
         hidden = encoder_hidden(cfg)
         stride = self.r.state_stride if hidden else 1
-        self.storage = TrajectoryStorage(env.num_tasks, effective_capacity(cfg, env), env.max_episode_steps,
-                                         env.obs_dim, env.act_dim, hidden, stride)
+        self.storage = TrajectoryStorage(
+            env.num_tasks, effective_capacity(cfg, env), env.max_episode_steps, env.obs_dim, env.act_dim, hidden, stride
+        )
         self.stride = stride
         self.inputs = method_parts(cfg).inputs
         self.rng = np.random.default_rng(cfg.algo.seed + 1 if seed is None else seed)
@@ -44,8 +49,9 @@ class TrajectoryReplay:
         """A trajectory with a non-finite value never enters the replay: ValueError naming the field."""
         for name in ("obs", "actions", "rewards"):
             if not np.isfinite(getattr(traj, name)).all():
-                raise ValueError(f"trajectory from worker {traj.worker_id} (task {traj.task_id}): {name} "
-                                 f"holds NaN or Inf; rejected")
+                raise ValueError(
+                    f"trajectory from worker {traj.worker_id} (task {traj.task_id}): {name} holds NaN or Inf; rejected"
+                )
 
     def add(self, traj: Trajectory) -> int:
         self.validate(traj)
@@ -68,8 +74,7 @@ class TrajectoryReplay:
         return self.sequences(slots, starts, r.window, r.burn_in if s.hidden else 0)
 
     def sample_contrast(self) -> ContrastBatch | None:
-        draw = sample_contrast(self.contrast_strategy, self.storage, self.rng, self.contrast_k,
-                               self.contrast_negatives)
+        draw = sample_contrast(self.contrast_strategy, self.storage, self.rng, self.contrast_k, self.contrast_negatives)
         if draw is None:
             return None
         return ContrastBatch(*(self._contrast_sequences(slots) for slots in draw))
@@ -90,12 +95,12 @@ class TrajectoryReplay:
     def sequences(self, slots: np.ndarray, starts: np.ndarray, window: int, burn_in: int) -> SequenceBatch:
         """Gathers B encoder sequences (burn-in + window + 1 steps) and their windows, vectorised."""
         s = self.storage
-        length = s.length[slots][:, None]                               # [B, 1]
+        length = s.length[slots][:, None]  # [B, 1]
         seq_start = np.maximum(starts - burn_in, 0)
         offset = starts - seq_start
         rows = slots[:, None]
         seq_len = burn_in + window + 1
-        p = seq_start[:, None] + np.arange(seq_len)                      # [B, S] trajectory steps
+        p = seq_start[:, None] + np.arange(seq_len)  # [B, S] trajectory steps
         if s.hidden:
             obs_seq = s.obs[rows, np.minimum(p, s.max_len)] * (p <= length)[..., None]
             prev = p - 1
@@ -105,23 +110,36 @@ class TrajectoryReplay:
             prev_rew = s.rewards[rows, prev_step] * prev_valid if uses_previous_reward(self.inputs) else None
             prev_obs = s.obs[rows, prev_step] * prev_valid[..., None] if uses_previous_obs(self.inputs) else None
             inputs = encoder_inputs(self.inputs, obs_seq, prev_act, prev_rew, prev_obs, prev_valid)
-            state = s.states[slots, seq_start // s.state_stride]         # [B, 2, H]
+            state = s.states[slots, seq_start // s.state_stride]  # [B, 2, H]
             init_h, init_c = state[None, :, 0], state[None, :, 1]
         else:
             inputs = np.zeros((len(slots), 0, 0), np.float32)
             init_h = init_c = np.zeros((1, len(slots), 0), np.float32)
-        t = starts[:, None] + np.arange(window)                          # [B, W]
+        t = starts[:, None] + np.arange(window)  # [B, W]
         mask = t < length
         tc = np.minimum(t, s.max_len - 1)
         obs_t = np.minimum(starts[:, None] + np.arange(window + 1), s.max_len)
         terminated = (t == length - 1) & s.terminated[slots][:, None]
         return SequenceBatch(
-            inputs=inputs, init_h=init_h, init_c=init_c, offset=offset, obs=s.obs[rows, obs_t],
-            actions=s.actions[rows, tc], rewards=s.rewards[rows, tc] * mask,
-            terminated=terminated.astype(np.float32), mask=mask,
-            returns=s.mean_step_reward[slots].astype(np.float32), task_ids=s.task[slots])
+            inputs=inputs,
+            init_h=init_h,
+            init_c=init_c,
+            offset=offset,
+            obs=s.obs[rows, obs_t],
+            actions=s.actions[rows, tc],
+            rewards=s.rewards[rows, tc] * mask,
+            terminated=terminated.astype(np.float32),
+            mask=mask,
+            returns=s.mean_step_reward[slots].astype(np.float32),
+            task_ids=s.task[slots],
+        )
 
     def stats(self) -> dict:
         s = self.storage
-        return {"trajectories": len(s), "transitions": s.transitions(), "inserted": s.inserted,
-                "per_task": s.count.tolist(), "capacity_per_task": s.capacity}
+        return {
+            "trajectories": len(s),
+            "transitions": s.transitions(),
+            "inserted": s.inserted,
+            "per_task": s.count.tolist(),
+            "capacity_per_task": s.capacity,
+        }

@@ -14,6 +14,7 @@ a shorter ``env.max_episode_steps``) is skipped and counted, never raised. Each 
 its position, and ``truncate(n)`` rebuilds from the files that position kept and keeps only the records
 with ``seq < n``: on resume, the replay then holds exactly what the checkpoint covers, in the same rings.
 """
+
 from __future__ import annotations
 
 import logging
@@ -30,20 +31,25 @@ log = logging.getLogger("sami_ray")
 
 
 class DurableReplay:
-    def __init__(self, replay: TrajectoryReplay, trajectory_log: TrajectoryLog | None,
-                 snapshot_every: int = 0, snapshot_chunk: int = 16):
+    def __init__(
+        self,
+        replay: TrajectoryReplay,
+        trajectory_log: TrajectoryLog | None,
+        snapshot_every: int = 0,
+        snapshot_chunk: int = 16,
+    ):
         self.replay, self.log = replay, trajectory_log
         storage = replay.storage
         self.snapshot_every = snapshot_every or storage.num_tasks * storage.capacity
         self.snapshot_chunk = snapshot_chunk
-        self.inserted_total = 0   # acknowledged inserts over the whole run, restarts included
+        self.inserted_total = 0  # acknowledged inserts over the whole run, restarts included
         self.recovered = self.rejected = self.skipped_on_recovery = 0
         self.snapshots = 0
-        self.first_add_s: float | None = None   # the first add also pays one-off import/open costs
-        self.max_add_s = 0.0                     # the longest add after the first
-        self.recent_add_s: deque = deque(maxlen=4096)   # for percentiles: bounded
+        self.first_add_s: float | None = None  # the first add also pays one-off import/open costs
+        self.max_add_s = 0.0  # the longest add after the first
+        self.recent_add_s: deque = deque(maxlen=4096)  # for percentiles: bounded
         self._snapshot: SnapshotWriter | None = None
-        self._pending: list[int] = []   # slots still to be written into the open snapshot
+        self._pending: list[int] = []  # slots still to be written into the open snapshot
         if self.log is not None:
             self._recover(self.log.recover())
 
@@ -158,7 +164,7 @@ class DurableReplay:
         self.log = TrajectoryLog(self.log.root, self.log.fsync)
         dropped = self._recover(self.log.recover(upto=keep_below), keep_below)
         self.snapshot_now()
-        self.log.pin(keep_below)   # the new snapshot is the checkpoint's state: the older files may go
+        self.log.pin(keep_below)  # the new snapshot is the checkpoint's state: the older files may go
         self.log.drop_older_than(self.log.segment)
         log.warning("replay: dropped %d trajectories acknowledged after the checkpoint resumed from", dropped)
         return dropped
@@ -169,10 +175,17 @@ class DurableReplay:
 
     def stats(self) -> dict:
         st = self.replay.stats()
-        st.update(inserted_total=self.inserted_total, recovered=self.recovered, rejected=self.rejected,
-                  skipped_on_recovery=self.skipped_on_recovery, snapshots=self.snapshots,
-                  recovery_warnings=list(self.log.warnings) if self.log else [], max_add_s=self.max_add_s,
-                  first_add_s=self.first_add_s, recent_add_s_p50_p99=self._percentiles())
+        st.update(
+            inserted_total=self.inserted_total,
+            recovered=self.recovered,
+            rejected=self.rejected,
+            skipped_on_recovery=self.skipped_on_recovery,
+            snapshots=self.snapshots,
+            recovery_warnings=list(self.log.warnings) if self.log else [],
+            max_add_s=self.max_add_s,
+            first_add_s=self.first_add_s,
+            recent_add_s_p50_p99=self._percentiles(),
+        )
         return st
 
     def _percentiles(self) -> list[float] | None:

@@ -20,6 +20,7 @@ every log segment after that snapshot stay on disk until the next pin, whatever 
 since, so ``recover(upto=position)`` rebuilds the rings exactly as they were at the checkpoint even
 after more than a ring's worth of trajectories was acknowledged past it.
 """
+
 from __future__ import annotations
 
 import json
@@ -36,25 +37,45 @@ import pyarrow.ipc as ipc
 from sami_ray.types import Trajectory
 
 log = logging.getLogger("sami_ray")
-SCHEMA = pa.schema([
-    ("seq", pa.int64()), ("task_id", pa.int32()), ("policy_version", pa.int64()), ("terminated", pa.bool_()),
-    ("worker_id", pa.int32()), ("uid", pa.int64()), ("length", pa.int32()), ("obs_dim", pa.int32()),
-    ("act_dim", pa.int32()), ("hidden", pa.int32()),
-    ("obs", pa.binary()), ("actions", pa.binary()), ("rewards", pa.binary()), ("lstm_states", pa.binary()),
-])
+SCHEMA = pa.schema(
+    [
+        ("seq", pa.int64()),
+        ("task_id", pa.int32()),
+        ("policy_version", pa.int64()),
+        ("terminated", pa.bool_()),
+        ("worker_id", pa.int32()),
+        ("uid", pa.int64()),
+        ("length", pa.int32()),
+        ("obs_dim", pa.int32()),
+        ("act_dim", pa.int32()),
+        ("hidden", pa.int32()),
+        ("obs", pa.binary()),
+        ("actions", pa.binary()),
+        ("rewards", pa.binary()),
+        ("lstm_states", pa.binary()),
+    ]
+)
 _SEGMENT = re.compile(r"^(log|snapshot)-(\d{6})\.arrow$")
-PIN_FILE = "pin.json"   # {"inserted": a checkpoint's position, "snapshot": the file number kept from}
-Record = tuple[int, Trajectory]   # (seq, trajectory)
+PIN_FILE = "pin.json"  # {"inserted": a checkpoint's position, "snapshot": the file number kept from}
+Record = tuple[int, Trajectory]  # (seq, trajectory)
 
 
 def to_record_batch(records: list[Record]) -> pa.RecordBatch:
     cols = {name: [] for name in SCHEMA.names}
     for seq, t in records:
         hidden = t.lstm_states.shape[-1] if t.lstm_states.size else 0
-        for name, value in (("seq", seq), ("task_id", t.task_id), ("policy_version", t.policy_version),
-                            ("terminated", bool(t.terminated)), ("worker_id", t.worker_id), ("uid", t.uid),
-                            ("length", t.length), ("obs_dim", t.obs.shape[1]), ("act_dim", t.actions.shape[1]),
-                            ("hidden", hidden)):
+        for name, value in (
+            ("seq", seq),
+            ("task_id", t.task_id),
+            ("policy_version", t.policy_version),
+            ("terminated", bool(t.terminated)),
+            ("worker_id", t.worker_id),
+            ("uid", t.uid),
+            ("length", t.length),
+            ("obs_dim", t.obs.shape[1]),
+            ("act_dim", t.actions.shape[1]),
+            ("hidden", hidden),
+        ):
             cols[name].append(value)
         for name in ("obs", "actions", "rewards", "lstm_states"):
             cols[name].append(np.ascontiguousarray(getattr(t, name), np.float32).tobytes())
@@ -66,8 +87,16 @@ def _record(d: dict, i: int) -> Record:
     arr = lambda name, shape: np.frombuffer(d[name][i], np.float32).reshape(shape).copy()  # noqa: E731
     states = arr("lstm_states", (-1, 2, H)) if H else np.zeros((0, 2, 0), np.float32)
     return int(d["seq"][i]), Trajectory(
-        arr("obs", (T + 1, O)), arr("actions", (T, A)), arr("rewards", (T,)), bool(d["terminated"][i]),
-        int(d["task_id"][i]), int(d["policy_version"][i]), states, int(d["worker_id"][i]), int(d["uid"][i]))
+        arr("obs", (T + 1, O)),
+        arr("actions", (T, A)),
+        arr("rewards", (T,)),
+        bool(d["terminated"][i]),
+        int(d["task_id"][i]),
+        int(d["policy_version"][i]),
+        states,
+        int(d["worker_id"][i]),
+        int(d["uid"][i]),
+    )
 
 
 def from_record_batch(batch: pa.RecordBatch, on_bad=None) -> Iterator[Record]:
@@ -77,7 +106,7 @@ def from_record_batch(batch: pa.RecordBatch, on_bad=None) -> Iterator[Record]:
     for i in range(batch.num_rows):
         try:
             yield _record(d, i)
-        except (ValueError, TypeError, KeyError) as err:   # KeyError: a column an older format lacks
+        except (ValueError, TypeError, KeyError) as err:  # KeyError: a column an older format lacks
             if on_bad is None:
                 raise
             on_bad(err)
@@ -130,7 +159,7 @@ class TrajectoryLog:
         self.root.mkdir(parents=True, exist_ok=True)
         self.fsync = fsync
         self.warnings: list[str] = []
-        for stale in self.root.glob("*.tmp"):   # a snapshot a crash left unfinished
+        for stale in self.root.glob("*.tmp"):  # a snapshot a crash left unfinished
             log.warning("replay: removing %s, left unfinished by a crash", stale.name)
             stale.unlink()
         self.pinned = self._read_pin()
@@ -140,9 +169,9 @@ class TrajectoryLog:
             self.drop_older_than(stale_below)
         # appends always go to a fresh segment: never after a possibly torn tail
         self.segment = max([n for _, n in self.files()], default=-1) + 1
-        self.inserted_before = 0     # acknowledged inserts that the snapshot read back accounts for
+        self.inserted_before = 0  # acknowledged inserts that the snapshot read back accounts for
         self.recovered_from_log = 0  # records read back from log segments (after the snapshot)
-        self.undecodable = 0         # records skipped on recovery because their bytes are damaged
+        self.undecodable = 0  # records skipped on recovery because their bytes are damaged
         self._file = None
         self.appended = 0  # records in the current segment
 
@@ -250,8 +279,10 @@ class TrajectoryLog:
                 reader.get_batch(i).validate(full=True)
             return reader
         except (pa.ArrowInvalid, OSError, ValueError) as err:
-            self._warn(f"snapshot {path.name} is unreadable ({str(err).splitlines()[0][:80]}); "
-                       f"falling back to the snapshot before it and the log after that")
+            self._warn(
+                f"snapshot {path.name} is unreadable ({str(err).splitlines()[0][:80]}); "
+                f"falling back to the snapshot before it and the log after that"
+            )
             return None
 
     def _read_stream(self, path: Path) -> Iterator[Record]:

@@ -18,6 +18,7 @@ draw yet -- the learner then skips the contrastive term for that step rather tha
 The names a config may give live in ``sami_ray.config_choices.ContrastSampler``, below the config;
 ``CONTRAST_SAMPLERS`` maps each to its draw here.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -46,8 +47,10 @@ def sample_cross_task(storage: TrajectoryStorage, rng: np.random.Generator, k: i
     if len(tasks) < 2:
         return None
     pos_task, neg_task = rng.choice(tasks, size=2, replace=False)
-    return (_choose(rng, storage.filled_slots(int(pos_task)), k - n_neg),
-            _choose(rng, storage.filled_slots(int(neg_task)), n_neg))
+    return (
+        _choose(rng, storage.filled_slots(int(pos_task)), k - n_neg),
+        _choose(rng, storage.filled_slots(int(neg_task)), n_neg),
+    )
 
 
 def sample_sa_infonce(storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int) -> Draw:
@@ -66,14 +69,18 @@ def sample_sa_infonce(storage: TrajectoryStorage, rng: np.random.Generator, k: i
     return _choose(rng, above[storage.task[above] == pos_task], k - n_neg), negatives
 
 
-CONTRAST_SAMPLERS = {ContrastSampler.SANCE: sample_sance, ContrastSampler.CROSS_TASK: sample_cross_task,
-                     ContrastSampler.SA_INFONCE: sample_sa_infonce}
+CONTRAST_SAMPLERS = {
+    ContrastSampler.SANCE: sample_sance,
+    ContrastSampler.CROSS_TASK: sample_cross_task,
+    ContrastSampler.SA_INFONCE: sample_sa_infonce,
+}
 # the config values' names
 sample_one, sample_env_diff, sample_half = sample_sance, sample_cross_task, sample_sa_infonce
 
 
-def sample_contrast(strategy: ContrastSampler, storage: TrajectoryStorage, rng: np.random.Generator,
-                    k: int, n_neg: int) -> Draw:
+def sample_contrast(
+    strategy: ContrastSampler, storage: TrajectoryStorage, rng: np.random.Generator, k: int, n_neg: int
+) -> Draw:
     if strategy == ContrastSampler.NONE:
         return None
     return CONTRAST_SAMPLERS[strategy](storage, rng, k, n_neg)

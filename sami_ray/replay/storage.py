@@ -4,6 +4,7 @@ Slot ``task * capacity + i`` holds ring entry ``i`` of ``task``. Arrays are allo
 (pages are committed only when written) and each trajectory is *copied* in, so no caller-owned or
 object-store memory is referenced after ``add`` returns.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -16,8 +17,9 @@ def trajectory_bytes(max_len: int, obs_dim: int, act_dim: int, n_states: int, hi
 
 
 class TrajectoryStorage:
-    def __init__(self, num_tasks: int, capacity: int, max_len: int, obs_dim: int, act_dim: int,
-                 hidden: int, state_stride: int):
+    def __init__(
+        self, num_tasks: int, capacity: int, max_len: int, obs_dim: int, act_dim: int, hidden: int, state_stride: int
+    ):
         self.num_tasks, self.capacity, self.max_len = num_tasks, capacity, max_len
         self.state_stride, self.hidden = state_stride, hidden
         n = num_tasks * capacity
@@ -32,10 +34,10 @@ class TrajectoryStorage:
         self.policy_version = np.zeros(n, np.int64)
         self.worker_id = np.zeros(n, np.int64)
         self.uid = np.zeros(n, np.int64)
-        self.seq = np.zeros(n, np.int64)              # insertion number over the run (the replay log's)
+        self.seq = np.zeros(n, np.int64)  # insertion number over the run (the replay log's)
         self.task = np.repeat(np.arange(num_tasks), capacity)
-        self.cursor = np.zeros(num_tasks, np.int64)   # next ring entry per task
-        self.count = np.zeros(num_tasks, np.int64)    # filled entries per task
+        self.cursor = np.zeros(num_tasks, np.int64)  # next ring entry per task
+        self.count = np.zeros(num_tasks, np.int64)  # filled entries per task
         self.inserted = 0
 
     def check(self, traj: Trajectory) -> None:
@@ -47,8 +49,11 @@ class TrajectoryStorage:
             raise ValueError(f"trajectory length {T}: expected 1..{self.max_len}")
         obs_dim, act_dim = self.obs.shape[-1], self.actions.shape[-1]
         states = (-(-T // self.state_stride), 2, self.hidden) if self.hidden else None
-        expected = (("obs", traj.obs.shape, (T + 1, obs_dim)), ("actions", traj.actions.shape, (T, act_dim)),
-                    ("lstm_states", traj.lstm_states.shape, states))
+        expected = (
+            ("obs", traj.obs.shape, (T + 1, obs_dim)),
+            ("actions", traj.actions.shape, (T, act_dim)),
+            ("lstm_states", traj.lstm_states.shape, states),
+        )
         for name, got, want in expected:
             if want is not None and tuple(got) != want:
                 raise ValueError(f"trajectory {name} shape {tuple(got)}: expected {want}")
@@ -58,7 +63,7 @@ class TrajectoryStorage:
         T, t = traj.length, traj.task_id
         slot = t * self.capacity + int(self.cursor[t])
         self.obs[slot, : T + 1] = traj.obs
-        self.obs[slot, T + 1:] = 0.0
+        self.obs[slot, T + 1 :] = 0.0
         self.actions[slot, :T] = traj.actions
         self.rewards[slot, :T] = traj.rewards
         if self.hidden:
@@ -80,15 +85,24 @@ class TrajectoryStorage:
         if uid == 0 or not 0 <= task_id < self.num_tasks:
             return False
         lo = task_id * self.capacity
-        return bool((self.uid[lo: lo + self.count[task_id]] == uid).any())
+        return bool((self.uid[lo : lo + self.count[task_id]] == uid).any())
 
     def get(self, slot: int) -> Trajectory:
         T = int(self.length[slot])
-        states = (self.states[slot, : -(-T // self.state_stride)].copy() if self.hidden
-                  else np.zeros((0, 2, 0), np.float32))
-        return Trajectory(self.obs[slot, : T + 1].copy(), self.actions[slot, :T].copy(),
-                          self.rewards[slot, :T].copy(), bool(self.terminated[slot]), int(self.task[slot]),
-                          int(self.policy_version[slot]), states, int(self.worker_id[slot]), int(self.uid[slot]))
+        states = (
+            self.states[slot, : -(-T // self.state_stride)].copy() if self.hidden else np.zeros((0, 2, 0), np.float32)
+        )
+        return Trajectory(
+            self.obs[slot, : T + 1].copy(),
+            self.actions[slot, :T].copy(),
+            self.rewards[slot, :T].copy(),
+            bool(self.terminated[slot]),
+            int(self.task[slot]),
+            int(self.policy_version[slot]),
+            states,
+            int(self.worker_id[slot]),
+            int(self.uid[slot]),
+        )
 
     def ordered_slots(self) -> list[int]:
         """Every filled slot, oldest first within each task's ring."""

@@ -1,4 +1,5 @@
 """The project's commands and git, each run as a child process that a stop of this one ends cleanly."""
+
 from __future__ import annotations
 
 import os
@@ -55,7 +56,8 @@ def git_commit(out: Path, message: str, repo: Path = ROOT) -> None:
     """Commits the output folder alone (retrying while another git command holds the index)."""
     for _ in range(10):
         done = _git(["add", "--", str(out)], repo) == 0 and _git(
-            ["commit", "-q", "-m", message, "--", str(out)], repo) in (0, 1)
+            ["commit", "-q", "-m", message, "--", str(out)], repo
+        ) in (0, 1)
         if done:
             return
         time.sleep(3)

@@ -1,4 +1,5 @@
 """The paper's claims, the budgets they are tested at, and the sweep file each budget runs."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -12,12 +13,24 @@ ROOT = Path(__file__).resolve().parents[2]
 SWEEPS = ROOT / "configs" / "reproduction"
 # the smoke budget: the small grid, one seed, runs of seconds (episodes of 50 steps), each trial in its
 # own process (Ray's actor start-up would be most of a run this short)
-SMOKE_SET = {"algo.total_env_steps": 1200, "algo.learning_starts": 400, "algo.train_every": 200,
-             "algo.gradient_steps": 2, "env.max_episode_steps": 50, "sac.hidden": [16, 16],
-             "encoder.hidden": 8, "contrast.window": 16, "replay.batch_trajectories": 4,
-             "replay.window": 8, "replay.burn_in": 8, "replay.state_stride": 8, "runtime.envs_per_worker": 2,
-             "runtime.chunk_steps": 200, "log.checkpoint_every": 600,
-             "runtime.backend": "inprocess"}
+SMOKE_SET = {
+    "algo.total_env_steps": 1200,
+    "algo.learning_starts": 400,
+    "algo.train_every": 200,
+    "algo.gradient_steps": 2,
+    "env.max_episode_steps": 50,
+    "sac.hidden": [16, 16],
+    "encoder.hidden": 8,
+    "contrast.window": 16,
+    "replay.batch_trajectories": 4,
+    "replay.window": 8,
+    "replay.burn_in": 8,
+    "replay.state_stride": 8,
+    "runtime.envs_per_worker": 2,
+    "runtime.chunk_steps": 200,
+    "log.checkpoint_every": 600,
+    "runtime.backend": "inprocess",
+}
 BUDGETS = ("smoke", "small", "medium", "paper")
 EPISODES = {"smoke": 1, "small": 10, "medium": 100, "paper": 100}  # evaluation episodes per task
 # earlier checkpoints evaluated too (env steps), with fewer episodes: the gap's trend over training
@@ -30,10 +43,10 @@ BOOTSTRAP = {"smoke": 200, "small": 2000, "medium": 2000, "paper": 2000}  # repl
 @dataclass(frozen=True)
 class Claim:
     statement: str
-    family: str            # the family the verdict reads
-    paper: str             # the paper's finding, with its numbers
+    family: str  # the family the verdict reads
+    paper: str  # the paper's finding, with its numbers
     pairs: tuple = (("satesac", "tesac"), ("saccm", "ccm"))
-    group_by: str = ""     # a config field that tells variants of one method apart
+    group_by: str = ""  # a config field that tells variants of one method apart
     # budget -> (final, trend) episodes per task where this claim's evaluation would not fit the sitting
     episodes: dict = field(default_factory=dict)
 
@@ -48,22 +61,31 @@ CLAIMS = {
         "CrippledHalfCheetah",
         "Crippled HalfCheetah test return (train / moderate / extreme): TESAC 4042 / 1050 / 782, SaTESAC "
         "4385 / 2442 / 1599; HalfCheetah: TESAC 6298 / 3173 / 1159, CCM 6955 / 3963 / 1325, SaTESAC "
-        "7430 / 4058 / 1780, SaCCM 7154 / 3849 / 1926 (1.6M env steps, 5 seeds)."),
+        "7430 / 4058 / 1780, SaCCM 7154 / 3849 / 1926 (1.6M env steps, 5 seeds).",
+    ),
     "one-skill": Claim(
-        "Where one skill suffices (Hopper), the Sa-methods lose nothing against their bases.", "Hopper",
+        "Where one skill suffices (Hopper), the Sa-methods lose nothing against their bases.",
+        "Hopper",
         "Hopper shows no gain from the Sa-methods (one skill suffices there).",
         # 47 tasks of 2,000-step episodes (no early end): the protocol's 100 would be 9.4M env steps a run
-        episodes={"medium": (20, 10)}),
+        episodes={"medium": (20, 10)},
+    ),
     "small-k": Claim(
-        "SaTESAC keeps its zero-shot return with few contrastive samples K, where CCM (InfoNCE over "
-        "tasks) degrades.", "CrippledHalfCheetah",
+        "SaTESAC keeps its zero-shot return with few contrastive samples K, where CCM (InfoNCE over tasks) degrades.",
+        "CrippledHalfCheetah",
         "SaNCE needs a small K (its negatives come from the same task); InfoNCE-style CCM needs a large K "
-        "(the log-K bound).", pairs=(("satesac", "ccm"),), group_by="contrast.k"),
+        "(the log-K bound).",
+        pairs=(("satesac", "ccm"),),
+        group_by="contrast.k",
+    ),
     "skills": Claim(
         "SaCCM learns distinct skills (push as against pick and place) as cube mass and table friction "
-        "change, and succeeds more often than TESAC.", "Fetch",
+        "change, and succeeds more often than TESAC.",
+        "Fetch",
         "Panda-gym success rate (train / moderate / extreme): TESAC 0.50 / 0.31 / 0.22, SaCCM 0.93 / 0.57 / "
-        "0.36; skills change with cube mass and friction.", pairs=(("saccm", "tesac"),)),
+        "0.36; skills change with cube mass and friction.",
+        pairs=(("saccm", "tesac"),),
+    ),
 }
 
 

@@ -1,4 +1,5 @@
 """`sami-ray reproduce`'s arguments and its run. Parsing imports only the claims (no pandas, no Ray)."""
+
 from __future__ import annotations
 
 import argparse
@@ -11,11 +12,19 @@ from sami_ray.reproduce.claims import BUDGETS, CLAIMS, POLL_S, ROOT
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--claim", required=True, choices=sorted(CLAIMS), help="the paper's claim to test")
-    p.add_argument("--budget", default="small", choices=BUDGETS,
-                   help="smoke (minutes), small (a 2-core machine), medium or paper (default small)")
+    p.add_argument(
+        "--budget",
+        default="small",
+        choices=BUDGETS,
+        help="smoke (minutes), small (a 2-core machine), medium or paper (default small)",
+    )
     p.add_argument("--address", default="", help="Ray address to join (e.g. auto); empty = Ray in-process")
-    p.add_argument("--root", type=Path, default=ROOT / "runs" / "reproduction",
-                   help="where the sweep's runs go (default runs/reproduction in the checkout)")
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=ROOT / "runs" / "reproduction",
+        help="where the sweep's runs go (default runs/reproduction in the checkout)",
+    )
     p.add_argument("--out", type=Path, help="default results/reproduction/<claim>/<budget> in the checkout")
     p.add_argument("--commit", action="store_true", help="git-commit the output folder after each finished run")
 
@@ -33,7 +42,9 @@ def reproduce_command(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         code = stopping.EXIT_CODE
     if stopping.requested():  # also a stop that came while a child was stopping, or after the last run
-        print("sami-ray reproduce: stopped; what finished is in the report; run the same command again to "
-              "continue", file=sys.stderr)
+        print(
+            "sami-ray reproduce: stopped; what finished is in the report; run the same command again to continue",
+            file=sys.stderr,
+        )
         code = stopping.EXIT_CODE
     return code

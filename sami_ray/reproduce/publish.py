@@ -1,6 +1,7 @@
 """The output folder of a reproduction, rewritten after each finished run: report.md (with the gap's
 trend and the claim's verdict), index.parquet, configs/, verdict.json and, for the skills claim,
 skill_rates.csv."""
+
 from __future__ import annotations
 
 import json
@@ -41,11 +42,12 @@ def publish(rep: Reproduction, total: int) -> str:
 def report_args(rep: Reproduction, runs: list[Path], total: int) -> list[str]:
     """``sami-ray report``'s arguments over the kept runs, with the claim, paper and budget as its note."""
     claim = CLAIMS[rep.claim]
-    note = (f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{rep.budget}`: "
-            f"`configs/{rep.name}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
-            f"{episodes_text(rep)}).")
-    args = ["report", *map(str, runs), "--out", str(rep.out), "--note", note,
-            "--bootstrap", str(BOOTSTRAP[rep.budget])]
+    note = (
+        f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{rep.budget}`: "
+        f"`configs/{rep.name}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
+        f"{episodes_text(rep)})."
+    )
+    args = ["report", *map(str, runs), "--out", str(rep.out), "--note", note, "--bootstrap", str(BOOTSTRAP[rep.budget])]
     args += ["--no-embeddings"] if rep.budget == "smoke" else []  # UMAP's compile would be most of it
     args += ["--group-by", claim.group_by] if claim.group_by else []
     return args + [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
@@ -56,8 +58,7 @@ def publish_trend(rep: Reproduction, runs: list[Path]) -> None:
     from sami_ray.eval import collect, plots, store, trend
 
     claim = CLAIMS[rep.claim]
-    rows = trend.trend(trend.run_scores(collect.find_runs(runs, claim.group_by)), claim.pairs,
-                       BOOTSTRAP[rep.budget])
+    rows = trend.trend(trend.run_scores(collect.find_runs(runs, claim.group_by)), claim.pairs, BOOTSTRAP[rep.budget])
     (rep.out / "trend.json").write_text(store.dumps(rows))
     if not rows:
         return
@@ -81,9 +82,15 @@ def index_frame(runs: list[Path]) -> pd.DataFrame:
         cfg = load_config(run / "config.yaml")
         summary = read_summary(run)
         per_split = loads((latest_eval_dir(run) / "per_split.json").read_text())
-        row = {"run": run.name, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed,
-               "k": cfg.contrast.k, "env_steps": summary["counters"]["env_steps"],
-               "updates": summary["counters"]["updates"]}
+        row = {
+            "run": run.name,
+            "method": cfg.algo.method,
+            "family": cfg.env.family,
+            "seed": cfg.algo.seed,
+            "k": cfg.contrast.k,
+            "env_steps": summary["counters"]["env_steps"],
+            "updates": summary["counters"]["updates"],
+        }
         row.update({f"eval_{s}": v["mean"] for s, v in per_split.items()})
         row.update({f"success_{s}": v["success_rate"] for s, v in per_split.items() if "success_rate" in v})
         rows.append(row)
@@ -119,6 +126,8 @@ def append_verdict(rep: Reproduction, word: str, why: str, done: int, total: int
     state = "" if done == total else f" (partial: {done} of {total} runs)"
     lines = ["", f"## Verdict{state}: {word}", "", why + ".", "", rule_text(rep.claim), ""]
     report.write_text(report.read_text() + "\n".join(lines))
-    (rep.out / "verdict.json").write_text(json.dumps(
-        {"claim": rep.claim, "budget": rep.budget, "verdict": word, "why": why, "runs": done,
-         "of": total}, indent=1))
+    (rep.out / "verdict.json").write_text(
+        json.dumps(
+            {"claim": rep.claim, "budget": rep.budget, "verdict": word, "why": why, "runs": done, "of": total}, indent=1
+        )
+    )

@@ -1,5 +1,6 @@
 """One reproduction's state in this sitting: where its runs and output are, which finished runs are
 evaluated, and the small files of each that the output folder keeps."""
+
 from __future__ import annotations
 
 import shutil
@@ -15,7 +16,7 @@ from sami_ray.reproduce.claims import CLAIMS, TREND_STEPS
 class Reproduction:
     claim: str
     budget: str
-    root: Path          # log.root of the sweep's runs
+    root: Path  # log.root of the sweep's runs
     out: Path
     address: str = ""
     commit: bool = False
@@ -49,7 +50,8 @@ class Reproduction:
         final = Path(read_summary(run)["checkpoint"])  # also of a kept copy
         final_episodes, trend_episodes = CLAIMS[self.claim].evaluation_episodes(self.budget)
         return [(final.name, "latest", final_episodes)] + [
-            (f"{PREFIX}{steps:012d}", str(steps), trend_episodes) for steps in TREND_STEPS.get(self.budget, ())]
+            (f"{PREFIX}{steps:012d}", str(steps), trend_episodes) for steps in TREND_STEPS.get(self.budget, ())
+        ]
 
     def evaluate(self, run: Path) -> bool:
         """``sami-ray eval`` of each of a finished run's wanted checkpoints, once: on the cluster it
@@ -61,8 +63,10 @@ class Reproduction:
             args = ["eval", str(run), "--checkpoint", checkpoint, "--episodes", str(episodes), "--no-progress"]
             args += ["--address", self.address] if self.address else ["--backend", "inprocess"]
             if run_child(cli(*args)) != 0:
-                print(f"sami-ray reproduce: evaluating {run} ({checkpoint}) failed; trying again at the next "
-                      f"poll", file=sys.stderr)
+                print(
+                    f"sami-ray reproduce: evaluating {run} ({checkpoint}) failed; trying again at the next poll",
+                    file=sys.stderr,
+                )
                 return False
         self.evaluated.add(run)
         return True

@@ -1,5 +1,6 @@
 """Each claim's verdict, read from `sami-ray report`'s results.json: reproduced, partly, not reproduced
 or not run, with the numbers that decided it."""
+
 from __future__ import annotations
 
 from typing import TYPE_CHECKING
@@ -27,10 +28,18 @@ def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
     that test could detect."""
     from sami_ray.eval.stats import label
 
-    digits = 3 if numbers.get("score") == "success" else 1   # a success rate lies in [0, 1]
-    return [{"pair": f"{label(sa)} vs {label(base)}", "split": split, **_welch(numbers["welch"], sa, base, split),
-             "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split), "digits": digits}
-            for sa, base in pairs for split in numbers["splits"]]
+    digits = 3 if numbers.get("score") == "success" else 1  # a success rate lies in [0, 1]
+    return [
+        {
+            "pair": f"{label(sa)} vs {label(base)}",
+            "split": split,
+            **_welch(numbers["welch"], sa, base, split),
+            "gain": _mean(numbers["table"], sa, split) - _mean(numbers["table"], base, split),
+            "digits": digits,
+        }
+        for sa, base in pairs
+        for split in numbers["splits"]
+    ]
 
 
 def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
@@ -68,7 +77,8 @@ def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:
         return "not reproduced", "; ".join(map(_fmt, losses))
     # no loss seen is evidence of none only as far as the seeds could have shown one
     return "reproduced", "; ".join(_fmt(r, detectable=True) for r in rows) + (
-        ". A loss smaller than a split's detectable difference (80% power at p < 0.05) could go unseen")
+        ". A loss smaller than a split's detectable difference (80% power at p < 0.05) could go unseen"
+    )
 
 
 def _drop(table: dict, method: str, hi: int, lo: int, split: str) -> dict:
@@ -95,9 +105,13 @@ def verdict_small_k(numbers: dict, pairs: list) -> tuple[str, str]:
 
     def loses(method: str) -> bool:
         return any(d["change"] < 0 and d["p"] < SIGNIFICANT for d in drops[method].values())
+
     robust = loses("ccm") and not loses("satesac")
-    change = "; ".join(f"{m} from K={hi} to K={lo} on {s}: {d['change']:+.1f} (p = {d['p']:.3f})"
-                       for m, per in drops.items() for s, d in per.items())
+    change = "; ".join(
+        f"{m} from K={hi} to K={lo} on {s}: {d['change']:+.1f} (p = {d['p']:.3f})"
+        for m, per in drops.items()
+        for s, d in per.items()
+    )
     why = f"at K={lo}: " + "; ".join(map(_fmt, at_lo)) + f". {change}"
     word = "reproduced" if ahead and robust else "partly" if ahead or robust else "not reproduced"
     return word, why
@@ -108,15 +122,16 @@ def verdict_skills(numbers: dict, pairs: list, skills: pd.DataFrame) -> tuple[st
     word, why = verdict_generalisation(numbers, pairs)
     sa = skills[skills["method"] == pairs[0][0]]
     used = sorted(c for c in sa.columns if c not in ("method", "cell") and sa[c].mean() >= SKILL_SHARE)
-    why += (f"; {pairs[0][0]} uses {len(used)} skill{'' if len(used) == 1 else 's'} in at least "
-            f"{SKILL_SHARE:.0%} of its episodes ({', '.join(used) or 'none'}; the rule asks for {SKILLS_NEEDED})")
+    why += (
+        f"; {pairs[0][0]} uses {len(used)} skill{'' if len(used) == 1 else 's'} in at least "
+        f"{SKILL_SHARE:.0%} of its episodes ({', '.join(used) or 'none'}; the rule asks for {SKILLS_NEEDED})"
+    )
     if word == "reproduced" and len(used) < SKILLS_NEEDED:
         word = "partly"
     return word, why
 
 
-VERDICTS = {"generalisation": verdict_generalisation, "one-skill": verdict_one_skill,
-            "small-k": verdict_small_k}
+VERDICTS = {"generalisation": verdict_generalisation, "one-skill": verdict_one_skill, "small-k": verdict_small_k}
 
 
 def skill_rates(frame: pd.DataFrame) -> pd.DataFrame:
@@ -129,19 +144,21 @@ def skill_rates(frame: pd.DataFrame) -> pd.DataFrame:
 
 VERDICT_RULES = {
     "generalisation": "reproduced when every Sa-method is ahead of its base on moderate and extreme and "
-                      "significantly on extreme; partly when it is significantly ahead on one test split; "
-                      "otherwise not reproduced",
+    "significantly on extreme; partly when it is significantly ahead on one test split; "
+    "otherwise not reproduced",
     "one-skill": "reproduced when no Sa-method is significantly behind its base on any split; the "
-                 "detectable difference says how large a loss these seeds could have shown",
+    "detectable difference says how large a loss these seeds could have shown",
     "small-k": "reproduced when SaTESAC is ahead of CCM at the smallest K on every split (significantly on "
-               "one), and CCM's score falls significantly on some split from the largest K to the smallest "
-               "while SaTESAC's does not; partly when one of the two holds",
+    "one), and CCM's score falls significantly on some split from the largest K to the smallest "
+    "while SaTESAC's does not; partly when one of the two holds",
     "skills": "as generalisation on the success rate, and SaCCM uses at least two skills in 10% of its "
-              "episodes or more",
+    "episodes or more",
 }
 
 
 def rule_text(claim: str) -> str:
     """The line under a verdict that states its rule."""
-    return (f"Rule: {VERDICT_RULES[claim]} (significance: Welch's p < {SIGNIFICANT}; \"not run\" while a "
-            f"compared method has fewer than {MIN_SEEDS} evaluated seeds).")
+    return (
+        f'Rule: {VERDICT_RULES[claim]} (significance: Welch\'s p < {SIGNIFICANT}; "not run" while a '
+        f"compared method has fewer than {MIN_SEEDS} evaluated seeds)."
+    )

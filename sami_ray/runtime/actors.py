@@ -4,6 +4,7 @@ Every actor may be restarted by Ray (``max_restarts``); a restart re-runs the co
 reloads its own state there: the replay from its Arrow log, the learner from its newest checkpoint,
 a rollout worker from nothing (it waits for the newest weights from the driver).
 """
+
 from __future__ import annotations
 
 import os
@@ -46,11 +47,13 @@ def setup_actor_process(threads: int | None) -> None:
 class ReplayActor:
     """A :class:`DurableReplay`: no acknowledged trajectory is lost across the actor's restarts."""
 
-    def __init__(self, cfg: Config, env: EnvSpec, log_dir: str | None = None, fsync: bool = False,
-                 snapshot_every: int = 0):
+    def __init__(
+        self, cfg: Config, env: EnvSpec, log_dir: str | None = None, fsync: bool = False, snapshot_every: int = 0
+    ):
         setup_actor_process(None)
-        self.part = DurableReplay(TrajectoryReplay(cfg, env), TrajectoryLog(log_dir, fsync) if log_dir else None,
-                                  snapshot_every)
+        self.part = DurableReplay(
+            TrajectoryReplay(cfg, env), TrajectoryLog(log_dir, fsync) if log_dir else None, snapshot_every
+        )
 
     def add(self, traj) -> bool:
         return self.part.add(traj)
@@ -79,8 +82,7 @@ class RolloutWorker:
     """A :class:`RolloutPart` that streams finished episodes to the replay, at most
     ``max_inflight_inserts`` unacknowledged."""
 
-    def __init__(self, cfg: Config, env: EnvSpec, worker_id: int, replay: ReplayRef,
-                 tasks: dict | None = None):
+    def __init__(self, cfg: Config, env: EnvSpec, worker_id: int, replay: ReplayRef, tasks: dict | None = None):
         setup_actor_process(1)
         self.part = RolloutPart(cfg, env, worker_id, tasks)
         self.replay, self.max_inflight = _replay_handle(replay), cfg.runtime.max_inflight_inserts
@@ -96,7 +98,7 @@ class RolloutWorker:
     def sample(self, num_steps: int, random_actions: bool, weights: tuple[int, dict] | None) -> dict:
         trajs, report = self.part.collect(num_steps, random_actions, weights)
         for traj in trajs:
-            while len(self.inflight) >= self.max_inflight:   # backpressure
+            while len(self.inflight) >= self.max_inflight:  # backpressure
                 self._reap(ray.wait(list(self.inflight), num_returns=1)[0])
             self.inflight[self.replay.add.remote(traj)] = traj.uid
         self._reap(ray.wait(list(self.inflight), num_returns=len(self.inflight), timeout=0)[0])
@@ -115,12 +117,20 @@ class LearnerActor:
     """A :class:`LearnerPart` that pulls batches from the replay, the next ones prefetched while it trains.
     Built with the run directory, a (re)started learner loads the newest checkpoint found there."""
 
-    def __init__(self, cfg: Config, env: EnvSpec, replay: ReplayRef, threads: int, device: str,
-                 run_dir: str | None = None, max_consecutive_skips: int = 100):
+    def __init__(
+        self,
+        cfg: Config,
+        env: EnvSpec,
+        replay: ReplayRef,
+        threads: int,
+        device: str,
+        run_dir: str | None = None,
+        max_consecutive_skips: int = 100,
+    ):
         setup_actor_process(threads)
         self.part = LearnerPart(cfg, env, device, run_dir, max_consecutive_skips)
         self.replay = _replay_handle(replay)
-        self.batches: deque = deque()                   # fetched, not yet trained on
+        self.batches: deque = deque()  # fetched, not yet trained on
         self.next_batches: ray.ObjectRef | None = None  # the next PREFETCH_BATCHES, being sampled
 
     def _next_batch(self):

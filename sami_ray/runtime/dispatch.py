@@ -10,6 +10,7 @@ that stays dead is dropped and the run goes on with fewer); a failed learner cal
 of a new learner incarnation, is followed by taking the restarted learner's counters (it reloaded its
 newest checkpoint); replay calls are retried by Ray on the restarted replay, which reloaded its log.
 """
+
 from __future__ import annotations
 
 import logging
@@ -20,8 +21,8 @@ from sami_ray.runtime.reporter import Reporter
 from sami_ray.runtime.schedule import Schedule
 
 log = logging.getLogger("sami_ray")
-MAX_WORKER_FAILURES = 5     # consecutive failed calls after which a worker is given up ...
-WORKER_GIVE_UP_S = 60.0     # ... once it has been failing this long (a restart on another node takes s)
+MAX_WORKER_FAILURES = 5  # consecutive failed calls after which a worker is given up ...
+WORKER_GIVE_UP_S = 60.0  # ... once it has been failing this long (a restart on another node takes s)
 
 
 class TrainingStopped(RuntimeError):
@@ -35,12 +36,12 @@ class Counters:
     updates: int = 0
     version: int = 0
     skipped_updates: int = 0
-    acknowledged: int = 0        # trajectories the replay acknowledged (stored and logged)
-    replay_position: int = 0     # the replay's inserts (its log position) at the last checkpoint
+    acknowledged: int = 0  # trajectories the replay acknowledged (stored and logged)
+    replay_position: int = 0  # the replay's inserts (its log position) at the last checkpoint
     env_crashes: int = 0
     worker_failures: int = 0
     learner_restarts: int = 0
-    workers_lost: int = 0        # workers given up after failing too long
+    workers_lost: int = 0  # workers given up after failing too long
     learner_restored: dict = field(default_factory=dict)  # checkpoint (and weights digest) of its last restart
     worker_versions: list = field(default_factory=list)  # newest weight version each worker acts with
     last_return: float = float("nan")
@@ -48,18 +49,25 @@ class Counters:
 
 
 class Dispatcher:
-    def __init__(self, schedule: Schedule, backend, counters: Counters, reporter: Reporter,
-                 max_consecutive_skips: int, uid_limit: int):
+    def __init__(
+        self,
+        schedule: Schedule,
+        backend,
+        counters: Counters,
+        reporter: Reporter,
+        max_consecutive_skips: int,
+        uid_limit: int,
+    ):
         self.s, self.b, self.c, self.report = schedule, backend, counters, reporter
         self.max_skips = max_consecutive_skips
         self.submitted_steps = counters.env_steps
-        self.worker_calls: dict = {}          # handle -> (worker index, chunk)
+        self.worker_calls: dict = {}  # handle -> (worker index, chunk)
         self.train_call = None
         self.weights_ref, self.weights_version = backend.weights(), counters.version
         n = backend.num_workers
         self.sent_version, self.failures, self.alive = [-1] * n, [0] * n, [True] * n
         self.failing_since: list[float | None] = [None] * n
-        self.incarnation: list[str | None] = [None] * n   # each worker's, as its last result gave it
+        self.incarnation: list[str | None] = [None] * n  # each worker's, as its last result gave it
         self.learner_incarnation: str | None = None
         counters.worker_versions = [0] * n
         # this session's acknowledged uids, for the delivery check; dropped (None) once more than the
@@ -100,7 +108,7 @@ class Dispatcher:
         if self.incarnation[i] not in (None, result["incarnation"]):
             self._on_restart_between_calls(i)
         self.incarnation[i] = result["incarnation"]
-        if result["needs_weights"]:       # it sampled nothing: the chunk is submitted again, with weights
+        if result["needs_weights"]:  # it sampled nothing: the chunk is submitted again, with weights
             self.submitted_steps -= chunk
             self.sent_version[i] = -1
             return
@@ -128,13 +136,13 @@ class Dispatcher:
         log.warning("rollout worker %d was restarted between calls; its in-flight episodes are lost", i)
 
     def _on_worker_failure(self, i: int, chunk: int, err: Exception) -> None:
-        self.submitted_steps -= chunk   # the chunk's steps were never booked: they will be re-sampled
+        self.submitted_steps -= chunk  # the chunk's steps were never booked: they will be re-sampled
         self.failures[i] += 1
         self.c.worker_failures += 1
-        self.incarnation[i] = None      # the restarted worker's first result is not a second failure
+        self.incarnation[i] = None  # the restarted worker's first result is not a second failure
         now = time.monotonic()
         self.failing_since[i] = self.failing_since[i] or now
-        self.sent_version[i] = -1       # a restarted worker needs the newest weights again
+        self.sent_version[i] = -1  # a restarted worker needs the newest weights again
         log.warning("rollout worker %d failed (%s); its in-flight episodes are lost", i, type(err).__name__)
         # A worker whose node died fails fast while Ray restarts it elsewhere: give it the time a
         # restart takes before going on without it.
@@ -154,12 +162,13 @@ class Dispatcher:
         self.report.learner(result, self.c.env_steps)
         self.last_learner_metrics = result
         if result["consecutive_skips"] >= self.max_skips:
-            raise TrainingStopped(f"{result['consecutive_skips']} updates in a row had NaN/Inf losses or "
-                                  f"batches (runtime.max_consecutive_skips); the weights are the last good ones")
+            raise TrainingStopped(
+                f"{result['consecutive_skips']} updates in a row had NaN/Inf losses or "
+                f"batches (runtime.max_consecutive_skips); the weights are the last good ones"
+            )
 
     def _on_learner_failure(self, err: Exception) -> None:
-        log.warning("learner failed (%s): waiting for its restart from the newest checkpoint",
-                    type(err).__name__)
+        log.warning("learner failed (%s): waiting for its restart from the newest checkpoint", type(err).__name__)
         counters = self.b.learner_counters()
         self._on_learner_restart(counters)
         self._take_learner_counters(counters)
@@ -167,8 +176,11 @@ class Dispatcher:
     def _on_learner_restart(self, counters: dict) -> None:
         """The restarted learner reloaded its newest checkpoint: every worker gets its weights next."""
         self.c.learner_restarts += 1
-        self.c.learner_restored = {"from": counters["restored_from"], "digest": counters["restored_digest"],
-                                   "updates": counters["restored_updates"]}
+        self.c.learner_restored = {
+            "from": counters["restored_from"],
+            "digest": counters["restored_digest"],
+            "updates": counters["restored_updates"],
+        }
         self.sent_version = [-1] * len(self.sent_version)
 
     def _take_learner_counters(self, counters: dict) -> None:
@@ -245,6 +257,11 @@ class Dispatcher:
         lost = None
         if evicted == 0 and self.acked_uids is not None:
             lost = len(self.acked_uids - set(self.b.replay_uids()))
-        return {"produced": self.c.episodes, "acknowledged": self.c.acknowledged,
-                "stored": stats["trajectories"], "recovered_on_restart": stats["recovered"],
-                "evicted": evicted, "lost_acknowledged": lost}
+        return {
+            "produced": self.c.episodes,
+            "acknowledged": self.c.acknowledged,
+            "stored": stats["trajectories"],
+            "recovered_on_restart": stats["recovered"],
+            "evicted": evicted,
+            "lost_acknowledged": lost,
+        }

@@ -7,6 +7,7 @@ rollout-worker actors and runs a session (:mod:`sami_ray.runtime.session`) on th
 reloads its newest checkpoint and the replay its Arrow log, cut back to what that checkpoint covers.
 With ``runtime.backend=inprocess`` the same session runs without Ray (:mod:`sami_ray.runtime.local`).
 """
+
 from __future__ import annotations
 
 import atexit
@@ -43,7 +44,7 @@ from sami_ray.runtime.session import OnCheckpoint, run_session
 Placement = Callable[[str, int], dict]
 # a worker call also fails this way when the worker's node dies (e.g. its result was on that node)
 WORKER_ERRORS = (RayActorError, ObjectLostError, NodeDiedError, WorkerCrashedError)
-RESTART_TIMEOUT_S = 180.0   # how long to wait for a restarting actor
+RESTART_TIMEOUT_S = 180.0  # how long to wait for a restarting actor
 # how long the end of a run waits for the replay to close its files (behind the inserts still queued)
 REPLAY_CLOSE_TIMEOUT_S = 60.0
 # each worker of a local Ray runs it first (Ray imports it by its dotted path)
@@ -76,9 +77,15 @@ def init_ray(cfg: Config) -> None:
     try:
         # every worker guards against a stop's SIGTERM from its start, not only once our code runs in it:
         # a trial still importing when a stop came printed Ray's SystemExit as "Exception ignored ..."
-        _ray_init(address="local", num_cpus=cfg.runtime.num_cpus or None, include_dashboard=False,
-                  dashboard_host="127.0.0.1", _node_ip_address="127.0.0.1", log_to_driver=True,
-                  runtime_env={"worker_process_setup_hook": WORKER_SETUP_HOOK})
+        _ray_init(
+            address="local",
+            num_cpus=cfg.runtime.num_cpus or None,
+            include_dashboard=False,
+            dashboard_host="127.0.0.1",
+            _node_ip_address="127.0.0.1",
+            log_to_driver=True,
+            runtime_env={"worker_process_setup_hook": WORKER_SETUP_HOOK},
+        )
     finally:
         ray_constants.ENABLE_RAY_CLUSTER = cluster_mode
     # this process owns the local Ray: at its exit after a stop, its workers go first (``shutdown_ray``);
@@ -134,8 +141,9 @@ def _placed(placement: Placement | None, role: str, index: int, **default) -> di
     return {**default, **placement(role, index)} if placement else default
 
 
-def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | None = None,
-                 tasks: dict | None = None) -> Actors:
+def build_actors(
+    cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | None = None, tasks: dict | None = None
+) -> Actors:
     """The replay, learner and rollout-worker actors; ``placement`` overrides where each goes (a Tune
     trial's placement-group bundles), ``tasks`` is the run's task-set document sent to the workers."""
     rt = cfg.runtime
@@ -146,21 +154,32 @@ def build_actors(cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | 
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests
     replay_log = str(run.path / "replay") if cfg.replay.durable else None
     replay_name = name + "replay"
-    replay = ReplayActor.options(name=replay_name, max_restarts=restarts, max_task_retries=-1, **_placed(
-        placement, "replay", 0, num_cpus=0, scheduling_strategy=_on_this_node())).remote(
-        cfg, env, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
+    replay = ReplayActor.options(
+        name=replay_name,
+        max_restarts=restarts,
+        max_task_retries=-1,
+        **_placed(placement, "replay", 0, num_cpus=0, scheduling_strategy=_on_this_node()),
+    ).remote(cfg, env, replay_log, cfg.replay.fsync, cfg.replay.snapshot_every)
     extra = learner_resources(cfg)
     gpus = extra.pop("GPU", 1 if rt.device == "cuda" else 0)
     # with resources of its own the learner goes where they are (the run directory must then be on storage
     # every node shares, as for Tune trials over several nodes); else beside the driver, like the replay
     where = "DEFAULT" if extra else _on_this_node()
-    learner = LearnerActor.options(name=name + "learner", max_restarts=restarts, **_placed(
-        placement, "learner", 0, num_cpus=learner_cpus, num_gpus=gpus, resources=extra,
-        scheduling_strategy=where)).remote(
-        cfg, env, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
-    workers = [RolloutWorker.options(name=f"{name}worker-{i}", max_restarts=restarts, **_placed(
-        placement, "worker", i, num_cpus=worker_cpus, scheduling_strategy="SPREAD")).remote(
-        cfg, env, i, replay_name, tasks) for i in range(rt.num_workers)]
+    learner = LearnerActor.options(
+        name=name + "learner",
+        max_restarts=restarts,
+        **_placed(
+            placement, "learner", 0, num_cpus=learner_cpus, num_gpus=gpus, resources=extra, scheduling_strategy=where
+        ),
+    ).remote(cfg, env, replay_name, rt.learner_threads, rt.device, str(run.path), rt.max_consecutive_skips)
+    workers = [
+        RolloutWorker.options(
+            name=f"{name}worker-{i}",
+            max_restarts=restarts,
+            **_placed(placement, "worker", i, num_cpus=worker_cpus, scheduling_strategy="SPREAD"),
+        ).remote(cfg, env, i, replay_name, tasks)
+        for i in range(rt.num_workers)
+    ]
     return Actors(replay, learner, workers)
 
 
@@ -230,6 +249,7 @@ class RayBackend:
     def eval_runner(self, workers: int):
         """The final evaluation on evaluation actors; the training actors, idle by then, keep their CPUs."""
         from sami_ray.runtime.evaluation import ray_runner
+
         return ray_runner(workers, cpus_per_worker=0)
 
     def shutdown(self) -> None:
@@ -241,8 +261,13 @@ class RayBackend:
             ray.kill(actor, no_restart=True)
 
 
-def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None,
-        placement: Placement | None = None, on_checkpoint: OnCheckpoint | None = None) -> dict:
+def run(
+    cfg: Config,
+    resume: Path | None = None,
+    eval_episodes: int | None = None,
+    placement: Placement | None = None,
+    on_checkpoint: OnCheckpoint | None = None,
+) -> dict:
     """Trains until ``total_env_steps``. Returns the run summary (also written to summary.json).
     ``cfg`` has passed :func:`sami_ray.preflight.check_runnable`, as ``run_session`` needs.
 
@@ -250,9 +275,11 @@ def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = Non
     Tune trial): where each actor goes, and what to do with each checkpoint (see ``run_session``)."""
     if cfg.runtime.backend == "inprocess":
         from sami_ray.runtime.local import run as run_inprocess
+
         return run_inprocess(cfg, resume=resume, eval_episodes=eval_episodes, on_checkpoint=on_checkpoint)
 
     def ray_backend(cfg: Config, env: EnvSpec, run_dir: RunDir, tasks: dict) -> RayBackend:
         init_ray(cfg)
         return RayBackend(build_actors(cfg, env, run_dir, placement, tasks))
+
     return run_session(cfg, resume, eval_episodes, ray_backend, on_checkpoint)

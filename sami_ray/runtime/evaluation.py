@@ -6,6 +6,7 @@ to ``workers`` actors in chunks of up to ``eval.width`` episodes (each actor run
 and keeps each actor two chunks ahead. Each episode has its own seed and is computed alike at any
 width, so the results do not depend on the number of workers.
 """
+
 from __future__ import annotations
 
 import ray
@@ -21,8 +22,8 @@ from sami_ray.runtime.actors import setup_actor_process
 from sami_ray.tasks.tasksets import TaskSet
 from sami_ray.types import EnvSpec
 
-CHUNKS_PER_WORKER = 8   # enough chunks to balance uneven episode lengths (early success ends Fetch)
-AHEAD = 2               # chunks in flight per worker: the next is queued while one runs
+CHUNKS_PER_WORKER = 8  # enough chunks to balance uneven episode lengths (early success ends Fetch)
+AHEAD = 2  # chunks in flight per worker: the next is queued while one runs
 
 
 @ray.remote
@@ -44,17 +45,24 @@ def default_workers() -> int:
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
 
-def run_parallel(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
-                 jobs: list[EpisodeJob], workers: int, cpus_per_worker: float = 1.0, desc: str = "eval",
-                 progress: bool = True) -> list[EpisodeResult]:
+def run_parallel(
+    cfg: Config,
+    env: EnvSpec,
+    weights: tuple[int, Weights],
+    task_sets: dict[str, TaskSet],
+    jobs: list[EpisodeJob],
+    workers: int,
+    cpus_per_worker: float = 1.0,
+    desc: str = "eval",
+    progress: bool = True,
+) -> list[EpisodeResult]:
     """Every job, on ``workers`` actors; results sorted by (split, task, episode)."""
     n = max(1, min(workers, len(jobs)))
     # a chunk fills an actor's lockstep, unless there are too few episodes to balance the actors
     size = max(1, min(cfg.eval.width, -(-len(jobs) // (n * CHUNKS_PER_WORKER))))
-    chunks = iter([jobs[i:i + size] for i in range(0, len(jobs), size)])
+    chunks = iter([jobs[i : i + size] for i in range(0, len(jobs), size)])
     weights_ref = ray.put(weights)
-    actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref)
-              for _ in range(n)]
+    actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref) for _ in range(n)]
     pending: dict[ray.ObjectRef, ray.actor.ActorHandle] = {}
 
     def submit(actor: ray.actor.ActorHandle) -> None:
@@ -83,8 +91,17 @@ def run_parallel(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_s
 def ray_runner(workers: int = 0, cpus_per_worker: float = 1.0) -> JobRunner:
     """A job runner for :func:`~sami_ray.eval.protocol.evaluate_checkpoint` on ``workers`` evaluation
     actors (0 = one per CPU of the cluster)."""
-    def run_jobs(cfg: Config, env: EnvSpec, weights: tuple[int, Weights], task_sets: dict[str, TaskSet],
-                 jobs: list[EpisodeJob], progress: bool) -> list[EpisodeResult]:
-        return run_parallel(cfg, env, weights, task_sets, jobs, workers or default_workers(), cpus_per_worker,
-                            progress=progress)
+
+    def run_jobs(
+        cfg: Config,
+        env: EnvSpec,
+        weights: tuple[int, Weights],
+        task_sets: dict[str, TaskSet],
+        jobs: list[EpisodeJob],
+        progress: bool,
+    ) -> list[EpisodeResult]:
+        return run_parallel(
+            cfg, env, weights, task_sets, jobs, workers or default_workers(), cpus_per_worker, progress=progress
+        )
+
     return run_jobs

@@ -31,6 +31,7 @@ A search file (``configs/search/*.yaml``) has the same optional keys, and instea
     scheduler: {type: asha, max_t: 8, grace_period: 2}   # fifo | asha | pbt
     searcher: optuna            # optional (pip install ".[tune]")
 """
+
 from __future__ import annotations
 
 import itertools
@@ -46,16 +47,19 @@ COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials"
 SWEEP_KEYS = COMMON_KEYS | {"grid"}
 SEARCH_KEYS = COMMON_KEYS | {"space", "metric", "mode", "num_samples", "scheduler", "searcher"}
 DISTRIBUTIONS = ("loguniform", "uniform", "choice", "randint")
-SCHEDULERS = {"fifo": (), "asha": ("max_t", "grace_period", "reduction_factor"),
-              "pbt": ("perturbation_interval", "mutations", "quantile_fraction", "resample_probability")}
+SCHEDULERS = {
+    "fifo": (),
+    "asha": ("max_t", "grace_period", "reduction_factor"),
+    "pbt": ("perturbation_interval", "mutations", "quantile_fraction", "resample_probability"),
+}
 STRATEGIES = ("PACK", "SPREAD", "STRICT_PACK", "STRICT_SPREAD")
 
 
 @dataclass(frozen=True)
 class ExperimentFile:
     path: Path
-    fixed: dict                      # field -> value for every trial
-    axes: dict                       # sweep: field -> values; search: field -> {distribution: args}
+    fixed: dict  # field -> value for every trial
+    axes: dict  # sweep: field -> values; search: field -> {distribution: args}
     resources: dict
     placement_strategy: str = "PACK"
     max_concurrent_trials: int = 0
@@ -65,7 +69,7 @@ class ExperimentFile:
     num_samples: int = 1
     scheduler: dict = field(default_factory=lambda: {"type": "fifo"})
     searcher: str = ""
-    preset: str = ""                 # the base config of every trial (as --preset); "" = none
+    preset: str = ""  # the base config of every trial (as --preset); "" = none
 
 
 def _read(path: Path, allowed: set) -> dict:
@@ -88,8 +92,12 @@ def _resources(path: Path, data: dict) -> dict:
     for role, bundle in res.items():
         if role not in ROLES:
             raise ConfigError(f"{path}: resources.{role} is not a role: choose one of {', '.join(ROLES)}")
-        if not isinstance(bundle, dict) or not bundle or not all(
-                isinstance(v, (int, float)) and v >= 0 for v in bundle.values()) or not any(bundle.values()):
+        if (
+            not isinstance(bundle, dict)
+            or not bundle
+            or not all(isinstance(v, (int, float)) and v >= 0 for v in bundle.values())
+            or not any(bundle.values())
+        ):
             raise ConfigError(f"{path}: resources.{role} must map resource names to amounts, e.g. {{CPU: 0.5}}")
     return res
 
@@ -97,16 +105,22 @@ def _resources(path: Path, data: dict) -> dict:
 def _common(path: Path, data: dict) -> dict:
     strategy = data.get("placement_strategy", "PACK")
     if strategy not in STRATEGIES:
-        raise ConfigError(f"{path}: placement_strategy={strategy!r} is not allowed: choose one of "
-                          f"{', '.join(STRATEGIES)}")
+        raise ConfigError(
+            f"{path}: placement_strategy={strategy!r} is not allowed: choose one of {', '.join(STRATEGIES)}"
+        )
     for key in ("max_concurrent_trials", "eval_episodes"):
         if not isinstance(data.get(key, 0), int) or data.get(key, 0) < 0:
             raise ConfigError(f"{path}: {key} must be an integer >= 0")
     if not isinstance(data.get("preset", ""), str) or data.get("preset") == "":
         raise ConfigError(f"{path}: preset must be a preset's name, e.g. halfcheetah-satesac-cpu")
-    return {"fixed": _mapping(path, data, "set"), "resources": _resources(path, data),
-            "placement_strategy": strategy, "max_concurrent_trials": data.get("max_concurrent_trials", 0),
-            "eval_episodes": data.get("eval_episodes", 1), "preset": data.get("preset", "")}
+    return {
+        "fixed": _mapping(path, data, "set"),
+        "resources": _resources(path, data),
+        "placement_strategy": strategy,
+        "max_concurrent_trials": data.get("max_concurrent_trials", 0),
+        "eval_episodes": data.get("eval_episodes", 1),
+        "preset": data.get("preset", ""),
+    }
 
 
 def read_sweep_file(path: Path) -> ExperimentFile:
@@ -125,8 +139,10 @@ def _check_distribution(path: Path, name: str, spec: Any) -> None:
     if not isinstance(args, list) or not args:
         raise ConfigError(f"{path}: space.{name}.{kind} needs a list of values")
     if kind != "choice" and (len(args) != 2 or not args[0] < args[1] or (kind == "loguniform" and args[0] <= 0)):
-        raise ConfigError(f"{path}: space.{name}.{kind} needs [low, high] with low < high"
-                          + (" and low > 0" if kind == "loguniform" else ""))
+        raise ConfigError(
+            f"{path}: space.{name}.{kind} needs [low, high] with low < high"
+            + (" and low > 0" if kind == "loguniform" else "")
+        )
 
 
 def read_search_file(path: Path) -> ExperimentFile:
@@ -141,8 +157,9 @@ def read_search_file(path: Path) -> ExperimentFile:
     unknown = sorted(set(sched) - {"type", *SCHEDULERS[sched["type"]]})
     if unknown:
         allowed = ", ".join(SCHEDULERS[sched["type"]]) or "none"
-        raise ConfigError(f"{path}: scheduler.{unknown[0]} is not an option of the {sched['type']} "
-                          f"scheduler: allowed {allowed}")
+        raise ConfigError(
+            f"{path}: scheduler.{unknown[0]} is not an option of the {sched['type']} scheduler: allowed {allowed}"
+        )
     for name, spec in sched.get("mutations", {}).items():
         _check_distribution(path, f"scheduler.mutations.{name}", spec)
     if data.get("mode", "max") not in ("max", "min"):
@@ -151,9 +168,16 @@ def read_search_file(path: Path) -> ExperimentFile:
         raise ConfigError(f"{path}: searcher={data['searcher']!r} is not allowed: choose optuna or leave it out")
     if not isinstance(data.get("num_samples", 1), int) or data.get("num_samples", 1) < 1:
         raise ConfigError(f"{path}: num_samples must be an integer >= 1")
-    return ExperimentFile(path, axes=space, metric=str(data.get("metric", "return_recent")),
-                          mode=data.get("mode", "max"), num_samples=data.get("num_samples", 1),
-                          scheduler=sched, searcher=data.get("searcher", ""), **_common(path, data))
+    return ExperimentFile(
+        path,
+        axes=space,
+        metric=str(data.get("metric", "return_recent")),
+        mode=data.get("mode", "max"),
+        num_samples=data.get("num_samples", 1),
+        scheduler=sched,
+        searcher=data.get("searcher", ""),
+        **_common(path, data),
+    )
 
 
 def validate_trial(bases: dict, fields: dict) -> Config:
@@ -164,8 +188,9 @@ def validate_trial(bases: dict, fields: dict) -> Config:
     splits = load_task_sets(family.name, family.features())
     for split in (cfg.env.train_split, *cfg.env.eval_splits):
         if split not in splits:
-            raise ConfigError(f"env split {split!r} is not in the {family.name} task sets: choose one of "
-                              f"{', '.join(splits)}")
+            raise ConfigError(
+                f"env split {split!r} is not in the {family.name} task sets: choose one of {', '.join(splits)}"
+            )
     return cfg
 
 
@@ -173,8 +198,10 @@ def _check_learner_bundle(cfg: Config, resources: dict) -> None:
     """A trial's learner runs with its bundle's resources: a ``cuda`` learner needs a GPU in it."""
     bundle = trial_bundles(cfg.runtime.num_workers, resources, learner_resources(cfg))[ROLES.index("learner")]
     if cfg.runtime.device == "cuda" and bundle.get("GPU", 0) <= 0:
-        raise ConfigError(f"runtime.device=cuda but the learner's bundle {bundle} has no GPU: give "
-                          f"resources.learner a GPU (e.g. {{CPU: 1, GPU: 1}}) or set runtime.learner_resources=[GPU=1]")
+        raise ConfigError(
+            f"runtime.device=cuda but the learner's bundle {bundle} has no GPU: give "
+            f"resources.learner a GPU (e.g. {{CPU: 1, GPU: 1}}) or set runtime.learner_resources=[GPU=1]"
+        )
 
 
 def grid_combinations(exp: ExperimentFile) -> list[dict]:
@@ -200,8 +227,10 @@ def axis_bases(exp: ExperimentFile) -> list[tuple[str, str]]:
     (presets by name) names, as grid values or search choices."""
     named = [axis for axis in (BASE_AXIS, PRESET_AXIS) if axis in exp.axes]
     if len(named) + bool(exp.preset) > 1:
-        raise ConfigError(f"{exp.path}: the trials' base is named twice: keep one of a {BASE_AXIS} axis, a "
-                          f"{PRESET_AXIS} axis and a {PRESET_AXIS} key")
+        raise ConfigError(
+            f"{exp.path}: the trials' base is named twice: keep one of a {BASE_AXIS} axis, a "
+            f"{PRESET_AXIS} axis and a {PRESET_AXIS} key"
+        )
     if not named:
         return []
     axis = exp.axes[named[0]]
@@ -220,7 +249,8 @@ def check_all(bases: dict, exp: ExperimentFile, combinations: list[dict]) -> lis
             configs.append(validate_trial(bases, combo))
             _check_learner_bundle(configs[-1], exp.resources)
         except (ConfigError, TaskError, ValueError) as err:
-            shown = ", ".join(f"{k}={v}" for k, v in combo.items() if k in exp.axes or k in
-                              exp.scheduler.get("mutations", {}))
+            shown = ", ".join(
+                f"{k}={v}" for k, v in combo.items() if k in exp.axes or k in exp.scheduler.get("mutations", {})
+            )
             raise ConfigError(f"{exp.path}: trial {shown or 'set'}: {err}") from None
     return configs

@@ -13,6 +13,7 @@ beside its checkpoints, where Tune keeps the experiment: ``log.storage`` if set)
 ``failed: ...`` or ``stopped: ...`` on its own (Tune holds it as TERMINATED), that status and the run's
 ``train.log``, whose traceback or error line it wrote; empty strings otherwise.
 """
+
 from __future__ import annotations
 
 import math
@@ -58,15 +59,21 @@ def run_failure(result: dict, ended: bool) -> tuple[str, str]:
     return "", ""
 
 
-def trial_row(trial_id: str, fields: dict, status: str, result: dict, bases: dict,
-              error: tuple[str, str] = ("", "")) -> dict:
+def trial_row(
+    trial_id: str, fields: dict, status: str, result: dict, bases: dict, error: tuple[str, str] = ("", "")
+) -> dict:
     """One trial's row; ``error``: (the exception's last line, Tune's error.txt) of a trial Tune holds
     as errored; a run's own failure is read from ``result``."""
     cfg = trial_config(bases, fields, Path("."), trial_id)
     row = {"trial_id": trial_id, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed}
     row.update(fields)
-    row.update(status=status, run_status=result.get("status", ""), env_steps=result.get("env_steps", 0),
-               updates=result.get("updates", 0), wall_s=float(result.get("time_total_s", 0.0)))
+    row.update(
+        status=status,
+        run_status=result.get("status", ""),
+        env_steps=result.get("env_steps", 0),
+        updates=result.get("updates", 0),
+        wall_s=float(result.get("time_total_s", 0.0)),
+    )
     for split in cfg.env.eval_splits:
         row[f"eval_{split}"] = result.get(f"{EVAL_PREFIX}{split}/return_mean", math.nan)
     row["run_dir"] = result.get("run_dir", "")
@@ -110,8 +117,10 @@ def print_ending(directory: Path, json_out: TextIO | None = None, outcome: tuple
         print(json_text(finite_values(frame.to_dict("records"))), file=json_out)
     if frame is None or not len(frame):
         if frame is not None or outcome is not None:  # with --json, stdout holds the JSON alone
-            print(f"\n{empty_sweep_ending(directory, index if frame is not None else None, outcome)}",
-                  file=sys.stdout if json_out is None else sys.stderr)
+            print(
+                f"\n{empty_sweep_ending(directory, index if frame is not None else None, outcome)}",
+                file=sys.stdout if json_out is None else sys.stderr,
+            )
         return
     if json_out is None:
         print(f"\n{summary_table(frame)}\n\n{sweep_ending(directory, index, frame.to_dict('records'))}")
@@ -129,8 +138,16 @@ class IndexCallback(tune.Callback):
         rows = []
         for t in self.trials:
             now = status if t is finished else t.status
-            rows.append(trial_row(t.trial_id, dict(t.config), now, t.last_result or {}, self.bases,
-                                  self.tune_error(t) if now == "ERROR" else ("", "")))
+            rows.append(
+                trial_row(
+                    t.trial_id,
+                    dict(t.config),
+                    now,
+                    t.last_result or {},
+                    self.bases,
+                    self.tune_error(t) if now == "ERROR" else ("", ""),
+                )
+            )
         return rows
 
     def tune_error(self, trial) -> tuple[str, str]:

@@ -20,6 +20,7 @@ summary.json, eval/, config.yaml, ...) from its ``log.storage`` (or a path this 
 
 Ray's job client is imported only when a command talks to the cluster, so that parsing stays light.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -51,8 +52,7 @@ def locked_requirements(lock: Path) -> list[str]:
 
 
 def torch_pin(pyproject: Path) -> str:
-    (pin,) = [r for r in tomllib.loads(pyproject.read_text())["project"]["dependencies"]
-              if re.match(r"torch\b", r)]
+    (pin,) = [r for r in tomllib.loads(pyproject.read_text())["project"]["dependencies"] if re.match(r"torch\b", r)]
     return pin
 
 
@@ -63,8 +63,7 @@ def pip_requirements(working_dir: Path) -> list[str]:
 
 
 def runtime_env(working_dir: Path, requirements: bool) -> dict:
-    env: dict = {"working_dir": str(working_dir),
-                 "excludes": ["runs/", ".venv/", "**/__pycache__/", ".git/"]}
+    env: dict = {"working_dir": str(working_dir), "excludes": ["runs/", ".venv/", "**/__pycache__/", ".git/"]}
     if requirements:
         env["pip"] = pip_requirements(working_dir)
     return env
@@ -74,8 +73,12 @@ def add_submit_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--address", default=DASHBOARD, help="the head's dashboard (Jobs API)")
     p.add_argument("--working-dir", type=Path, default=Path("."), help="uploaded as the job's working directory")
     p.add_argument("--no-requirements", action="store_true", help="do not install the runtime lock")
-    p.add_argument("--entrypoint-num-cpus", type=float, default=1.0,
-                   help="CPUs reserved for the command itself (the sweep's Tune driver)")
+    p.add_argument(
+        "--entrypoint-num-cpus",
+        type=float,
+        default=1.0,
+        help="CPUs reserved for the command itself (the sweep's Tune driver)",
+    )
     p.add_argument("--submission-id", help="a name for the job (default: Ray's raysubmit_...)")
     p.add_argument("--no-wait", action="store_true", help="print the submission id and return")
     p.add_argument("entrypoint", nargs=argparse.REMAINDER, help="-- the command to run")
@@ -101,17 +104,22 @@ def submit_command(args: argparse.Namespace) -> int:
         print("sami-ray submit: error: give the command after --, e.g. -- sami-ray sweep ...", file=sys.stderr)
         return 2
     client = JobSubmissionClient(args.address)
-    job_id = client.submit_job(entrypoint=shlex.join(command), submission_id=args.submission_id,
-                               runtime_env=runtime_env(args.working_dir.resolve(), not args.no_requirements),
-                               entrypoint_num_cpus=args.entrypoint_num_cpus)
+    job_id = client.submit_job(
+        entrypoint=shlex.join(command),
+        submission_id=args.submission_id,
+        runtime_env=runtime_env(args.working_dir.resolve(), not args.no_requirements),
+        entrypoint_num_cpus=args.entrypoint_num_cpus,
+    )
     print(f"submission id: {job_id}", flush=True)
     if args.no_wait:
         return 0
     try:
         asyncio.run(_follow(client, job_id))
     except KeyboardInterrupt:  # the job itself goes on: only following it stops
-        print(f"sami-ray submit: stopped following job {job_id}; it goes on (`ray job stop {job_id}` stops it)",
-              file=sys.stderr)
+        print(
+            f"sami-ray submit: stopped following job {job_id}; it goes on (`ray job stop {job_id}` stops it)",
+            file=sys.stderr,
+        )
         return stopping.EXIT_CODE
     status = client.get_job_status(job_id)
     print(f"job {job_id}: {status}")
@@ -130,8 +138,7 @@ def fetch_command(args: argparse.Namespace) -> int:
             source = results_from_logs(JobSubmissionClient(args.address).get_job_logs(source))
         copied = download_results(source, args.to)
     except (ResultsError, OSError, RuntimeError) as err:
-        print(f"sami-ray fetch: error: {str(err).splitlines()[0] if str(err) else type(err).__name__}",
-              file=sys.stderr)
+        print(f"sami-ray fetch: error: {str(err).splitlines()[0] if str(err) else type(err).__name__}", file=sys.stderr)
         return 2
     print(f"{len(copied)} files from {source} to {args.to}")
     return 0

@@ -5,6 +5,7 @@ against (same config and seed: the same env steps, episodes and updates). Calls 
 submitted, in submission order; there are no actor faults to recover from (an error ends the session
 as ``failed``). No Ray here.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -80,7 +81,7 @@ class InProcessBackend:
         return call.value
 
     def flush(self, i: int) -> list[int]:
-        return []   # inserts were acknowledged within the sample call
+        return []  # inserts were acknowledged within the sample call
 
     def learner_counters(self) -> dict:
         return self.learner.counters()
@@ -95,7 +96,8 @@ class InProcessBackend:
         self.replay.close()
 
 
-def run(cfg: Config, resume: Path | None = None, eval_episodes: int | None = None,
-        on_checkpoint: OnCheckpoint | None = None) -> dict:
+def run(
+    cfg: Config, resume: Path | None = None, eval_episodes: int | None = None, on_checkpoint: OnCheckpoint | None = None
+) -> dict:
     """The same as :func:`sami_ray.runtime.driver.run`, in this process and without Ray."""
     return run_session(cfg, resume, eval_episodes, InProcessBackend, on_checkpoint)

@@ -7,6 +7,7 @@ steps by at most the lag limit (it owes at most that at both ends), so the two r
 update-to-data ratio (the random warm-up, a learner catching up after workers raced ahead before the
 first episode ended, and the final drain of owed updates are all outside it).
 """
+
 from __future__ import annotations
 
 import time
@@ -23,17 +24,30 @@ class Reporter:
     def __init__(self, cfg: Config, run_path: Path, env_steps: int, updates: int):
         self.tb = M.ScalarLog(run_path)
         self.log_every_s = cfg.log.log_every_s
-        self.bar = tqdm(total=cfg.algo.total_env_steps, initial=env_steps, unit="step", dynamic_ncols=True,
-                        disable=not cfg.log.progress, desc=f"{cfg.env.family}/{cfg.algo.method}")
+        self.bar = tqdm(
+            total=cfg.algo.total_env_steps,
+            initial=env_steps,
+            unit="step",
+            dynamic_ncols=True,
+            disable=not cfg.log.progress,
+            desc=f"{cfg.env.family}/{cfg.algo.method}",
+        )
         self.t0, self.steps0, self.updates0 = time.monotonic(), env_steps, updates
-        self.window: tuple[float, int, int] | None = None   # (time, env steps, updates) at its start
+        self.window: tuple[float, int, int] | None = None  # (time, env steps, updates) at its start
         self.last: tuple[float, int, int] = (self.t0, env_steps, updates)
         self.recent_returns: deque = deque(maxlen=20)  # for the progress bar: tasks differ a lot
 
     def episode(self, task_id: int, ret: float, length: int, policy_lag: int, env_steps: int) -> None:
         self.recent_returns.append(ret)
-        self.tb.scalars({M.RETURN_TASK.format(task=task_id): ret, M.RETURN_MEAN: ret, M.EPISODE_LENGTH: length,
-                         M.POLICY_LAG: policy_lag}, env_steps)
+        self.tb.scalars(
+            {
+                M.RETURN_TASK.format(task=task_id): ret,
+                M.RETURN_MEAN: ret,
+                M.EPISODE_LENGTH: length,
+                M.POLICY_LAG: policy_lag,
+            },
+            env_steps,
+        )
 
     def learner(self, metrics: dict, env_steps: int) -> None:
         self.tb.learner_metrics(metrics, env_steps)
@@ -56,13 +70,18 @@ class Reporter:
     def progress(self, new_steps: int, env_steps: int, updates: int, skipped: int) -> None:
         self.bar.update(new_steps)
         rates = self.rates(env_steps, updates, skipped)
-        self.bar.set_postfix(sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret20=f"{self.recent_return():.1f}",
-                             upd=updates, refresh=False)
+        self.bar.set_postfix(
+            sps=f"{rates[M.ENV_STEPS_PER_S]:.0f}", ret20=f"{self.recent_return():.1f}", upd=updates, refresh=False
+        )
 
     def rates(self, env_steps: int, updates: int, skipped: int) -> dict:
         dt = max(time.monotonic() - self.t0, 1e-9)
-        rates = {M.ENV_STEPS_PER_S: (env_steps - self.steps0) / dt, M.UPDATES_PER_S: (updates - self.updates0) / dt,
-                 M.UPDATES: updates, M.SKIPPED_UPDATES: skipped}
+        rates = {
+            M.ENV_STEPS_PER_S: (env_steps - self.steps0) / dt,
+            M.UPDATES_PER_S: (updates - self.updates0) / dt,
+            M.UPDATES: updates,
+            M.SKIPPED_UPDATES: skipped,
+        }
         self.tb.scalars(rates, env_steps)
         return rates
 
@@ -76,13 +95,17 @@ class Reporter:
             return {}
         (t0, steps0, updates0), (t1, steps1, updates1) = self.window, self.last
         dt = max(t1 - t0, 1e-9)
-        return {"env_steps_per_s": (steps1 - steps0) / dt, "updates_per_s": (updates1 - updates0) / dt,
-                "seconds": dt, "env_steps": steps1 - steps0, "updates": updates1 - updates0,
-                "from_env_steps": steps0}
+        return {
+            "env_steps_per_s": (steps1 - steps0) / dt,
+            "updates_per_s": (updates1 - updates0) / dt,
+            "seconds": dt,
+            "env_steps": steps1 - steps0,
+            "updates": updates1 - updates0,
+            "from_env_steps": steps0,
+        }
 
     def replay(self, stats: dict, env_steps: int) -> None:
-        self.tb.scalars({M.REPLAY_SIZE: stats["trajectories"], M.REPLAY_TRANSITIONS: stats["transitions"]},
-                        env_steps)
+        self.tb.scalars({M.REPLAY_SIZE: stats["trajectories"], M.REPLAY_TRANSITIONS: stats["transitions"]}, env_steps)
 
     def evaluation(self, split: str, mean: float, env_steps: int) -> None:
         self.tb.scalars({M.EVAL_RETURN.format(split=split): mean}, env_steps)

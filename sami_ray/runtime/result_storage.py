@@ -11,6 +11,7 @@ checkpoints, plus ``index.parquet`` and ``trials/<run>/`` with each run's small 
 (:data:`RESULT_FILES`), copied there when the trial's run ends. Replay and TensorBoard data stay in the
 run directories under ``log.root``.
 """
+
 from __future__ import annotations
 
 import json
@@ -39,7 +40,7 @@ def in_ray_job(env: dict | None = None, cwd: Path | None = None) -> bool:
     Ray's copy of an uploaded one."""
     env = os.environ if env is None else env
     parts = Path(cwd or os.getcwd()).resolve().parts
-    in_copy = any(parts[i:i + 2] == WORKING_DIR_COPY for i in range(len(parts) - 1))
+    in_copy = any(parts[i : i + 2] == WORKING_DIR_COPY for i in range(len(parts) - 1))
     return JOB_CONFIG_ENV in env or in_copy
 
 
@@ -59,12 +60,16 @@ def job_log_root(root: str, env: dict | None = None, cwd: Path | None = None) ->
         return root
     base = env.get(RESULTS_ENV) or os.path.expanduser(DEFAULT_RESULTS)
     if not os.path.isabs(base):
-        raise ResultsError(f"log.root={root!r}: inside a Ray job a relative log.root goes under ${RESULTS_ENV}, "
-                           f"which must be an absolute path, got {base!r}")
+        raise ResultsError(
+            f"log.root={root!r}: inside a Ray job a relative log.root goes under ${RESULTS_ENV}, "
+            f"which must be an absolute path, got {base!r}"
+        )
     resolved = os.path.normpath(os.path.join(base, os.path.expanduser(root)))
     if in_ray_job({}, Path(resolved)):
-        raise ResultsError(f"log.root={resolved!r} is inside Ray's temporary copy of the job's working "
-                           f"directory, deleted with the cluster: give an absolute log.root outside it")
+        raise ResultsError(
+            f"log.root={resolved!r} is inside Ray's temporary copy of the job's working "
+            f"directory, deleted with the cluster: give an absolute log.root outside it"
+        )
     return resolved
 
 
@@ -100,8 +105,9 @@ def upload_file(local: Path, uri: str) -> None:
 
     fs, path = filesystem(uri)
     fs.create_dir(os.path.dirname(path), recursive=True)
-    pyarrow.fs.copy_files(str(local), _beside(path), source_filesystem=pyarrow.fs.LocalFileSystem(),
-                          destination_filesystem=fs)
+    pyarrow.fs.copy_files(
+        str(local), _beside(path), source_filesystem=pyarrow.fs.LocalFileSystem(), destination_filesystem=fs
+    )
     fs.move(_beside(path), path)
 
 
@@ -113,8 +119,12 @@ def upload_run_results(run_dir: Path, uri: str) -> None:
     fs.create_dir(path, recursive=True)
     for name in RESULT_FILES:
         if (run_dir / name).exists():
-            pyarrow.fs.copy_files(str(run_dir / name), f"{path}/{name}",
-                                  source_filesystem=pyarrow.fs.LocalFileSystem(), destination_filesystem=fs)
+            pyarrow.fs.copy_files(
+                str(run_dir / name),
+                f"{path}/{name}",
+                source_filesystem=pyarrow.fs.LocalFileSystem(),
+                destination_filesystem=fs,
+            )
 
 
 def download_results(uri: str, target: Path) -> list[str]:
@@ -124,18 +134,23 @@ def download_results(uri: str, target: Path) -> list[str]:
 
     fs, path = filesystem(uri)
     if fs.get_file_info(f"{path}/index.parquet").type != pyarrow.fs.FileType.File:
-        raise ResultsError(f"{uri}: no index.parquet there (is it the experiment's directory, and reachable "
-                           f"from this machine?)")
+        raise ResultsError(
+            f"{uri}: no index.parquet there (is it the experiment's directory, and reachable from this machine?)"
+        )
     sources = [f"{path}/index.parquet"]
     for trial in fs.get_file_info(pyarrow.fs.FileSelector(f"{path}/trials", allow_not_found=True)):
-        sources += [f"{trial.path}/{n}" for n in RESULT_FILES
-                    if fs.get_file_info(f"{trial.path}/{n}").type != pyarrow.fs.FileType.NotFound]
+        sources += [
+            f"{trial.path}/{n}"
+            for n in RESULT_FILES
+            if fs.get_file_info(f"{trial.path}/{n}").type != pyarrow.fs.FileType.NotFound
+        ]
     copied = []
     for source in sources:
         dest = target / os.path.relpath(source, path)
         dest.parent.mkdir(parents=True, exist_ok=True)
-        pyarrow.fs.copy_files(source, str(dest), source_filesystem=fs,
-                              destination_filesystem=pyarrow.fs.LocalFileSystem())
+        pyarrow.fs.copy_files(
+            source, str(dest), source_filesystem=fs, destination_filesystem=pyarrow.fs.LocalFileSystem()
+        )
         copied.append(str(dest))
     return copied
 

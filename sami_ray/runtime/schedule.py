@@ -5,13 +5,14 @@ env steps. Sampling may run at most one round of worker chunks ahead of learning
 limit), so sampling overlaps learning without changing the update-to-data ratio. The driver asks this
 module what to submit next; the same schedule runs on Ray and in one process.
 """
+
 from __future__ import annotations
 
 import math
 
 from sami_ray.config import AlgoConfig
 
-MAX_UPDATES_PER_CALL = 64   # the learner reports back (metrics, new weights) at least this often
+MAX_UPDATES_PER_CALL = 64  # the learner reports back (metrics, new weights) at least this often
 
 
 def worker_chunk(chunk_steps: int, envs_per_worker: int) -> int:

@@ -7,6 +7,7 @@ updates, every worker lost) [3]; ``failed: ...`` on any other error (a full disk
 be rebuilt) [4]. Every ending writes a final checkpoint of the last good weights when the learner can
 still give them.
 """
+
 from __future__ import annotations
 
 import logging
@@ -49,9 +50,13 @@ def _counters(run_dir: RunDir, resume: Path | None) -> tuple[Counters, int | Non
 OnCheckpoint = Callable[[Path, dict], None]
 
 
-def run_session(cfg: Config, resume: Path | None, eval_episodes: int | None,
-                make_backend: Callable[[Config, EnvSpec, RunDir, dict], object],
-                on_checkpoint: OnCheckpoint | None = None) -> dict:
+def run_session(
+    cfg: Config,
+    resume: Path | None,
+    eval_episodes: int | None,
+    make_backend: Callable[[Config, EnvSpec, RunDir, dict], object],
+    on_checkpoint: OnCheckpoint | None = None,
+) -> dict:
     """Trains until ``total_env_steps``, then evaluates ``eval_episodes`` per task (None: ``eval.episodes``).
     Returns the run summary (also written to summary.json). ``cfg`` has passed
     :func:`sami_ray.preflight.check_runnable` (with ``resume``, on that run directory): the CLI or the
@@ -67,16 +72,32 @@ def run_session(cfg: Config, resume: Path | None, eval_episodes: int | None,
         env = probe_env(cfg, tasks)
         backend = make_backend(cfg, env, run_dir, tasks)
         try:
-            return _train(cfg, run_dir, env, backend, counters, replay_position, eval_episodes,
-                          on_checkpoint or (lambda path, info: None))
+            return _train(
+                cfg,
+                run_dir,
+                env,
+                backend,
+                counters,
+                replay_position,
+                eval_episodes,
+                on_checkpoint or (lambda path, info: None),
+            )
         finally:
             backend.shutdown()
     finally:
         run_dir.close()  # releases the run directory's lock
 
 
-def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counters,
-           replay_position: int | None, eval_episodes: int | None, on_checkpoint: OnCheckpoint) -> dict:
+def _train(
+    cfg: Config,
+    run_dir: RunDir,
+    env: EnvSpec,
+    backend,
+    counters: Counters,
+    replay_position: int | None,
+    eval_episodes: int | None,
+    on_checkpoint: OnCheckpoint,
+) -> dict:
     log.info("run directory %s", run_dir.path)
     # the replay keeps exactly what the checkpoint covers: what was acknowledged after it (before a
     # hard crash) is dropped, and its env steps are collected again from the checkpoint's counters
@@ -84,27 +105,49 @@ def _train(cfg: Config, run_dir: RunDir, env: EnvSpec, backend, counters: Counte
     if counters.acknowledged and not backend.replay_stats()["trajectories"]:
         # a replay directory from before checkpoints pinned their files, or damaged beyond its snapshots:
         # learning must wait for new episodes, not for trajectories that are gone
-        log.warning("the replay holds none of the %d trajectories the checkpoint covers: learning resumes "
-                    "once new episodes arrive", counters.acknowledged)
+        log.warning(
+            "the replay holds none of the %d trajectories the checkpoint covers: learning resumes "
+            "once new episodes arrive",
+            counters.acknowledged,
+        )
         counters.acknowledged = 0
     reporter = Reporter(cfg, run_dir.path, counters.env_steps, counters.updates)
-    schedule = Schedule(cfg.algo, worker_chunk(cfg.runtime.chunk_steps, cfg.runtime.envs_per_worker),
-                        cfg.runtime.num_workers)
-    d = Dispatcher(schedule, backend, counters, reporter, cfg.runtime.max_consecutive_skips,
-                   uid_limit=env.num_tasks * cfg.replay.capacity_per_task)
+    schedule = Schedule(
+        cfg.algo, worker_chunk(cfg.runtime.chunk_steps, cfg.runtime.envs_per_worker), cfg.runtime.num_workers
+    )
+    d = Dispatcher(
+        schedule,
+        backend,
+        counters,
+        reporter,
+        cfg.runtime.max_consecutive_skips,
+        uid_limit=env.num_tasks * cfg.replay.capacity_per_task,
+    )
+
     def save() -> None:
         on_checkpoint(_checkpoint(cfg, run_dir, d), _progress_info(d, reporter))
+
     status = _drive(cfg, d, save)
     rates = reporter.rates(counters.env_steps, counters.updates, counters.skipped_updates)
     steady = reporter.steady()  # of the training, not of the final save
     checkpoint = _final_checkpoint(cfg, run_dir, d)
-    summary = {"run_dir": str(run_dir.path), "status": status, "interrupted": status == "interrupted",
-               "checkpoint": checkpoint, "counters": asdict(counters), "rates": rates, "steady": steady,
-               "replay": _or_none(backend.replay_stats), "delivery": _or_none(d.delivery_report),
-               "learner": d.last_learner_metrics, "resume": {"replay_dropped_after_checkpoint": dropped}}
+    summary = {
+        "run_dir": str(run_dir.path),
+        "status": status,
+        "interrupted": status == "interrupted",
+        "checkpoint": checkpoint,
+        "counters": asdict(counters),
+        "rates": rates,
+        "steady": steady,
+        "replay": _or_none(backend.replay_stats),
+        "delivery": _or_none(d.delivery_report),
+        "learner": d.last_learner_metrics,
+        "resume": {"replay_dropped_after_checkpoint": dropped},
+    }
     if status == "completed" and eval_episodes > 0:
-        summary["eval"] = evaluate(cfg, backend, backend.get(backend.weights()), reporter, counters.env_steps,
-                                   eval_episodes, Path(checkpoint))
+        summary["eval"] = evaluate(
+            cfg, backend, backend.get(backend.weights()), reporter, counters.env_steps, eval_episodes, Path(checkpoint)
+        )
     summary["wall_s"] = reporter.elapsed()  # this session's, the final evaluation included
     reporter.close()
     run_dir.write_summary(summary)
@@ -156,16 +199,18 @@ def _checkpoint(cfg: Config, run_dir: RunDir, d: Dispatcher) -> Path:
     except Exception as err:  # noqa: BLE001 - after a replay fault: a resume then keeps its whole log
         log.error("replay position unknown (%s): a resume keeps the whole replay log", one_line(err))
         d.c.replay_position = -1
-    path = save_checkpoint(run_dir.path, d.c.env_steps, d.b.learner_state(), asdict(d.c), to_yaml(cfg),
-                           cfg.log.keep_checkpoints)
+    path = save_checkpoint(
+        run_dir.path, d.c.env_steps, d.b.learner_state(), asdict(d.c), to_yaml(cfg), cfg.log.keep_checkpoints
+    )
     log.info("checkpoint %s", path)
     if d.c.replay_position >= 0:
         # after the save: a crash before the pin leaves the previous one, which keeps more, not less
         try:
             d.b.pin_replay(d.c.replay_position)
         except Exception as err:  # noqa: BLE001 - the checkpoint stands; a resume may then keep less
-            log.error("replay pin failed (%s): a resume from this checkpoint may find fewer trajectories",
-                      one_line(err))
+            log.error(
+                "replay pin failed (%s): a resume from this checkpoint may find fewer trajectories", one_line(err)
+            )
     return path
 
 
@@ -185,8 +230,9 @@ def _or_none(call: Callable[[], dict]) -> dict | None:
         return None
 
 
-def evaluate(cfg: Config, backend, weights: tuple[int, dict], reporter: Reporter, env_steps: int,
-             episodes: int, checkpoint: Path) -> dict:
+def evaluate(
+    cfg: Config, backend, weights: tuple[int, dict], reporter: Reporter, env_steps: int, episodes: int, checkpoint: Path
+) -> dict:
     """The evaluation protocol of ``sami-ray eval`` on the final checkpoint, on the backend's runner."""
     runner = backend.eval_runner(cfg.eval.workers) if hasattr(backend, "eval_runner") else None
     results = evaluate_final(cfg, checkpoint, weights, episodes, runner)

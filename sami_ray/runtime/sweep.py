@@ -8,6 +8,7 @@ files (:mod:`sami_ray.runtime.result_storage`). Submitting the same name again c
 experiment (``Tuner.restore``): finished trials are kept, unfinished and errored ones resume from their
 newest checkpoint.
 """
+
 from __future__ import annotations
 
 import json
@@ -74,15 +75,19 @@ def _axis_base(exp: ExperimentFile, axis: str, value: str) -> dict:
         raise ConfigError(f"{exp.path}: {err}") from None
 
 
-def load_bases(config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None,
-               preset: str | None = None) -> dict:
+def load_bases(
+    config: Path | None, overrides: list[str], exp: ExperimentFile, address: str | None, preset: str | None = None
+) -> dict:
     """Every base config as data: ``""`` for ``--config`` and ``--preset`` (else the file's ``preset``),
     and one per file of a ``base`` axis or per name of a ``preset`` axis, each with the file's ``set``
     fields, the command line's ``--set`` and the Ray address applied: ``--address``, else
     ``$RAY_ADDRESS``, else none (Ray starts in-process)."""
     address = address or os.environ.get("RAY_ADDRESS")  # set for the entrypoint of a Ray job
-    extra = [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()] + list(overrides) + (
-        [f"runtime.address={address}"] if address else [])
+    extra = (
+        [f"{k}={json.dumps(v)}" for k, v in exp.fixed.items()]
+        + list(overrides)
+        + ([f"runtime.address={address}"] if address else [])
+    )
     bases = {"": read_config_data(config, preset or exp.preset or None)}
     bases.update({value: _axis_base(exp, axis, value) for axis, value in axis_bases(exp)})
     for key in bases:
@@ -103,15 +108,21 @@ def _domain(spec: dict):
 def _scheduler(exp: ExperimentFile):
     s = {k: v for k, v in exp.scheduler.items() if k != "type"}
     if exp.scheduler["type"] == "asha":
-        return tune.schedulers.ASHAScheduler(time_attr="training_iteration", max_t=s.get("max_t", 100),
-                                             grace_period=s.get("grace_period", 1),
-                                             reduction_factor=s.get("reduction_factor", 2))
+        return tune.schedulers.ASHAScheduler(
+            time_attr="training_iteration",
+            max_t=s.get("max_t", 100),
+            grace_period=s.get("grace_period", 1),
+            reduction_factor=s.get("reduction_factor", 2),
+        )
     if exp.scheduler["type"] == "pbt":
         return tune.schedulers.PopulationBasedTraining(
-            time_attr="training_iteration", perturbation_interval=s.get("perturbation_interval", 1),
+            time_attr="training_iteration",
+            perturbation_interval=s.get("perturbation_interval", 1),
             hyperparam_mutations={k: _domain(v) for k, v in s.get("mutations", {}).items()},
             quantile_fraction=s.get("quantile_fraction", 0.5),
-            resample_probability=s.get("resample_probability", 0.25), synch=True)
+            resample_probability=s.get("resample_probability", 0.25),
+            synch=True,
+        )
     return None
 
 
@@ -127,27 +138,34 @@ def _searcher(exp: ExperimentFile):
 
 
 def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str, reuse: Path | None = None):
-    fn = tune.with_parameters(train_trial, bases=bases, runs_root=str(directory / TRIALS_DIR),
-                              eval_episodes=exp.eval_episodes,
-                              results_uri=f"{stored}/{TRIALS_DIR}" if stored else "",
-                              reuse_root=str(reuse.resolve()) if reuse else "")
+    fn = tune.with_parameters(
+        train_trial,
+        bases=bases,
+        runs_root=str(directory / TRIALS_DIR),
+        eval_episodes=exp.eval_episodes,
+        results_uri=f"{stored}/{TRIALS_DIR}" if stored else "",
+        reuse_root=str(reuse.resolve()) if reuse else "",
+    )
     resources, strategy = exp.resources, exp.placement_strategy
     # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
-    return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources,
-                                                                  strategy))
+    return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources, strategy))
 
 
 def _stored(storage: str, directory: Path) -> str:
     """The experiment's URI on ``log.storage``, or "" (Tune keeps it in ``directory``); printed with the
     run directories' place, first thing in a job's logs."""
     stored = experiment_uri(storage, directory.name) if storage else ""
-    print(f"{RESULTS_LINE}{stored or directory}\nsami-ray: run directories: {directory / TRIALS_DIR}"
-          + (f" (job {job_submission_id()})" if in_ray_job() else ""), flush=True)
+    print(
+        f"{RESULTS_LINE}{stored or directory}\nsami-ray: run directories: {directory / TRIALS_DIR}"
+        + (f" (job {job_submission_id()})" if in_ray_job() else ""),
+        flush=True,
+    )
     return stored
 
 
-def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool,
-           reuse: Path | None = None) -> tune.Tuner:
+def _tuner(
+    bases: dict, exp: ExperimentFile, directory: Path, param_space: dict, search: bool, reuse: Path | None = None
+) -> tune.Tuner:
     storage = config_from_dict(bases[""]).log.storage
     stored = _stored(storage, directory)
     experiment = stored or str(directory)  # where Tune keeps the experiment
@@ -157,13 +175,20 @@ def _tuner(bases: dict, exp: ExperimentFile, directory: Path, param_space: dict,
         forget_pending_decisions(experiment)
         return tune.Tuner.restore(experiment, trainable, resume_errored=True)
     tune_config = tune.TuneConfig(
-        metric=exp.metric if search else None, mode=exp.mode if search else None,
-        num_samples=exp.num_samples if search else 1, scheduler=_scheduler(exp) if search else None,
-        search_alg=_searcher(exp) if search else None, max_concurrent_trials=exp.max_concurrent_trials or None)
-    run_config = tune.RunConfig(name=directory.name, storage_path=storage or str(directory.parent),
-                                callbacks=[IndexCallback(directory, bases, stored)], verbose=1,
-                                checkpoint_config=tune.CheckpointConfig(
-                                    num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2))
+        metric=exp.metric if search else None,
+        mode=exp.mode if search else None,
+        num_samples=exp.num_samples if search else 1,
+        scheduler=_scheduler(exp) if search else None,
+        search_alg=_searcher(exp) if search else None,
+        max_concurrent_trials=exp.max_concurrent_trials or None,
+    )
+    run_config = tune.RunConfig(
+        name=directory.name,
+        storage_path=storage or str(directory.parent),
+        callbacks=[IndexCallback(directory, bases, stored)],
+        verbose=1,
+        checkpoint_config=tune.CheckpointConfig(num_to_keep=4 if exp.scheduler["type"] == "pbt" else 2),
+    )
     return tune.Tuner(trainable, param_space=param_space, tune_config=tune_config, run_config=run_config)
 
 
@@ -199,8 +224,10 @@ def forget_pending_decisions(experiment: str) -> list[str]:
             runner[key] = {}
         write_bytes(fs, info.path, json.dumps(state).encode())  # in one step: Tune never reads half a state
     if forgotten:
-        log.info("forgot Tune's pending decisions for %s (their checkpoint saves ended with the last run)",
-                 ", ".join(sorted(set(forgotten))))
+        log.info(
+            "forgot Tune's pending decisions for %s (their checkpoint saves ended with the last run)",
+            ", ".join(sorted(set(forgotten))),
+        )
     return forgotten
 
 
@@ -230,8 +257,15 @@ def unfinished_trials(results, early_stopping: bool) -> list[str]:
     return unfinished
 
 
-def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search: bool,
-         json_out: TextIO | None = None, reuse: Path | None = None) -> int:
+def _run(
+    bases: dict,
+    exp: ExperimentFile,
+    name: str,
+    param_space: dict,
+    search: bool,
+    json_out: TextIO | None = None,
+    reuse: Path | None = None,
+) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
     # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
@@ -247,13 +281,18 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
         with stopping.deferred_to(_stop_tune):
             results = _tuner(bases, exp, directory, param_space, search, reuse).fit()
     finally:
-        print_ending(directory, json_out, None if results is None else
-                     (len(results), sum(1 for r in results if r.error is not None)))
+        print_ending(
+            directory,
+            json_out,
+            None if results is None else (len(results), sum(1 for r in results if r.error is not None)),
+        )
     if started_ray:
         shutdown_ray(after_a_stop=stopping.requested())
     if stopping.requested():
-        print(f"sami-ray: stopped; Tune saved the experiment: the same command continues it ({directory})",
-              file=sys.stderr)
+        print(
+            f"sami-ray: stopped; Tune saved the experiment: the same command continues it ({directory})",
+            file=sys.stderr,
+        )
         return stopping.EXIT_CODE
     errors = sum(1 for r in results if r.error is not None)
     unfinished = unfinished_trials(results, search and exp.scheduler["type"] == "asha")
@@ -264,9 +303,16 @@ def _run(bases: dict, exp: ExperimentFile, name: str, param_space: dict, search:
     return 1 if errors or unfinished else 0
 
 
-def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
-          address: str | None = None, json_out: TextIO | None = None, reuse: Path | None = None,
-          preset: str | None = None) -> int:
+def sweep(
+    config: Path | None,
+    grid: Path,
+    overrides: list[str],
+    name: str = "",
+    address: str | None = None,
+    json_out: TextIO | None = None,
+    reuse: Path | None = None,
+    preset: str | None = None,
+) -> int:
     """A grid of runs; with ``reuse`` (a folder of completed run directories, as ``sami-ray reproduce``
     keeps them), a trial whose run is there is copied in, not trained."""
     if reuse is not None and not reuse.is_dir():
@@ -279,8 +325,15 @@ def sweep(config: Path | None, grid: Path, overrides: list[str], name: str = "",
     return _run(bases, exp, name or grid.stem, axes, False, json_out, reuse)
 
 
-def search(config: Path | None, space: Path, overrides: list[str], name: str = "",
-           address: str | None = None, json_out: TextIO | None = None, preset: str | None = None) -> int:
+def search(
+    config: Path | None,
+    space: Path,
+    overrides: list[str],
+    name: str = "",
+    address: str | None = None,
+    json_out: TextIO | None = None,
+    preset: str | None = None,
+) -> int:
     exp = read_search_file(space)
     bases = load_bases(config, overrides, exp, address, preset)
     check_all(bases, exp, search_combinations(exp))

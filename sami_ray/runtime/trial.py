@@ -8,6 +8,7 @@ restarts with a checkpoint either continues its own run directory, or, when the 
 another trial (Population Based Training's exploit step), adopts that trial's learner state with its
 own, mutated, hyper-parameters and records the step in ``<run>/exploits.jsonl``.
 """
+
 from __future__ import annotations
 
 import json
@@ -28,11 +29,10 @@ from sami_ray.runtime.driver import Placement, run
 from sami_ray.runtime.result_storage import upload_run_results
 from sami_ray.stopping import guard_swallowed_stops
 
-ORIGIN_FILE = "trial.json"       # written into each reported checkpoint: which trial and run made it
+ORIGIN_FILE = "trial.json"  # written into each reported checkpoint: which trial and run made it
 EXPLOITS_FILE = "exploits.jsonl"  # one line per adopted checkpoint of another trial
 ROLES = ("driver", "replay", "learner", "worker")
-DEFAULT_RESOURCES = {"driver": {"CPU": 1.0}, "replay": {"CPU": 0.5}, "learner": {"CPU": 1.0},
-                     "worker": {"CPU": 1.0}}
+DEFAULT_RESOURCES = {"driver": {"CPU": 1.0}, "replay": {"CPU": 0.5}, "learner": {"CPU": 1.0}, "worker": {"CPU": 1.0}}
 
 
 # grid or search axes over whole base configs (resolved on the submitter): config files, or presets by name
@@ -48,8 +48,12 @@ def trial_config(bases: dict, fields: dict, runs_root: Path, trial_id: str = "ch
     data = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in fields.items()])
     cfg = config_from_dict(data)
     name = f"{cfg.env.family.lower()}-{cfg.algo.method}-s{cfg.algo.seed}-{trial_id}"
-    return config_from_dict(merge_overrides(data, [
-        f"log.root={json.dumps(str(runs_root))}", f"log.name={name}", "log.progress=false", "runtime.address=''"]))
+    return config_from_dict(
+        merge_overrides(
+            data,
+            [f"log.root={json.dumps(str(runs_root))}", f"log.name={name}", "log.progress=false", "runtime.address=''"],
+        )
+    )
 
 
 def trial_bundles(num_workers: int, resources: dict, learner_extra: dict | None = None) -> list[dict]:
@@ -74,17 +78,28 @@ def trial_placement() -> Placement:
     def place(role: str, index: int) -> dict:
         bundle_index = first[role] + (index if role == "worker" else 0)
         bundle = dict(pg.bundle_specs[bundle_index])
-        return {"num_cpus": bundle.pop("CPU", 0), "num_gpus": bundle.pop("GPU", 0), "resources": bundle,
-                "scheduling_strategy": PlacementGroupSchedulingStrategy(
-                    pg, placement_group_bundle_index=bundle_index, placement_group_capture_child_tasks=True)}
+        return {
+            "num_cpus": bundle.pop("CPU", 0),
+            "num_gpus": bundle.pop("GPU", 0),
+            "resources": bundle,
+            "scheduling_strategy": PlacementGroupSchedulingStrategy(
+                pg, placement_group_bundle_index=bundle_index, placement_group_capture_child_tasks=True
+            ),
+        }
+
     return place
 
 
 def _metrics(info: dict, run_dir: Path) -> dict:
     """Flat Tune metrics from a periodic checkpoint's info or from the final run summary."""
     c = info["counters"]
-    out = {"env_steps": c["env_steps"], "updates": c["updates"], "episodes": c["episodes"],
-           "run_dir": str(run_dir), "final": "status" in info}
+    out = {
+        "env_steps": c["env_steps"],
+        "updates": c["updates"],
+        "episodes": c["episodes"],
+        "run_dir": str(run_dir),
+        "final": "status" in info,
+    }
     out["return_recent"] = info.get("return_recent", float("nan"))  # mean of the last 20 episodes' returns
     if "status" in info:
         out["status"] = info["status"]
@@ -123,8 +138,17 @@ def _adopt(checkpoint_dir: Path, origin: dict, run_dir: Path, cfg: Config) -> No
     shutil.copytree(checkpoint_dir, target)
     (run_dir / "config.yaml").write_text(to_yaml(cfg))  # the mutated hyper-parameters from now on
     with open(run_dir / EXPLOITS_FILE, "a") as fh:
-        fh.write(json.dumps({"from_trial": origin["trial_id"], "from_run_dir": origin["run_dir"],
-                             "env_steps": counters["env_steps"], "time": time.time()}) + "\n")
+        fh.write(
+            json.dumps(
+                {
+                    "from_trial": origin["trial_id"],
+                    "from_run_dir": origin["run_dir"],
+                    "env_steps": counters["env_steps"],
+                    "time": time.time(),
+                }
+            )
+            + "\n"
+        )
 
 
 def prepare_run_dir(run_dir: Path, checkpoint: tune.Checkpoint | None, trial_id: str, cfg: Config) -> Path | None:
@@ -165,8 +189,9 @@ def _wait_for_previous_actors(run_name: str, timeout_s: float = 60.0) -> None:
         time.sleep(0.5)
 
 
-def train_trial(config: dict, bases: dict, runs_root: str, eval_episodes: int = 1, results_uri: str = "",
-                reuse_root: str = "") -> None:
+def train_trial(
+    config: dict, bases: dict, runs_root: str, eval_episodes: int = 1, results_uri: str = "", reuse_root: str = ""
+) -> None:
     """The Tune function trainable. ``config`` holds the trial's field values (``section.field``);
     ``bases`` the base configs as data, so that no trial reads the submitter's files; ``results_uri``
     (on ``log.storage``) gets a copy of the run's result files when the run ends; a completed run

@@ -1,4 +1,5 @@
 """Adapters to the pinned third-party versions, in one place."""
+
 from __future__ import annotations
 
 

@@ -1,4 +1,5 @@
 """The task environment: a gymnasium wrapper that re-samples a task's features at every reset."""
+
 from __future__ import annotations
 
 from typing import Any
@@ -68,8 +69,10 @@ class TaskEnv(gym.Wrapper):
         if task_id is None:
             task_id = int(self._rng.integers(self.num_tasks))
         elif not 0 <= task_id < self.num_tasks:
-            raise TaskError(f"task_id={task_id} out of range: split {self.task_set.split} of "
-                            f"{self.family.name} has tasks 0..{self.num_tasks - 1}")
+            raise TaskError(
+                f"task_id={task_id} out of range: split {self.task_set.split} of "
+                f"{self.family.name} has tasks 0..{self.num_tasks - 1}"
+            )
         self.task_id = int(task_id)
         self.values = self.task_set.tasks[self.task_id].sample(self._rng)
         self._features_info = dict(self.values)
@@ -99,10 +102,17 @@ class TaskEnv(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
-def make_task_env(family: str, split: str = "train", *, task_file: str | None = None,
-                  max_episode_steps: int | None = None, expose_context: bool = False,
-                  render_mode: str | None = None, terminate_when_unhealthy: bool | None = None,
-                  task_sets: dict | None = None) -> gym.Env:
+def make_task_env(
+    family: str,
+    split: str = "train",
+    *,
+    task_file: str | None = None,
+    max_episode_steps: int | None = None,
+    expose_context: bool = False,
+    render_mode: str | None = None,
+    terminate_when_unhealthy: bool | None = None,
+    task_sets: dict | None = None,
+) -> gym.Env:
     """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0.
 
     ``terminate_when_unhealthy`` (None: the family's reference choice) for families with a health check.
@@ -116,13 +126,25 @@ def make_task_env(family: str, split: str = "train", *, task_file: str | None = 
         sets = load_task_sets(fam.name, fam.features(), task_file)
     if split not in sets:
         raise TaskError(f"unknown split {split!r} for {fam.name}: choose one of {', '.join(sets)}")
-    return task_set_env(fam, sets[split], max_episode_steps=max_episode_steps, expose_context=expose_context,
-                        render_mode=render_mode, terminate_when_unhealthy=terminate_when_unhealthy)
+    return task_set_env(
+        fam,
+        sets[split],
+        max_episode_steps=max_episode_steps,
+        expose_context=expose_context,
+        render_mode=render_mode,
+        terminate_when_unhealthy=terminate_when_unhealthy,
+    )
 
 
-def task_set_env(fam: TaskFamily, task_set: TaskSet, *, max_episode_steps: int | None = None,
-                 expose_context: bool = False, render_mode: str | None = None,
-                 terminate_when_unhealthy: bool | None = None) -> gym.Env:
+def task_set_env(
+    fam: TaskFamily,
+    task_set: TaskSet,
+    *,
+    max_episode_steps: int | None = None,
+    expose_context: bool = False,
+    render_mode: str | None = None,
+    terminate_when_unhealthy: bool | None = None,
+) -> gym.Env:
     """TimeLimit(TaskEnv(base env)) on one task set: every task env, of training or evaluation, is this."""
     base = fam.make_base(render_mode=render_mode, terminate_when_unhealthy=terminate_when_unhealthy)
     env = TaskEnv(base, fam, task_set, expose_context)

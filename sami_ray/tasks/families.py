@@ -11,6 +11,7 @@ which the reference's descriptions do not contradict: forward reward weight 1, c
 Walker, Ant) and 5 (Humanoid), contact costs as gymnasium. Ant keeps gymnasium's early termination
 (the reference gives no other rule for it).
 """
+
 from __future__ import annotations
 
 import importlib.util
@@ -58,20 +59,21 @@ class TaskFamily:
     def features(self) -> dict[str, ContextFeature]:
         return self.make_features()
 
-    def make_base(self, render_mode: str | None = None, terminate_when_unhealthy: bool | None = None
-                  ) -> gym.Env:
+    def make_base(self, render_mode: str | None = None, terminate_when_unhealthy: bool | None = None) -> gym.Env:
         """The bare simulator; ``terminate_when_unhealthy`` overrides the family's reference choice."""
         kwargs = dict(self.env_kwargs)
         if self.terminate_when_unhealthy is not None:
-            kwargs["terminate_when_unhealthy"] = (self.terminate_when_unhealthy if terminate_when_unhealthy
-                                                  is None else terminate_when_unhealthy)
+            kwargs["terminate_when_unhealthy"] = (
+                self.terminate_when_unhealthy if terminate_when_unhealthy is None else terminate_when_unhealthy
+            )
         elif terminate_when_unhealthy is not None:
             raise TaskError(f"{self.name} has no health check: unhealthy termination cannot be switched")
         if self.base_factory is not None:
             return self.base_factory(render_mode=render_mode, **kwargs)
         # max_episode_steps is enforced by our own TimeLimit so the family controls it.
-        return gym.make(self.base_env_id, render_mode=render_mode, max_episode_steps=None,
-                        disable_env_checker=True, **kwargs).unwrapped
+        return gym.make(
+            self.base_env_id, render_mode=render_mode, max_episode_steps=None, disable_env_checker=True, **kwargs
+        ).unwrapped
 
 
 def _mass_damping() -> dict[str, ContextFeature]:
@@ -79,8 +81,10 @@ def _mass_damping() -> dict[str, ContextFeature]:
 
 
 def _pendulum() -> dict[str, ContextFeature]:
-    return {"mass": attribute_scale("mass", "m", 0.0, 10.0, "scale of the pole mass"),
-            "length": attribute_scale("length", "l", 0.0, 10.0, "scale of the pole length")}
+    return {
+        "mass": attribute_scale("mass", "m", 0.0, 10.0, "scale of the pole mass"),
+        "length": attribute_scale("length", "l", 0.0, 10.0, "scale of the pole length"),
+    }
 
 
 def _ant() -> dict[str, ContextFeature]:
@@ -93,36 +97,64 @@ def _ant() -> dict[str, ContextFeature]:
 ANT_LEGS = ((2, 3), (4, 5), (6, 7), (0, 1))
 
 
-def _crippled(nu: int, base: Callable[[], dict[str, ContextFeature]], groups=None, unit: str = "joint",
-              shrink: float | None = None) -> Callable[[], dict[str, ContextFeature]]:
+def _crippled(
+    nu: int,
+    base: Callable[[], dict[str, ContextFeature]],
+    groups=None,
+    unit: str = "joint",
+    shrink: float | None = None,
+) -> Callable[[], dict[str, ContextFeature]]:
     def make() -> dict[str, ContextFeature]:
         return {"cripple": cripple(nu, groups, unit=unit, shrink=shrink), **base()}
+
     return make
 
 
 def _fetch() -> dict[str, ContextFeature]:
     from sami_ray.tasks.fetch import cube_geoms, table_geoms
-    return {"friction": contact_friction(lambda env: cube_geoms(env.model) + table_geoms(env.model),
-                                         default=1.0),
-            "mass": body_mass_absolute("object0", default=2.0)}
+
+    return {
+        "friction": contact_friction(lambda env: cube_geoms(env.model) + table_geoms(env.model), default=1.0),
+        "mass": body_mass_absolute("object0", default=2.0),
+    }
 
 
 def _fetch_base(render_mode: str | None = None, **kwargs: Any) -> gym.Env:
     from sami_ray.tasks.fetch import FetchTableEnv
+
     return FetchTableEnv(render_mode=render_mode, **kwargs)
 
 
 def _panda() -> dict[str, ContextFeature]:
     from sami_ray.tasks.panda import cube_dynamics, set_cube_mass, set_table_friction, table_friction
-    return {"friction": ContextFeature("friction", 1.0, "the table's lateral friction (PyBullet; the cube's "
-                                       "stays 1)", table_friction, set_table_friction, low=0.0, high=1000.0,
-                                       low_open=True),
-            "mass": ContextFeature("mass", 1.0, "the cube's mass in kg (inertia scaled alike)", cube_dynamics,
-                                   set_cube_mass, low=0.0, high=1000.0, low_open=True)}
+
+    return {
+        "friction": ContextFeature(
+            "friction",
+            1.0,
+            "the table's lateral friction (PyBullet; the cube's stays 1)",
+            table_friction,
+            set_table_friction,
+            low=0.0,
+            high=1000.0,
+            low_open=True,
+        ),
+        "mass": ContextFeature(
+            "mass",
+            1.0,
+            "the cube's mass in kg (inertia scaled alike)",
+            cube_dynamics,
+            set_cube_mass,
+            low=0.0,
+            high=1000.0,
+            low_open=True,
+        ),
+    }
 
 
 def _panda_base(render_mode: str | None = None, **kwargs: Any) -> gym.Env:
     from sami_ray.tasks.panda import make_panda_env
+
     return make_panda_env(render_mode=render_mode, **kwargs)
 
 
@@ -136,7 +168,7 @@ def missing_extra(family: str) -> str | None:
     if family not in OPTIONAL_FAMILIES or family in FAMILIES:
         return None
     extra, packages = OPTIONAL_FAMILIES[family]
-    return f"env.family={family} needs the {extra} extra ({packages}): pip install -e \".[{extra}]\""
+    return f'env.family={family} needs the {extra} extra ({packages}): pip install -e ".[{extra}]"'
 
 
 FAMILIES: dict[str, TaskFamily] = {}
@@ -152,52 +184,154 @@ def register_family(family: TaskFamily, installed: bool = True) -> TaskFamily:
     return family
 
 
-register_family(TaskFamily("HalfCheetah", "HalfCheetah-v5", 1000, _mass_damping,
-                           description="HalfCheetah-v5 with body mass and joint damping scaled"))
+register_family(
+    TaskFamily(
+        "HalfCheetah",
+        "HalfCheetah-v5",
+        1000,
+        _mass_damping,
+        description="HalfCheetah-v5 with body mass and joint damping scaled",
+    )
+)
 HOPPER_REFERENCE = dict(ctrl_cost_weight=0.1)  # the reference Hopper's control cost
 
-register_family(TaskFamily("Ant", "Ant-v5", 2000, _ant, terminate_when_unhealthy=True, key_projection=True,
-                           description="Ant-v5; legs 1-2 mass/damping x s, legs 3-4 x 1/s"))
-register_family(TaskFamily("Hopper", "Hopper-v5", 2000, _mass_damping, env_kwargs=HOPPER_REFERENCE,
-                           terminate_when_unhealthy=False,
-                           description="Hopper-v5 with body mass and joint damping scaled"))
-register_family(TaskFamily("Walker", "Walker2d-v5", 2000, _mass_damping, terminate_when_unhealthy=False,
-                           description="Walker2d-v5 with body mass and joint damping scaled"))
+register_family(
+    TaskFamily(
+        "Ant",
+        "Ant-v5",
+        2000,
+        _ant,
+        terminate_when_unhealthy=True,
+        key_projection=True,
+        description="Ant-v5; legs 1-2 mass/damping x s, legs 3-4 x 1/s",
+    )
+)
+register_family(
+    TaskFamily(
+        "Hopper",
+        "Hopper-v5",
+        2000,
+        _mass_damping,
+        env_kwargs=HOPPER_REFERENCE,
+        terminate_when_unhealthy=False,
+        description="Hopper-v5 with body mass and joint damping scaled",
+    )
+)
+register_family(
+    TaskFamily(
+        "Walker",
+        "Walker2d-v5",
+        2000,
+        _mass_damping,
+        terminate_when_unhealthy=False,
+        description="Walker2d-v5 with body mass and joint damping scaled",
+    )
+)
 # SlimHumanoid (as in CaDM): Humanoid without cinert/cvel/qfrc_actuator/cfrc_ext in the observation (45-d).
-register_family(TaskFamily("SlimHumanoid", "Humanoid-v5", 1000, _mass_damping,
-                           env_kwargs=dict(include_cinert_in_observation=False,
-                                           include_cvel_in_observation=False,
-                                           include_qfrc_actuator_in_observation=False,
-                                           include_cfrc_ext_in_observation=False),
-                           terminate_when_unhealthy=False,
-                           description="Humanoid-v5 with the slim 45-d observation, mass and damping scaled"))
-register_family(TaskFamily("HumanoidStandup", "HumanoidStandup-v5", 2000, _mass_damping,
-                           description="HumanoidStandup-v5 with body mass and joint damping scaled"))
-register_family(TaskFamily("CrippledHalfCheetah", "HalfCheetah-v5", 1000, _crippled(6, _mass_damping),
-                           description="HalfCheetah-v5 with crippled joints (and mass/damping scales)"))
-register_family(TaskFamily("CrippledAnt", "Ant-v5", 2000,
-                           _crippled(8, _ant, groups=ANT_LEGS, unit="leg", shrink=0.5),
-                           terminate_when_unhealthy=True, key_projection=True,
-                           description="Ant-v5 with crippled (masked, red, shrunk) legs"))
-register_family(TaskFamily("CrippledHopper", "Hopper-v5", 1000, _crippled(3, _mass_damping),
-                           env_kwargs=HOPPER_REFERENCE, terminate_when_unhealthy=False,
-                           description="Hopper-v5 with crippled joints"))
-register_family(TaskFamily("CrippledWalker", "Walker2d-v5", 2000, _crippled(6, _mass_damping, shrink=0.5),
-                           terminate_when_unhealthy=False,
-                           description="Walker2d-v5 with crippled (masked, red, shrunk) joints"))
-register_family(TaskFamily("Fetch", "FetchPickAndPlace-v4", 50, _fetch, base_factory=_fetch_base, manipulation=True,
-                           description="Fetch pick-and-place, goal on the table: cube mass (kg) and "
-                                       "cube/table sliding friction"))
-register_family(TaskFamily("PandaPushOrPick", "PandaPickAndPlace-v3", 50, _panda, manipulation=True,
-                           base_factory=_panda_base, description="Panda (panda-gym, PyBullet) pick-and-place, goal on the table: "
-                                       "cube mass (kg) and table lateral friction"),
-                installed=importlib.util.find_spec("panda_gym") is not None)
-register_family(TaskFamily("Pendulum", "Pendulum-v1", 200, _pendulum,
-                           description="cheap test family: Pendulum-v1 with pole mass and length scaled"))
+register_family(
+    TaskFamily(
+        "SlimHumanoid",
+        "Humanoid-v5",
+        1000,
+        _mass_damping,
+        env_kwargs=dict(
+            include_cinert_in_observation=False,
+            include_cvel_in_observation=False,
+            include_qfrc_actuator_in_observation=False,
+            include_cfrc_ext_in_observation=False,
+        ),
+        terminate_when_unhealthy=False,
+        description="Humanoid-v5 with the slim 45-d observation, mass and damping scaled",
+    )
+)
+register_family(
+    TaskFamily(
+        "HumanoidStandup",
+        "HumanoidStandup-v5",
+        2000,
+        _mass_damping,
+        description="HumanoidStandup-v5 with body mass and joint damping scaled",
+    )
+)
+register_family(
+    TaskFamily(
+        "CrippledHalfCheetah",
+        "HalfCheetah-v5",
+        1000,
+        _crippled(6, _mass_damping),
+        description="HalfCheetah-v5 with crippled joints (and mass/damping scales)",
+    )
+)
+register_family(
+    TaskFamily(
+        "CrippledAnt",
+        "Ant-v5",
+        2000,
+        _crippled(8, _ant, groups=ANT_LEGS, unit="leg", shrink=0.5),
+        terminate_when_unhealthy=True,
+        key_projection=True,
+        description="Ant-v5 with crippled (masked, red, shrunk) legs",
+    )
+)
+register_family(
+    TaskFamily(
+        "CrippledHopper",
+        "Hopper-v5",
+        1000,
+        _crippled(3, _mass_damping),
+        env_kwargs=HOPPER_REFERENCE,
+        terminate_when_unhealthy=False,
+        description="Hopper-v5 with crippled joints",
+    )
+)
+register_family(
+    TaskFamily(
+        "CrippledWalker",
+        "Walker2d-v5",
+        2000,
+        _crippled(6, _mass_damping, shrink=0.5),
+        terminate_when_unhealthy=False,
+        description="Walker2d-v5 with crippled (masked, red, shrunk) joints",
+    )
+)
+register_family(
+    TaskFamily(
+        "Fetch",
+        "FetchPickAndPlace-v4",
+        50,
+        _fetch,
+        base_factory=_fetch_base,
+        manipulation=True,
+        description="Fetch pick-and-place, goal on the table: cube mass (kg) and cube/table sliding friction",
+    )
+)
+register_family(
+    TaskFamily(
+        "PandaPushOrPick",
+        "PandaPickAndPlace-v3",
+        50,
+        _panda,
+        manipulation=True,
+        base_factory=_panda_base,
+        description="Panda (panda-gym, PyBullet) pick-and-place, goal on the table: "
+        "cube mass (kg) and table lateral friction",
+    ),
+    installed=importlib.util.find_spec("panda_gym") is not None,
+)
+register_family(
+    TaskFamily(
+        "Pendulum",
+        "Pendulum-v1",
+        200,
+        _pendulum,
+        description="cheap test family: Pendulum-v1 with pole mass and length scaled",
+    )
+)
 
 
 def get_family(name: str) -> TaskFamily:
     if name not in FAMILIES:
-        raise TaskError(missing_extra(name) or f"unknown task family {name!r}: choose one of "
-                                               f"{', '.join(sorted(FAMILIES))}")
+        raise TaskError(
+            missing_extra(name) or f"unknown task family {name!r}: choose one of {', '.join(sorted(FAMILIES))}"
+        )
     return FAMILIES[name]

@@ -1,5 +1,6 @@
 """Fault injection for reliability tests: an environment that raises in ``step`` (as RLlib's
 ``CartPoleCrashing`` does), switched on per run with ``env.crash_probability``."""
+
 from __future__ import annotations
 
 import gymnasium as gym

@@ -5,6 +5,7 @@ is applied to the simulator. Scale features always rescale from the *pristine* v
 environment was built, so repeated resets never compound (MuJoCo's ``mj_resetData`` leaves the model
 untouched).
 """
+
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
@@ -75,15 +76,29 @@ def _apply_damping_scale(env: Any, pristine: dict, scale: float) -> None:
 
 def mass_scale(low: float = 0.0, high: float = 10.0) -> ContextFeature:
     """Every body's mass and inertia times s (inertia scales with mass at fixed geometry)."""
-    return ContextFeature("mass", 1.0, "scale of every body_mass and body_inertia",
-                          _model_fields("body_mass", "body_inertia"), _apply_mass_scale,
-                          low=low, high=high, low_open=True)
+    return ContextFeature(
+        "mass",
+        1.0,
+        "scale of every body_mass and body_inertia",
+        _model_fields("body_mass", "body_inertia"),
+        _apply_mass_scale,
+        low=low,
+        high=high,
+        low_open=True,
+    )
 
 
 def damping_scale(low: float = 0.0, high: float = 10.0) -> ContextFeature:
-    return ContextFeature("damping", 1.0, "scale of every dof_damping",
-                          _model_fields("dof_damping"), _apply_damping_scale,
-                          low=low, high=high, low_open=False)
+    return ContextFeature(
+        "damping",
+        1.0,
+        "scale of every dof_damping",
+        _model_fields("dof_damping"),
+        _apply_damping_scale,
+        low=low,
+        high=high,
+        low_open=False,
+    )
 
 
 # ---- plain Python attributes (classic-control envs) -----------------------------------------------
@@ -141,6 +156,7 @@ def _leg_factors(model: Any, per_body: bool) -> Callable[[float], np.ndarray]:
         f[up] = s
         f[down] = 1.0 / s
         return f
+
     return factors
 
 
@@ -149,6 +165,7 @@ def _capture_leg(*names: str, per_body: bool) -> Callable[[Any], dict]:
         d = {n: getattr(env.model, n).copy() for n in names}
         d["factors"] = _leg_factors(env.model, per_body)
         return d
+
     return capture
 
 
@@ -164,16 +181,30 @@ def _apply_leg_damping(env: Any, pristine: dict, scale: float) -> None:
 
 def leg_mass_scale(low: float = 0.0, high: float = 10.0) -> ContextFeature:
     """Ant: mass and inertia of legs 1-2 (front) times s, of legs 3-4 (back) times 1/s; torso unchanged."""
-    return ContextFeature("mass", 1.0, "legs 1-2 body_mass/inertia x s, legs 3-4 x 1/s",
-                          _capture_leg("body_mass", "body_inertia", per_body=True), _apply_leg_mass,
-                          low=low, high=high, low_open=True)
+    return ContextFeature(
+        "mass",
+        1.0,
+        "legs 1-2 body_mass/inertia x s, legs 3-4 x 1/s",
+        _capture_leg("body_mass", "body_inertia", per_body=True),
+        _apply_leg_mass,
+        low=low,
+        high=high,
+        low_open=True,
+    )
 
 
 def leg_damping_scale(low: float = 0.0, high: float = 10.0) -> ContextFeature:
     """Ant: dof_damping of the joints of legs 1-2 times s, of legs 3-4 times 1/s."""
-    return ContextFeature("damping", 1.0, "legs 1-2 dof_damping x s, legs 3-4 x 1/s",
-                          _capture_leg("dof_damping", per_body=False), _apply_leg_damping,
-                          low=low, high=high, low_open=True)
+    return ContextFeature(
+        "damping",
+        1.0,
+        "legs 1-2 dof_damping x s, legs 3-4 x 1/s",
+        _capture_leg("dof_damping", per_body=False),
+        _apply_leg_damping,
+        low=low,
+        high=high,
+        low_open=True,
+    )
 
 
 # ---- crippling ---------------------------------------------------------------------------------------
@@ -183,8 +214,7 @@ RED = np.array([1.0, 0.0, 0.0])
 class _Crippling:
     """What the crippling feature does with its value (a tuple of actuator or group indices)."""
 
-    def __init__(self, num_actuators: int, groups: Sequence[Sequence[int]] | None, unit: str,
-                 shrink: float | None):
+    def __init__(self, num_actuators: int, groups: Sequence[Sequence[int]] | None, unit: str, shrink: float | None):
         self.num_actuators, self.unit, self.shrink = num_actuators, unit, shrink
         self.groups = [tuple(g) for g in (groups or [(i,) for i in range(num_actuators)])]
         self.allowed = f"{unit} indices 0..{len(self.groups) - 1}"
@@ -192,7 +222,8 @@ class _Crippling:
 
     def parse(self, value: Any) -> tuple[int, ...]:
         if not isinstance(value, (tuple, list)) or not all(
-                isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in value):
+            isinstance(i, (int, np.integer)) and not isinstance(i, bool) for i in value
+        ):
             raise TaskError(f"feature cripple={value!r}: expected a list of {self.allowed}")
         bad = [int(i) for i in value if not 0 <= int(i) < len(self.groups)]
         if bad:
@@ -220,8 +251,10 @@ class _Crippling:
         self.parse(value)
         nu = int(env.action_space.shape[0])
         if nu != self.num_actuators:
-            raise TaskError(f"feature cripple: family declares {self.num_actuators} actuators but the "
-                            f"environment has {nu}: allowed {self.unit} indices follow the env's action dim")
+            raise TaskError(
+                f"feature cripple: family declares {self.num_actuators} actuators but the "
+                f"environment has {nu}: allowed {self.unit} indices follow the env's action dim"
+            )
 
     def capture(self, env: Any) -> dict:
         """The pristine geoms and, per group, the geoms its actuators move with their joints' anchors."""
@@ -239,8 +272,13 @@ class _Crippling:
                     anchors.append(np.array(model.jnt_pos[joint]))
             group_geoms.append(np.asarray(geoms, dtype=int))
             group_anchor.append(np.asarray(anchors).reshape(-1, 3))
-        return {"geom_rgba": model.geom_rgba.copy(), "geom_size": model.geom_size.copy(),
-                "geom_pos": model.geom_pos.copy(), "geoms": group_geoms, "anchors": group_anchor}
+        return {
+            "geom_rgba": model.geom_rgba.copy(),
+            "geom_size": model.geom_size.copy(),
+            "geom_pos": model.geom_pos.copy(),
+            "geoms": group_geoms,
+            "anchors": group_anchor,
+        }
 
     def apply(self, env: Any, pristine: dict, value: Any) -> None:
         model = env.model
@@ -257,43 +295,67 @@ class _Crippling:
                 model.geom_pos[ids] = anchor + (pristine["geom_pos"][ids] - anchor) * self.shrink
 
 
-def cripple(num_actuators: int, groups: Sequence[Sequence[int]] | None = None, *, unit: str = "joint",
-            shrink: float | None = None) -> ContextFeature:
+def cripple(
+    num_actuators: int,
+    groups: Sequence[Sequence[int]] | None = None,
+    *,
+    unit: str = "joint",
+    shrink: float | None = None,
+) -> ContextFeature:
     """Crippling: the value is a tuple of indices (of actuators, or of ``groups`` of actuators, e.g. Ant
     legs). The crippled actuators' actions are multiplied by 0 (TaskEnv.step applies the mask); the
     geoms of the bodies those actuators move are coloured red and, with ``shrink``, scaled down
     (radius and half-length times ``shrink``, towards the joint) -- always from the pristine geoms.
     The feature vector is the fixed-size 0/1 action mask (1 = working actuator)."""
     c = _Crippling(num_actuators, groups, unit, shrink)
-    return ContextFeature("cripple", (), f"crippled {unit}s: their actions are masked to 0", c.capture,
-                          c.apply, validate=c.validate, check=c.parse, encode=c.encode,
-                          action_mask=c.action_mask)
+    return ContextFeature(
+        "cripple",
+        (),
+        f"crippled {unit}s: their actions are masked to 0",
+        c.capture,
+        c.apply,
+        validate=c.validate,
+        check=c.parse,
+        encode=c.encode,
+        action_mask=c.action_mask,
+    )
 
 
 # ---- Fetch: cube mass and cube/table friction ------------------------------------------------------
 def body_mass_absolute(body: str, default: float, low: float = 0.0, high: float = 1000.0) -> ContextFeature:
     """Mass of one body in kg (absolute); its inertia scales with it (same shape)."""
+
     def capture(env: Any) -> dict:
         import mujoco
+
         bid = mujoco.mj_name2id(env.model, mujoco.mjtObj.mjOBJ_BODY, body)
         if bid < 0:
             raise TaskError(f"feature mass: body {body!r} not found in the model")
-        return {"id": bid, "mass": float(env.model.body_mass[bid]),
-                "inertia": env.model.body_inertia[bid].copy()}
+        return {"id": bid, "mass": float(env.model.body_mass[bid]), "inertia": env.model.body_inertia[bid].copy()}
 
     def apply(env: Any, pristine: dict, kg: float) -> None:
         bid = pristine["id"]
         env.model.body_mass[bid] = kg
         env.model.body_inertia[bid] = pristine["inertia"] * (kg / pristine["mass"])
 
-    return ContextFeature("mass", default, f"mass of body {body} in kg (inertia scaled alike)",
-                          capture, apply, low=low, high=high, low_open=True)
+    return ContextFeature(
+        "mass",
+        default,
+        f"mass of body {body} in kg (inertia scaled alike)",
+        capture,
+        apply,
+        low=low,
+        high=high,
+        low_open=True,
+    )
 
 
-def contact_friction(geoms: Callable[[Any], Sequence[int]], default: float, low: float = 0.0,
-                     high: float = 1000.0) -> ContextFeature:
+def contact_friction(
+    geoms: Callable[[Any], Sequence[int]], default: float, low: float = 0.0, high: float = 1000.0
+) -> ContextFeature:
     """Sliding friction coefficient set on every geom of ``geoms(env)`` (MuJoCo takes the max of the two
     geoms in contact, so both sides of a contact pair must be set). Torsional/rolling stay pristine."""
+
     def capture(env: Any) -> dict:
         ids = np.asarray(list(geoms(env)), dtype=int)
         return {"ids": ids, "friction": env.model.geom_friction.copy()}
@@ -303,5 +365,13 @@ def contact_friction(geoms: Callable[[Any], Sequence[int]], default: float, low:
         env.model.geom_friction[ids] = pristine["friction"][ids]
         env.model.geom_friction[ids, 0] = value
 
-    return ContextFeature("friction", default, "sliding friction of the cube and table geoms", capture,
-                          apply, low=low, high=high, low_open=True)
+    return ContextFeature(
+        "friction",
+        default,
+        "sliding friction of the cube and table geoms",
+        capture,
+        apply,
+        low=low,
+        high=high,
+        low_open=True,
+    )

@@ -17,6 +17,7 @@ Physics change from the stock env: **elliptic friction cones** (``opt.cone``). W
 pyramidal cone, a sliding friction of 5 already lets the resting cube sink 15 mm into the table and at
 10 or 30 it falls through the table within a second; with elliptic cones it rests at every grid value.
 """
+
 from __future__ import annotations
 
 from typing import Any
@@ -106,12 +107,28 @@ class FetchTableEnv(MujocoFetchEnv):
     metadata = {"render_modes": ["human", "rgb_array", "depth_array"], "render_fps": 25}
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any):
-        initial_qpos = {"robot0:slide0": 0.405, "robot0:slide1": 0.48, "robot0:slide2": 0.0,
-                        "object0:joint": [1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0]}
-        super().__init__(model_path=MODEL_XML_PATH, has_object=True, block_gripper=False, n_substeps=20,
-                         gripper_extra_height=0.2, target_in_the_air=False, target_offset=0.0,
-                         obj_range=0.15, target_range=0.15, distance_threshold=0.05,
-                         initial_qpos=initial_qpos, reward_type="dense", render_mode=render_mode, **kwargs)
+        initial_qpos = {
+            "robot0:slide0": 0.405,
+            "robot0:slide1": 0.48,
+            "robot0:slide2": 0.0,
+            "object0:joint": [1.25, 0.53, 0.4, 1.0, 0.0, 0.0, 0.0],
+        }
+        super().__init__(
+            model_path=MODEL_XML_PATH,
+            has_object=True,
+            block_gripper=False,
+            n_substeps=20,
+            gripper_extra_height=0.2,
+            target_in_the_air=False,
+            target_offset=0.0,
+            obj_range=0.15,
+            target_range=0.15,
+            distance_threshold=0.05,
+            initial_qpos=initial_qpos,
+            reward_type="dense",
+            render_mode=render_mode,
+            **kwargs,
+        )
         n = sum(int(np.prod(s.shape)) for s in self.observation_space.spaces.values())
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float64)
         self.skills = SkillLabeller(self.model)
@@ -143,8 +160,11 @@ class FetchTableEnv(MujocoFetchEnv):
         if self.render_mode == "human":
             self.render()
         self.skills.reset(float(self.height_offset))
-        info = {"is_success": False, "distance": float(np.linalg.norm(obs["achieved_goal"] - self.goal)),
-                "skill": self.skills.label}
+        info = {
+            "is_success": False,
+            "distance": float(np.linalg.norm(obs["achieved_goal"] - self.goal)),
+            "skill": self.skills.label,
+        }
         return self._flat(obs), info
 
     def step(self, action: Any):

@@ -14,6 +14,7 @@ place the cube; the cube's mass and the table's lateral friction are set through
 
 Needs the ``panda`` extra (``pip install -e ".[panda]"``); nothing here is imported without it.
 """
+
 from __future__ import annotations
 
 import contextlib
@@ -44,19 +45,20 @@ def _quiet_output():
             os.dup2(null.fileno(), 2)
         yield
     finally:
-        libc.fflush(None)   # what C's stdio still holds goes to /dev/null, not to the restored streams
+        libc.fflush(None)  # what C's stdio still holds goes to /dev/null, not to the restored streams
         for fd, copy in zip((1, 2), saved):
             os.dup2(copy, fd)
             os.close(copy)
 
 
 def _panda_classes():
-    with _quiet_output():   # pybullet prints its build time at import
+    with _quiet_output():  # pybullet prints its build time at import
         import pybullet  # noqa: F401
     from panda_gym.envs.core import RobotTaskEnv
     from panda_gym.envs.robots.panda import Panda
     from panda_gym.envs.tasks.pick_and_place import PickAndPlace
     from panda_gym.pybullet import PyBullet
+
     return RobotTaskEnv, Panda, PickAndPlace, PyBullet
 
 
@@ -76,8 +78,10 @@ class PandaSkillLabeller:
         if z > self.rest_z + LIFT_MARGIN:
             self.lifted = True
             if not self.grasp_lifted:
-                fingers = all(self.client.getContactPoints(bodyA=self.robot, bodyB=self.cube, linkIndexA=link)
-                              for link in FINGER_LINKS)
+                fingers = all(
+                    self.client.getContactPoints(bodyA=self.robot, bodyB=self.cube, linkIndexA=link)
+                    for link in FINGER_LINKS
+                )
                 table = self.client.getContactPoints(bodyA=self.table, bodyB=self.cube)
                 self.grasp_lifted = fingers and not table
         return self.label
@@ -100,8 +104,8 @@ class _PandaTable:
             sim = PyBullet(render_mode="rgb_array", renderer="Tiny")
         robot = Panda(sim, block_gripper=False, base_position=np.array([-0.6, 0.0, 0.0]), control_type="ee")
         task = PickAndPlace(sim, reward_type="dense", goal_z_range=0.0)
-        self.skills = PandaSkillLabeller(sim, task.object_size / 2)   # before the first reset
-        self._flat_observations = False   # panda-gym's constructor resets and reads a dict observation
+        self.skills = PandaSkillLabeller(sim, task.object_size / 2)  # before the first reset
+        self._flat_observations = False  # panda-gym's constructor resets and reads a dict observation
         super().__init__(robot, task)
         self._flat_observations = True
         # the state every episode starts from: velocities, motor targets and the solver's contact
@@ -140,7 +144,7 @@ class _PandaTable:
         cube, client = self.sim._bodies_idx["object"], self.sim.physics_client
         client.setCollisionFilterGroupMask(cube, -1, 0, 0)
         client.performCollisionDetection()
-        client.setCollisionFilterGroupMask(cube, -1, 1, -1)   # Bullet's default group and mask
+        client.setCollisionFilterGroupMask(cube, -1, 1, -1)  # Bullet's default group and mask
 
     def step(self, action: Any):
         self.robot.set_action(np.asarray(action, np.float32))
@@ -157,7 +161,6 @@ class _PandaTable:
 
     def render(self):
         return super().render() if self.render_mode == "rgb_array" else None
-
 
 
 def make_panda_env(render_mode: str | None = None) -> gym.Env:
@@ -183,8 +186,12 @@ def table_friction(env: Any) -> float:
 def set_cube_mass(env: Any, pristine: tuple, mass: float) -> None:
     """The cube's absolute mass in kg, its inertia scaled alike (a uniform cube of that mass)."""
     mass0, inertia0 = pristine
-    env.sim.physics_client.changeDynamics(env.sim._bodies_idx["object"], -1, mass=float(mass),
-                                          localInertiaDiagonal=[float(i) * mass / mass0 for i in inertia0])
+    env.sim.physics_client.changeDynamics(
+        env.sim._bodies_idx["object"],
+        -1,
+        mass=float(mass),
+        localInertiaDiagonal=[float(i) * mass / mass0 for i in inertia0],
+    )
 
 
 def set_table_friction(env: Any, pristine: float, friction: float) -> None:

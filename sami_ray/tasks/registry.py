@@ -1,4 +1,5 @@
 """Registers every task family with gymnasium under the ``sami/`` namespace."""
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -16,5 +17,9 @@ def register_envs() -> None:
         if env_id(name) in gym.registry:
             continue
         # TimeLimit is applied by make_task_env itself, so the spec carries no max_episode_steps.
-        gym.register(env_id(name), entry_point="sami_ray.tasks.env:make_task_env",
-                     kwargs={"family": name}, disable_env_checker=True)
+        gym.register(
+            env_id(name),
+            entry_point="sami_ray.tasks.env:make_task_env",
+            kwargs={"family": name},
+            disable_env_checker=True,
+        )

@@ -13,6 +13,7 @@ combination) or as an explicit ``tasks`` list::
         tasks:
           - {mass: [0.5, 0.6], damping: 1.0}
 """
+
 from __future__ import annotations
 
 import itertools
@@ -77,8 +78,9 @@ def _split_tasks(family: str, split: str, spec: Any, features: dict[str, Context
     return [{n: _as_values(family, split, n, v) for n, v in t.items()} for t in tasks]
 
 
-def parse_task_sets(family: str, data: Any, features: dict[str, ContextFeature],
-                    source: str = "<yaml>") -> dict[str, TaskSet]:
+def parse_task_sets(
+    family: str, data: Any, features: dict[str, ContextFeature], source: str = "<yaml>"
+) -> dict[str, TaskSet]:
     """Validates a task-set document against the family's features. Errors are one line."""
     if not isinstance(data, dict) or not isinstance(data.get("splits"), dict):
         raise TaskError(f"{source}: expected a mapping with 'splits: {{name: {{grid|tasks: ...}}}}'")
@@ -91,8 +93,10 @@ def parse_task_sets(family: str, data: Any, features: dict[str, ContextFeature],
         for i, raw in enumerate(raw_tasks):
             unknown = sorted(set(raw) - set(features))
             if unknown:
-                raise TaskError(f"{family} split {split}: unknown feature {unknown[0]!r}; "
-                                f"allowed features are {', '.join(features)}")
+                raise TaskError(
+                    f"{family} split {split}: unknown feature {unknown[0]!r}; "
+                    f"allowed features are {', '.join(features)}"
+                )
             for name, vals in raw.items():
                 for v in vals:
                     features[name].check_value(v)
@@ -106,16 +110,18 @@ def read_task_document(family: str, path: str | Path | None = None) -> dict:
     """The task-set YAML of ``family`` as plain data (not yet validated)."""
     path = Path(path) if path else tasks_dir() / f"{family.lower()}.yaml"
     if not path.is_file():
-        raise TaskError(f"no task file for family {family}: {path} does not exist "
-                        f"(set SAMI_TASKS_DIR or pass task_file=)")
+        raise TaskError(
+            f"no task file for family {family}: {path} does not exist (set SAMI_TASKS_DIR or pass task_file=)"
+        )
     try:
         return yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise TaskError(f"{path}: not valid YAML: {str(err).splitlines()[0]}") from None
 
 
-def load_task_sets(family: str, features: dict[str, ContextFeature],
-                   path: str | Path | None = None) -> dict[str, TaskSet]:
+def load_task_sets(
+    family: str, features: dict[str, ContextFeature], path: str | Path | None = None
+) -> dict[str, TaskSet]:
     return parse_task_sets(family, read_task_document(family, path), features, str(path or family))
 
 

@@ -1,4 +1,5 @@
 """A tiny Learner and a real LearnerBatch from the synthetic skill data (shared by the loss tests)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -13,15 +14,24 @@ from sami_ray.types import ContrastBatch, EnvSpec, LearnerBatch
 DATA = SkillDataSpec(num_tasks=2, per_behaviour=4, length=6)
 
 
-ENV = EnvSpec(DATA.obs_dim, DATA.act_dim, (-1.0,) * DATA.act_dim, (1.0,) * DATA.act_dim, DATA.num_tasks,
-              DATA.length)
+ENV = EnvSpec(DATA.obs_dim, DATA.act_dim, (-1.0,) * DATA.act_dim, (1.0,) * DATA.act_dim, DATA.num_tasks, DATA.length)
 
 
 def tiny_config(key_projection: bool = True, form: str = "nce", *overrides: str) -> Config:
-    return load_config(None, ["algo.method=satesac", "sac.hidden=[16,16]", "sac.init_alpha=0.2",
-                              "encoder.hidden=8", "encoder.context_dim=6",
-                              f"encoder.key_projection={str(key_projection).lower()}", f"contrast.form={form}",
-                              "contrast.weight_coef=1.0", *overrides])
+    return load_config(
+        None,
+        [
+            "algo.method=satesac",
+            "sac.hidden=[16,16]",
+            "sac.init_alpha=0.2",
+            "encoder.hidden=8",
+            "encoder.context_dim=6",
+            f"encoder.key_projection={str(key_projection).lower()}",
+            f"contrast.form={form}",
+            "contrast.weight_coef=1.0",
+            *overrides,
+        ],
+    )
 
 
 def learner_and_batch(key_projection: bool = True, form: str = "nce"):
@@ -44,8 +54,11 @@ def sac_losses(learner: Learner, rl) -> dict[str, torch.Tensor]:
     alpha = learner.log_alpha.detach().exp()
     critic, _ = learner._critic_loss(rl, x, x_next, alpha)
     q_pi = learner.critic(x.detach(), a_pi, frozen=True)
-    return {"critic": critic, "actor": actor_loss(q_pi, logp, alpha),
-            "alpha": alpha_loss(learner.log_alpha, logp, learner.target_entropy)}
+    return {
+        "critic": critic,
+        "actor": actor_loss(q_pi, logp, alpha),
+        "alpha": alpha_loss(learner.log_alpha, logp, learner.target_entropy),
+    }
 
 
 def grads(module: torch.nn.Module) -> dict[str, torch.Tensor | None]:

@@ -7,6 +7,7 @@ transition (a loop), the KL from torch.distributions, plain Adam, and each loss'
 ``torch.autograd.grad`` over exactly the parameters it trains. Only the SAC loss functions are shared (each
 is checked against numpy in test_sac.py).
 """
+
 from __future__ import annotations
 
 import copy
@@ -33,17 +34,31 @@ EPISODE, STRIDE = 24, 4
 
 def _setup(method: str, *overrides: str):
     """A tiny learner of ``method`` on Pendulum, and a replay holding trajectories its own policy acted."""
-    cfg = load_config(None, ["env.family=Pendulum", f"env.max_episode_steps={EPISODE}", f"algo.method={method}",
-                             "sac.hidden=[16,16]", "sac.init_alpha=0.2", "encoder.hidden=8",
-                             "encoder.context_dim=4", "pearl.hidden=[16,16]", "pearl.latent_dim=3",
-                             "replay.window=8", "replay.burn_in=4", f"replay.state_stride={STRIDE}",
-                             "replay.batch_trajectories=4", *overrides])
+    cfg = load_config(
+        None,
+        [
+            "env.family=Pendulum",
+            f"env.max_episode_steps={EPISODE}",
+            f"algo.method={method}",
+            "sac.hidden=[16,16]",
+            "sac.init_alpha=0.2",
+            "encoder.hidden=8",
+            "encoder.context_dim=4",
+            "pearl.hidden=[16,16]",
+            "pearl.latent_dim=3",
+            "replay.window=8",
+            "replay.burn_in=4",
+            f"replay.state_stride={STRIDE}",
+            "replay.batch_trajectories=4",
+            *overrides,
+        ],
+    )
     env = probe_env(cfg)
     learner = Learner(cfg, env)
-    if method != "pearl":   # (PEARL's factors are far from uniform from the start)
+    if method != "pearl":  # (PEARL's factors are far from uniform from the start)
         with torch.no_grad():
             for p in learner.encoder.parameters():
-                p.mul_(3.0)   # gates away from their near-uniform init, so that a wrong one shows
+                p.mul_(3.0)  # gates away from their near-uniform init, so that a wrong one shows
     loop = EnvLoop(env_factory(cfg), 2, Policy.from_learner(learner), STRIDE, seed=0)
     trajs, _ = loop.collect(2 * EPISODE * 3)
     replay = TrajectoryReplay(cfg, env)
@@ -66,7 +81,7 @@ def _sequential_posterior(encoder: GaussianFactorEncoder, rows: torch.Tensor, me
     for row in rows[0]:
         if row[-1] > 0:
             mu, raw = encoder.net(row[:-1]).chunk(2)
-            v = torch.nn.functional.softplus(raw).clamp_min(1e-7)   # the reference's floor
+            v = torch.nn.functional.softplus(raw).clamp_min(1e-7)  # the reference's floor
             new_var = 1.0 / (1.0 / var + 1.0 / v)
             mean, var = new_var * (mean / var + mu / v), new_var
         means.append(mean)
@@ -85,7 +100,7 @@ def test_the_posterior_is_the_prior_times_every_factor_seen_so_far():
     torch.testing.assert_close(posterior[0, :, :3], mean)
     torch.testing.assert_close(posterior[0, :, 3:], var)
     torch.testing.assert_close(posterior[0, 0], torch.cat([torch.zeros(3), torch.ones(3)]))  # the prior
-    torch.testing.assert_close(posterior[0, -1], posterior[0, 4])      # padding adds nothing
+    torch.testing.assert_close(posterior[0, -1], posterior[0, 4])  # padding adds nothing
     assert precision.shape == weighted.shape == (1, 1, 3)
 
 
@@ -127,10 +142,10 @@ def test_the_stored_acting_state_is_the_encoder_state_the_learner_computes(metho
         rows = to_tensors(replay.sequences(np.array([slot]), np.zeros(1, np.int64), traj.length, 0)).inputs
         with torch.no_grad():
             for j in range(1, len(traj.lstm_states)):
-                _, (h, c) = learner.encoder(rows[:, :j * STRIDE])
+                _, (h, c) = learner.encoder(rows[:, : j * STRIDE])
                 expected = torch.stack([h[0, 0], c[0, 0]]).numpy()
                 np.testing.assert_allclose(traj.lstm_states[j], expected, rtol=1e-4, atol=1e-5)
-    assert np.abs(trajs[0][1].lstm_states[-1]).max() > 1e-3   # the check saw a moving state
+    assert np.abs(trajs[0][1].lstm_states[-1]).max() > 1e-3  # the check saw a moving state
 
 
 def test_pearl_acts_on_the_posterior_mean_when_deterministic():
@@ -139,15 +154,15 @@ def test_pearl_acts_on_the_posterior_mean_when_deterministic():
     slot, traj = trajs[0]
     rows = to_tensors(replay.sequences(np.array([slot]), np.zeros(1, np.int64), traj.length, 0)).inputs
     with torch.no_grad():
-        posterior = learner.encoder(rows)[0][0]                          # [S, 2L]
-        x = torch.cat([torch.as_tensor(traj.obs[:-1]), posterior[:traj.length, :3]], -1)
+        posterior = learner.encoder(rows)[0][0]  # [S, 2L]
+        x = torch.cat([torch.as_tensor(traj.obs[:-1]), posterior[: traj.length, :3]], -1)
         expected = learner.actor(x, deterministic=True)[0].numpy()
     state, got = policy.initial_state(1), []
     for t in range(traj.length):
-        prev_a = traj.actions[t - 1:t] if t else np.zeros((1, 1), np.float32)
-        prev_r = traj.rewards[t - 1:t] if t else np.zeros(1, np.float32)
-        prev_o = traj.obs[t - 1:t] if t else np.zeros((1, 3), np.float32)
-        action, state = policy.act(traj.obs[t:t + 1], prev_a, state, np.array([t == 0]), True, prev_r, prev_o)
+        prev_a = traj.actions[t - 1 : t] if t else np.zeros((1, 1), np.float32)
+        prev_r = traj.rewards[t - 1 : t] if t else np.zeros(1, np.float32)
+        prev_o = traj.obs[t - 1 : t] if t else np.zeros((1, 3), np.float32)
+        action, state = policy.act(traj.obs[t : t + 1], prev_a, state, np.array([t == 0]), True, prev_r, prev_o)
         got.append(action[0])
     np.testing.assert_allclose(np.stack(got), expected, rtol=1e-4, atol=1e-5)
 
@@ -158,7 +173,7 @@ def _plain_adam_step(params_and_lrs, loss, state):
     grads = torch.autograd.grad(loss, params, allow_unused=True)
     i = 0
     for group, lr in params_and_lrs:
-        _adam_update(group, grads[i:i + len(group)], state, lr)
+        _adam_update(group, grads[i : i + len(group)], state, lr)
         i += len(group)
 
 
@@ -179,9 +194,9 @@ def reference_pearl_step(learner: Learner, rl, seed: int) -> dict:
     posts = []
     for b in range(rl.inputs.shape[0]):
         p0, w0 = rl.init_h[0, b], rl.init_c[0, b]
-        mean, var = _sequential_posterior(enc, rl.inputs[b:b + 1], w0 / (1 + p0), 1 / (1 + p0))
+        mean, var = _sequential_posterior(enc, rl.inputs[b : b + 1], w0 / (1 + p0), 1 / (1 + p0))
         posts.append(torch.cat([mean, var], -1))
-    post = torch.stack(posts)                                           # [B, S, 2L]
+    post = torch.stack(posts)  # [B, S, 2L]
     here, there = _windows(post, rl.offset, W, 0)[m], _windows(post, rl.offset, W, 1)[m].detach()
     torch.manual_seed(seed)
     z = here[:, :L] + here[:, L:].sqrt() * torch.randn(here.shape[0], L)
@@ -198,8 +213,14 @@ def reference_pearl_step(learner: Learner, rl, seed: int) -> dict:
     _plain_adam_step([(list(critic.parameters()), sac.lr), (list(enc.parameters()), cfg.encoder.lr)], loss, adam)
     _plain_adam_step([(list(actor.parameters()), sac.lr)], actor_loss(critic(x.detach(), a_pi), logp, alpha), adam)
     _polyak(critic_t, critic, sac.tau)
-    return {"encoder": enc, "actor": actor, "critic": critic, "critic_target": critic_t, "log_alpha": log_alpha,
-            "kl": float(kl.detach())}
+    return {
+        "encoder": enc,
+        "actor": actor,
+        "critic": critic,
+        "critic_target": critic_t,
+        "log_alpha": log_alpha,
+        "kl": float(kl.detach()),
+    }
 
 
 def reference_rnn_sac_step(learner: Learner, rl, seed: int) -> dict:
@@ -207,13 +228,16 @@ def reference_rnn_sac_step(learner: Learner, rl, seed: int) -> dict:
     sac = cfg.sac
     enc_pi, enc_q = copy.deepcopy(learner.encoder), copy.deepcopy(learner.critic_encoder)
     enc_q_t = copy.deepcopy(learner.critic_encoder_target)
-    actor, critic, critic_t = (copy.deepcopy(learner.actor), copy.deepcopy(learner.critic),
-                               copy.deepcopy(learner.critic_target))
+    actor, critic, critic_t = (
+        copy.deepcopy(learner.actor),
+        copy.deepcopy(learner.critic),
+        copy.deepcopy(learner.critic_target),
+    )
     log_alpha = learner.log_alpha.detach().clone().requires_grad_(True)
     adam = {}
     obs, next_obs = rl.obs[:, :-1], rl.obs[:, 1:]
-    out_pi = enc_pi(rl.inputs, (rl.init_h, rl.init_c))[0]                # the actor's LSTM: stored state
-    out_q = enc_q(rl.inputs)[0]                                          # the critic's: from zeros
+    out_pi = enc_pi(rl.inputs, (rl.init_h, rl.init_c))[0]  # the actor's LSTM: stored state
+    out_q = enc_q(rl.inputs)[0]  # the critic's: from zeros
     with torch.no_grad():
         out_q_t = enc_q_t(rl.inputs)[0]
     x_pi = torch.cat([obs, _windows(out_pi, rl.offset, W, 0)], -1)[m]
@@ -227,24 +251,36 @@ def reference_rnn_sac_step(learner: Learner, rl, seed: int) -> dict:
     with torch.no_grad():
         next_a, next_logp = actor(x_pi_next)
         y = td_target(rl.rewards[m], rl.terminated[m], critic_t(x_q_next, next_a), next_logp, alpha, sac.gamma)
-    _plain_adam_step([(list(critic.parameters()), sac.lr), (list(enc_q.parameters()), cfg.encoder.lr)],
-                     critic_loss(critic(x_q, rl.actions[m]), y), adam)
-    _plain_adam_step([(list(actor.parameters()), sac.lr), (list(enc_pi.parameters()), cfg.encoder.lr)],
-                     actor_loss(critic(x_q.detach(), a_pi), logp, alpha), adam)
+    _plain_adam_step(
+        [(list(critic.parameters()), sac.lr), (list(enc_q.parameters()), cfg.encoder.lr)],
+        critic_loss(critic(x_q, rl.actions[m]), y),
+        adam,
+    )
+    _plain_adam_step(
+        [(list(actor.parameters()), sac.lr), (list(enc_pi.parameters()), cfg.encoder.lr)],
+        actor_loss(critic(x_q.detach(), a_pi), logp, alpha),
+        adam,
+    )
     _polyak(critic_t, critic, sac.tau)
     _polyak(enc_q_t, enc_q, sac.tau)
-    return {"encoder": enc_pi, "critic_encoder": enc_q, "critic_encoder_target": enc_q_t, "actor": actor,
-            "critic": critic, "critic_target": critic_t, "log_alpha": log_alpha}
+    return {
+        "encoder": enc_pi,
+        "critic_encoder": enc_q,
+        "critic_encoder_target": enc_q_t,
+        "actor": actor,
+        "critic": critic,
+        "critic_target": critic_t,
+        "log_alpha": log_alpha,
+    }
 
 
-@pytest.mark.parametrize("method, reference", [("pearl", reference_pearl_step),
-                                               ("rnn_sac", reference_rnn_sac_step)])
+@pytest.mark.parametrize("method, reference", [("pearl", reference_pearl_step), ("rnn_sac", reference_rnn_sac_step)])
 def test_one_update_equals_the_independent_step(method, reference):
     learner, replay, _ = _setup(method)
     batch = replay.sample()
     assert batch.contrast is None
     rl = to_tensors(batch.rl)
-    assert rl.offset.max() > 0 and rl.init_h.abs().max() > 0   # burn-in from stored, moving states
+    assert rl.offset.max() > 0 and rl.init_h.abs().max() > 0  # burn-in from stored, moving states
     encoders = [n for n in ("encoder", "critic_encoder") if getattr(learner, n) is not None]
     before = {n: copy.deepcopy(getattr(learner, n)) for n in encoders}
     expected = reference(learner, rl, seed=11)
@@ -260,9 +296,10 @@ def test_one_update_equals_the_independent_step(method, reference):
             continue
         for (pname, got), w in zip(getattr(learner, name).named_parameters(), want.parameters()):
             torch.testing.assert_close(got, w, rtol=1e-4, atol=2e-6, msg=f"{name}.{pname}")
-    for name in encoders:   # the comparison saw the encoders move
-        assert any(not torch.equal(a, b) for a, b in zip(getattr(learner, name).parameters(),
-                                                          before[name].parameters())), name
+    for name in encoders:  # the comparison saw the encoders move
+        assert any(
+            not torch.equal(a, b) for a, b in zip(getattr(learner, name).parameters(), before[name].parameters())
+        ), name
 
 
 # ---- where each loss's gradient goes ------------------------------------------------------------------
@@ -284,9 +321,9 @@ def test_pearl_trains_its_encoder_by_the_critic_and_the_kl_only():
     learner, replay, _ = _setup("pearl")
     inputs, critic, actor = _losses(learner, to_tensors(replay.sample().rl))
     assert _reaches(critic, learner.encoder) and _reaches(inputs.kl, learner.encoder)
-    assert not _reaches(actor, learner.encoder)                 # the actor reads a detached z
+    assert not _reaches(actor, learner.encoder)  # the actor reads a detached z
     assert not _reaches(inputs.kl, learner.critic) and not _reaches(inputs.kl, learner.actor)
-    assert learner.encoder_target is None                       # the target's z comes from the same pass
+    assert learner.encoder_target is None  # the target's z comes from the same pass
 
 
 def test_the_recurrent_sac_trains_each_lstm_by_its_own_network_loss():
@@ -294,7 +331,7 @@ def test_the_recurrent_sac_trains_each_lstm_by_its_own_network_loss():
     _, critic, actor = _losses(learner, to_tensors(replay.sample().rl))
     assert _reaches(critic, learner.critic_encoder) and not _reaches(critic, learner.encoder)
     assert _reaches(actor, learner.encoder) and not _reaches(actor, learner.critic_encoder)
-    assert not _reaches(actor, learner.critic)                  # the critic is frozen in the actor's loss
+    assert not _reaches(actor, learner.critic)  # the critic is frozen in the actor's loss
     owners = {n: {id(p) for g in o.param_groups for p in g["params"]} for n, o in learner._optimizers().items()}
     assert owners["encoder_opt"] == {id(p) for p in learner.encoder.parameters()}
     assert owners["critic_encoder_opt"] == {id(p) for p in learner.critic_encoder.parameters()}

@@ -1,4 +1,5 @@
 """Contrastive losses against independent float64 numpy computations, and their gradient routing."""
+
 from __future__ import annotations
 
 import math
@@ -45,7 +46,7 @@ def np_infonce(q, kp, kn, tau, qm=None, pm=None, nm=None):
     terms = []
     for i in range(sp.shape[0]):
         for j in range(sp.shape[1]):
-            logits = np.concatenate([[sp[i, j]], sn[i]])          # positive first, K = 1 + Nn
+            logits = np.concatenate([[sp[i, j]], sn[i]])  # positive first, K = 1 + Nn
             m = logits.max()
             terms.append(m + np.log(np.exp(logits - m).sum()) - logits[0])
     return float(np.mean(terms))
@@ -61,7 +62,7 @@ def rand(rng, *shape):
 
 def rand_mask(rng, b, t):
     m = rng.random((b, t)) < 0.6
-    m[:, 0] = True                                   # every row keeps at least one step
+    m[:, 0] = True  # every row keeps at least one step
     return torch.as_tensor(m)
 
 
@@ -116,7 +117,7 @@ def test_losses_match_numpy_masked_and_padding_is_excluded(form):
     nan_q[~qm], nan_kp[~qm], nan_kn[~nm] = float("nan"), float("nan"), float("nan")
     assert float(LOSS_FORMS[form](nan_q, nan_kp, nan_kn, 0.1, qm, qm, nm)) == pytest.approx(got, rel=1e-6)
     unmasked = ref(q.numpy(), kp.numpy(), kn.numpy(), 0.1)
-    assert abs(unmasked - got) > 1e-3           # the mask really changed which pairs enter the mean
+    assert abs(unmasked - got) > 1e-3  # the mask really changed which pairs enter the mean
 
 
 def test_infonce_equals_cross_entropy_with_positive_first():
@@ -132,7 +133,7 @@ def test_infonce_estimate_is_log_k_minus_loss_and_bounded():
     assert infonce_estimate(0.0, 7) == pytest.approx(math.log(8))
     assert infonce_estimate(torch.tensor(1.5), 3) == pytest.approx(math.log(4) - 1.5)
     rng = np.random.default_rng(4)
-    for _ in range(5):   # the loss is >= 0, so the estimate never exceeds log K
+    for _ in range(5):  # the loss is >= 0, so the estimate never exceeds log K
         q, kp, kn = rand(rng, 5, 3), rand(rng, 5, 3), rand(rng, 15, 3)
         assert infonce_estimate(infonce_loss(q, kp, kn, 0.05), 15) <= math.log(16) + 1e-6
 
@@ -169,8 +170,9 @@ def test_key_projection_path():
     for form in sorted(LOSS_FORMS):
         ref = NUMPY_REFERENCE[form]
         got = LOSS_FORMS[form](q, enc.keys(kp), enc.keys(kn), 0.1, qm, qm, nm)
-        expected = ref(q.numpy(), kp.double().numpy() @ W.T, kn.double().numpy() @ W.T, 0.1,
-                       qm.numpy(), qm.numpy(), nm.numpy())
+        expected = ref(
+            q.numpy(), kp.double().numpy() @ W.T, kn.double().numpy() @ W.T, 0.1, qm.numpy(), qm.numpy(), nm.numpy()
+        )
         assert float(got.detach()) == pytest.approx(expected, rel=1e-4)
         enc.zero_grad()
         got.backward()
@@ -179,16 +181,20 @@ def test_key_projection_path():
 
 # ---- weight rules -----------------------------------------------------------------------------
 def test_contrastive_weight_rules():
-    pos, neg = torch.tensor([0.9, 1.1]), torch.tensor([0.2, 0.0])   # gap = 0.9
+    pos, neg = torch.tensor([0.9, 1.1]), torch.tensor([0.2, 0.0])  # gap = 0.9
     assert contrastive_weight("return_gap", 0.1, pos, neg) == pytest.approx(0.09)
     assert contrastive_weight("return_gap", 1.0, pos, neg) == pytest.approx(0.9)
-    assert contrastive_weight("return_gap", 10.0, pos, neg) == 1.0            # clipped above
-    assert contrastive_weight("return_gap", 0.1, neg, pos) == 0.0             # negative gap -> 0
+    assert contrastive_weight("return_gap", 10.0, pos, neg) == 1.0  # clipped above
+    assert contrastive_weight("return_gap", 0.1, neg, pos) == 0.0  # negative gap -> 0
     assert contrastive_weight("return_gap", 0.1, pos, pos) == 0.0
     assert contrastive_weight("constant", 0.3, neg, pos) == pytest.approx(0.3)  # CCM ignores returns
     assert contrastive_weight("constant", 0.3, pos, neg) == pytest.approx(0.3)
-    assert contrastive_weight("return_gap", 1.0, torch.tensor([3], dtype=torch.int64),
-                              torch.tensor([1], dtype=torch.int64)) == 1.0    # integer tags are fine
+    assert (
+        contrastive_weight(
+            "return_gap", 1.0, torch.tensor([3], dtype=torch.int64), torch.tensor([1], dtype=torch.int64)
+        )
+        == 1.0
+    )  # integer tags are fine
 
 
 # ---- gradient routing in the real Learner -----------------------------------------------------
@@ -204,7 +210,7 @@ def test_contrastive_loss_never_touches_the_critic(form):
     loss.backward()
     assert all(is_zero(g) for g in grads(learner.critic).values())
     assert all(is_zero(g) for g in grads(learner.actor).values())
-    assert all(p.grad is None for p in learner.encoder_target.parameters())   # keys are from the momentum copy
+    assert all(p.grad is None for p in learner.encoder_target.parameters())  # keys are from the momentum copy
     enc_grads = grads(learner.encoder)
     assert not is_zero(enc_grads["lstm.weight_ih_l0"]) and not is_zero(enc_grads["key_projection.weight"])
     # the contrastive step itself: only the encoder moves
@@ -217,8 +223,7 @@ def test_contrastive_loss_never_touches_the_critic(form):
     for name, before in actor0.items():
         np.testing.assert_array_equal(learner.actor.state_dict()[name].numpy(), before)
     assert any(not np.array_equal(learner.encoder.state_dict()[n].numpy(), v) for n, v in enc0.items())
-    assert not learner.critic_opt.state or all(
-        "exp_avg" not in s for p, s in learner.critic_opt.state.items())
+    assert not learner.critic_opt.state or all("exp_avg" not in s for p, s in learner.critic_opt.state.items())
 
 
 def test_key_projection_is_trained_only_by_the_contrastive_loss():
@@ -229,4 +234,4 @@ def test_key_projection_is_trained_only_by_the_contrastive_loss():
     zero_grads(learner.encoder)
     sac_losses(learner, rl)["critic"].backward()
     assert is_zero(learner.encoder.key_projection.weight.grad)
-    assert not is_zero(learner.encoder.lstm.weight_ih_l0.grad)           # TESAC: the critic trains psi
+    assert not is_zero(learner.encoder.lstm.weight_ih_l0.grad)  # TESAC: the critic trains psi

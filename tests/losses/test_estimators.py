@@ -1,4 +1,5 @@
 """The log-K curse on correlated Gaussians with a known MI and the optimal critic."""
+
 from __future__ import annotations
 
 import math
@@ -12,10 +13,10 @@ KS = (2, 4, 16, 64, 256)
 
 
 def test_infonce_bound_hand_values():
-    assert infonce_bound(np.array([[0.0, 0.0]])) == pytest.approx(0.0)          # chance: log 2 - log 2
+    assert infonce_bound(np.array([[0.0, 0.0]])) == pytest.approx(0.0)  # chance: log 2 - log 2
     assert infonce_bound(np.array([[50.0, 0.0, 0.0, 0.0]])) == pytest.approx(math.log(4))  # saturates at log K
     s = np.array([[1.0, 0.0], [0.0, 1.0]])
-    assert infonce_bound(s) == pytest.approx(math.log(2) - 0.5 * (math.log1p(math.e ** -1) + math.log1p(math.e)))
+    assert infonce_bound(s) == pytest.approx(math.log(2) - 0.5 * (math.log1p(math.e**-1) + math.log1p(math.e)))
 
 
 def test_gaussian_mi_formula():
@@ -28,7 +29,7 @@ def test_estimate_never_exceeds_log_k(rho, dim):
     rng = np.random.default_rng(0)
     for k in KS:
         terms = infonce_terms(gaussian_optimal_scores(rng, 2000, k, rho, dim))
-        assert terms.max() <= math.log(k) + 1e-12                   # every single row, not just the mean
+        assert terms.max() <= math.log(k) + 1e-12  # every single row, not just the mean
         assert terms.mean() <= min(math.log(k), gaussian_mi(rho, dim)) + 4 * terms.std() / math.sqrt(len(terms))
 
 

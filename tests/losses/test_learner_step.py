@@ -6,6 +6,7 @@ encoder for both of its gradients, and the reference order: weighted contrastive
 of critic and encoder -> actor on the updated critic -> Polyak. Only the loss functions are shared (each is
 checked against numpy in test_sac.py / test_contrastive.py).
 """
+
 from __future__ import annotations
 
 import copy
@@ -37,21 +38,22 @@ def _adam_update(params, grads, state, lr):
             t += 1
             m = 0.9 * m + 0.1 * g
             v = 0.999 * v + 0.001 * g * g
-            p -= lr * (m / (1 - 0.9 ** t)) / ((v / (1 - 0.999 ** t)).sqrt() + 1e-8)
+            p -= lr * (m / (1 - 0.9**t)) / ((v / (1 - 0.999**t)).sqrt() + 1e-8)
             state[id(p)] = (m, v, t)
 
 
 def _windows(seq_out: torch.Tensor, offset: torch.Tensor, width: int, shift: int) -> torch.Tensor:
     """[B, S, D] encoder outputs -> [B, W, D], row b taken from steps offset_b + shift ... (a plain loop)."""
-    return torch.stack([torch.stack([seq_out[b, int(offset[b]) + shift + t] for t in range(width)])
-                        for b in range(seq_out.shape[0])])
+    return torch.stack(
+        [torch.stack([seq_out[b, int(offset[b]) + shift + t] for t in range(width)]) for b in range(seq_out.shape[0])]
+    )
 
 
 def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
     """The reference gradient step on deep copies of the learner's networks (fresh Adam states)."""
     cfg = learner.cfg
     sac, contrast, lr_enc, tau_enc = cfg.sac, cfg.contrast, cfg.encoder.lr, cfg.encoder.momentum_tau
-    target_entropy = -float(learner.env.act_dim)           # -dim(A) (scale 1)
+    target_entropy = -float(learner.env.act_dim)  # -dim(A) (scale 1)
     enc, enc_t = copy.deepcopy(learner.encoder), copy.deepcopy(learner.encoder_target)
     actor, critic = copy.deepcopy(learner.actor), copy.deepcopy(learner.critic)
     critic_t = copy.deepcopy(learner.critic_target)
@@ -64,8 +66,9 @@ def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
     with torch.no_grad():
         kp = enc_t(pos.inputs, (pos.init_h, pos.init_c))[0][:, :-1]
         kn = enc_t(neg.inputs, (neg.init_h, neg.init_c))[0][:, :-1]
-    loss_c = LOSS_FORMS[contrast.form](q, enc.keys(kp), enc.keys(kn), contrast.temperature,
-                                            pos.mask, pos.mask, neg.mask)
+    loss_c = LOSS_FORMS[contrast.form](
+        q, enc.keys(kp), enc.keys(kn), contrast.temperature, pos.mask, pos.mask, neg.mask
+    )
     gap = float(pos.returns.mean() - neg.returns.mean())
     w = float(np.clip(contrast.weight_coef * gap, 0.0, 1.0))
     _adam_step(enc_params, w * loss_c, enc_adam, lr_enc)
@@ -98,8 +101,14 @@ def reference_step(learner: Learner, rl, cb, seed: int) -> dict[str, nn.Module]:
         for target, online_net, tau in ((critic_t, critic, sac.tau), (enc_t, enc, tau_enc)):
             for pt, po in zip(target.parameters(), online_net.parameters()):
                 pt.mul_(1 - tau).add_(tau * po)
-    return {"encoder": enc, "encoder_target": enc_t, "actor": actor, "critic": critic,
-            "critic_target": critic_t, "log_alpha": log_alpha}
+    return {
+        "encoder": enc,
+        "encoder_target": enc_t,
+        "actor": actor,
+        "critic": critic,
+        "critic_target": critic_t,
+        "log_alpha": log_alpha,
+    }
 
 
 @pytest.mark.parametrize("form", ["nce", "infonce"])

@@ -1,4 +1,5 @@
 """SAC losses against float64 numpy, and the Learner's routing: the actor never reaches the encoder."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -18,9 +19,17 @@ def t(x):
 def sample():
     rng = np.random.default_rng(0)
     n, e = 11, 2
-    return dict(r=rng.standard_normal(n), d=(rng.random(n) < 0.3).astype(float),
-                nq=rng.standard_normal((e, n)), nlp=rng.standard_normal(n), q=rng.standard_normal((e, n)),
-                qpi=rng.standard_normal((e, n)), lp=rng.standard_normal(n), alpha=0.37, gamma=0.95)
+    return dict(
+        r=rng.standard_normal(n),
+        d=(rng.random(n) < 0.3).astype(float),
+        nq=rng.standard_normal((e, n)),
+        nlp=rng.standard_normal(n),
+        q=rng.standard_normal((e, n)),
+        qpi=rng.standard_normal((e, n)),
+        lp=rng.standard_normal(n),
+        alpha=0.37,
+        gamma=0.95,
+    )
 
 
 def test_td_target_matches_numpy(sample):
@@ -111,9 +120,12 @@ def test_sac_losses_exclude_padding_from_the_means():
     learner, batch = learner_and_batch()
     rl, _ = tensors(batch)
     m = rl.mask.clone()
-    m[0, 3:] = False                                   # drop the tail of sequence 0: now padding
-    padded = rl._replace(mask=m, rewards=torch.where(m, rl.rewards, torch.full_like(rl.rewards, 1e3)),
-                         terminated=torch.where(m, rl.terminated, torch.ones_like(rl.terminated)))
+    m[0, 3:] = False  # drop the tail of sequence 0: now padding
+    padded = rl._replace(
+        mask=m,
+        rewards=torch.where(m, rl.rewards, torch.full_like(rl.rewards, 1e3)),
+        terminated=torch.where(m, rl.terminated, torch.ones_like(rl.terminated)),
+    )
     torch.manual_seed(2)
     base = sac_losses(learner, rl._replace(mask=m))
     torch.manual_seed(2)

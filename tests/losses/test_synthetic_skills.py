@@ -18,6 +18,7 @@ on the last step (mean margin 0.11 over the seeds, asserted > 0.05; smallest -0.
 every step in the loss the early, uninformative contexts dominate the pairs on these 12-step episodes and the
 behaviour gap is not reliable (mean 0.00, from -0.12 to +0.04): no test claims it.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -43,8 +44,16 @@ def run(seed: int, final_step_only: bool) -> tuple:
     out = {}
     for name, (sampler, form, rule) in METHODS.items():
         replay, slots = make_replay(data, 32, sampler, 16, 8, seed=seed)
-        tr = ContrastiveTrainer(data.spec.obs_dim + data.spec.act_dim, 32, 6, form=form, weight_rule=rule,
-                                weight_coef=1.0, seed=seed, final_step_only=final_step_only)
+        tr = ContrastiveTrainer(
+            data.spec.obs_dim + data.spec.act_dim,
+            32,
+            6,
+            form=form,
+            weight_rule=rule,
+            weight_coef=1.0,
+            seed=seed,
+            final_step_only=final_step_only,
+        )
         init = tr.embed(replay, slots)
         log = train(tr, replay, 600)
         out[name] = dict(init=init, final=tr.embed(replay, slots), log=log)

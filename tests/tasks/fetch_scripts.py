@@ -1,5 +1,6 @@
 """Scripted Fetch episodes driven through the task env's own action interface (mocap displacement and
 gripper command), with actions computed from the observation: obs[0:3] gripper, obs[3:6] cube."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -54,6 +55,7 @@ def strike(env, task_id: int, seed: int, fast_steps: int = 3) -> Episode:
         if t < 20 + fast_steps:
             return np.r_[d, -1.0].astype(np.float32)
         return np.array([0, 0, 0, -1], dtype=np.float32)
+
     return run(env, task_id, seed, policy)
 
 
@@ -71,11 +73,13 @@ def slow_push(env, task_id: int, seed: int) -> Episode:
         if t < 32:
             return toward(obs, obs[:3] + d * 0.02, -1)
         return np.array([0, 0, 0.5, -1], dtype=np.float32)
+
     return run(env, task_id, seed, policy)
 
 
 def pick_and_lift(env, task_id: int, seed: int) -> Episode:
     """Open gripper above the cube, descend, close, lift to z = 0.6."""
+
     def policy(t, obs, start):
         c = obs[3:6]
         if t < 10:
@@ -85,4 +89,5 @@ def pick_and_lift(env, task_id: int, seed: int) -> Episode:
         if t < 24:
             return toward(obs, c, -1)
         return toward(obs, np.r_[c[:2], 0.6], -1)
+
     return run(env, task_id, seed, policy)

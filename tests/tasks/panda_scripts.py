@@ -1,6 +1,7 @@
 """Scripted Panda push-or-pick episodes through the task env's own action interface (end-effector
 displacement and gripper command), with actions computed from the observation: obs[0:3] gripper,
 obs[7:10] cube."""
+
 from __future__ import annotations
 
 import numpy as np

@@ -1,5 +1,6 @@
 """gymnasium's env checker passes for every registered sami/ environment (the full wrapper stack as
 gymnasium.make returns it), with and without the oracle context in the observation."""
+
 from __future__ import annotations
 
 import warnings
@@ -50,5 +51,5 @@ def test_context_is_fixed_size():
     for tid in range(env.get_wrapper_attr("num_tasks")):
         obs, info = env.reset(options={"task_id": tid})
         assert obs.shape == (n,)
-        mask = obs[base:base + 6]
+        mask = obs[base : base + 6]
         assert set(np.flatnonzero(mask == 0)) == set(info["features"]["cripple"])

@@ -1,5 +1,6 @@
 """Features act on the real simulator: no drift over many resets, trajectories depend on the feature
 values (and only on them), and a crippled joint's action has no effect."""
+
 from __future__ import annotations
 
 import gymnasium as gym
@@ -27,12 +28,22 @@ CRIPPLED = {  # family -> (candidate cripple values, shrink?)
 CRIPPLE_GEOMS = {
     "CrippledHalfCheetah": [["bthigh"], ["bshin"], ["bfoot"], ["fthigh"], ["fshin"], ["ffoot"]],
     "CrippledHopper": [["thigh_geom"], ["leg_geom"], ["foot_geom"]],
-    "CrippledWalker": [["thigh_geom"], ["leg_geom"], ["foot_geom"], ["thigh_left_geom"],
-                       ["leg_left_geom"], ["foot_left_geom"]],
-    "CrippledAnt": [["left_leg_geom", "left_ankle_geom"], ["right_leg_geom", "right_ankle_geom"],
-                    ["back_leg_geom", "third_ankle_geom"], ["rightback_leg_geom", "fourth_ankle_geom"]],
+    "CrippledWalker": [
+        ["thigh_geom"],
+        ["leg_geom"],
+        ["foot_geom"],
+        ["thigh_left_geom"],
+        ["leg_left_geom"],
+        ["foot_left_geom"],
+    ],
+    "CrippledAnt": [
+        ["left_leg_geom", "left_ankle_geom"],
+        ["right_leg_geom", "right_ankle_geom"],
+        ["back_leg_geom", "third_ankle_geom"],
+        ["rightback_leg_geom", "fourth_ankle_geom"],
+    ],
 }
-ANT_UP_BODIES = [2, 3, 4, 5, 6, 7]      # front_left_leg, aux_1, its foot; front_right_leg, aux_2, foot
+ANT_UP_BODIES = [2, 3, 4, 5, 6, 7]  # front_left_leg, aux_1, its foot; front_right_leg, aux_2, foot
 ANT_DOWN_BODIES = [8, 9, 10, 11, 12, 13]  # back_leg ...; right_back_leg ...
 
 
@@ -121,16 +132,22 @@ def test_no_drift_over_resets(family):
         if family == "Pendulum":
             assert base.m == pristine_env.m * vals["mass"] and base.l == pristine_env.l * vals["length"]
             continue
-        if family == "PandaPushOrPick":   # PyBullet's own values (1 kg pristine cube)
+        if family == "PandaPushOrPick":  # PyBullet's own values (1 kg pristine cube)
             from sami_ray.tasks.panda import cube_dynamics, table_friction
+
             mass, inertia = cube_dynamics(base)
             pristine_inertia = np.asarray(cube_dynamics(pristine_env)[1])
             assert mass == vals["mass"] and table_friction(base) == vals["friction"], (i, vals)
             np.testing.assert_allclose(inertia, pristine_inertia * vals["mass"], rtol=1e-12)
             continue
         for field, want in expected_model(family, pristine_env.model, vals).items():
-            np.testing.assert_allclose(getattr(base.model, field), want, rtol=1e-12, atol=0,
-                                       err_msg=f"{family} {field} after {i + 1} resets, {vals}")
+            np.testing.assert_allclose(
+                getattr(base.model, field),
+                want,
+                rtol=1e-12,
+                atol=0,
+                err_msg=f"{family} {field} after {i + 1} resets, {vals}",
+            )
     assert len(seen) >= 10  # many different feature values were applied along the way
 
 
@@ -176,14 +193,14 @@ def test_trajectories_depend_on_features(family, feature, pair):
         again = panda_run(other, 0, 5, panda_push)[1]
     else:
         rng = np.random.default_rng(0)
-        actions = [rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32)
-                   for _ in range(40)]
+        actions = [rng.uniform(env.action_space.low, env.action_space.high).astype(np.float32) for _ in range(40)]
         runs = [traj(env, tid, seed=7, actions=actions) for tid in (0, 1, 2)]
         again = traj(other, 0, seed=7, actions=actions)
     np.testing.assert_array_equal(runs[0], runs[2])
     np.testing.assert_array_equal(runs[0], again)
-    assert runs[0].shape != runs[1].shape or not np.array_equal(runs[0], runs[1]), \
+    assert runs[0].shape != runs[1].shape or not np.array_equal(runs[0], runs[1]), (
         f"{family}: {feature}={a} and {feature}={b} gave the same trajectory"
+    )
 
 
 @pytest.mark.parametrize("family", sorted(CRIPPLED))

@@ -1,5 +1,6 @@
 """Fetch family: goal on the table, flat observations, dense reward, success termination, the physical
 effect of friction and mass on a scripted push, and the push / roll / pick&place skill labeller."""
+
 from __future__ import annotations
 
 import mujoco
@@ -17,8 +18,15 @@ TABLE_TOP = 0.4  # table0 body at z=0.2 with a box half-height of 0.2
 @pytest.fixture(scope="module")
 def env():
     # task 0: defaults (1.0 friction, 2.0 kg); 1: high friction; 2: heavy; 3: both
-    return task_env("Fetch", [{"friction": [1.0], "mass": [2.0]}, {"friction": [30.0], "mass": [2.0]},
-                              {"friction": [1.0], "mass": [30.0]}, {"friction": [30.0], "mass": [30.0]}])
+    return task_env(
+        "Fetch",
+        [
+            {"friction": [1.0], "mass": [2.0]},
+            {"friction": [30.0], "mass": [2.0]},
+            {"friction": [1.0], "mass": [30.0]},
+            {"friction": [30.0], "mass": [30.0]},
+        ],
+    )
 
 
 def test_goal_on_table_reward_and_termination():
@@ -34,7 +42,7 @@ def test_goal_on_table_reward_and_termination():
     obs, _ = env.reset(seed=0)
     base = env.unwrapped
     adr = base.model.jnt_qposadr[mujoco.mj_name2id(base.model, mujoco.mjtObj.mjOBJ_JOINT, "object0:joint")]
-    base.data.qpos[adr:adr + 3] = base.goal
+    base.data.qpos[adr : adr + 3] = base.goal
     mujoco.mj_forward(base.model, base.data)
     obs, r, term, trunc, info = env.step(np.zeros(4, dtype=np.float32))
     assert term and info["is_success"] and r > -0.05
@@ -90,19 +98,19 @@ def test_label_roll(env, axis):
     base = env.unwrapped
     jid = mujoco.mj_name2id(base.model, mujoco.mjtObj.mjOBJ_JOINT, "object0:joint")
     qadr, vadr = base.model.jnt_qposadr[jid], base.model.jnt_dofadr[jid]
-    q0 = base.data.qpos[qadr + 3:qadr + 7].copy()
+    q0 = base.data.qpos[qadr + 3 : qadr + 7].copy()
     w, half = 15.0, 0.025
     omega = w * np.asarray(axis)
     # centre velocity omega x r, r = centre - pivot edge (on the bottom face, half a side away)
     r = np.array([-half * axis[1], half * axis[0], half])
-    base.data.qvel[vadr:vadr + 3] = np.cross(omega, r)
-    base.data.qvel[vadr + 3:vadr + 6] = omega
+    base.data.qvel[vadr : vadr + 3] = np.cross(omega, r)
+    base.data.qvel[vadr + 3 : vadr + 6] = omega
     info = {}
     for _ in range(20):
         _, _, term, trunc, info = env.step(np.array([0, 0, 0.2, 1], dtype=np.float32))
         if term:
             break
-    assert abs(np.degrees(quat_angle(q0, base.data.qpos[qadr + 3:qadr + 7])) - 90) < 5
+    assert abs(np.degrees(quat_angle(q0, base.data.qpos[qadr + 3 : qadr + 7])) - 90) < 5
     assert info["skill"] == "roll"
 
 

@@ -2,13 +2,14 @@
 physics, its skill labels follow scripted pushes and picks, and a seed replays. gymnasium's checker runs
 on it in tests/tasks/test_check_env.py with every family. The error without the extra is tested in
 tests/test_bad_input.py, where the extra need not be installed."""
+
 from __future__ import annotations
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
-pytest.importorskip("panda_gym", reason="the panda extra is not installed (pip install -e \".[panda]\")")
+pytest.importorskip("panda_gym", reason='the panda extra is not installed (pip install -e ".[panda]")')
 
 import sami_ray.tasks  # noqa: E402,F401
 from sami_ray.tasks.panda import cube_dynamics, table_friction  # noqa: E402
@@ -34,7 +35,7 @@ def test_the_features_set_the_cube_mass_and_the_table_friction_in_pybullet():
             mass, inertia = cube_dynamics(env.unwrapped)
             assert mass == pytest.approx(values["mass"])
             # a uniform 4 cm cube of that mass: I = m s^2 / 6
-            np.testing.assert_allclose(inertia, [values["mass"] * 0.04 ** 2 / 6] * 3, rtol=1e-6)
+            np.testing.assert_allclose(inertia, [values["mass"] * 0.04**2 / 6] * 3, rtol=1e-6)
             assert table_friction(env.unwrapped) == pytest.approx(values["friction"])
     finally:
         env.close()
@@ -69,5 +70,5 @@ def test_a_seed_replays_whatever_ran_before(env):
         return np.stack([obs] + [env.step(action)[0] for _ in range(3)])
 
     reference = first_steps()
-    run(env, 0, 7, push)               # another task, and a cube left elsewhere
+    run(env, 0, 7, push)  # another task, and a cube left elsewhere
     np.testing.assert_array_equal(first_steps(), reference)

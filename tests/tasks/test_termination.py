@@ -1,4 +1,5 @@
 """Early termination and reward terms as in the reference environments."""
+
 import numpy as np
 import pytest
 
@@ -22,7 +23,7 @@ ZERO = lambda env: np.zeros(env.action_space.shape)  # noqa: E731
 def test_reference_families_run_to_the_step_limit_after_falling(family):
     env = make_task_env(family)
     steps, terminated, truncated = run_episode(env, ZERO)
-    assert not env.unwrapped.is_healthy          # it did fall: gymnasium's default would have ended it
+    assert not env.unwrapped.is_healthy  # it did fall: gymnasium's default would have ended it
     assert (steps, terminated, truncated) == (get_family(family).max_episode_steps, False, True)
 
 
@@ -45,7 +46,7 @@ def test_hopper_control_cost_is_the_reference_one():
     base.reset(seed=0)
     action = np.full(3, 0.5)
     _, _, _, _, info = base.step(action)
-    assert info["reward_ctrl"] == pytest.approx(-0.1 * np.sum(action ** 2))
+    assert info["reward_ctrl"] == pytest.approx(-0.1 * np.sum(action**2))
 
 
 def test_config_refuses_switching_a_family_without_health_check():

@@ -1,4 +1,5 @@
 """Task sets resolved on the driver travel with the run as data; task ids work after `import sami_ray`."""
+
 import subprocess
 import sys
 
@@ -12,8 +13,9 @@ from sami_ray.tasks.tasksets import RUN_TASKS_FILE, freeze_task_sets
 def test_a_run_keeps_its_task_sets_and_its_envs_need_no_task_files(tmp_path, monkeypatch):
     own = tmp_path / "mine"
     own.mkdir()
-    (own / "pendulum.yaml").write_text(yaml.safe_dump(
-        {"family": "Pendulum", "splits": {"train": {"grid": {"mass": [0.7, 1.3]}}}}))
+    (own / "pendulum.yaml").write_text(
+        yaml.safe_dump({"family": "Pendulum", "splits": {"train": {"grid": {"mass": [0.7, 1.3]}}}})
+    )
     monkeypatch.setenv("SAMI_TASKS_DIR", str(own))
     doc = freeze_task_sets("Pendulum", tmp_path)
     assert yaml.safe_load((tmp_path / RUN_TASKS_FILE).read_text()) == doc
@@ -28,8 +30,10 @@ def test_a_run_keeps_its_task_sets_and_its_envs_need_no_task_files(tmp_path, mon
 
 
 def test_import_sami_ray_registers_the_task_ids_in_a_fresh_process():
-    code = ("import gymnasium as gym, sami_ray; gym.make('sami/Pendulum-v0');"
-            "gym.make('sami_ray:sami/HalfCheetah-v0', split='extreme'); print('ok')")
+    code = (
+        "import gymnasium as gym, sami_ray; gym.make('sami/Pendulum-v0');"
+        "gym.make('sami_ray:sami/HalfCheetah-v0', split='extreme'); print('ok')"
+    )
     assert subprocess.run([sys.executable, "-c", code], capture_output=True, text=True).stdout.strip() == "ok"
     fresh = "import gymnasium as gym; gym.make('sami_ray:sami/Pendulum-v0'); print('ok')"
     assert subprocess.run([sys.executable, "-c", fresh], capture_output=True, text=True).stdout.strip() == "ok"

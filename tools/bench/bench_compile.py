@@ -13,6 +13,7 @@ machine would. The first updates' losses are compared with eager's from the same
 changes the order of floating-point operations, not the maths). Writes ``results/bench/compile.json``
 and ``.md``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -78,16 +79,36 @@ def cell(method: str, mode: str, updates: int, data_steps: int) -> dict:
             for _ in range(updates):
                 step()
         rounds.append(1e3 * t.cpu / updates)
-    return {"method": method, "mode": mode, "first_3_updates_s": round(first_s, 2),
-            "ms_per_update_rounds": [round(r, 2) for r in rounds], "ms_per_update": round(statistics.median(rounds), 2),
-            "first_losses": [{k: m[k] for k in CHECKED_LOSSES if k in m} for m in first]}
+    return {
+        "method": method,
+        "mode": mode,
+        "first_3_updates_s": round(first_s, 2),
+        "ms_per_update_rounds": [round(r, 2) for r in rounds],
+        "ms_per_update": round(statistics.median(rounds), 2),
+        "first_losses": [{k: m[k] for k in CHECKED_LOSSES if k in m} for m in first],
+    }
 
 
 def run_cell(method: str, mode: str, cache: Path, updates: int, data_steps: int) -> dict:
     env = {**os.environ, "TORCHINDUCTOR_CACHE_DIR": str(cache)}
-    done = subprocess.run([sys.executable, "-m", "tools.bench.bench_compile", "--cell", method, mode, "--updates",
-                           str(updates), "--data-steps", str(data_steps)], capture_output=True, text=True, env=env,
-                          cwd=ROOT)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "tools.bench.bench_compile",
+            "--cell",
+            method,
+            mode,
+            "--updates",
+            str(updates),
+            "--data-steps",
+            str(data_steps),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=ROOT,
+    )
     if done.returncode != 0:
         return {"method": method, "mode": mode, "error": (done.stderr.strip().splitlines() or ["?"])[-1]}
     return json.loads(done.stdout.strip().splitlines()[-1])
@@ -98,22 +119,28 @@ def max_relative_difference(a: list[dict], b: list[dict]) -> float:
 
 
 def markdown(rows: list[dict], m: dict) -> list[str]:
-    lines = [f"# Compiled learner update ({today()}, {machine_line(m)}, torch {m['torch']})", "",
-             "One torch thread, 8 pre-made batches cycled; each cell a fresh process. *inductor*: the whole update "
-             "compiled; *modules*: each network's forward compiled, the rest eager; *-cpp*: inductor's C++ "
-             "wrapper. *first 3 updates*: wall time, "
-             "the compile included (`cold`: empty inductor cache; `warm`: the cache of the cold cell). "
-             "*ms / update*: thread CPU, median of 3 rounds after 20 warm-up updates. *vs eager*: eager's "
-             "ms over this mode's. *losses*: the largest relative difference of the first 3 updates' losses "
-             "from eager's.", "",
-             "| method | mode | cache | first 3 updates (s) | ms / update | vs eager | losses |",
-             "|---|---|---|---:|---:|---:|---:|"]
+    lines = [
+        f"# Compiled learner update ({today()}, {machine_line(m)}, torch {m['torch']})",
+        "",
+        "One torch thread, 8 pre-made batches cycled; each cell a fresh process. *inductor*: the whole update "
+        "compiled; *modules*: each network's forward compiled, the rest eager; *-cpp*: inductor's C++ "
+        "wrapper. *first 3 updates*: wall time, "
+        "the compile included (`cold`: empty inductor cache; `warm`: the cache of the cold cell). "
+        "*ms / update*: thread CPU, median of 3 rounds after 20 warm-up updates. *vs eager*: eager's "
+        "ms over this mode's. *losses*: the largest relative difference of the first 3 updates' losses "
+        "from eager's.",
+        "",
+        "| method | mode | cache | first 3 updates (s) | ms / update | vs eager | losses |",
+        "|---|---|---|---:|---:|---:|---:|",
+    ]
     for r in rows:
         if "error" in r:
             lines.append(f"| {r['method']} | {r['mode']} | {r.get('cache', '-')} | error: {r['error'][:120]} | | | |")
             continue
-        lines.append(f"| {r['method']} | {r['mode']} | {r['cache']} | {r['first_3_updates_s']} | "
-                     f"{r['ms_per_update']} | {r.get('speedup', '-')} | {r.get('loss_difference', '-')} |")
+        lines.append(
+            f"| {r['method']} | {r['mode']} | {r['cache']} | {r['first_3_updates_s']} | "
+            f"{r['ms_per_update']} | {r.get('speedup', '-')} | {r.get('loss_difference', '-')} |"
+        )
     return lines
 
 
@@ -122,7 +149,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--methods", nargs="+", default=["sac", "tesac", "satesac"])
     p.add_argument("--modes", nargs="+", default=list(MODES), choices=list(MODES))
     p.add_argument("--updates", type=int, default=100, help="updates per timed round (default 100)")
-    p.add_argument("--data-steps", type=int, default=40000, help="random-action env steps in the replay of tesac and satesac (sac always fills bench_configs.SAC_DATA_STEPS)")
+    p.add_argument(
+        "--data-steps",
+        type=int,
+        default=40000,
+        help="random-action env steps in the replay of tesac and satesac (sac always fills bench_configs.SAC_DATA_STEPS)",
+    )
     p.add_argument("--out", type=Path, default=RESULTS / "compile.json")
     p.add_argument("--cell", nargs=2, metavar=("METHOD", "MODE"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
@@ -136,9 +168,13 @@ def main(argv: list[str] | None = None) -> int:
         eager = None
         for mode in args.modes:
             cache = Path(tempfile.mkdtemp(prefix="inductor-cache-"))
-            for label in (("cold",) if mode == "eager" else ("cold", "warm")):
-                r = {**run_cell(method, mode, cache, args.updates, SAC_DATA_STEPS if method == "sac" else args.data_steps),
-                     "cache": label}
+            for label in ("cold",) if mode == "eager" else ("cold", "warm"):
+                r = {
+                    **run_cell(
+                        method, mode, cache, args.updates, SAC_DATA_STEPS if method == "sac" else args.data_steps
+                    ),
+                    "cache": label,
+                }
                 if mode == "eager":
                     eager = r
                 elif eager is not None and "error" not in r and "error" not in eager:

@@ -19,6 +19,7 @@ so overhead_pct = 100 * (1 - median_c(bare_time_c / task_time_c)), which cancels
 
 Writes results/bench/envs.json (list of rows) and results/bench/envs.md.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -38,9 +39,11 @@ from tools.common import RESULTS, machine, machine_line, markdown_table, write_r
 def bare_env(fam) -> gym.Env:
     if fam.base_env_id.startswith("Fetch"):
         import gymnasium_robotics
+
         gym.register_envs(gymnasium_robotics)
-    return gym.make(fam.base_env_id, max_episode_steps=fam.max_episode_steps, disable_env_checker=True,
-                    **fam.env_kwargs)
+    return gym.make(
+        fam.base_env_id, max_episode_steps=fam.max_episode_steps, disable_env_checker=True, **fam.env_kwargs
+    )
 
 
 class Runner:
@@ -66,8 +69,11 @@ class Runner:
 def bench_family(name: str, steps: int, chunks: int, seed: int, default_file: Path) -> dict:
     fam = T.get_family(name)
     default_file.write_text(f"family: {name}\nsplits:\n  default:\n    tasks: [{{}}]\n")
-    envs = {"bare": bare_env(fam), "task": gym.make(env_id(name), split="default", task_file=str(default_file)),
-            "train": gym.make(env_id(name), split="train")}
+    envs = {
+        "bare": bare_env(fam),
+        "task": gym.make(env_id(name), split="default", task_file=str(default_file)),
+        "train": gym.make(env_id(name), split="train"),
+    }
     rng = np.random.default_rng(seed)
     space = envs["task"].action_space
     actions = rng.uniform(space.low, space.high, size=(steps, space.shape[0])).astype(space.dtype)
@@ -78,38 +84,56 @@ def bench_family(name: str, steps: int, chunks: int, seed: int, default_file: Pa
     times = {k: [] for k in envs}
     keys = list(envs)
     for c in range(chunks):
-        for k in (keys if c % 2 == 0 else keys[::-1]):
+        for k in keys if c % 2 == 0 else keys[::-1]:
             times[k].append(runners[k].run(per))
     for env in envs.values():
         env.close()
     rate = {k: per / min(v) for k, v in times.items()}
     mean = {k: per * chunks / sum(v) for k, v in times.items()}
     paired = float(np.median(np.asarray(times["bare"]) / np.asarray(times["task"])))
-    return {"system": "sami-ray", "env": env_id(name), "bare_env": fam.base_env_id,
-            "steps": per * chunks, "bare_steps_per_s": round(rate["bare"], 1),
-            "task_steps_per_s": round(rate["task"], 1),
-            "overhead_pct": round(100.0 * (1.0 - paired), 2),
-            "train_steps_per_s": round(rate["train"], 1),
-            "bare_mean_steps_per_s": round(mean["bare"], 1), "task_mean_steps_per_s": round(mean["task"], 1),
-            "train_mean_steps_per_s": round(mean["train"], 1)}
+    return {
+        "system": "sami-ray",
+        "env": env_id(name),
+        "bare_env": fam.base_env_id,
+        "steps": per * chunks,
+        "bare_steps_per_s": round(rate["bare"], 1),
+        "task_steps_per_s": round(rate["task"], 1),
+        "overhead_pct": round(100.0 * (1.0 - paired), 2),
+        "train_steps_per_s": round(rate["train"], 1),
+        "bare_mean_steps_per_s": round(mean["bare"], 1),
+        "task_mean_steps_per_s": round(mean["task"], 1),
+        "train_mean_steps_per_s": round(mean["train"], 1),
+    }
 
 
 def report(rows: list[dict], args: argparse.Namespace) -> list[str]:
     m, date = rows[0]["machine"], rows[0]["date"]
     table = markdown_table(
-        ["env", "bare env", "bare steps/s", "task steps/s", "overhead %", "train split steps/s"], "llllll",
-        [[r["env"], r["bare_env"], f"{r['bare_steps_per_s']:.0f} ({r['bare_mean_steps_per_s']:.0f})",
-          f"{r['task_steps_per_s']:.0f} ({r['task_mean_steps_per_s']:.0f})", f"{r['overhead_pct']:.1f}",
-          f"{r['train_steps_per_s']:.0f} ({r['train_mean_steps_per_s']:.0f})"] for r in rows])
-    return [f"# Task env step rate vs bare gymnasium env ({date})", "",
-            f"Machine: {machine_line(m)}; Python {m['python']}, gymnasium {m['gymnasium']}, "
-            f"mujoco {m['mujoco']}.",
-            f"{args.steps} random-action steps per env and system (seed {args.seed}), timed in "
-            f"{args.chunks} alternating chunks of process CPU time; rates are the best chunk, means in "
-            f"brackets; overhead = 1 - median of the paired per-chunk time ratios.",
-            "task = the task env at default feature values (same physics as bare: overhead is the "
-            "wrapper's cost); train = the task env on its train split (physics differ: not an overhead).",
-            ""] + table
+        ["env", "bare env", "bare steps/s", "task steps/s", "overhead %", "train split steps/s"],
+        "llllll",
+        [
+            [
+                r["env"],
+                r["bare_env"],
+                f"{r['bare_steps_per_s']:.0f} ({r['bare_mean_steps_per_s']:.0f})",
+                f"{r['task_steps_per_s']:.0f} ({r['task_mean_steps_per_s']:.0f})",
+                f"{r['overhead_pct']:.1f}",
+                f"{r['train_steps_per_s']:.0f} ({r['train_mean_steps_per_s']:.0f})",
+            ]
+            for r in rows
+        ],
+    )
+    return [
+        f"# Task env step rate vs bare gymnasium env ({date})",
+        "",
+        f"Machine: {machine_line(m)}; Python {m['python']}, gymnasium {m['gymnasium']}, mujoco {m['mujoco']}.",
+        f"{args.steps} random-action steps per env and system (seed {args.seed}), timed in "
+        f"{args.chunks} alternating chunks of process CPU time; rates are the best chunk, means in "
+        f"brackets; overhead = 1 - median of the paired per-chunk time ratios.",
+        "task = the task env at default feature values (same physics as bare: overhead is the "
+        "wrapper's cost); train = the task env on its train split (physics differ: not an overhead).",
+        "",
+    ] + table
 
 
 def main(argv=None) -> list[dict]:
@@ -121,6 +145,7 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--out", default=str(RESULTS))
     args = ap.parse_args(argv)
     import mujoco
+
     info = {**machine(), "gymnasium": gym.__version__, "mujoco": mujoco.__version__}
     date = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
     rows = []
@@ -129,8 +154,11 @@ def main(argv=None) -> list[dict]:
         row = bench_family(name, args.steps, args.chunks, args.seed, tmp)
         row.update(machine=info, date=date)
         rows.append(row)
-        print(f"{row['env']:32s} bare {row['bare_steps_per_s']:9.1f}/s  task {row['task_steps_per_s']:9.1f}/s"
-              f"  overhead {row['overhead_pct']:6.2f}%  train split {row['train_steps_per_s']:9.1f}/s", flush=True)
+        print(
+            f"{row['env']:32s} bare {row['bare_steps_per_s']:9.1f}/s  task {row['task_steps_per_s']:9.1f}/s"
+            f"  overhead {row['overhead_pct']:6.2f}%  train split {row['train_steps_per_s']:9.1f}/s",
+            flush=True,
+        )
     write_results(Path(args.out) / "envs.json", rows, report(rows, args))
     return rows
 

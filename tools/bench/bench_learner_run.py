@@ -11,6 +11,7 @@ against each event's wall time), the share of the learner's reports that carried
 (SaTESAC skips the term while no task holds two trajectories), and the replay's size. Writes
 ``results/bench/learner_run.json`` and ``.md`` with SaTESAC/TESAC per bin and over the whole run.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -32,8 +33,16 @@ BINS = 10
 def small_budget_config(method: str, steps: int, root: Path):
     exp = yaml.safe_load(SMALL.read_text())
     (preset,) = exp["grid"]["preset"]
-    fixed = {**exp["set"], "algo.total_env_steps": steps, "algo.method": method, "algo.seed": 100,
-             "log.root": str(root), "log.name": method, "log.progress": False, "env.eval_splits": []}
+    fixed = {
+        **exp["set"],
+        "algo.total_env_steps": steps,
+        "algo.method": method,
+        "algo.seed": 100,
+        "log.root": str(root),
+        "log.name": method,
+        "log.progress": False,
+        "env.eval_splits": [],
+    }
     return load_config(None, [f"{k}={json.dumps(v)}" for k, v in fixed.items()], preset=preset)
 
 
@@ -48,8 +57,9 @@ def _scalars(tb: Path, tag: str) -> list:
 def bins(run_dir: Path, steps: int) -> list[dict]:
     """Per bin of env steps: updates/s of wall time, the contrastive share of learner reports, replay size."""
     tb = run_dir / "tb"
-    updates, critic, contrast = (_scalars(tb, t) for t in (M.UPDATES, M.LOSS.format(name="critic"),
-                                                          M.LOSS.format(name="contrastive")))
+    updates, critic, contrast = (
+        _scalars(tb, t) for t in (M.UPDATES, M.LOSS.format(name="critic"), M.LOSS.format(name="contrastive"))
+    )
     replay = _scalars(tb, M.REPLAY_SIZE)
     out = []
     for b in range(BINS):
@@ -61,9 +71,16 @@ def bins(run_dir: Path, steps: int) -> list[dict]:
         reports = sum(low <= e.step < high for e in critic)
         with_contrast = sum(low <= e.step < high for e in contrast)
         sizes = [e.value for e in replay if low <= e.step < high]
-        out.append({"from_env_steps": int(low), "to_env_steps": int(high), "updates_per_s": rate,
-                    "learner_reports": reports, "contrastive_share": with_contrast / reports if reports else None,
-                    "replay_trajectories": sizes[-1] if sizes else None})
+        out.append(
+            {
+                "from_env_steps": int(low),
+                "to_env_steps": int(high),
+                "updates_per_s": rate,
+                "learner_reports": reports,
+                "contrastive_share": with_contrast / reports if reports else None,
+                "replay_trajectories": sizes[-1] if sizes else None,
+            }
+        )
     return out
 
 
@@ -78,30 +95,57 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         for method in ("tesac", "satesac"):
             summary = run(small_budget_config(method, args.steps, Path(tmp)), eval_episodes=0)
-            runs[method] = {"summary_rates": summary["rates"], "steady": summary.get("steady"),
-                            "wall_s": summary.get("wall_s"), "bins": bins(Path(tmp) / method, args.steps)}
+            runs[method] = {
+                "summary_rates": summary["rates"],
+                "steady": summary.get("steady"),
+                "wall_s": summary.get("wall_s"),
+                "bins": bins(Path(tmp) / method, args.steps),
+            }
             print(json.dumps({method: runs[method]["steady"]}), flush=True)
     rows = []
     for tesac, satesac in zip(runs["tesac"]["bins"], runs["satesac"]["bins"]):
-        ratio = (satesac["updates_per_s"] / tesac["updates_per_s"]
-                 if satesac["updates_per_s"] and tesac["updates_per_s"] else None)
-        rows.append([f"{tesac['from_env_steps']:,}-{tesac['to_env_steps']:,}",
-                     _fmt(tesac["updates_per_s"]), _fmt(satesac["updates_per_s"]), _fmt(ratio, 3),
-                     _fmt(satesac["contrastive_share"], 2), _fmt(satesac["replay_trajectories"], 0)])
+        ratio = (
+            satesac["updates_per_s"] / tesac["updates_per_s"]
+            if satesac["updates_per_s"] and tesac["updates_per_s"]
+            else None
+        )
+        rows.append(
+            [
+                f"{tesac['from_env_steps']:,}-{tesac['to_env_steps']:,}",
+                _fmt(tesac["updates_per_s"]),
+                _fmt(satesac["updates_per_s"]),
+                _fmt(ratio, 3),
+                _fmt(satesac["contrastive_share"], 2),
+                _fmt(satesac["replay_trajectories"], 0),
+            ]
+        )
     steady = {m: (runs[m]["steady"] or {}).get("updates_per_s") for m in runs}
     whole = steady["satesac"] / steady["tesac"] if steady["satesac"] and steady["tesac"] else None
     m = machine()
-    lines = [f"# SaTESAC against TESAC over whole runs ({machine_line(m)}, torch {m['torch']}, {today()})", "",
-             f"`python -m tools.bench.bench_learner_run --steps {args.steps}`: the small budget's trial config "
-             "(Crippled HalfCheetah, `-cpu` preset, 16 updates every 128 env steps, one learner thread), TESAC "
-             "then SaTESAC, seed 100, one at a time on the local Ray runtime. Updates per second of wall time "
-             "per bin of env steps, from each run's TensorBoard log.", "",
-             f"Steady state over the whole run: TESAC {_fmt(steady['tesac'])}, SaTESAC {_fmt(steady['satesac'])} "
-             f"updates/s, ratio **{_fmt(whole, 3)}**.", ""] + markdown_table(
-        ["env steps", "TESAC updates/s", "SaTESAC updates/s", "SaTESAC / TESAC", "SaTESAC reports with NCE",
-         "replay trajectories"], "lrrrrr", rows)
-    write_results(args.out, {"machine": m, "date": today(), "steps": args.steps, "runs": runs, "ratio": whole},
-                  lines)
+    lines = [
+        f"# SaTESAC against TESAC over whole runs ({machine_line(m)}, torch {m['torch']}, {today()})",
+        "",
+        f"`python -m tools.bench.bench_learner_run --steps {args.steps}`: the small budget's trial config "
+        "(Crippled HalfCheetah, `-cpu` preset, 16 updates every 128 env steps, one learner thread), TESAC "
+        "then SaTESAC, seed 100, one at a time on the local Ray runtime. Updates per second of wall time "
+        "per bin of env steps, from each run's TensorBoard log.",
+        "",
+        f"Steady state over the whole run: TESAC {_fmt(steady['tesac'])}, SaTESAC {_fmt(steady['satesac'])} "
+        f"updates/s, ratio **{_fmt(whole, 3)}**.",
+        "",
+    ] + markdown_table(
+        [
+            "env steps",
+            "TESAC updates/s",
+            "SaTESAC updates/s",
+            "SaTESAC / TESAC",
+            "SaTESAC reports with NCE",
+            "replay trajectories",
+        ],
+        "lrrrrr",
+        rows,
+    )
+    write_results(args.out, {"machine": m, "date": today(), "steps": args.steps, "runs": runs, "ratio": whole}, lines)
     print(f"wrote {args.out} and {args.out.with_suffix('.md')}")
     return 0
 

@@ -63,8 +63,7 @@ def _load_note(load0: tuple[float, float, float]) -> str:
     return f"loadavg1 {load0[0]:.2f}->{load1[0]:.2f} on {os.cpu_count()} cpus"
 
 
-def _row(system: str, schedule: str, env_steps: int, updates: int, seconds: float,
-         notes: str) -> dict[str, Any]:
+def _row(system: str, schedule: str, env_steps: int, updates: int, seconds: float, notes: str) -> dict[str, Any]:
     return {
         "system": system,
         "schedule": schedule,
@@ -80,9 +79,9 @@ def _row(system: str, schedule: str, env_steps: int, updates: int, seconds: floa
 # --------------------------------------------------------------------------- SB3
 
 
-def bench_sb3(schedule: str = "utd1", steps: int | None = None,
-              learning_starts: int = 1000, threads: int = 2,
-              seed: int = 0) -> dict[str, Any]:
+def bench_sb3(
+    schedule: str = "utd1", steps: int | None = None, learning_starts: int = 1000, threads: int = 2, seed: int = 0
+) -> dict[str, Any]:
     """Stable-Baselines3 SAC throughput after ``learning_starts``.
 
     ``steps`` env steps are timed (default 2000 for utd1, 8192 for reference;
@@ -129,11 +128,13 @@ def bench_sb3(schedule: str = "utd1", steps: int | None = None,
     env_steps = model.num_timesteps - n0
     updates = model._n_updates - u0
     env.close()
-    notes = (f"stable-baselines3 {sb3_version}, torch {torch.__version__}, "
-             f"threads {threads}, learning_starts {learning_starts}, "
-             f"train_freq {every} gradient_steps {grads}, net_arch {HIDDEN}, "
-             f"batch {BATCH_SIZE}, gamma {GAMMA}; timed learn() call after warm-up; "
-             f"{_load_note(load0)}")
+    notes = (
+        f"stable-baselines3 {sb3_version}, torch {torch.__version__}, "
+        f"threads {threads}, learning_starts {learning_starts}, "
+        f"train_freq {every} gradient_steps {grads}, net_arch {HIDDEN}, "
+        f"batch {BATCH_SIZE}, gamma {GAMMA}; timed learn() call after warm-up; "
+        f"{_load_note(load0)}"
+    )
     return _row("sb3-sac", schedule, env_steps, updates, seconds, notes)
 
 
@@ -199,12 +200,10 @@ def _rllib_counters(result: dict) -> tuple[int, int]:
         NUM_ENV_STEPS_TRAINED_LIFETIME,
     )
 
-    sampled = _nested_get(result, ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME,
-                          default=None)
+    sampled = _nested_get(result, ENV_RUNNER_RESULTS, NUM_ENV_STEPS_SAMPLED_LIFETIME, default=None)
     if sampled is None:
         sampled = result.get(NUM_ENV_STEPS_SAMPLED_LIFETIME, 0)
-    trained = _nested_get(result, LEARNER_RESULTS, ALL_MODULES,
-                          NUM_ENV_STEPS_TRAINED_LIFETIME, default=None)
+    trained = _nested_get(result, LEARNER_RESULTS, ALL_MODULES, NUM_ENV_STEPS_TRAINED_LIFETIME, default=None)
     if trained is None:
         trained = result.get(NUM_ENV_STEPS_TRAINED_LIFETIME, 0)
     # Each learner update consumes exactly one train batch of BATCH_SIZE rows.
@@ -236,12 +235,10 @@ def _rllib_config(schedule: str, learning_starts: int, q_net: str, seed: int):
 
     config = (
         SACConfig()
-        .api_stack(enable_rl_module_and_learner=True,
-                   enable_env_runner_and_connector_v2=True)
+        .api_stack(enable_rl_module_and_learner=True, enable_env_runner_and_connector_v2=True)
         .environment(ENV_ID)
         .framework("torch")
-        .env_runners(num_env_runners=0, num_envs_per_env_runner=1,
-                     rollout_fragment_length=every)
+        .env_runners(num_env_runners=0, num_envs_per_env_runner=1, rollout_fragment_length=every)
         .learners(num_learners=0)
         .rl_module(model_config=model_config, rl_module_spec=RLModuleSpec(**spec_kwargs))
         .training(
@@ -274,10 +271,15 @@ def _count_params(module) -> dict[str, int]:
     return out
 
 
-def bench_rllib(schedule: str = "utd1", steps: int | None = None,
-                learning_starts: int = 1000, threads: int = 2,
-                q_net: str = "concat", seed: int = 0,
-                max_seconds: float | None = None) -> dict[str, Any]:
+def bench_rllib(
+    schedule: str = "utd1",
+    steps: int | None = None,
+    learning_starts: int = 1000,
+    threads: int = 2,
+    q_net: str = "concat",
+    seed: int = 0,
+    max_seconds: float | None = None,
+) -> dict[str, Any]:
     """RLlib SAC (new API stack) throughput after ``learning_starts``.
 
     Single process: ``num_env_runners=0`` (local env runner) and
@@ -301,8 +303,7 @@ def bench_rllib(schedule: str = "utd1", steps: int | None = None,
     torch.set_num_threads(threads)
     started_here = False
     if not ray.is_initialized():
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
-                 configure_logging=False)
+        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False, configure_logging=False)
         started_here = True
     algo = None
     try:
@@ -363,10 +364,8 @@ def main() -> None:
     p.add_argument("--systems", default="sb3,rllib")
     p.add_argument("--schedules", default="utd1,reference")
     p.add_argument("--learning-starts", type=int, default=256)
-    p.add_argument("--sb3-steps", type=int, nargs=2, default=[200, 1024],
-                   metavar=("UTD1", "REFERENCE"))
-    p.add_argument("--rllib-steps", type=int, nargs=2, default=[100, 256],
-                   metavar=("UTD1", "REFERENCE"))
+    p.add_argument("--sb3-steps", type=int, nargs=2, default=[200, 1024], metavar=("UTD1", "REFERENCE"))
+    p.add_argument("--rllib-steps", type=int, nargs=2, default=[100, 256], metavar=("UTD1", "REFERENCE"))
     p.add_argument("--threads", type=int, default=_DEFAULT_THREADS)
     args = p.parse_args()
 
@@ -377,11 +376,9 @@ def main() -> None:
         for schedule in args.schedules.split(","):
             i = 0 if schedule == "utd1" else 1
             if system == "sb3":
-                row = bench_sb3(schedule, args.sb3_steps[i], args.learning_starts,
-                                threads=args.threads)
+                row = bench_sb3(schedule, args.sb3_steps[i], args.learning_starts, threads=args.threads)
             elif system == "rllib":
-                row = bench_rllib(schedule, args.rllib_steps[i], args.learning_starts,
-                                  threads=args.threads)
+                row = bench_rllib(schedule, args.rllib_steps[i], args.learning_starts, threads=args.threads)
             else:
                 raise SystemExit(f"unknown system {system}")
             print(json.dumps(row), flush=True)

@@ -7,6 +7,7 @@ together, with the same configs. Rounds are interleaved (hand, sweep, hand, swee
 Writes results/bench/sweep.json and results/bench/sweep.md. Wall time counts from the command's start
 to its exit (Ray's start and shutdown included), as a user sees it.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -39,9 +40,26 @@ def _env() -> dict:
 
 def sweep_once(root: Path, steps: int) -> float:
     t0 = time.perf_counter()
-    subprocess.run(_cli("sweep", "--config", str(BASE), "--grid", str(GRID), "--name", "bench",
-                        "--set", f"algo.total_env_steps={steps}", "--set", f"log.root={root}"),
-                   env=_env(), cwd=ROOT, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    subprocess.run(
+        _cli(
+            "sweep",
+            "--config",
+            str(BASE),
+            "--grid",
+            str(GRID),
+            "--name",
+            "bench",
+            "--set",
+            f"algo.total_env_steps={steps}",
+            "--set",
+            f"log.root={root}",
+        ),
+        env=_env(),
+        cwd=ROOT,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     return time.perf_counter() - t0
 
 
@@ -56,8 +74,9 @@ def by_hand_once(root: Path, steps: int) -> float:
         args = _cli("train", "--config", str(BASE), "--eval-episodes", str(grid.get("eval_episodes", 1)))
         for s in sets:
             args += ["--set", s]
-        procs.append(subprocess.Popen(args, env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL,
-                                      stderr=subprocess.PIPE, text=True))
+        procs.append(
+            subprocess.Popen(args, env=_env(), cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        )
     for proc in procs:
         err = proc.communicate()[1]
         if proc.returncode != 0:
@@ -85,10 +104,20 @@ def main() -> None:
             sweep.append(sweep_once(Path(tmp) / f"sweep{r}", args.steps))
             print(f"round {r}: by hand {hand[-1]:.1f} s, sweep {sweep[-1]:.1f} s", flush=True)
     h, s = statistics.median(hand), statistics.median(sweep)
-    result = {"runs": 2, "env_steps_per_run": args.steps, "grid": str(GRID.relative_to(ROOT)),
-              "by_hand_wall_s": hand, "sweep_wall_s": sweep, "median_by_hand_s": h, "median_sweep_s": s,
-              "overhead_pct": 100 * (s - h) / h, "cpus": os.cpu_count(), "cpu_flags": cpu_flags(),
-              "machine": platform.processor() or platform.machine(), "time": time.strftime("%Y-%m-%d %H:%M")}
+    result = {
+        "runs": 2,
+        "env_steps_per_run": args.steps,
+        "grid": str(GRID.relative_to(ROOT)),
+        "by_hand_wall_s": hand,
+        "sweep_wall_s": sweep,
+        "median_by_hand_s": h,
+        "median_sweep_s": s,
+        "overhead_pct": 100 * (s - h) / h,
+        "cpus": os.cpu_count(),
+        "cpu_flags": cpu_flags(),
+        "machine": platform.processor() or platform.machine(),
+        "time": time.strftime("%Y-%m-%d %H:%M"),
+    }
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / "sweep.json").write_text(json.dumps(result, indent=1))
     (OUT / "sweep.md").write_text(
@@ -106,7 +135,8 @@ def main() -> None:
         f"checkpoint and report every 200 steps) measured +33 % earlier in the same session (with more "
         f"load from other processes on the machine, so part of that gap may be noise). On 2 shared cores "
         f"rounds differ by up to "
-        f"±25 %; compare medians of interleaved rounds only.\n")
+        f"±25 %; compare medians of interleaved rounds only.\n"
+    )
     print(json.dumps(result, indent=1))
 
 

@@ -33,6 +33,7 @@ Run it from the repository root, as a module:
     python -m tools.bench.bench_throughput --quick          # a smoke test of the tool (~4 min)
     python -m tools.bench.bench_throughput --systems bare-env,bare-update --quick
 """
+
 from __future__ import annotations
 
 import argparse
@@ -69,13 +70,17 @@ from tools.bench.throughput_report import write  # noqa: E402
 from tools.common import ROOT, Timer, emit, guarded, machine, start_ray, today  # noqa: E402
 
 
-def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None,
-        **extra) -> dict:
-    return {"system": system, "schedule": schedule,
-            "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 3),
-            "updates_per_s": None if updates_per_s is None else round(updates_per_s, 3),
-            "machine": machine(), "date": today(),
-            "loadavg1": round(os.getloadavg()[0], 2), **extra}
+def row(system: str, schedule: str, env_steps_per_s: float | None, updates_per_s: float | None, **extra) -> dict:
+    return {
+        "system": system,
+        "schedule": schedule,
+        "env_steps_per_s": None if env_steps_per_s is None else round(env_steps_per_s, 3),
+        "updates_per_s": None if updates_per_s is None else round(updates_per_s, 3),
+        "machine": machine(),
+        "date": today(),
+        "loadavg1": round(os.getloadavg()[0], 2),
+        **extra,
+    }
 
 
 # ---- the limits of this machine -------------------------------------------------------------------
@@ -101,9 +106,16 @@ def bench_rollout_worker(steps: int, method: str = "satesac", envs: int = 4) -> 
     loop.collect(envs * 50)
     with Timer() as t:
         loop.collect(steps)
-    return row("rollout-worker", "-", steps / t.wall, None, method=method, envs=envs,
-               cpu_steps_per_s=round(steps / t.cpu, 1),
-               notes=f"{envs} HalfCheetah task envs, one batched encoder+actor call per step, 1 thread")
+    return row(
+        "rollout-worker",
+        "-",
+        steps / t.wall,
+        None,
+        method=method,
+        envs=envs,
+        cpu_steps_per_s=round(steps / t.cpu, 1),
+        notes=f"{envs} HalfCheetah task envs, one batched encoder+actor call per step, 1 thread",
+    )
 
 
 def _eval_setup(family: str, width: int):
@@ -131,9 +143,15 @@ def bench_bare_vector_env(family: str, width: int, steps: int) -> dict:
                 _, _, term, trunc, _ = env.step(a)
                 if term or trunc:
                     env.reset()
-    return row("bare-vector-env", family, rounds * width / t.wall, None, envs=width,
-               cpu_steps_per_s=round(rounds * width / t.cpu, 1),
-               notes=f"{width} {family} task envs (the evaluation's wrappers), random actions, one process")
+    return row(
+        "bare-vector-env",
+        family,
+        rounds * width / t.wall,
+        None,
+        envs=width,
+        cpu_steps_per_s=round(rounds * width / t.cpu, 1),
+        notes=f"{width} {family} task envs (the evaluation's wrappers), random actions, one process",
+    )
 
 
 def bench_evaluation(family: str, width: int, episodes: int) -> dict:
@@ -145,10 +163,17 @@ def bench_evaluation(family: str, width: int, episodes: int) -> dict:
     with Timer() as t:
         results = run_lockstep(policy, envs, jobs)
     steps = sum(r.length for r in results)
-    return row("evaluation", family, steps / t.wall, None, method="satesac", envs=width,
-               cpu_steps_per_s=round(steps / t.cpu, 1), episodes=len(results),
-               notes=f"{len(results)} {family} episodes, {width} in lockstep, SaTESAC -cpu policy (untrained), "
-                     f"1 thread")
+    return row(
+        "evaluation",
+        family,
+        steps / t.wall,
+        None,
+        method="satesac",
+        envs=width,
+        cpu_steps_per_s=round(steps / t.cpu, 1),
+        episodes=len(results),
+        notes=f"{len(results)} {family} episodes, {width} in lockstep, SaTESAC -cpu policy (untrained), 1 thread",
+    )
 
 
 def _random_trajectories(cfg: Config, steps: int, device: str = "cpu") -> tuple[list, Learner]:
@@ -158,8 +183,9 @@ def _random_trajectories(cfg: Config, steps: int, device: str = "cpu") -> tuple[
     return trajs, learner
 
 
-def _premade_batches(cfg: Config, data_steps: int, count: int, device: str = "cpu"
-                     ) -> tuple[Learner, list, list[LearnerBatch], list[LearnerBatch]]:
+def _premade_batches(
+    cfg: Config, data_steps: int, count: int, device: str = "cpu"
+) -> tuple[Learner, list, list[LearnerBatch], list[LearnerBatch]]:
     """A learner on ``device``, random-action trajectories, ``count`` replay batches of them (numpy) and
     those batches as tensors there."""
     trajs, learner = _random_trajectories(cfg, data_steps, device)
@@ -172,8 +198,9 @@ def _premade_batches(cfg: Config, data_steps: int, count: int, device: str = "cp
     return learner, trajs, batches, [learner.to_device(b) for b in batches]
 
 
-def _premade_batch(cfg: Config, data_steps: int, device: str = "cpu"
-                   ) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
+def _premade_batch(
+    cfg: Config, data_steps: int, device: str = "cpu"
+) -> tuple[Learner, list, LearnerBatch, LearnerBatch]:
     """A learner on ``device``, random-action trajectories, one replay batch of them (numpy) and that
     batch as tensors there."""
     learner, trajs, (b,), (pre,) = _premade_batches(cfg, data_steps, 1, device)
@@ -197,9 +224,18 @@ def bench_bare_update(method: str, updates: int, threads: int, data_steps: int, 
     with Timer() as t:
         for _ in range(updates):
             learner.update(pre)
-    return row("bare-update", shape, None, updates / t.wall, method=method, threads=threads, precision=precision,
-               cpu_ms_per_update=round(1e3 * t.cpu / updates, 2), **_batch_note(b),
-               notes="Learner.update on one pre-made batch of tensors, no sampling")
+    return row(
+        "bare-update",
+        shape,
+        None,
+        updates / t.wall,
+        method=method,
+        threads=threads,
+        precision=precision,
+        cpu_ms_per_update=round(1e3 * t.cpu / updates, 2),
+        **_batch_note(b),
+        notes="Learner.update on one pre-made batch of tensors, no sampling",
+    )
 
 
 def _learner_actor(cfg: Config, trajs: list, threads: int, warmup: int) -> tuple:
@@ -216,8 +252,10 @@ def _learner_actor(cfg: Config, trajs: list, threads: int, warmup: int) -> tuple
     return actor, replay_actor
 
 
-LEARNER_ACTOR_NOTE = (f"LearnerActor.train pulling every batch from the ReplayActor, "
-                      f"{PREFETCH_BATCHES} batches per round trip, the next ones requested at once")
+LEARNER_ACTOR_NOTE = (
+    f"LearnerActor.train pulling every batch from the ReplayActor, "
+    f"{PREFETCH_BATCHES} batches per round trip, the next ones requested at once"
+)
 
 
 def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int, precision: str = "fp32") -> dict:
@@ -230,8 +268,16 @@ def bench_learner_actor(method: str, updates: int, threads: int, data_steps: int
         ray.get(actor.train.remote(updates))
     for a in (actor, replay_actor):
         ray.kill(a)
-    return row("learner-actor", shape, None, updates / t.wall, method=method, threads=threads, precision=precision,
-               notes=LEARNER_ACTOR_NOTE)
+    return row(
+        "learner-actor",
+        shape,
+        None,
+        updates / t.wall,
+        method=method,
+        threads=threads,
+        precision=precision,
+        notes=LEARNER_ACTOR_NOTE,
+    )
 
 
 def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int, rounds: int = 3) -> list[dict]:
@@ -258,32 +304,66 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
     for a in (actor, replay_actor):
         ray.kill(a)
     mean = lambda v: sum(v) / len(v)  # noqa: E731
-    return [row("bare-update", shape, None, mean(bare), method=method, threads=threads,
-                cpu_ms_per_update=round(mean(cpu), 2), rounds=[round(x, 2) for x in bare], **_batch_note(b),
-                notes="Learner.update on one pre-made batch of tensors, no sampling; interleaved with "
-                      "learner-actor"),
-            row("learner-actor", shape, None, mean(remote), method=method, threads=threads,
-                rounds=[round(x, 2) for x in remote],
-                notes=LEARNER_ACTOR_NOTE + "; interleaved with bare-update")]
+    return [
+        row(
+            "bare-update",
+            shape,
+            None,
+            mean(bare),
+            method=method,
+            threads=threads,
+            cpu_ms_per_update=round(mean(cpu), 2),
+            rounds=[round(x, 2) for x in bare],
+            **_batch_note(b),
+            notes="Learner.update on one pre-made batch of tensors, no sampling; interleaved with learner-actor",
+        ),
+        row(
+            "learner-actor",
+            shape,
+            None,
+            mean(remote),
+            method=method,
+            threads=threads,
+            rounds=[round(x, 2) for x in remote],
+            notes=LEARNER_ACTOR_NOTE + "; interleaved with bare-update",
+        ),
+    ]
 
 
 # ---- the whole system ---------------------------------------------------------------------------
-def bench_system(method: str, schedule: str, measured_steps: int, learning_starts: int,
-                 learner_threads: int, precision: str = "fp32") -> dict:
+def bench_system(
+    method: str, schedule: str, measured_steps: int, learning_starts: int, learner_threads: int, precision: str = "fp32"
+) -> dict:
     from sami_ray.runtime.driver import run
 
     with tempfile.TemporaryDirectory() as tmp:
-        cfg = config(method, schedule, [f"algo.learning_starts={learning_starts}",
-                                        f"algo.total_env_steps={learning_starts + measured_steps}",
-                                        f"runtime.learner_threads={learner_threads}",
-                                        f"log.root={tmp}", "log.name=bench", "env.eval_splits=[]"],
-                     precision)
+        cfg = config(
+            method,
+            schedule,
+            [
+                f"algo.learning_starts={learning_starts}",
+                f"algo.total_env_steps={learning_starts + measured_steps}",
+                f"runtime.learner_threads={learner_threads}",
+                f"log.root={tmp}",
+                "log.name=bench",
+                "env.eval_splits=[]",
+            ],
+            precision,
+        )
         summary = run(cfg, eval_episodes=0)
     steady = summary["steady"]
-    return row(f"sami-ray-{method}", schedule, steady["env_steps_per_s"], steady["updates_per_s"],
-               env_steps=steady["env_steps"], updates=steady["updates"], seconds=round(steady["seconds"], 1),
-               learner_threads=learner_threads, precision=precision,
-               notes="driver + 1 rollout worker (4 envs) + replay + learner actors, after learning starts")
+    return row(
+        f"sami-ray-{method}",
+        schedule,
+        steady["env_steps_per_s"],
+        steady["updates_per_s"],
+        env_steps=steady["env_steps"],
+        updates=steady["updates"],
+        seconds=round(steady["seconds"], 1),
+        learner_threads=learner_threads,
+        precision=precision,
+        notes="driver + 1 rollout worker (4 envs) + replay + learner actors, after learning starts",
+    )
 
 
 def bench_peer(name: str, schedule: str, steps: int, learning_starts: int, threads: int) -> dict:
@@ -295,8 +375,17 @@ def bench_peer(name: str, schedule: str, steps: int, learning_starts: int, threa
     torch.set_flush_denormal(False)
     r = fn(schedule, steps, learning_starts, threads=threads)
     torch.set_num_threads(threads)
-    return row(name, schedule, r["env_steps_per_s"], r["updates_per_s"], env_steps=r["env_steps"],
-               updates=r["updates"], seconds=round(r["seconds"], 1), threads=threads, notes=r["notes"])
+    return row(
+        name,
+        schedule,
+        r["env_steps_per_s"],
+        r["updates_per_s"],
+        env_steps=r["env_steps"],
+        updates=r["updates"],
+        seconds=round(r["seconds"], 1),
+        threads=threads,
+        notes=r["notes"],
+    )
 
 
 def mean_rows(rows: list[dict]) -> dict:
@@ -306,8 +395,9 @@ def mean_rows(rows: list[dict]) -> dict:
         vals = [r[k] for r in rows if r.get(k) is not None]
         if vals or k in out:
             out[k] = round(sum(vals) / len(vals), 3) if vals else None
-    out["repeats"] = [{k: r.get(k) for k in ("env_steps_per_s", "updates_per_s", "cpu_steps_per_s", "loadavg1")}
-                      for r in rows]
+    out["repeats"] = [
+        {k: r.get(k) for k in ("env_steps_per_s", "updates_per_s", "cpu_steps_per_s", "loadavg1")} for r in rows
+    ]
     return out
 
 
@@ -334,7 +424,10 @@ class Bench:
         manip = method != "sac"
         n = (2 if manip else 20) if self.quick else (3 if manip else 300)
         threads = self.manipulation_threads if manip else self.threads
-        return [(n, threads, MANIPULATION_DATA_STEPS if manip else SAC_DATA_STEPS, p) for p in (self.precisions if manip else ["fp32"])]
+        return [
+            (n, threads, MANIPULATION_DATA_STEPS if manip else SAC_DATA_STEPS, p)
+            for p in (self.precisions if manip else ["fp32"])
+        ]
 
     def system_steps(self, schedule: str) -> int:
         """Measured env steps of a whole-system row on a HalfCheetah schedule."""
@@ -358,7 +451,8 @@ def phase_sampling(b: Bench) -> None:
         if b.wants("rollout-worker"):
             for envs in (4, 8, 16):  # the default 4 envs per worker; more amortise each policy call
                 sampling.setdefault(envs, []).extend(
-                    guarded(bench_rollout_worker, (100 if b.quick else 3000) * envs, "satesac", envs))
+                    guarded(bench_rollout_worker, (100 if b.quick else 3000) * envs, "satesac", envs)
+                )
     b.rows += [mean_rows(v) for v in sampling.values() if v]
 
 
@@ -376,9 +470,9 @@ def phase_evaluation(b: Bench) -> None:
             episodes = width if b.quick else 2 * width
             if width > 1:
                 measured.setdefault(("bare", family, width), []).extend(
-                    guarded(bench_bare_vector_env, family, width, (200 if b.quick else 1000) * episodes))
-            measured.setdefault(("eval", family, width), []).extend(
-                guarded(bench_evaluation, family, width, episodes))
+                    guarded(bench_bare_vector_env, family, width, (200 if b.quick else 1000) * episodes)
+                )
+            measured.setdefault(("eval", family, width), []).extend(guarded(bench_evaluation, family, width, episodes))
     b.rows += [mean_rows(v) for v in measured.values() if v]
 
 
@@ -414,10 +508,18 @@ def phase_sac_against_peers(b: Bench) -> None:
         return
     for schedule in ("utd1", "reference"):
         steps, ours, sb3 = b.system_steps(schedule), [], []
-        measure = {"sb3-sac": (sb3, lambda schedule=schedule, steps=steps: guarded(bench_peer, "sb3-sac", schedule, steps,
-                                                                               STARTS, b.threads)),
-                   "sami-ray": (ours, lambda schedule=schedule, steps=steps: guarded(bench_system, "sac", schedule, steps,
-                                                                                 STARTS, b.threads))}
+        measure = {
+            "sb3-sac": (
+                sb3,
+                lambda schedule=schedule, steps=steps: guarded(
+                    bench_peer, "sb3-sac", schedule, steps, STARTS, b.threads
+                ),
+            ),
+            "sami-ray": (
+                ours,
+                lambda schedule=schedule, steps=steps: guarded(bench_system, "sac", schedule, steps, STARTS, b.threads),
+            ),
+        }
         for system in ("sb3-sac", "sami-ray", "sami-ray", "sb3-sac"):
             if b.wants(system):
                 rows, measured = measure[system]
@@ -441,8 +543,15 @@ def phase_cpu_preset(b: Bench) -> None:
 def phase_manipulation(b: Bench) -> None:
     for method in (m for m in b.methods if m != "sac") if b.wants("sami-ray") else []:
         for precision in b.precisions:
-            b.rows += guarded(bench_system, method, "reference-manipulation", 512 if b.quick else 1536, 1000,
-                              b.manipulation_threads, precision)
+            b.rows += guarded(
+                bench_system,
+                method,
+                "reference-manipulation",
+                512 if b.quick else 1536,
+                1000,
+                b.manipulation_threads,
+                precision,
+            )
             write(b.rows, b.out)
 
 
@@ -452,37 +561,67 @@ def phase_start_ray(b: Bench) -> None:
 
 
 # In order: what needs no Ray, then Ray started once for everything that does.
-PHASES = [phase_sampling, phase_evaluation, phase_bare_update, phase_start_ray, phase_learner_pair, phase_learner_actor,
-          phase_sac_against_peers, phase_cpu_preset, phase_manipulation]
+PHASES = [
+    phase_sampling,
+    phase_evaluation,
+    phase_bare_update,
+    phase_start_ray,
+    phase_learner_pair,
+    phase_learner_actor,
+    phase_sac_against_peers,
+    phase_cpu_preset,
+    phase_manipulation,
+]
 
 
 def parse_args(argv: list[str] | None = None) -> Bench:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--systems", default="bare-env,rollout-worker,evaluation,bare-update,learner-actor,sami-ray,"
-                                        "sb3-sac,rllib-sac,sami-ray-cpu-preset",
-                   help="sami-ray-cpu-preset: --cpu-preset-methods with the CPU preset on HalfCheetah at "
-                        "utd1 and reference; evaluation: the lockstep and the bare vectorised envs, HalfCheetah "
-                        "and Hopper")
-    p.add_argument("--methods", default="sac,tesac,satesac",
-                   help="sac runs at utd1 and reference (HalfCheetah); tesac and satesac at reference-manipulation")
-    p.add_argument("--cpu-preset-methods", default="tesac,satesac,pearl,rnn_sac",
-                   help="the methods of the sami-ray-cpu-preset rows (the paper's TESAC and SaTESAC, the "
-                        "baselines PEARL and the recurrent SAC)")
+    p.add_argument(
+        "--systems",
+        default="bare-env,rollout-worker,evaluation,bare-update,learner-actor,sami-ray,"
+        "sb3-sac,rllib-sac,sami-ray-cpu-preset",
+        help="sami-ray-cpu-preset: --cpu-preset-methods with the CPU preset on HalfCheetah at "
+        "utd1 and reference; evaluation: the lockstep and the bare vectorised envs, HalfCheetah "
+        "and Hopper",
+    )
+    p.add_argument(
+        "--methods",
+        default="sac,tesac,satesac",
+        help="sac runs at utd1 and reference (HalfCheetah); tesac and satesac at reference-manipulation",
+    )
+    p.add_argument(
+        "--cpu-preset-methods",
+        default="tesac,satesac,pearl,rnn_sac",
+        help="the methods of the sami-ray-cpu-preset rows (the paper's TESAC and SaTESAC, the "
+        "baselines PEARL and the recurrent SAC)",
+    )
     p.add_argument("--quick", action="store_true", help="small step counts (a smoke test of the tool)")
     p.add_argument("--threads", type=int, default=1, help="torch threads of every learner (ours and peers)")
-    p.add_argument("--manipulation-threads", type=int, default=0,
-                   help="learner threads at the manipulation batch; 0 = --threads")
-    p.add_argument("--manipulation-precisions", default="fp32,bf16",
-                   help="learner precisions measured at the manipulation batch (runtime.learner_precision)")
+    p.add_argument(
+        "--manipulation-threads", type=int, default=0, help="learner threads at the manipulation batch; 0 = --threads"
+    )
+    p.add_argument(
+        "--manipulation-precisions",
+        default="fp32,bf16",
+        help="learner precisions measured at the manipulation batch (runtime.learner_precision)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
     a = p.parse_args(argv)
     systems = a.systems.split(",")
     if "sb3-sac" in systems and importlib.util.find_spec("stable_baselines3") is None:
-        p.error("--systems: sb3-sac needs stable-baselines3 (pip install -e \".[bench]\"), or leave sb3-sac out "
-                "of --systems")
-    return Bench(systems, a.methods.split(","), a.quick, a.threads,
-                 a.manipulation_threads or a.threads, a.manipulation_precisions.split(","), a.out,
-                 a.cpu_preset_methods.split(","))
+        p.error(
+            '--systems: sb3-sac needs stable-baselines3 (pip install -e ".[bench]"), or leave sb3-sac out of --systems'
+        )
+    return Bench(
+        systems,
+        a.methods.split(","),
+        a.quick,
+        a.threads,
+        a.manipulation_threads or a.threads,
+        a.manipulation_precisions.split(","),
+        a.out,
+        a.cpu_preset_methods.split(","),
+    )
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -5,6 +5,7 @@ system, schedule, method, envs, threads and precision; the others stay, unless t
 another machine: no ratio may be formed across machines, so those are dropped), then every ratio is
 recomputed and ``throughput.md`` rewritten.
 """
+
 from __future__ import annotations
 
 import json
@@ -17,24 +18,61 @@ from tools.common import machine_line, markdown_table, write_results
 PAPER_MANIPULATION = {"satesac": (0.32, 10.0), "tesac": (0.78, 23.0)}
 TARGETS = [  # (name, numerator row, denominator row, field, target ratio)
     ("sami-ray-sac / sb3-sac, utd1", ("sami-ray-sac", "utd1"), ("sb3-sac", "utd1"), "env_steps_per_s", 1.15),
-    ("sami-ray-sac / sb3-sac, reference", ("sami-ray-sac", "reference"), ("sb3-sac", "reference"),
-     "env_steps_per_s", 1.4),
+    (
+        "sami-ray-sac / sb3-sac, reference",
+        ("sami-ray-sac", "reference"),
+        ("sb3-sac", "reference"),
+        "env_steps_per_s",
+        1.4,
+    ),
     ("sami-ray-sac / rllib-sac, utd1", ("sami-ray-sac", "utd1"), ("rllib-sac", "utd1"), "env_steps_per_s", 3.0),
-    ("sami-ray-sac / rllib-sac, reference", ("sami-ray-sac", "reference"), ("rllib-sac", "reference"),
-     "env_steps_per_s", 3.0),
-    ("learner-actor / bare-update, sac", ("learner-actor", "-", "sac"), ("bare-update", "-", "sac"),
-     "updates_per_s", 0.9),
+    (
+        "sami-ray-sac / rllib-sac, reference",
+        ("sami-ray-sac", "reference"),
+        ("rllib-sac", "reference"),
+        "env_steps_per_s",
+        3.0,
+    ),
+    (
+        "learner-actor / bare-update, sac",
+        ("learner-actor", "-", "sac"),
+        ("bare-update", "-", "sac"),
+        "updates_per_s",
+        0.9,
+    ),
     # 4 envs is the default worker, so it is held to more than the wider ones
-    ("rollout-worker (4 envs) / bare-env", ("rollout-worker", "-", "satesac", 4), ("bare-env", "-"),
-     "env_steps_per_s", 0.6),
-    ("rollout-worker (8 envs) / bare-env", ("rollout-worker", "-", "satesac", 8), ("bare-env", "-"),
-     "env_steps_per_s", 0.5),
-    ("rollout-worker (16 envs) / bare-env", ("rollout-worker", "-", "satesac", 16), ("bare-env", "-"),
-     "env_steps_per_s", 0.5),
-    *[(f"evaluation (16 wide) / bare-vector-env (16 envs), {family}", ("evaluation", family, "satesac", 16),
-       ("bare-vector-env", family, "", 16), "env_steps_per_s", 0.5) for family in ("HalfCheetah", "Hopper")],
+    (
+        "rollout-worker (4 envs) / bare-env",
+        ("rollout-worker", "-", "satesac", 4),
+        ("bare-env", "-"),
+        "env_steps_per_s",
+        0.6,
+    ),
+    (
+        "rollout-worker (8 envs) / bare-env",
+        ("rollout-worker", "-", "satesac", 8),
+        ("bare-env", "-"),
+        "env_steps_per_s",
+        0.5,
+    ),
+    (
+        "rollout-worker (16 envs) / bare-env",
+        ("rollout-worker", "-", "satesac", 16),
+        ("bare-env", "-"),
+        "env_steps_per_s",
+        0.5,
+    ),
+    *[
+        (
+            f"evaluation (16 wide) / bare-vector-env (16 envs), {family}",
+            ("evaluation", family, "satesac", 16),
+            ("bare-vector-env", family, "", 16),
+            "env_steps_per_s",
+            0.5,
+        )
+        for family in ("HalfCheetah", "Hopper")
+    ],
 ]
-
 
 
 def _threads(r: dict):
@@ -68,8 +106,9 @@ def add_ratios(rows: list[dict]) -> None:
                 if p and p["env_steps_per_s"]:
                     r[f"ratio_vs_{peer.replace('-', '_')}"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
         if r["system"] == "learner-actor":
-            p = _find(rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)),
-                      precision=_precision(r))
+            p = _find(
+                rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)), precision=_precision(r)
+            )
             if p and p["updates_per_s"]:
                 r["ratio_vs_bare_update"] = round(r["updates_per_s"] / p["updates_per_s"], 3)
         if r["system"] == "rollout-worker":
@@ -103,21 +142,33 @@ def target_table(rows: list[dict]) -> list[str]:
             for field, ref in (("updates_per_s", upd), ("env_steps_per_s", env)):
                 r = _find(rows, (f"sami-ray-{method}", "reference-manipulation"), field, precision)
                 label = "updates/s" if field == "updates_per_s" else "env steps/s"
-                line(f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation{tag}", r,
-                     {field: ref}, field, 2.0)
+                line(
+                    f"sami-ray-{method} / reference code ({ref:g} {label}), reference-manipulation{tag}",
+                    r,
+                    {field: ref},
+                    field,
+                    2.0,
+                )
             b = _find(rows, ("bare-update", "reference-manipulation", method), "updates_per_s", precision)
-            line(f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch{tag}", b,
-                 {"updates_per_s": upd}, "updates_per_s", 2.0)
+            line(
+                f"bare-update {method} / reference code ({upd:g} updates/s), manipulation batch{tag}",
+                b,
+                {"updates_per_s": upd},
+                "updates_per_s",
+                2.0,
+            )
     return lines
 
 
-INTRO = ("Generated by `tools/bench/bench_throughput.py` on one machine, the one in the heading. Rows can come "
-         "from several invocations on it (the file keeps rows it did not re-measure, and drops every row "
-         "of another machine when it measures a new one); every ratio below is between rows measured side by "
-         "side in one invocation (sb3-sac and sami-ray-sac interleaved sb3, ours, ours, sb3; bare-update and "
-         "learner-actor interleaved), or against the reference code's published rates. Thread counts are "
-         "those of the learners (ours and the peers'); where several were measured the table takes the "
-         "faster row.")
+INTRO = (
+    "Generated by `tools/bench/bench_throughput.py` on one machine, the one in the heading. Rows can come "
+    "from several invocations on it (the file keeps rows it did not re-measure, and drops every row "
+    "of another machine when it measures a new one); every ratio below is between rows measured side by "
+    "side in one invocation (sb3-sac and sami-ray-sac interleaved sb3, ours, ours, sb3; bare-update and "
+    "learner-actor interleaved), or against the reference code's published rates. Thread counts are "
+    "those of the learners (ours and the peers'); where several were measured the table takes the "
+    "faster row."
+)
 
 
 def _fmt(v) -> str:
@@ -137,17 +188,45 @@ def merge(old: list[dict], rows: list[dict]) -> list[dict]:
 
 def write(rows: list[dict], out: Path) -> None:
     merged = merge(json.loads(out.read_text()) if out.exists() else [], rows)
-    if not merged:   # nothing measured yet (a phase with none of its systems asked for)
+    if not merged:  # nothing measured yet (a phase with none of its systems asked for)
         return
     add_ratios(merged)
     m = merged[-1]["machine"]
     table = markdown_table(
-        ["system", "schedule", "method", "envs", "env steps/s", "updates/s", "threads", "precision",
-         "load (1 min)", "date"], "lllrrrrlrl",
-        [[r["system"], r["schedule"], r.get("method", ""), r.get("envs", ""), _fmt(r["env_steps_per_s"]),
-          _fmt(r["updates_per_s"]), _threads(r), _precision(r), r.get("loadavg1", ""), r["date"]]
-         for r in merged])
-    lines = [f"# Throughput ({machine_line(m)}, torch {m['torch']})", "", INTRO, "",
-             "## Ratios against the targets", ""] + target_table(merged) + [
-             "", "## Rows", ""] + table + ["", "Notes per row are in `throughput.json`."]
+        [
+            "system",
+            "schedule",
+            "method",
+            "envs",
+            "env steps/s",
+            "updates/s",
+            "threads",
+            "precision",
+            "load (1 min)",
+            "date",
+        ],
+        "lllrrrrlrl",
+        [
+            [
+                r["system"],
+                r["schedule"],
+                r.get("method", ""),
+                r.get("envs", ""),
+                _fmt(r["env_steps_per_s"]),
+                _fmt(r["updates_per_s"]),
+                _threads(r),
+                _precision(r),
+                r.get("loadavg1", ""),
+                r["date"],
+            ]
+            for r in merged
+        ],
+    )
+    lines = (
+        [f"# Throughput ({machine_line(m)}, torch {m['torch']})", "", INTRO, "", "## Ratios against the targets", ""]
+        + target_table(merged)
+        + ["", "## Rows", ""]
+        + table
+        + ["", "Notes per row are in `throughput.json`."]
+    )
     write_results(out, merged, lines)

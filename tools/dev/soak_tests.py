@@ -21,6 +21,7 @@ its commit, start and outcome. A soak is a long job that may span sittings on di
 later call with the same tests continues the one in ``soak.json`` (``--fresh`` starts over) and runs
 only the missing runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -41,9 +42,17 @@ from tools.common import ROOT
 DETAILS_CHARS = 6000  # of a failure's report kept in soak.json
 # what a loaded run's pytest session gets in its environment (see above)
 LOADED_ENV = {"RAY_worker_niceness": "0"}
-PROCESS_TESTS = ["tests/test_sweep.py", "tests/test_search.py", "tests/test_reproduce.py", "tests/test_jobs.py",
-                 "tests/test_faults.py", "tests/test_resume.py", "tests/test_multinode.py",
-                 "tests/test_cli.py", "tests/test_stopping.py"]
+PROCESS_TESTS = [
+    "tests/test_sweep.py",
+    "tests/test_search.py",
+    "tests/test_reproduce.py",
+    "tests/test_jobs.py",
+    "tests/test_faults.py",
+    "tests/test_resume.py",
+    "tests/test_multinode.py",
+    "tests/test_cli.py",
+    "tests/test_stopping.py",
+]
 
 
 def _burn() -> None:
@@ -73,7 +82,11 @@ def run_once(tests: list[str], keyword: str, junit: Path, extra_env: dict | None
     """One pytest session over ``tests``; per test id: outcome, duration and the failure's first line."""
     command = [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", f"--junitxml={junit}", *tests]
     command += ["-k", keyword] if keyword else []
-    env = {**os.environ, **(extra_env or {}), "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")]))}
+    env = {
+        **os.environ,
+        **(extra_env or {}),
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(ROOT), os.environ.get("PYTHONPATH")])),
+    }
     subprocess.run(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     outcomes = {}
     for case in ET.parse(junit).getroot().iter("testcase"):
@@ -82,8 +95,11 @@ def run_once(tests: list[str], keyword: str, junit: Path, extra_env: dict | None
         skipped = next((c for c in case if c.tag == "skipped"), None)
         outcome = "failed" if failed is not None else "skipped" if skipped is not None else "passed"
         message = (failed.get("message") or "").strip().splitlines()[:1] if failed is not None else []
-        outcomes[test_id] = {"outcome": outcome, "seconds": float(case.get("time", 0)),
-                             "message": message[0][:200] if message else ""}
+        outcomes[test_id] = {
+            "outcome": outcome,
+            "seconds": float(case.get("time", 0)),
+            "message": message[0][:200] if message else "",
+        }
         if failed is not None:  # the whole report, for the JSON: what the test saw (its output's tail)
             outcomes[test_id]["details"] = (failed.text or "")[-DETAILS_CHARS:]
     return outcomes
@@ -92,9 +108,11 @@ def run_once(tests: list[str], keyword: str, junit: Path, extra_env: dict | None
 def _commit(own: list[Path]) -> str:
     """The checkout's commit, with ``+`` where it has uncommitted changes other than the soak's own
     result files ``own`` (which it rewrites after every run)."""
+
     def git(*args: str) -> str:
         done = subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True)
         return done.stdout.strip() if done.returncode == 0 else ""
+
     head = git("rev-parse", "--short", "HEAD") or "unknown"
     mine = [f":(exclude){p.resolve()}" for p in own]
     return head + ("+" if git("status", "--porcelain", "--untracked-files=no", "--", ".", *mine) else "")
@@ -114,12 +132,25 @@ def load(out: Path, tests: list[str], keyword: str, runs: int, fresh: bool) -> d
         if earlier.get("tests") == tests and earlier.get("keyword") == keyword:
             earlier["runs"] = runs
             return earlier
-    return {"runs": runs, "tests": tests, "keyword": keyword, "conditions": {}, "cores": os.cpu_count(),
-            "started": time.strftime("%Y-%m-%d %H:%M:%S")}
+    return {
+        "runs": runs,
+        "tests": tests,
+        "keyword": keyword,
+        "conditions": {},
+        "cores": os.cpu_count(),
+        "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
 
 
-def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path, fresh: bool = False,
-         stop_after_s: float = float("inf")) -> dict:
+def soak(
+    tests: list[str],
+    keyword: str,
+    runs: int,
+    loads: list[str],
+    out: Path,
+    fresh: bool = False,
+    stop_after_s: float = float("inf"),
+) -> dict:
     """Alternates idle and loaded runs until each condition has ``runs``; every run's outcomes are
     written to ``out`` as soon as it ends, so a soak cut short keeps them."""
     results = load(out, tests, keyword, runs, fresh)
@@ -136,8 +167,11 @@ def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path,
                     break
                 condition = results["conditions"][name]
                 junit = Path(tmp) / f"{name}-{len(condition['runs'])}.xml"
-                started, commit, t0 = (time.strftime("%Y-%m-%d %H:%M:%S"), _commit([out, out.with_suffix(".json")]),
-                                        time.monotonic())
+                started, commit, t0 = (
+                    time.strftime("%Y-%m-%d %H:%M:%S"),
+                    _commit([out, out.with_suffix(".json")]),
+                    time.monotonic(),
+                )
                 if name == "loaded":
                     with Burner(os.cpu_count() or 2):
                         outcomes = run_once(tests, keyword, junit, LOADED_ENV)
@@ -147,13 +181,22 @@ def soak(tests: list[str], keyword: str, runs: int, loads: list[str], out: Path,
                 for test_id, o in outcomes.items():
                     condition["tests"].setdefault(test_id, []).append(o)
                 failed = sum(o["outcome"] == "failed" for o in outcomes.values())
-                condition["runs"].append({"commit": commit, "started": started, "seconds": seconds,
-                                          "passed": sum(o["outcome"] == "passed" for o in outcomes.values()),
-                                          "failed": failed})
+                condition["runs"].append(
+                    {
+                        "commit": commit,
+                        "started": started,
+                        "seconds": seconds,
+                        "passed": sum(o["outcome"] == "passed" for o in outcomes.values()),
+                        "failed": failed,
+                    }
+                )
                 condition["seconds"] = round(condition["seconds"] + seconds, 1)
                 write(results, out)
-                print(f"soak: {name} run {len(condition['runs'])}/{runs}: {len(outcomes) - failed} passed, "
-                      f"{failed} failed ({seconds / 60:.1f} min)", flush=True)
+                print(
+                    f"soak: {name} run {len(condition['runs'])}/{runs}: {len(outcomes) - failed} passed, "
+                    f"{failed} failed ({seconds / 60:.1f} min)",
+                    flush=True,
+                )
     return results
 
 
@@ -165,13 +208,19 @@ def markdown(results: dict) -> str:
     loads = list(results["conditions"])
     ids = sorted({t for c in results["conditions"].values() for t in c["tests"]})
     done = ", ".join(f"{name} {len(c['runs'])}" for name, c in results["conditions"].items())
-    lines = [f"# Soak of the process-level tests (from {results['started']}, {results['cores']} cores)", "",
-             f"Each run: one pytest session over {', '.join(results['tests'])}"
-             + (f" (-k {results['keyword']})" if results["keyword"] else "") + "; `loaded` runs beside one "
-             f"busy loop per core, with Ray's workers at its priority ({_env_text()}; Ray's default "
-             f"niceness 15 would leave them about 3% of a core). Runs so far (of {results['runs']} each): {done}. "
-             "Cells: passes / runs (median seconds).", "",
-             "| test | " + " | ".join(loads) + " |", "|---|" + "---|" * len(loads)]
+    lines = [
+        f"# Soak of the process-level tests (from {results['started']}, {results['cores']} cores)",
+        "",
+        f"Each run: one pytest session over {', '.join(results['tests'])}"
+        + (f" (-k {results['keyword']})" if results["keyword"] else "")
+        + "; `loaded` runs beside one "
+        f"busy loop per core, with Ray's workers at its priority ({_env_text()}; Ray's default "
+        f"niceness 15 would leave them about 3% of a core). Runs so far (of {results['runs']} each): {done}. "
+        "Cells: passes / runs (median seconds).",
+        "",
+        "| test | " + " | ".join(loads) + " |",
+        "|---|" + "---|" * len(loads),
+    ]
     failures = []
     for test_id in ids:
         cells = []
@@ -182,14 +231,25 @@ def markdown(results: dict) -> str:
             cells.append(f"{passed} / {len(outcomes)} ({median:.0f} s)")
             failures += [f"- {test_id} ({name}): {o['message']}" for o in outcomes if o["outcome"] == "failed"]
         lines.append(f"| `{test_id}` | " + " | ".join(cells) + " |")
-    totals = {name: sum(o["outcome"] == "failed" for os_ in c["tests"].values() for o in os_)
-              for name, c in results["conditions"].items()}
-    lines += ["", "Failures: " + ", ".join(f"{name} {n}" for name, n in totals.items()) + ". Wall time: "
-              + ", ".join(f"{name} {c['seconds'] / 60:.1f} min" for name, c in results["conditions"].items()) + "."]
+    totals = {
+        name: sum(o["outcome"] == "failed" for os_ in c["tests"].values() for o in os_)
+        for name, c in results["conditions"].items()
+    }
+    lines += [
+        "",
+        "Failures: "
+        + ", ".join(f"{name} {n}" for name, n in totals.items())
+        + ". Wall time: "
+        + ", ".join(f"{name} {c['seconds'] / 60:.1f} min" for name, c in results["conditions"].items())
+        + ".",
+    ]
     lines += ["", "| run | condition | commit | started | minutes | passed | failed |", "|---|---|---|---|---|---|---|"]
     for name, c in results["conditions"].items():
-        lines += [f"| {i + 1} | {name} | {r['commit']} | {r['started']} | {r['seconds'] / 60:.1f} | {r['passed']} | "
-                  f"{r['failed']} |" for i, r in enumerate(c.get("runs", []))]
+        lines += [
+            f"| {i + 1} | {name} | {r['commit']} | {r['started']} | {r['seconds'] / 60:.1f} | {r['passed']} | "
+            f"{r['failed']} |"
+            for i, r in enumerate(c.get("runs", []))
+        ]
     return "\n".join(lines + ([""] + failures if failures else [])) + "\n"
 
 
@@ -198,23 +258,37 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=10, help="pytest sessions per condition (default 10)")
     p.add_argument("--load", choices=("idle", "loaded", "both"), default="both")
     p.add_argument("-k", dest="keyword", default="", help="pytest -k expression to select tests")
-    p.add_argument("--tests", nargs="+", default=PROCESS_TESTS, help="pytest node ids (default: the "
-                                                                      "process-level test files)")
+    p.add_argument(
+        "--tests", nargs="+", default=PROCESS_TESTS, help="pytest node ids (default: the process-level test files)"
+    )
     p.add_argument("--out", type=Path, default=ROOT / "results" / "bench" / "soak.md")
     p.add_argument("--fresh", action="store_true", help="start over instead of continuing the soak in --out")
-    p.add_argument("--stop-after", type=float, default=0.0, metavar="MINUTES",
-                   help="start no new run after this many minutes (0 = no limit); a later call goes on")
+    p.add_argument(
+        "--stop-after",
+        type=float,
+        default=0.0,
+        metavar="MINUTES",
+        help="start no new run after this many minutes (0 = no limit); a later call goes on",
+    )
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error(f"--runs={args.runs}: allowed >= 1")
     if args.stop_after < 0:
         p.error(f"--stop-after={args.stop_after}: allowed >= 0")
     loads = ["idle", "loaded"] if args.load == "both" else [args.load]
-    results = soak(args.tests, args.keyword, args.runs, loads, args.out, args.fresh,
-                   args.stop_after * 60 if args.stop_after else float("inf"))
+    results = soak(
+        args.tests,
+        args.keyword,
+        args.runs,
+        loads,
+        args.out,
+        args.fresh,
+        args.stop_after * 60 if args.stop_after else float("inf"),
+    )
     print(f"soak: {args.out}")
-    failed = sum(o["outcome"] == "failed" for c in results["conditions"].values() for os_ in c["tests"].values()
-                 for o in os_)
+    failed = sum(
+        o["outcome"] == "failed" for c in results["conditions"].values() for os_ in c["tests"].values() for o in os_
+    )
     return 1 if failed else 0
 
 

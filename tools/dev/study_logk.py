@@ -20,6 +20,7 @@ Rows (results/study_logk.json):
 ``true_mi_nats`` is null for the learned rows (the MI of the learned embedding is unknown).
 Run: python -m tools.dev.study_logk  (about 2-5 minutes on 2 cores).
 """
+
 from __future__ import annotations
 
 import json
@@ -60,31 +61,54 @@ def learned_rows(data, k: int) -> list[dict]:
     rows = []
     rng = np.random.default_rng(k)
     tasks = np.arange(data.spec.num_tasks)
-    for name, sampler, form, rule, ceiling in (("infonce-ccm", "env_diff", "infonce", "constant", math.log(len(tasks))),
-                                               ("sance", "one", "nce", "return_gap", math.log(2))):
+    for name, sampler, form, rule, ceiling in (
+        ("infonce-ccm", "env_diff", "infonce", "constant", math.log(len(tasks))),
+        ("sance", "one", "nce", "return_gap", math.log(2)),
+    ):
         replay, slots = make_replay(data, 32, sampler, 2 * (k - 1), k - 1, seed=k)
-        tr = ContrastiveTrainer(data.spec.obs_dim + data.spec.act_dim, 32, 6, form=form, weight_rule=rule,
-                                weight_coef=1.0, final_step_only=True, seed=0)
+        tr = ContrastiveTrainer(
+            data.spec.obs_dim + data.spec.act_dim,
+            32,
+            6,
+            form=form,
+            weight_rule=rule,
+            weight_coef=1.0,
+            final_step_only=True,
+            seed=0,
+        )
         t0 = time.time()
         log = train(tr, replay, STEPS)
-        est = [tr.infonce_estimate(ContrastBatch(*(to_tensors(x) for x in replay.sample_contrast())))[0]
-               for _ in range(EVAL_DRAWS)]
+        est = [
+            tr.infonce_estimate(ContrastBatch(*(to_tensors(x) for x in replay.sample_contrast())))[0]
+            for _ in range(EVAL_DRAWS)
+        ]
         marg = []
         for _ in range(EVAL_DRAWS):
             t = int(rng.choice(tasks))
             pos = rng.choice(slots[data.task == t], k - 1)
             pool = slots if sampler == "env_diff" else slots[data.task == t]
-            if sampler == "one":   # positives: the top-return half of a same-task draw, as in training
+            if sampler == "one":  # positives: the top-return half of a same-task draw, as in training
                 draw = rng.choice(slots[data.task == t], 2 * (k - 1))
-                pos = draw[np.argsort(replay.storage.mean_step_reward[draw])][k - 1:]
+                pos = draw[np.argsort(replay.storage.mean_step_reward[draw])][k - 1 :]
             marg.append(tr.infonce_estimate(_batch(replay, pos, rng.choice(pool, k - 1)))[0])
         x = tr.embed(replay, slots)
-        sep = (silhouette(x, data.task) if sampler == "env_diff"
-               else within_group_silhouette(x, data.behaviour, data.task))
-        rows.append(dict(K=k, estimator=name, estimate_nats=float(np.mean(est)), log_k=math.log(k),
-                         true_mi_nats=None, separation=sep, estimate_marginal_nats=float(np.mean(marg)),
-                         mi_ceiling_nats=ceiling, final_train_loss=float(np.mean([l["loss"] for l in log[-20:]])),
-                         seconds=round(time.time() - t0, 1)))
+        sep = (
+            silhouette(x, data.task) if sampler == "env_diff" else within_group_silhouette(x, data.behaviour, data.task)
+        )
+        rows.append(
+            dict(
+                K=k,
+                estimator=name,
+                estimate_nats=float(np.mean(est)),
+                log_k=math.log(k),
+                true_mi_nats=None,
+                separation=sep,
+                estimate_marginal_nats=float(np.mean(marg)),
+                mi_ceiling_nats=ceiling,
+                final_train_loss=float(np.mean([l["loss"] for l in log[-20:]])),
+                seconds=round(time.time() - t0, 1),
+            )
+        )
         print(rows[-1], flush=True)
     return rows
 
@@ -94,15 +118,26 @@ def gaussian_rows(k: int) -> list[dict]:
     rows = []
     for rho, dim in ((0.5, 1), (0.95, 10)):
         est = infonce_bound(gaussian_optimal_scores(rng, 4000, k, rho, dim))
-        rows.append(dict(K=k, estimator="infonce-gaussian-optimal-critic", estimate_nats=est, log_k=math.log(k),
-                         true_mi_nats=gaussian_mi(rho, dim), separation=None, setting=f"rho={rho}, d={dim}"))
+        rows.append(
+            dict(
+                K=k,
+                estimator="infonce-gaussian-optimal-critic",
+                estimate_nats=est,
+                log_k=math.log(k),
+                true_mi_nats=gaussian_mi(rho, dim),
+                separation=None,
+                setting=f"rho={rho}, d={dim}",
+            )
+        )
     return rows
 
 
 def plot(rows: list[dict], path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
     ks = np.array(KS)
     for ax in (a, b):
@@ -121,7 +156,9 @@ def plot(rows: list[dict], path: Path) -> None:
         r = [x for x in rows if x["estimator"] == name]
         b.plot(ks, [x["estimate_nats"] for x in r], "o-", color=c, label=f"{name}: training draws")
         b.plot(ks, [x["estimate_marginal_nats"] for x in r], "s:", color=c, label=f"{name}: marginal negatives")
-        b.axhline(r[0]["mi_ceiling_nats"], color=c, lw=0.8, ls="-.", label=f"{name} ceiling {r[0]['mi_ceiling_nats']:.2f}")
+        b.axhline(
+            r[0]["mi_ceiling_nats"], color=c, lw=0.8, ls="-.", label=f"{name} ceiling {r[0]['mi_ceiling_nats']:.2f}"
+        )
     b.set_title("Synthetic skills: log K - InfoNCE loss")
     b.legend(fontsize=7)
     fig.tight_layout()
