@@ -28,17 +28,27 @@ PRESET_HELP = (
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="sami-ray", description="Skill-aware mutual information RL on Ray")
     sub = p.add_subparsers(dest="command", required=True)
-    t = sub.add_parser("train", help="train an agent")
+    _train_parser(sub.add_parser("train", help="train an agent"))
+    for name, flag, what in (
+        ("sweep", "--grid", "a grid of runs (configs/sweeps/*.yaml)"),
+        ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)"),
+    ):
+        _experiment_parser(sub.add_parser(name, help=f"{what}, scheduled by Ray Tune"), name, flag, what)
+    _eval_parsers(sub)
+    _product_parsers(sub)
+    sub.add_parser("envs", help="list the task families and their features")
+    sub.add_parser("fields", help="list every config field with its help")
+    return p
+
+
+def _add_overrides(p: argparse.ArgumentParser, help: str) -> None:
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.FIELD=VALUE", help=help)
+
+
+def _train_parser(t: argparse.ArgumentParser) -> None:
     t.add_argument("--config", type=Path, help="YAML config (configs/*.yaml); defaults if omitted")
     t.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
-    t.add_argument(
-        "--set",
-        dest="overrides",
-        action="append",
-        default=[],
-        metavar="SECTION.FIELD=VALUE",
-        help="override one config field (repeatable), e.g. --set algo.seed=3",
-    )
+    _add_overrides(t, "override one config field (repeatable), e.g. --set algo.seed=3")
     t.add_argument("--dry-run", action="store_true", help="validate and print the resolved config, then exit")
     t.add_argument("--resume", type=Path, metavar="RUN_DIR", help="continue a run from its newest checkpoint")
     t.add_argument("--address", help="Ray address to join (same as --set runtime.address=...)")
@@ -49,43 +59,28 @@ def _parser() -> argparse.ArgumentParser:
         help="episodes per task in the final evaluation (default: eval.episodes, 100)",
     )
     t.add_argument("--json", action="store_true", help="print the full run summary as JSON (stdout: JSON only)")
-    for name, flag, what in (
-        ("sweep", "--grid", "a grid of runs (configs/sweeps/*.yaml)"),
-        ("tune", "--search", "a hyper-parameter search (configs/search/*.yaml)"),
-    ):
-        e = sub.add_parser(name, help=f"{what}, scheduled by Ray Tune")
-        e.add_argument("--config", type=Path, help="base YAML config every trial starts from")
-        e.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
-        e.add_argument(flag, dest="experiment", type=Path, required=True, help=what)
+
+
+def _experiment_parser(e: argparse.ArgumentParser, name: str, flag: str, what: str) -> None:
+    e.add_argument("--config", type=Path, help="base YAML config every trial starts from")
+    e.add_argument("--preset", metavar="NAME", help=PRESET_HELP)
+    e.add_argument(flag, dest="experiment", type=Path, required=True, help=what)
+    _add_overrides(e, "override one base config field (repeatable)")
+    e.add_argument(
+        "--name",
+        default="",
+        help="experiment directory under log.root; default: the file's name. The same name again continues "
+        "the experiment",
+    )
+    e.add_argument("--address", help="Ray address to join, e.g. auto (same as --set runtime.address=...)")
+    e.add_argument("--json", action="store_true", help="print the index's rows as JSON (stdout: JSON only)")
+    if name == "sweep":
         e.add_argument(
-            "--set",
-            dest="overrides",
-            action="append",
-            default=[],
-            metavar="SECTION.FIELD=VALUE",
-            help="override one base config field (repeatable)",
+            "--reuse",
+            type=Path,
+            help="a folder of completed run directories: a trial whose config matches one (but for log and "
+            "runtime) copies it instead of training",
         )
-        e.add_argument(
-            "--name",
-            default="",
-            help="experiment directory under log.root; default: the file's "
-            "name. The same name again continues the experiment",
-        )
-        e.add_argument("--address", help="Ray address to join, e.g. auto (same as --set runtime.address=...)")
-        e.add_argument("--json", action="store_true", help="print the index's rows as JSON (stdout: JSON only)")
-        if name == "sweep":
-            e.add_argument(
-                "--reuse",
-                type=Path,
-                help="a folder of completed run directories: a trial whose "
-                "config matches one (but for log and runtime) copies it "
-                "instead of training",
-            )
-    _eval_parsers(sub)
-    _product_parsers(sub)
-    sub.add_parser("envs", help="list the task families and their features")
-    sub.add_parser("fields", help="list every config field with its help")
-    return p
 
 
 def _eval_parsers(sub: argparse._SubParsersAction) -> None:
