@@ -67,7 +67,23 @@ PRECISIONS = ("fp32", "bf16")
 
 @dataclass(frozen=True)
 class EnvConfig:
-    family: str = _f("HalfCheetah", "task family registered as sami/<family>-v0 (see `sami-ray envs`)")
+    family: str = _f(
+        "HalfCheetah",
+        "task family: one registered as sami/<family>-v0 (see `sami-ray envs`), mujoco (env.id with "
+        "env.features), package.module:factory, or an entry point of the sami_ray.families group",
+    )
+    id: str = _f("", "env.family=mujoco: the gymnasium MuJoCo environment id", omit_default=True)
+    features: tuple[str, ...] = _f(
+        (),
+        "env.family=mujoco: the randomized features, each [name=]kind[:target+...] with kind mass "
+        "(bodies), damping (joints), friction (geoms) or cripple (actuators); no targets = all",
+        omit_default=True,
+    )
+    task_file: str = _f(
+        "",
+        "the task-set file (relative to the config file that names it); empty = the family's own",
+        omit_default=True,
+    )
     train_split: str = _f("train", "task split the agent trains on", nonempty=True)
     eval_splits: tuple[str, ...] = _f(("train", "moderate", "extreme"), "splits evaluated zero-shot")
     max_episode_steps: int = _f(0, "episode length; 0 = the family's default", low=0)
@@ -345,14 +361,47 @@ def merge_overrides(data: dict, overrides: list[str]) -> dict:
     return data
 
 
-def _validate_cross_fields(cfg: Config) -> None:
-    from sami_ray.tasks.families import FAMILIES, missing_extra  # pure module; the families are the allowed values
+def task_family(cfg: Config):
+    """The run's TaskFamily: a package family, the mujoco family of ``env.id`` and ``env.features``, or
+    one from outside the package (imported here, in whichever process asks)."""
+    from sami_ray.tasks.families import get_family
+    from sami_ray.tasks.mujoco_any import MUJOCO_FAMILY, mujoco_family
 
-    if missing_extra(cfg.env.family):
-        raise ConfigError(missing_extra(cfg.env.family))
-    if cfg.env.family not in FAMILIES:
-        raise ConfigError(f"env.family={cfg.env.family!r} is not allowed: choose one of {', '.join(sorted(FAMILIES))}")
-    if cfg.env.early_termination != "reference" and FAMILIES[cfg.env.family].terminate_when_unhealthy is None:
+    if cfg.env.family == MUJOCO_FAMILY:
+        return mujoco_family(cfg.env.id, cfg.env.features)
+    return get_family(cfg.env.family)
+
+
+def family_label(cfg: Config) -> str:
+    """The family as run directories and reports name it: the mujoco family with its id, a module's
+    family without the ``:`` of its import path."""
+    if cfg.env.family == "mujoco" and cfg.env.id:
+        return f"mujoco-{cfg.env.id}"
+    return cfg.env.family.replace(":", "-")
+
+
+def task_document(cfg: Config) -> dict:
+    """The run's task-set document as plain data: ``env.task_file``, else the family's own."""
+    from sami_ray.tasks.families import family_task_document
+
+    return family_task_document(task_family(cfg), cfg.env.task_file or None)
+
+
+def _resolve_family(cfg: Config):
+    from sami_ray.tasks.features import TaskError
+
+    for name, value in (("id", cfg.env.id), ("features", cfg.env.features)):
+        if value and cfg.env.family != "mujoco":
+            raise ConfigError(f"env.{name} is for env.family=mujoco, not env.family={cfg.env.family}")
+    try:
+        return task_family(cfg)
+    except TaskError as err:
+        raise ConfigError(str(err)) from None
+
+
+def _validate_cross_fields(cfg: Config) -> None:
+    family = _resolve_family(cfg)
+    if cfg.env.early_termination != "reference" and family.terminate_when_unhealthy is None:
         raise ConfigError(
             f"env.early_termination={cfg.env.early_termination}: env.family="
             f"{cfg.env.family} has no health check; use reference"
@@ -466,13 +515,22 @@ def preset_values(name: Any) -> dict:
     return _preset(name, METHODS)
 
 
+def _task_file_beside(data: dict, path: Path) -> dict:
+    """A relative ``env.task_file`` is the config file's neighbour, wherever the command runs."""
+    env = data.get("env")
+    if isinstance(env, dict) and isinstance(env.get("task_file"), str) and env["task_file"]:
+        if not Path(env["task_file"]).is_absolute():
+            data["env"] = {**env, "task_file": str((path.parent / env["task_file"]).resolve())}
+    return data
+
+
 def read_yaml(path: str | Path, _chain: tuple = (), preset: str | None = None) -> dict:
     """A config file as a dict; its ``base: other.yaml`` (relative to the file) or ``preset: <name>`` is
     read first and overlaid; ``preset`` given here replaces the file's own."""
     path = Path(path)
     if path.resolve() in _chain:
         raise ConfigError(f"config file {path}: 'base' chain loops back to itself")
-    data = read_yaml_mapping(path, f"config file {path}", "a mapping of sections")
+    data = _task_file_beside(read_yaml_mapping(path, f"config file {path}", "a mapping of sections"), path)
     if preset is not None:
         data["preset"] = preset
     if "base" in data and "preset" in data:
@@ -513,10 +571,14 @@ def to_dict(cfg: Config) -> dict:
             return [plain(x) for x in v]
         return v
 
-    return {
-        sec.name: {k: plain(v) for k, v in dataclasses.asdict(getattr(cfg, sec.name)).items()}
-        for sec in dataclasses.fields(cfg)
-    }
+    def written(section: Any) -> dict:
+        return {
+            f.name: plain(getattr(section, f.name))
+            for f in dataclasses.fields(section)
+            if not (f.metadata.get("omit_default") and getattr(section, f.name) == f.default)
+        }
+
+    return {sec.name: written(getattr(cfg, sec.name)) for sec in dataclasses.fields(cfg)}
 
 
 def to_yaml(cfg: Config) -> str:

@@ -32,9 +32,11 @@ def setting(
     choices: tuple | None = None,
     items: dict | None = None,
     nonempty: bool = False,
+    omit_default: bool = False,
 ):
     """A field with its help and what is allowed: a range, choices, the range of each list item
-    (``items``), and whether an empty string or list is refused."""
+    (``items``), and whether an empty string or list is refused. ``omit_default``: the resolved config
+    leaves the field out while it has its default (a field added after runs and presets were recorded)."""
     meta = {
         "help": help,
         "low": low,
@@ -43,6 +45,7 @@ def setting(
         "choices": choices,
         "items": items or {},
         "nonempty": nonempty,
+        "omit_default": omit_default,
     }
     return field(default=default, metadata=meta)
 

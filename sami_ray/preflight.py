@@ -57,10 +57,11 @@ def check_runnable(cfg: Config, resume: str | Path | None = None, learner_placed
 
 
 def _check_splits(cfg: Config) -> None:
-    from sami_ray.tasks import get_family, load_task_sets
+    from sami_ray.config import task_document, task_family
+    from sami_ray.tasks.tasksets import parse_task_sets
 
-    family = get_family(cfg.env.family)
-    splits = load_task_sets(family.name, family.features())
+    family = task_family(cfg)
+    splits = parse_task_sets(family.name, task_document(cfg), family.features(), cfg.env.task_file or family.name)
     allowed = ", ".join(splits)
     if cfg.env.train_split not in splits:
         raise ConfigError(

@@ -24,7 +24,7 @@ import time
 from pathlib import Path
 
 from sami_ray.checkpoint import PREFIX, clean_leftovers, set_aside_unreadable
-from sami_ray.config import Config, ConfigError, load_config, to_yaml
+from sami_ray.config import Config, ConfigError, family_label, load_config, to_yaml
 
 LOCK = ".lock"
 SUMMARY = "summary.json"
@@ -42,7 +42,7 @@ def is_completed(run: Path) -> bool:
 
 
 def default_name(cfg: Config) -> str:
-    return f"{cfg.env.family.lower()}-{cfg.algo.method}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
+    return f"{family_label(cfg).lower()}-{cfg.algo.method}-{time.strftime('%Y%m%d-%H%M%S')}-{secrets.token_hex(3)}"
 
 
 def resolve_run_path(path: Path) -> Path:

@@ -7,7 +7,7 @@ from functools import partial
 
 import gymnasium as gym
 
-from sami_ray.config import Config, terminate_when_unhealthy
+from sami_ray.config import Config, task_document, task_family, terminate_when_unhealthy
 from sami_ray.tasks import make_task_env
 from sami_ray.tasks.faults import CrashingEnv
 from sami_ray.types import EnvSpec
@@ -22,11 +22,11 @@ def make_env(
 
     ``tasks``: the run's task-set document (sent by the driver); None reads the task file here."""
     env = make_task_env(
-        cfg.env.family,
+        task_family(cfg),
         split or cfg.env.train_split,
         max_episode_steps=cfg.env.max_episode_steps or None,
         expose_context=cfg.env.expose_context,
-        task_sets=tasks,
+        task_sets=tasks if tasks is not None else task_document(cfg),
         terminate_when_unhealthy=terminate_when_unhealthy(cfg),
     )
     crashes = (

@@ -9,7 +9,7 @@ import numpy as np
 
 from sami_ray.algo.task_envs import EnvSpec, probe_env
 from sami_ray.checkpoint import PREFIX, CheckpointError, list_checkpoints, load_checkpoint
-from sami_ray.config import Config, ConfigError, load_config
+from sami_ray.config import Config, ConfigError, family_label, load_config
 
 Weights = dict[str, dict[str, np.ndarray]]
 
@@ -35,7 +35,7 @@ class Run:
 
     @property
     def family(self) -> str:
-        return self.cfg.env.family
+        return family_label(self.cfg)
 
     @property
     def seed(self) -> int:

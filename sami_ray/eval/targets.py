@@ -12,11 +12,11 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-from sami_ray.config import Config, terminate_when_unhealthy
+from sami_ray.config import Config, task_document, task_family, terminate_when_unhealthy
 from sami_ray.tasks.env import task_set_env
-from sami_ray.tasks.families import get_family
+from sami_ray.tasks.families import TaskFamily, get_family
 from sami_ray.tasks.features import TaskError
-from sami_ray.tasks.tasksets import RUN_TASKS_FILE, Task, TaskSet, load_task_sets, parse_task_sets, read_task_document
+from sami_ray.tasks.tasksets import RUN_TASKS_FILE, Task, TaskSet, parse_task_sets, read_task_document
 
 SWEEP_PREFIX = "sweep:"
 
@@ -28,28 +28,30 @@ def _number(text: str, where: str) -> float:
         raise TaskError(f"{where}: {text!r} is not a number") from None
 
 
-def _check_feature(family: str, name: str, value: float) -> None:
+def _check_feature(family: str | TaskFamily, name: str, value: float) -> None:
     features = get_family(family).features()
     if name not in features:
-        raise TaskError(f"unknown feature {name!r} for {family}: allowed features are {', '.join(features)}")
+        raise TaskError(
+            f"unknown feature {name!r} for {get_family(family).name}: allowed features are {', '.join(features)}"
+        )
     features[name].check_value(value)
 
 
-def _single_task_set(family: str, split: str, rows: list[dict[str, float]]) -> TaskSet:
+def _single_task_set(family: str | TaskFamily, split: str, rows: list[dict[str, float]]) -> TaskSet:
     defaults = {n: f.default for n, f in get_family(family).features().items()}
     tasks = tuple(Task(i, {n: (row.get(n, d),) for n, d in defaults.items()}) for i, row in enumerate(rows))
-    return TaskSet(family, split, tasks)
+    return TaskSet(get_family(family).name, split, tasks)
 
 
 def run_splits(cfg: Config, names: list[str] | None, run_dir: str | Path | None = None) -> dict[str, TaskSet]:
     """The run family's splits named in ``names`` (default: the run's ``env.eval_splits``), from the task
     sets saved in ``run_dir`` when it has them (what the run trained on), else from the task files."""
-    fam = get_family(cfg.env.family)
+    fam = task_family(cfg)
     saved = Path(run_dir) / RUN_TASKS_FILE if run_dir is not None else None
     if saved is not None and saved.is_file():
         sets = parse_task_sets(fam.name, read_task_document(fam.name, saved), fam.features(), str(saved))
     else:
-        sets = load_task_sets(fam.name, fam.features())
+        sets = parse_task_sets(fam.name, task_document(cfg), fam.features(), cfg.env.task_file or fam.name)
     names = list(names or cfg.env.eval_splits)
     for name in names:
         if name not in sets:
@@ -57,7 +59,7 @@ def run_splits(cfg: Config, names: list[str] | None, run_dir: str | Path | None 
     return {name: sets[name] for name in names}
 
 
-def feature_target(family: str, spec: str) -> dict[str, TaskSet]:
+def feature_target(family: str | TaskFamily, spec: str) -> dict[str, TaskSet]:
     """``'mass=0.37,damping=1.9'``: one task with those values, the other features at their defaults."""
     values: dict[str, float] = {}
     for item in filter(None, (s.strip() for s in spec.split(","))):
@@ -72,7 +74,7 @@ def feature_target(family: str, spec: str) -> dict[str, TaskSet]:
     return {split: _single_task_set(family, split, [values])}
 
 
-def task_file_target(family: str, path: str | Path) -> dict[str, TaskSet]:
+def task_file_target(family: str | TaskFamily, path: str | Path) -> dict[str, TaskSet]:
     """Every split of a task file (the ``configs/tasks`` format), named ``<file stem>:<split>``."""
     path = Path(path)
     if not path.is_file():
@@ -81,11 +83,12 @@ def task_file_target(family: str, path: str | Path) -> dict[str, TaskSet]:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as err:
         raise TaskError(f"--task-file {path}: not valid YAML: {str(err).splitlines()[0]}") from None
-    sets = parse_task_sets(family, data, get_family(family).features(), str(path))
-    return {f"{path.stem}:{name}": TaskSet(family, f"{path.stem}:{name}", ts.tasks) for name, ts in sets.items()}
+    fam = get_family(family)
+    sets = parse_task_sets(fam.name, data, fam.features(), str(path))
+    return {f"{path.stem}:{name}": TaskSet(fam.name, f"{path.stem}:{name}", ts.tasks) for name, ts in sets.items()}
 
 
-def parse_sweep(family: str, spec: str) -> tuple[str, np.ndarray]:
+def parse_sweep(family: str | TaskFamily, spec: str) -> tuple[str, np.ndarray]:
     """``'mass=0.1:4:25'`` -> ("mass", 25 evenly spaced values from 0.1 to 4), each value range-checked."""
     name, _, rng = spec.partition("=")
     parts = rng.split(":")
@@ -100,7 +103,7 @@ def parse_sweep(family: str, spec: str) -> tuple[str, np.ndarray]:
     return name.strip(), np.linspace(low, high, count)
 
 
-def sweep_target(family: str, spec: str) -> dict[str, TaskSet]:
+def sweep_target(family: str | TaskFamily, spec: str) -> dict[str, TaskSet]:
     name, values = parse_sweep(family, spec)
     split = SWEEP_PREFIX + name
     return {split: _single_task_set(family, split, [{name: float(v)} for v in values])}
@@ -117,7 +120,7 @@ def make_target_env(cfg: Config, task_set: TaskSet, render_mode: str | None = No
     """TimeLimit(TaskEnv(base)) on any task set of the run's family, built like the run's own envs
     (episode length, the context in the observation, early termination)."""
     return task_set_env(
-        get_family(cfg.env.family),
+        task_family(cfg),
         task_set,
         max_episode_steps=cfg.env.max_episode_steps or None,
         expose_context=cfg.env.expose_context,

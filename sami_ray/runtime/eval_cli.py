@@ -9,6 +9,7 @@ from pathlib import Path
 
 from sami_ray.command_output import eval_ending, json_text, stdout_for_json
 from sami_ray.config import EVAL_WIDTH_MAX as WIDTH_MAX
+from sami_ray.config import task_family
 from sami_ray.eval.runs import EvalError, Run, open_run, resolve_checkpoint
 from sami_ray.eval.targets import SWEEP_PREFIX, feature_target, parse_sweep, run_splits, sweep_target, task_file_target
 from sami_ray.tasks.tasksets import TaskSet
@@ -53,11 +54,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def _targets(run: Run, args: argparse.Namespace) -> dict[str, TaskSet]:
     if args.features is not None:
-        return feature_target(run.family, args.features)
+        return feature_target(task_family(run.cfg), args.features)
     if args.task_file is not None:
-        return task_file_target(run.family, args.task_file)
+        return task_file_target(task_family(run.cfg), args.task_file)
     if args.sweep_feature is not None:
-        return sweep_target(run.family, args.sweep_feature)
+        return sweep_target(task_family(run.cfg), args.sweep_feature)
     names = [s.strip() for s in args.split.split(",") if s.strip()] if args.split else None
     return run_splits(run.cfg, names, run.path)
 
@@ -123,7 +124,7 @@ def _plot_sweep(plan: list, args: argparse.Namespace) -> Path:
     from sami_ray.eval.targets import train_range
 
     run0, ckpt0, _ = plan[0]
-    feature, _ = parse_sweep(run0.family, args.sweep_feature)
+    feature, _ = parse_sweep(task_family(run0.cfg), args.sweep_feature)
     rows = [
         r
         for run, ckpt, _ in plan

@@ -39,9 +39,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from sami_ray.config import Config, ConfigError, learner_resources, read_yaml_mapping
+from sami_ray.config import Config, ConfigError, learner_resources, read_yaml_mapping, task_document, task_family
 from sami_ray.runtime.trial import BASE_AXIS, PRESET_AXIS, ROLES, trial_bundles, trial_config
-from sami_ray.tasks import TaskError, get_family, load_task_sets
+from sami_ray.tasks import TaskError
+from sami_ray.tasks.tasksets import parse_task_sets
 
 COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials", "eval_episodes", "preset"}
 SWEEP_KEYS = COMMON_KEYS | {"grid"}
@@ -184,8 +185,8 @@ def validate_trial(bases: dict, fields: dict) -> Config:
     """The one check every trial's config passes before an experiment starts: the config validator
     of `train`, and the splits it names exist in the family's task sets."""
     cfg = trial_config(bases, fields, Path("runs"))
-    family = get_family(cfg.env.family)
-    splits = load_task_sets(family.name, family.features())
+    family = task_family(cfg)
+    splits = parse_task_sets(family.name, task_document(cfg), family.features(), cfg.env.task_file or family.name)
     for split in (cfg.env.train_split, *cfg.env.eval_splits):
         if split not in splits:
             raise ConfigError(

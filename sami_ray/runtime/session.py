@@ -13,11 +13,12 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import asdict
+from functools import partial
 from pathlib import Path
 
 from sami_ray.algo.task_envs import EnvSpec, probe_env
 from sami_ray.checkpoint import load_checkpoint, save_checkpoint
-from sami_ray.config import Config, to_yaml
+from sami_ray.config import Config, task_document, to_yaml
 from sami_ray.eval.protocol import evaluate_final
 from sami_ray.rundir import RunDir
 from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
@@ -68,7 +69,7 @@ def run_session(
     run_dir = RunDir.resume(resume) if resume else RunDir.create(cfg)  # locks the run directory
     try:
         counters, replay_position = _counters(run_dir, resume)
-        tasks = freeze_task_sets(cfg.env.family, run_dir.path)
+        tasks = freeze_task_sets(cfg.env.family, run_dir.path, partial(task_document, cfg))
         env = probe_env(cfg, tasks)
         backend = make_backend(cfg, env, run_dir, tasks)
         try:

@@ -22,7 +22,16 @@ from ray.util.placement_group import get_current_placement_group
 from ray.util.scheduling_strategies import PlacementGroupSchedulingStrategy
 
 from sami_ray.checkpoint import list_checkpoints
-from sami_ray.config import Config, config_from_dict, learner_resources, load_config, merge_overrides, to_dict, to_yaml
+from sami_ray.config import (
+    Config,
+    config_from_dict,
+    family_label,
+    learner_resources,
+    load_config,
+    merge_overrides,
+    to_dict,
+    to_yaml,
+)
 from sami_ray.preflight import check_runnable
 from sami_ray.rundir import is_completed, read_summary
 from sami_ray.runtime.driver import Placement, run
@@ -47,7 +56,7 @@ def trial_config(bases: dict, fields: dict, runs_root: Path, trial_id: str = "ch
     base = bases[fields.pop(BASE_AXIS, None) or fields.pop(PRESET_AXIS, "")]
     data = merge_overrides(base, [f"{k}={json.dumps(v)}" for k, v in fields.items()])
     cfg = config_from_dict(data)
-    name = f"{cfg.env.family.lower()}-{cfg.algo.method}-s{cfg.algo.seed}-{trial_id}"
+    name = f"{family_label(cfg).lower()}-{cfg.algo.method}-s{cfg.algo.seed}-{trial_id}"
     return config_from_dict(
         merge_overrides(
             data,

@@ -103,7 +103,7 @@ class TaskEnv(gym.Wrapper):
 
 
 def make_task_env(
-    family: str,
+    family: str | TaskFamily,
     split: str = "train",
     *,
     task_file: str | None = None,

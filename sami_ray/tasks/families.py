@@ -14,7 +14,11 @@ Walker, Ant) and 5 (Humanoid), contact costs as gymnasium. Ant keeps gymnasium's
 
 from __future__ import annotations
 
+import importlib
+import importlib.metadata
 import importlib.util
+import os
+import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +37,7 @@ from sami_ray.tasks.features import (
     leg_mass_scale,
     mass_scale,
 )
+from sami_ray.tasks.tasksets import read_task_document
 
 
 @dataclass(frozen=True)
@@ -55,6 +60,11 @@ class TaskFamily:
     # The reference's config for this family sends the contrastive keys through its bilinear projection
     # (encoder.key_projection in the family's presets).
     key_projection: bool = False
+    # Where the family's task sets are when the config names no env.task_file (a family from outside the
+    # package keeps its file beside its module); None: configs/tasks/<name lowercased>.yaml.
+    task_file: str | None = None
+    # Builds the task-set document itself when there is no task file (the mujoco family's default splits).
+    default_tasks: Callable[[], dict] | None = field(default=None, compare=False)
 
     def features(self) -> dict[str, ContextFeature]:
         return self.make_features()
@@ -329,9 +339,80 @@ register_family(
 )
 
 
-def get_family(name: str) -> TaskFamily:
-    if name not in FAMILIES:
+def family_task_document(family: TaskFamily, path: str | None = None) -> dict:
+    """The family's task sets as plain data: the file at ``path``, else the family's own file, else the
+    document it builds itself, else ``configs/tasks/<name>.yaml`` (or ``$SAMI_TASKS_DIR``)."""
+    if path is None and family.task_file is None and family.default_tasks is not None:
+        return family.default_tasks()
+    return read_task_document(family.name, path or family.task_file)
+
+
+ENTRY_POINT_GROUP = "sami_ray.families"
+# Families from outside the package, by the name the config gives them, loaded once per process
+_LOADED: dict[str, TaskFamily] = {}
+
+
+def get_family(name: str | TaskFamily) -> TaskFamily:
+    """A family of this package, or one from outside it: ``package.module:factory`` or the name of an
+    entry point in the ``sami_ray.families`` group. Imported on lookup, so that every process (a Ray
+    worker too) finds it by name alone."""
+    if isinstance(name, TaskFamily):
+        return name
+    if name in FAMILIES:
+        return FAMILIES[name]
+    if name not in _LOADED:
+        _LOADED[name] = _load_family(name)
+    return _LOADED[name]
+
+
+def _load_family(name: str) -> TaskFamily:
+    factory = _import_factory(name) if ":" in name else _entry_point(name)
+    if factory is None:
         raise TaskError(
-            missing_extra(name) or f"unknown task family {name!r}: choose one of {', '.join(sorted(FAMILIES))}"
+            missing_extra(name)
+            or f"env.family={name!r} is not allowed: choose one of {', '.join(sorted(FAMILIES))}, mujoco, "
+            f"package.module:factory, or an entry point of the {ENTRY_POINT_GROUP} group"
         )
-    return FAMILIES[name]
+    try:
+        family = factory if isinstance(factory, TaskFamily) else factory()
+    except Exception as err:  # the user's code: its failure is reported as the field's error
+        raise TaskError(f"env.family={name}: the factory raised {type(err).__name__}: {err}".splitlines()[0]) from None
+    if not isinstance(family, TaskFamily):
+        raise TaskError(
+            f"env.family={name}: the factory returned {type(family).__name__}, not a sami_ray.tasks.TaskFamily"
+        )
+    return family
+
+
+def _import_factory(name: str) -> Any:
+    module_name, _, attr = name.partition(":")
+    if os.getcwd() not in sys.path and "" not in sys.path:
+        # The console script's path lacks the working directory that ``python -m`` has (and that a Ray
+        # Job's working_dir is, on every worker).
+        sys.path.append(os.getcwd())
+    try:
+        module = importlib.import_module(module_name)
+    except Exception as err:  # ImportError, or the module's own code failing while it is imported
+        raise TaskError(
+            f"env.family={name}: cannot import {module_name!r} ({type(err).__name__}: {err}); "
+            f"put it on PYTHONPATH, in the working directory, or in a Ray job's working_dir or py_modules".splitlines()[
+                0
+            ]
+        ) from None
+    if not attr or not hasattr(module, attr):
+        raise TaskError(f"env.family={name}: module {module_name} has no attribute {attr!r}")
+    return getattr(module, attr)
+
+
+def _entry_point(name: str) -> Any:
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name == name:
+            try:
+                return ep.load()
+            except Exception as err:
+                raise TaskError(
+                    f"env.family={name}: entry point {ep.value} failed to load ({type(err).__name__}: {err})".splitlines()[
+                        0
+                    ]
+                ) from None
+    return None

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import itertools
 import os
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -138,16 +139,17 @@ def split_sizes(family: str) -> dict[str, int]:
 RUN_TASKS_FILE = "tasks.yaml"
 
 
-def freeze_task_sets(family: str, run_dir: str | Path) -> dict:
+def freeze_task_sets(family: str, run_dir: str | Path, read: Callable[[], dict] | None = None) -> dict:
     """The run's task sets as data: read once on the driver and saved as ``<run>/tasks.yaml``.
 
     A resumed run reads its own saved copy. The returned document travels to every actor with the
     run's other arguments, so no process on another node reads task files or ``SAMI_TASKS_DIR``.
+    ``read`` gives the document (default: the family's file in ``configs/tasks``).
     """
     saved = Path(run_dir) / RUN_TASKS_FILE
     if saved.is_file():
         return read_task_document(family, saved)
-    doc = read_task_document(family)
+    doc = read() if read is not None else read_task_document(family)
     tmp = saved.with_name(f".{RUN_TASKS_FILE}.tmp")
     tmp.write_text(yaml.safe_dump(doc, sort_keys=False))
     tmp.replace(saved)
