@@ -373,11 +373,11 @@ def task_family(cfg: Config):
 
 
 def family_label(cfg: Config) -> str:
-    """The family as run directories and reports name it: the mujoco family with its id, a module's
-    family without the ``:`` of its import path."""
-    if cfg.env.family == "mujoco" and cfg.env.id:
+    """The family as run directories and reports name it: the mujoco family with its id, a family from
+    outside the package by its own name (not its import path)."""
+    if cfg.env.family == "mujoco":
         return f"mujoco-{cfg.env.id}"
-    return cfg.env.family.replace(":", "-")
+    return task_family(cfg).name
 
 
 def task_document(cfg: Config) -> dict:

@@ -27,6 +27,9 @@ EMPTY_OK = {
     "env.eval_splits",
     "env.crash_workers",
     "runtime.learner_resources",
+    "env.id",
+    "env.features",
+    "env.task_file",
 }
 # Values that pass the type and range checks but cannot run: found by preflight.check_runnable.
 NOT_RUNNABLE = {
@@ -37,6 +40,7 @@ NOT_RUNNABLE = {
     "log.storage": ["shared/runs", "~/shared", "s3:/bucket"],
     "runtime.address": ["'not an address'", "http://host:1"],
     "replay.capacity_bytes": ["1048576"],  # under two HalfCheetah trajectories per task
+    "env.task_file": ["/no/such/tasks.yaml"],
 }
 if not torch.cuda.is_available():
     NOT_RUNNABLE["runtime.device"] = ["cuda"]

@@ -3,7 +3,7 @@
 Each feature is one string, ``[name=]kind[:target+target...]``: ``mass`` scales the mass and inertia of
 the named bodies, ``damping`` the damping of the named joints' degrees of freedom, ``friction`` the
 sliding friction of the named geoms (no targets: every body, joint or geom), and ``cripple`` takes the
-named actuators (no targets: every actuator); a crippling value is a list of indices into those, each
+named actuators (an unnamed one by the joint it drives, an unnamed object by ``#<index>``); a crippling value is a list of indices into those, each
 crippled actuator's gain and bias set to 0. The name is the kind unless given (two features of a kind
 need names). Every value is applied from the pristine model at every reset, so resets never compound.
 """
@@ -64,7 +64,15 @@ _OBJECTS = {"mass": ("body", "nbody"), "damping": ("joint", "njnt"), "friction":
 def _names(model: Any, kind: str) -> list[str]:
     import mujoco
 
-    obj, count = {"cripple": ("actuator", "nu")}.get(kind, _OBJECTS.get(kind))
+    if kind == "cripple":  # an actuator without a name goes by the joint it drives
+        joint = mujoco.mjtObj.mjOBJ_JOINT
+        return [
+            mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_ACTUATOR, i)
+            or mujoco.mj_id2name(model, joint, int(model.actuator_trnid[i, 0]))
+            or f"#{i}"
+            for i in range(model.nu)
+        ]
+    obj, count = _OBJECTS[kind]
     enum = getattr(mujoco.mjtObj, f"mjOBJ_{obj.upper()}")
     return [mujoco.mj_id2name(model, enum, i) or f"#{i}" for i in range(getattr(model, count))]
 
@@ -79,8 +87,9 @@ def _ids(env: Any, spec: FeatureSpec, env_id: str) -> np.ndarray:
     missing = [t for t in spec.targets if t not in names]
     if missing:
         obj = {"cripple": "actuator"}.get(spec.kind) or _OBJECTS[spec.kind][0]
+        plural = {"body": "bodies"}.get(obj, obj + "s")
         raise TaskError(
-            f"env.features: {spec.name}: {env_id} has no {obj} {missing[0]!r}: its {obj}s are {', '.join(names)}"
+            f"env.features: {spec.name}: {env_id} has no {obj} {missing[0]!r}: its {plural} are {', '.join(names)}"
         )
     return np.asarray([names.index(t) for t in spec.targets], dtype=int)
 
