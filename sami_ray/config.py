@@ -383,8 +383,10 @@ def family_label(cfg: Config) -> str:
 def task_document(cfg: Config) -> dict:
     """The run's task-set document as plain data: ``env.task_file``, else the family's own."""
     from sami_ray.tasks.families import family_task_document
+    from sami_ray.tasks.tasksets import fix_samples
 
-    return family_task_document(task_family(cfg), cfg.env.task_file or None)
+    family = task_family(cfg)
+    return fix_samples(family_task_document(family, cfg.env.task_file or None), family.features())
 
 
 def _resolve_family(cfg: Config):

@@ -39,6 +39,7 @@ class Trajectory(NamedTuple):
     lstm_states: np.ndarray  # [ceil(T / stride), 2, H] float32, or [0, 2, 0]
     worker_id: int = 0
     uid: int = 0  # random 63-bit id: the replay drops a re-sent duplicate
+    context: tuple = ()  # the episode's feature values as numbers (its task's or its drawn ones), in the family's order
 
     @property
     def length(self) -> int:

@@ -31,6 +31,7 @@ class _Episode:
     states: list = field(default_factory=list)
     task_id: int = 0
     version: int = 0
+    context: tuple = ()
 
 
 @dataclass
@@ -206,7 +207,10 @@ class EnvLoop:
     def _begin(self, i: int, obs: np.ndarray, info: dict) -> None:
         self.acting.begin(i, obs)
         self.eps[i] = _Episode(
-            obs=[np.asarray(obs, np.float32)], task_id=int(info.get("task_id", 0)), version=self.policy.version
+            obs=[np.asarray(obs, np.float32)],
+            task_id=int(info.get("task_id", 0)),
+            version=self.policy.version,
+            context=tuple(info.get("context", ())),
         )
 
     def set_weights(self, version: int, weights: dict) -> None:
@@ -289,4 +293,5 @@ class EnvLoop:
             lstm_states=states,
             worker_id=self.worker_id,
             uid=int(self.uid_rng.integers(1, 2**63 - 1)),
+            context=ep.context,
         )

@@ -53,6 +53,7 @@ SCHEMA = pa.schema(
         ("actions", pa.binary()),
         ("rewards", pa.binary()),
         ("lstm_states", pa.binary()),
+        ("context", pa.binary()),
     ]
 )
 _SEGMENT = re.compile(r"^(log|snapshot)-(\d{6})\.arrow$")
@@ -77,7 +78,7 @@ def to_record_batch(records: list[Record]) -> pa.RecordBatch:
             ("hidden", hidden),
         ):
             cols[name].append(value)
-        for name in ("obs", "actions", "rewards", "lstm_states"):
+        for name in ("obs", "actions", "rewards", "lstm_states", "context"):
             cols[name].append(np.ascontiguousarray(getattr(t, name), np.float32).tobytes())
     return pa.RecordBatch.from_pydict(cols, schema=SCHEMA)
 
@@ -96,6 +97,8 @@ def _record(d: dict, i: int) -> Record:
         states,
         int(d["worker_id"][i]),
         int(d["uid"][i]),
+        # a log written before contexts were kept has no such column
+        tuple(float(x) for x in np.frombuffer(d["context"][i], np.float32)) if "context" in d else (),
     )
 
 

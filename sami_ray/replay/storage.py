@@ -35,6 +35,7 @@ class TrajectoryStorage:
         self.worker_id = np.zeros(n, np.int64)
         self.uid = np.zeros(n, np.int64)
         self.seq = np.zeros(n, np.int64)  # insertion number over the run (the replay log's)
+        self.context: list[tuple] = [()] * n  # each episode's feature values (a few numbers: not in the rings' bytes)
         self.task = np.repeat(np.arange(num_tasks), capacity)
         self.cursor = np.zeros(num_tasks, np.int64)  # next ring entry per task
         self.count = np.zeros(num_tasks, np.int64)  # filled entries per task
@@ -75,6 +76,7 @@ class TrajectoryStorage:
         self.worker_id[slot] = traj.worker_id
         self.uid[slot] = traj.uid
         self.seq[slot] = seq
+        self.context[slot] = tuple(traj.context)
         self.cursor[t] = (self.cursor[t] + 1) % self.capacity
         self.count[t] = min(self.count[t] + 1, self.capacity)
         self.inserted += 1
@@ -102,6 +104,7 @@ class TrajectoryStorage:
             states,
             int(self.worker_id[slot]),
             int(self.uid[slot]),
+            self.context[slot],
         )
 
     def ordered_slots(self) -> list[int]:

@@ -16,7 +16,8 @@ class TaskEnv(gym.Wrapper):
     """Applies a sampled task's feature values at every reset, from the pristine simulator values.
 
     ``reset(options={"task_id": i})`` forces task ``i`` of the split; otherwise a task is drawn uniformly.
-    ``info`` carries ``task_id``, ``split`` and ``features`` (the sampled values) at reset and every step.
+    ``info`` carries ``task_id``, ``split``, ``features`` (the sampled values) and ``context`` (those values
+    as numbers, :func:`~sami_ray.tasks.features.feature_vector`) at reset and every step.
     Features with an ``action_mask`` (crippling) have the mask multiplied into every action.
     With ``expose_context`` the numeric feature values are appended to the observation (oracle baseline).
     """
@@ -77,6 +78,8 @@ class TaskEnv(gym.Wrapper):
         self.values = self.task_set.tasks[self.task_id].sample(self._rng)
         self._features_info = dict(self.values)
         self._extra = {"task_id": self.task_id, "split": self._split, "features": self._features_info}
+        # the numbers the replay keeps with the episode (drawn contexts differ within a task)
+        self._extra["context"] = tuple(float(x) for x in feature_vector(self.features, self.values))
         base = self.env.unwrapped
         mask = None
         for name, feature in self.features.items():

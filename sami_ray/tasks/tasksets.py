@@ -19,13 +19,14 @@ from __future__ import annotations
 import itertools
 import os
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
+from sami_ray.tasks.distributions import Bin, draw_context, parse_distribution, plain, task_bins
 from sami_ray.tasks.features import ContextFeature, TaskError
 
 
@@ -36,6 +37,17 @@ class Task:
 
     def sample(self, rng: np.random.Generator) -> dict[str, Any]:
         return {name: vals[int(rng.integers(len(vals)))] for name, vals in self.values.items()}
+
+
+@dataclass(frozen=True)
+class DrawnTask(Task):
+    """A bin of a drawn split (:mod:`sami_ray.tasks.distributions`): every episode draws its context
+    inside the bin; ``values`` holds each feature's bin bounds (or its one choice value)."""
+
+    bins: dict[str, Bin] = field(default_factory=dict, compare=False)
+
+    def sample(self, rng: np.random.Generator) -> dict[str, Any]:
+        return draw_context(self.bins, rng)
 
 
 @dataclass(frozen=True)
@@ -63,9 +75,14 @@ def _as_values(family: str, split: str, feature: str, raw: Any) -> tuple:
     return tuple(tuple(v) if isinstance(v, list) else v for v in vals)
 
 
+SPLIT_KINDS = "'grid', 'tasks', 'contexts' (CARL's {id: {feature: value}}), 'draw' (with 'bins') or 'sample' (with 'seed' and 'draw')"
+
+
 def _split_tasks(family: str, split: str, spec: Any, features: dict[str, ContextFeature]) -> list[dict]:
+    if isinstance(spec, dict) and set(spec) == {"contexts"} and isinstance(spec["contexts"], dict):
+        spec = {"tasks": list(spec["contexts"].values())}
     if not isinstance(spec, dict) or set(spec) - {"grid", "tasks"} or len(spec) != 1:
-        raise TaskError(f"{family} split {split}: expected exactly one of 'grid' or 'tasks', got {spec!r}")
+        raise TaskError(f"{family} split {split}: expected exactly one of {SPLIT_KINDS}, got {short_spec(spec)}")
     if "grid" in spec:
         grid = spec["grid"]
         if not isinstance(grid, dict) or not grid:
@@ -79,32 +96,110 @@ def _split_tasks(family: str, split: str, spec: Any, features: dict[str, Context
     return [{n: _as_values(family, split, n, v) for n, v in t.items()} for t in tasks]
 
 
+def short_spec(spec: Any) -> str:
+    text = repr(spec)
+    return text if len(text) <= 120 else text[:100] + "..."
+
+
+def _unknown(family: str, split: str, names: Any, features: dict[str, ContextFeature]) -> None:
+    unknown = sorted(set(names) - set(features))
+    if unknown:
+        raise TaskError(
+            f"{family} split {split}: unknown feature {unknown[0]!r}; allowed features are {', '.join(features)}"
+        )
+
+
+def _draws(family: str, split: str, spec: dict, features: dict[str, ContextFeature]) -> dict:
+    draw = spec.get("draw")
+    if not isinstance(draw, dict) or not draw:
+        raise TaskError(f"{family} split {split}: 'draw' must map features to distributions")
+    _unknown(family, split, draw, features)
+    where = f"{family} split {split}: draw.{{}}"
+    given = {n: parse_distribution(where.format(n), raw, features[n]) for n, raw in draw.items()}
+    return {n: given.get(n, (f.default,)) for n, f in features.items()}
+
+
+def _drawn_split(family: str, split: str, spec: dict, features: dict[str, ContextFeature]) -> tuple[Task, ...]:
+    """A ``draw`` split: one DrawnTask per bin; a ``sample`` split: N fixed tasks drawn once."""
+    allowed = {"draw", "bins"} if "sample" not in spec else {"draw", "sample", "seed"}
+    if set(spec) - allowed:
+        raise TaskError(f"{family} split {split}: unknown key {sorted(set(spec) - allowed)[0]!r}: allowed {allowed}")
+    bins = spec.get("bins", 2)
+    if "sample" in spec:
+        return tuple(
+            Task(i, {n: (v,) for n, v in c.items()}) for i, c in enumerate(_sample(family, split, spec, features))
+        )
+    if not isinstance(bins, int) or isinstance(bins, bool) or not 1 <= bins <= 64:
+        raise TaskError(f"{family} split {split}: bins={bins!r}: expected an integer from 1 to 64")
+    combos = task_bins(_draws(family, split, spec, features), bins)
+    return tuple(DrawnTask(i, {n: b.edges() for n, b in c.items()}, c) for i, c in enumerate(combos))
+
+
+def _sample(family: str, split: str, spec: dict, features: dict[str, ContextFeature]) -> list[dict]:
+    n, seed = spec.get("sample"), spec.get("seed")
+    for key, value, high in (("sample", n, 10_000), ("seed", seed, 2**63 - 1)):
+        if (
+            not isinstance(value, int)
+            or isinstance(value, bool)
+            or not 0 <= value <= high
+            or (key == "sample" and not value)
+        ):
+            raise TaskError(
+                f"{family} split {split}: {key}={value!r}: expected an integer from {int(key == 'sample')} to {high}"
+            )
+    rng = np.random.default_rng(seed)
+    combos = task_bins(_draws(family, split, spec, features), 1)
+    return [draw_context(combos[int(rng.integers(len(combos)))], rng) for _ in range(n)]
+
+
+def _fixed_split(family: str, split: str, spec: Any, features: dict[str, ContextFeature]) -> tuple[Task, ...]:
+    tasks = []
+    for i, raw in enumerate(_split_tasks(family, split, spec, features)):
+        _unknown(family, split, raw, features)
+        for name, vals in raw.items():
+            for v in vals:
+                features[name].check_value(v)
+        tasks.append(Task(i, {n: raw.get(n, (f.default,)) for n, f in features.items()}))
+    return tuple(tasks)
+
+
+def carl_contexts(data: Any) -> Any:
+    """A CARL context set, ``{id: {feature: value}}``, read as a task document of one split, ``train``."""
+    if isinstance(data, dict) and data and "splits" not in data and all(isinstance(v, dict) for v in data.values()):
+        return {"splits": {"train": {"contexts": data}}}
+    return data
+
+
 def parse_task_sets(
     family: str, data: Any, features: dict[str, ContextFeature], source: str = "<yaml>"
 ) -> dict[str, TaskSet]:
     """Validates a task-set document against the family's features. Errors are one line."""
+    data = carl_contexts(data)
     if not isinstance(data, dict) or not isinstance(data.get("splits"), dict):
-        raise TaskError(f"{source}: expected a mapping with 'splits: {{name: {{grid|tasks: ...}}}}'")
+        raise TaskError(f"{source}: expected a mapping with 'splits: {{name: {{grid|tasks|draw: ...}}}}'")
     if data.get("family", family) != family:
         raise TaskError(f"{source}: file is for family {data['family']!r}, not {family!r}")
     out = {}
     for split, spec in data["splits"].items():
-        raw_tasks = _split_tasks(family, split, spec, features)
-        tasks = []
-        for i, raw in enumerate(raw_tasks):
-            unknown = sorted(set(raw) - set(features))
-            if unknown:
-                raise TaskError(
-                    f"{family} split {split}: unknown feature {unknown[0]!r}; "
-                    f"allowed features are {', '.join(features)}"
-                )
-            for name, vals in raw.items():
-                for v in vals:
-                    features[name].check_value(v)
-            full = {n: raw.get(n, (f.default,)) for n, f in features.items()}
-            tasks.append(Task(i, full))
-        out[split] = TaskSet(family, split, tuple(tasks))
+        drawn = isinstance(spec, dict) and ("draw" in spec or "sample" in spec)
+        tasks = (_drawn_split if drawn else _fixed_split)(family, split, spec, features)
+        out[split] = TaskSet(family, split, tasks)
     return out
+
+
+def fix_samples(data: Any, features: dict[str, ContextFeature]) -> Any:
+    """The document with every ``sample`` split replaced by the tasks it draws (what a run saves in its
+    ``tasks.yaml``), the original specs kept under ``drawn``."""
+    data = carl_contexts(data)
+    if not isinstance(data, dict) or not isinstance(data.get("splits"), dict):
+        return data
+    splits, drawn = dict(data["splits"]), dict(data.get("drawn") or {})
+    for split, spec in data["splits"].items():
+        if isinstance(spec, dict) and "sample" in spec:
+            contexts = _sample(data.get("family", ""), split, spec, features)
+            splits[split] = {"tasks": [{n: [plain(v)] for n, v in c.items()} for c in contexts]}
+            drawn[split] = spec
+    return {**data, "splits": splits, **({"drawn": drawn} if drawn else {})}
 
 
 def read_task_document(family: str, path: str | Path | None = None) -> dict:
@@ -133,7 +228,22 @@ def split_sizes(family: str) -> dict[str, int]:
     data = read_task_document(family)
     if not isinstance(data, dict) or not isinstance(data.get("splits"), dict):
         raise TaskError(f"{source}: expected a mapping with 'splits: {{name: {{grid|tasks: ...}}}}'")
-    return {split: len(_split_tasks(family, split, spec, {})) for split, spec in data["splits"].items()}
+    return {split: _split_size(family, split, spec) for split, spec in data["splits"].items()}
+
+
+def _split_size(family: str, split: str, spec: Any) -> int:
+    """Tasks of a split, read without the family's features."""
+    if isinstance(spec, dict) and "sample" in spec:
+        return int(spec["sample"])
+    if isinstance(spec, dict) and isinstance(spec.get("draw"), dict):
+        return int(np.prod([_bins_of(d, spec.get("bins", 2)) for d in spec["draw"].values()]))
+    return len(_split_tasks(family, split, spec, {}))
+
+
+def _bins_of(dist: Any, bins: int) -> int:
+    if isinstance(dist, dict):
+        return len(dist["choice"]) if "choice" in dist else bins
+    return len(dist) if isinstance(dist, list) else 1
 
 
 RUN_TASKS_FILE = "tasks.yaml"
