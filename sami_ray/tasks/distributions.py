@@ -83,8 +83,15 @@ def _choices(where: str, values: Any, feature: ContextFeature) -> tuple:
         raise TaskError(f"{where}: choice needs a non-empty list of values")
     values = tuple(tuple(v) if isinstance(v, list) else v for v in values)
     for v in values:
-        feature.check_value(v)
+        _check(where, feature, v)
     return values
+
+
+def _check(where: str, feature: ContextFeature, value: Any) -> None:
+    try:
+        feature.check_value(value)
+    except TaskError as err:
+        raise TaskError(f"{where}: {err}") from None
 
 
 def _continuous(where: str, kind: str, params: tuple, feature: ContextFeature) -> Distribution:
@@ -98,7 +105,7 @@ def _continuous(where: str, kind: str, params: tuple, feature: ContextFeature) -
         if high <= low:
             raise TaskError(f"{where}.{kind}={list(params)}: needs low < high")
     for v in (low, high) if kind != "normal" or len(params) == 4 else ():
-        feature.check_value(v)
+        _check(f"{where}.{kind}", feature, v)
     if kind == "log_uniform" and low <= 0:
         raise TaskError(f"{where}.log_uniform={list(params)}: needs low > 0")
     open_low = feature.low_open and low == feature.low
