@@ -11,7 +11,13 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = sorted(
-    {ROOT / "README.md", ROOT / "CONTRIBUTING.md", ROOT / "cluster" / "README.md", *(ROOT / "docs").glob("*.md")}
+    {
+        ROOT / "README.md",
+        ROOT / "CONTRIBUTING.md",
+        ROOT / "cluster" / "README.md",
+        ROOT / "examples" / "custom_family" / "README.md",
+        *(ROOT / "docs").glob("*.md"),
+    }
 )
 README_MAX_LINES = 300
 
