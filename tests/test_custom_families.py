@@ -209,3 +209,38 @@ def test_an_installed_package_names_its_family_by_entry_point(tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     assert "family: MountainCarPower" in done.stdout
     assert list(elsewhere.iterdir()) == []
+
+
+def _family(kind, monkeypatch):
+    from sami_ray.tasks.families import get_family
+
+    if kind == "mujoco":
+        return mujoco_family("Reacher-v5", ("mass:body0+body1", "damping", "friction:link0", "cripple:joint1"))
+    monkeypatch.syspath_prepend(str(EXAMPLE))
+    return get_family("mountain_car_family:make_family")
+
+
+@pytest.mark.parametrize("kind", ["mujoco", "example"])
+def test_gymnasiums_env_checker_passes_on_the_task_env(kind, monkeypatch):
+    import warnings
+
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from sami_ray.tasks.families import family_task_document
+
+    family = _family(kind, monkeypatch)
+    sets = parse_task_sets(family.name, family_task_document(family), family.features())
+    # made through gymnasium, as the package's own families are checked (the checker reads the spec)
+    name = f"custom/{kind}-v0"
+    if name not in gym.registry:
+        gym.register(name, entry_point=lambda: task_set_env(family, sets["extreme"]), disable_env_checker=True)
+    env = gym.make(name)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        check_env(env, skip_render_check=True)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs) and set(info["features"]) == set(family.features())
+    again, _ = env.reset(seed=3)
+    np.testing.assert_array_equal(obs, again)
+    env.close()

@@ -86,3 +86,16 @@ def test_eval_and_report_read_a_drawn_run_like_any_other(drawn_run, tmp_path):
     assert sorted(set(held["feature.mass"])) == sorted(t["mass"][0] for t in saved)
     assert cli.main(["report", str(run), "--out", str(tmp_path / "report"), "--no-embeddings"]) == 0
     assert "## Pendulum" in (tmp_path / "report" / "report.md").read_text()
+
+
+def test_a_carl_context_set_is_a_task_file_a_run_accepts(tmp_path, monkeypatch, capsys):
+    """A CARL-shaped file, ``{id: {feature: value}}`` as CARL's users keep their contexts, named by
+    env.task_file: its one split, train, is what the run trains and evaluates on."""
+    monkeypatch.chdir(tmp_path)
+    carl = {0: {"mass": 1.0, "length": 1.0}, 1: {"mass": 2.0, "length": 0.5}, 7: {"mass": 0.5, "length": 1.5}}
+    (tmp_path / "contexts.yaml").write_text(yaml.safe_dump(carl))
+    argv = ["train", "--dry-run", "--set", "env.family=Pendulum", "--set", "env.task_file=contexts.yaml"]
+    assert cli.main(argv + ["--set", "env.eval_splits=[train]"]) == 0
+    assert "task_file:" in capsys.readouterr().out
+    assert cli.main(argv) == 2  # the default eval splits: the file has no moderate split
+    assert "env.eval_splits: 'moderate' is not a split of Pendulum: choose from train" in capsys.readouterr().err
