@@ -77,6 +77,24 @@ def test_every_actor_imports_the_family_by_name(example_run):
     assert summary["counters"]["episodes"] >= 1 and summary["counters"]["updates"] >= 1
 
 
+def test_a_tune_trial_imports_the_family_by_name(example_run):
+    """A one-trial sweep of the example, run by the console script in the copied directory."""
+    import yaml
+
+    work, _ = example_run
+    grid = yaml.safe_load((ROOT / "configs" / "sweeps" / "smoke.yaml").read_text())
+    grid.update(grid={"algo.seed": [100]}, eval_episodes=1)
+    grid["set"]["env.eval_splits"] = ["extreme"]
+    (work / "grid.yaml").write_text(yaml.safe_dump(grid))
+    done = _command(
+        ["sweep", "--config", "config.yaml", "--grid", "grid.yaml", "--set", "log.root=sweep", "--json"], work
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    (row,) = json.loads(done.stdout)
+    assert row["run_status"] == "completed" and row["family"] == "MountainCarPower", row
+    assert Path(row["run_dir"]).name.startswith("mountaincarpower-satesac-s100-")
+
+
 # ---- the mujoco family: features by name, read back from the model after reset -----------------------
 # env id -> (env.features, the bodies, joints and geoms (None: all) and the actuator ids they touch, tasks);
 # Reacher's actuators have no names: they go by the joints they drive

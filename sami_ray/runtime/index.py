@@ -26,6 +26,7 @@ import pandas as pd
 from ray import tune
 
 from sami_ray.command_output import empty_sweep_ending, finite_values, json_text, sweep_ending
+from sami_ray.config import family_label
 from sami_ray.rundir import read_summary
 from sami_ray.runtime.result_storage import upload_file
 from sami_ray.runtime.trial import trial_config
@@ -65,7 +66,7 @@ def trial_row(
     """One trial's row; ``error``: (the exception's last line, Tune's error.txt) of a trial Tune holds
     as errored; a run's own failure is read from ``result``."""
     cfg = trial_config(bases, fields, Path("."), trial_id)
-    row = {"trial_id": trial_id, "method": cfg.algo.method, "family": cfg.env.family, "seed": cfg.algo.seed}
+    row = {"trial_id": trial_id, "method": cfg.algo.method, "family": family_label(cfg), "seed": cfg.algo.seed}
     row.update(fields)
     row.update(
         status=status,
