@@ -191,6 +191,8 @@ def _envs() -> int:
     for name, fam in sorted(FAMILIES.items()):
         feats = ", ".join(f"{n} (default {f.default})" for n, f in fam.features().items())
         print(f"sami/{name}-v0  [{fam.base_env_id}, {fam.max_episode_steps} steps]  features: {feats}")
+    print("mujoco  [any gymnasium MuJoCo id: env.id]  features: env.features (mass, damping, friction, cripple)")
+    print("package.module:factory, or a sami_ray.families entry point: a family of your own (docs/extending.md)")
     return 0
 
 

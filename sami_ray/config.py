@@ -81,7 +81,8 @@ class EnvConfig:
     )
     task_file: str = _f(
         "",
-        "the task-set file (relative to the config file that names it); empty = the family's own",
+        "the task-set file (relative to the config file that names it, to the working directory in "
+        "--set); empty = the family's own",
         omit_default=True,
     )
     train_split: str = _f("train", "task split the agent trains on", nonempty=True)
