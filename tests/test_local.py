@@ -234,6 +234,7 @@ def test_ray_runtime_matches_its_in_process_twin(ray_session, tmp_path):
 def test_a_full_disk_in_the_replay_ends_the_run_with_a_checkpoint_and_one_line(tmp_path):
     """A patched replay writer raises ENOSPC after 4 records: the run ends as failed (exit code 4) with a
     final checkpoint, and every acknowledged trajectory is in the replay's log."""
+    overrides = PENDULUM + ["runtime.backend=inprocess", "algo.total_env_steps=2000", f"log.root={tmp_path}"]
     script = f"""
 import errno, sys
 from sami_ray.replay import replay_files
@@ -245,9 +246,7 @@ def append(self, traj, seq):
     original(self, traj, seq)
 replay_files.TrajectoryLog.append = append
 from sami_ray.cli import main
-sys.exit(main(["train", *sum((["--set", o] for o in {
-        PENDULUM + ["runtime.backend=inprocess", "algo.total_env_steps=2000", f"log.root={tmp_path}", "log.name=full"]!r
-    }), [])]))
+sys.exit(main(["train", *sum((["--set", o] for o in {overrides + ["log.name=full"]!r}), [])]))
 """
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300)
     assert out.returncode == 4, out.stderr[-2000:]

@@ -90,6 +90,24 @@ def _learning(runs: list[Run], out: Path, family: str) -> dict[str, Path]:
     return {"Learning curves (mean ± std over seeds)": path}
 
 
+def _heatmaps(std, out: Path, family: str, score: str) -> dict[str, Path]:
+    """One heatmap per method over the first two numeric features' grid (none with fewer features)."""
+    features = _numeric_features(std)
+    if len(features) < 2 or not len(std):
+        return {}
+    figs = {}
+    x_col, y_col = features[:2]
+    x_name, y_name = x_col[len(FEATURE_PREFIX) :], y_col[len(FEATURE_PREFIX) :]
+    for method in sorted(std["method"].unique(), key=method_key):
+        grid, xs, ys = heatmap_grid(std[std["method"] == method], x_col, y_col, score)
+        path = out / f"heatmap_{family}_{_file_part(method)}.png"
+        title = f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes"
+        figs[f"{label(method)} over the {x_name} x {y_name} grid"] = plots.heatmaps(
+            grid, xs, ys, x_name, y_name, path, title
+        )
+    return figs
+
+
 def family_figures(
     df,
     runs: list[Run],
@@ -108,23 +126,7 @@ def family_figures(
         figs[f"IQM of the zero-shot {score} (rliable)"] = plots.interval_plot(iqm, out / f"iqm_{family}.png", score)
     if improvement:
         figs["Probability of improvement (rliable)"] = plots.improvement_plot(improvement, out / f"poi_{family}.png")
-    features = _numeric_features(std)
-    if len(features) >= 2 and len(std):
-        x_col, y_col = features[:2]
-        for method in sorted(std["method"].unique(), key=method_key):
-            grid, xs, ys = heatmap_grid(std[std["method"] == method], x_col, y_col, score)
-            name = f"heatmap_{family}_{_file_part(method)}.png"
-            figs[f"{label(method)} over the {x_col[len(FEATURE_PREFIX) :]} x {y_col[len(FEATURE_PREFIX) :]} grid"] = (
-                plots.heatmaps(
-                    grid,
-                    xs,
-                    ys,
-                    x_col[len(FEATURE_PREFIX) :],
-                    y_col[len(FEATURE_PREFIX) :],
-                    out / name,
-                    f"{family} {label(method)}\nall splits' tasks, mean over seeds and episodes",
-                )
-            )
+    figs.update(_heatmaps(std, out, family, score))
     if embeddings:
         for method in tqdm(sorted(std["method"].unique(), key=method_key), desc=f"{family} embeddings", unit="method"):
             emb = _embedding(std, method, out, family)

@@ -101,20 +101,7 @@ class TrajectoryReplay:
         rows = slots[:, None]
         seq_len = burn_in + window + 1
         p = seq_start[:, None] + np.arange(seq_len)  # [B, S] trajectory steps
-        if s.hidden:
-            obs_seq = s.obs[rows, np.minimum(p, s.max_len)] * (p <= length)[..., None]
-            prev = p - 1
-            prev_valid = (prev >= 0) & (prev < length)
-            prev_step = np.clip(prev, 0, s.max_len - 1)
-            prev_act = s.actions[rows, prev_step] * prev_valid[..., None]
-            prev_rew = s.rewards[rows, prev_step] * prev_valid if uses_previous_reward(self.inputs) else None
-            prev_obs = s.obs[rows, prev_step] * prev_valid[..., None] if uses_previous_obs(self.inputs) else None
-            inputs = encoder_inputs(self.inputs, obs_seq, prev_act, prev_rew, prev_obs, prev_valid)
-            state = s.states[slots, seq_start // s.state_stride]  # [B, 2, H]
-            init_h, init_c = state[None, :, 0], state[None, :, 1]
-        else:
-            inputs = np.zeros((len(slots), 0, 0), np.float32)
-            init_h = init_c = np.zeros((1, len(slots), 0), np.float32)
+        inputs, init_h, init_c = self._encoder_rows(slots, p, seq_start)
         t = starts[:, None] + np.arange(window)  # [B, W]
         mask = t < length
         tc = np.minimum(t, s.max_len - 1)
@@ -133,6 +120,25 @@ class TrajectoryReplay:
             returns=s.mean_step_reward[slots].astype(np.float32),
             task_ids=s.task[slots],
         )
+
+    def _encoder_rows(self, slots: np.ndarray, p: np.ndarray, seq_start: np.ndarray) -> tuple:
+        """(the encoder's input rows [B, S, in] at trajectory steps ``p`` [B, S], and the stored state
+        (h [1, B, H], c [1, B, H]) at each sequence's start); empty without an encoder."""
+        s = self.storage
+        if not s.hidden:
+            empty = np.zeros((1, len(slots), 0), np.float32)
+            return np.zeros((len(slots), 0, 0), np.float32), empty, empty
+        rows, length = slots[:, None], s.length[slots][:, None]
+        obs_seq = s.obs[rows, np.minimum(p, s.max_len)] * (p <= length)[..., None]
+        prev = p - 1
+        prev_valid = (prev >= 0) & (prev < length)
+        prev_step = np.clip(prev, 0, s.max_len - 1)
+        prev_act = s.actions[rows, prev_step] * prev_valid[..., None]
+        prev_rew = s.rewards[rows, prev_step] * prev_valid if uses_previous_reward(self.inputs) else None
+        prev_obs = s.obs[rows, prev_step] * prev_valid[..., None] if uses_previous_obs(self.inputs) else None
+        inputs = encoder_inputs(self.inputs, obs_seq, prev_act, prev_rew, prev_obs, prev_valid)
+        state = s.states[slots, seq_start // s.state_stride]  # [B, 2, H]
+        return inputs, state[None, :, 0], state[None, :, 1]
 
     def stats(self) -> dict:
         s = self.storage

@@ -9,6 +9,8 @@ width, so the results do not depend on the number of workers.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import ray
 from tqdm import tqdm
 
@@ -58,11 +60,25 @@ def run_parallel(
 ) -> list[EpisodeResult]:
     """Every job, on ``workers`` actors; results sorted by (split, task, episode)."""
     n = max(1, min(workers, len(jobs)))
-    # a chunk fills an actor's lockstep, unless there are too few episodes to balance the actors
-    size = max(1, min(cfg.eval.width, -(-len(jobs) // (n * CHUNKS_PER_WORKER))))
-    chunks = iter([jobs[i : i + size] for i in range(0, len(jobs), size)])
     weights_ref = ray.put(weights)
     actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref) for _ in range(n)]
+    with tqdm(total=len(jobs), unit="episode", desc=desc, disable=not progress, dynamic_ncols=True) as bar:
+        try:
+            results = _drain(actors, _chunks(cfg, jobs, n), bar)
+        finally:
+            for actor in actors:
+                ray.kill(actor, no_restart=True)
+    return sorted(results, key=lambda r: (r.split, r.task_id, r.episode))
+
+
+def _chunks(cfg: Config, jobs: list[EpisodeJob], n: int) -> Iterator[list[EpisodeJob]]:
+    # a chunk fills an actor's lockstep, unless there are too few episodes to balance the actors
+    size = max(1, min(cfg.eval.width, -(-len(jobs) // (n * CHUNKS_PER_WORKER))))
+    return iter([jobs[i : i + size] for i in range(0, len(jobs), size)])
+
+
+def _drain(actors: list, chunks: Iterator[list[EpisodeJob]], bar: tqdm) -> list[EpisodeResult]:
+    """Keeps ``AHEAD`` chunks queued on every actor until none is left; the results as they come."""
     pending: dict[ray.ObjectRef, ray.actor.ActorHandle] = {}
 
     def submit(actor: ray.actor.ActorHandle) -> None:
@@ -71,21 +87,16 @@ def run_parallel(
             pending[actor.run.remote(chunk)] = actor
 
     results: list[EpisodeResult] = []
-    with tqdm(total=len(jobs), unit="episode", desc=desc, disable=not progress, dynamic_ncols=True) as bar:
-        try:
-            for actor in actors * AHEAD:
-                submit(actor)
-            while pending:
-                (ref,), _ = ray.wait(list(pending), num_returns=1)
-                actor = pending.pop(ref)
-                batch = ray.get(ref)
-                results.extend(batch)
-                bar.update(len(batch))
-                submit(actor)
-        finally:
-            for actor in actors:
-                ray.kill(actor, no_restart=True)
-    return sorted(results, key=lambda r: (r.split, r.task_id, r.episode))
+    for actor in actors * AHEAD:
+        submit(actor)
+    while pending:
+        (ref,), _ = ray.wait(list(pending), num_returns=1)
+        actor = pending.pop(ref)
+        batch = ray.get(ref)
+        results.extend(batch)
+        bar.update(len(batch))
+        submit(actor)
+    return results
 
 
 def ray_runner(workers: int = 0, cpus_per_worker: float = 1.0) -> JobRunner:

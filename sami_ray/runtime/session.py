@@ -99,8 +99,32 @@ def _train(
     on_checkpoint: OnCheckpoint,
 ) -> dict:
     log.info("run directory %s", run_dir.path)
-    # the replay keeps exactly what the checkpoint covers: what was acknowledged after it (before a
-    # hard crash) is dropped, and its env steps are collected again from the checkpoint's counters
+    dropped = _align_replay(backend, counters, replay_position)
+    reporter = Reporter(cfg, run_dir.path, counters.env_steps, counters.updates)
+    d = _dispatcher(cfg, env, backend, counters, reporter)
+
+    def save() -> None:
+        on_checkpoint(_checkpoint(cfg, run_dir, d), _progress_info(d, reporter))
+
+    status = _drive(cfg, d, save)
+    summary = _summary(cfg, run_dir, d, backend, reporter, status, dropped)
+    if status == "completed" and eval_episodes > 0:
+        weights = backend.get(backend.weights())
+        summary["eval"] = evaluate(
+            cfg, backend, weights, reporter, counters.env_steps, eval_episodes, Path(summary["checkpoint"])
+        )
+    summary["wall_s"] = reporter.elapsed()  # this session's, the final evaluation included
+    reporter.close()
+    run_dir.write_summary(summary)
+    if summary["checkpoint"]:
+        on_checkpoint(Path(summary["checkpoint"]), {**summary, **_progress_info(d, reporter)})
+    return summary
+
+
+def _align_replay(backend, counters: Counters, replay_position: int | None) -> int:
+    """The replay cut back to exactly what the checkpoint covers; returns how many trajectories went."""
+    # what was acknowledged after the checkpoint (before a hard crash) is dropped, and its env steps are
+    # collected again from the checkpoint's counters
     dropped = backend.truncate_replay(replay_position) if replay_position is not None else 0
     if counters.acknowledged and not backend.replay_stats()["trajectories"]:
         # a replay directory from before checkpoints pinned their files, or damaged beyond its snapshots:
@@ -111,32 +135,30 @@ def _train(
             counters.acknowledged,
         )
         counters.acknowledged = 0
-    reporter = Reporter(cfg, run_dir.path, counters.env_steps, counters.updates)
-    schedule = Schedule(
-        cfg.algo, worker_chunk(cfg.runtime.chunk_steps, cfg.runtime.envs_per_worker), cfg.runtime.num_workers
-    )
-    d = Dispatcher(
-        schedule,
-        backend,
-        counters,
-        reporter,
-        cfg.runtime.max_consecutive_skips,
-        uid_limit=env.num_tasks * cfg.replay.capacity_per_task,
-    )
+    return dropped
 
-    def save() -> None:
-        on_checkpoint(_checkpoint(cfg, run_dir, d), _progress_info(d, reporter))
 
-    status = _drive(cfg, d, save)
-    rates = reporter.rates(counters.env_steps, counters.updates, counters.skipped_updates)
+def _dispatcher(cfg: Config, env: EnvSpec, backend, counters: Counters, reporter: Reporter) -> Dispatcher:
+    rt = cfg.runtime
+    schedule = Schedule(cfg.algo, worker_chunk(rt.chunk_steps, rt.envs_per_worker), rt.num_workers)
+    uid_limit = env.num_tasks * cfg.replay.capacity_per_task
+    return Dispatcher(schedule, backend, counters, reporter, rt.max_consecutive_skips, uid_limit=uid_limit)
+
+
+def _summary(
+    cfg: Config, run_dir: RunDir, d: Dispatcher, backend, reporter: Reporter, status: str, dropped: int
+) -> dict:
+    """``summary.json`` before the final evaluation, with the final checkpoint written."""
+    c = d.c
+    rates = reporter.rates(c.env_steps, c.updates, c.skipped_updates)
     steady = reporter.steady()  # of the training, not of the final save
     checkpoint = _final_checkpoint(cfg, run_dir, d)
-    summary = {
+    return {
         "run_dir": str(run_dir.path),
         "status": status,
         "interrupted": status == "interrupted",
         "checkpoint": checkpoint,
-        "counters": asdict(counters),
+        "counters": asdict(c),
         "rates": rates,
         "steady": steady,
         "replay": _or_none(backend.replay_stats),
@@ -144,16 +166,6 @@ def _train(
         "learner": d.last_learner_metrics,
         "resume": {"replay_dropped_after_checkpoint": dropped},
     }
-    if status == "completed" and eval_episodes > 0:
-        summary["eval"] = evaluate(
-            cfg, backend, backend.get(backend.weights()), reporter, counters.env_steps, eval_episodes, Path(checkpoint)
-        )
-    summary["wall_s"] = reporter.elapsed()  # this session's, the final evaluation included
-    reporter.close()
-    run_dir.write_summary(summary)
-    if checkpoint:
-        on_checkpoint(Path(checkpoint), {**summary, **_progress_info(d, reporter)})
-    return summary
 
 
 def _progress_info(d: Dispatcher, reporter: Reporter) -> dict:

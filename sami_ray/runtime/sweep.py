@@ -268,12 +268,7 @@ def _run(
 ) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
-    # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
-    # run's own TensorBoard log and the index, at a cost on every report
-    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
-    # SIGINT and SIGTERM reach Tune as its SIGUSR1 (see _stop_tune), so both stop an experiment alike
-    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
-    logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(not_the_result_files_warning)
+    _quiet_tune()
     started_ray = not ray.is_initialized()
     init_ray(cfg)
     results = None
@@ -281,11 +276,8 @@ def _run(
         with stopping.deferred_to(_stop_tune):
             results = _tuner(bases, exp, directory, param_space, search, reuse).fit()
     finally:
-        print_ending(
-            directory,
-            json_out,
-            None if results is None else (len(results), sum(1 for r in results if r.error is not None)),
-        )
+        counts = None if results is None else (len(results), sum(1 for r in results if r.error is not None))
+        print_ending(directory, json_out, counts)
     if started_ray:
         shutdown_ray(after_a_stop=stopping.requested())
     if stopping.requested():
@@ -294,8 +286,22 @@ def _run(
             file=sys.stderr,
         )
         return stopping.EXIT_CODE
+    return _exit_code(results, directory, search and exp.scheduler["type"] == "asha")
+
+
+def _quiet_tune() -> None:
+    # Tune's own per-trial result loggers (result.json, progress.csv, TensorBoard) would duplicate each
+    # run's own TensorBoard log and the index, at a cost on every report
+    os.environ.setdefault("TUNE_DISABLE_AUTO_CALLBACK_LOGGERS", "1")
+    # SIGINT and SIGTERM reach Tune as its SIGUSR1 (see _stop_tune), so both stop an experiment alike
+    os.environ["TUNE_DISABLE_SIGINT_HANDLER"] = "1"
+    logging.getLogger("ray.tune.analysis.experiment_analysis").addFilter(not_the_result_files_warning)
+
+
+def _exit_code(results, directory: Path, asha: bool) -> int:
+    """1 (with a line each) where trials failed or ended without a completed run, else 0."""
     errors = sum(1 for r in results if r.error is not None)
-    unfinished = unfinished_trials(results, search and exp.scheduler["type"] == "asha")
+    unfinished = unfinished_trials(results, asha)
     if errors:
         print(f"sami-ray: error: {errors} of {len(results)} trials failed (see {directory})")
     for trial in unfinished:
