@@ -1,5 +1,6 @@
-"""The reference-scale configs follow the reference schedule (spec section 5), counted over all tasks; the
-manipulation families' configs follow the reference's manipulation schedule."""
+"""The reference-scale configs follow the reference code's schedule (2000 steps per task before learning,
+16 updates per 128 steps per task; sami_ray/presets.py), counted over all tasks; the manipulation
+families' configs follow the reference's manipulation schedule."""
 
 from pathlib import Path
 

@@ -2,7 +2,7 @@
 
 Adding a family is one ``TaskFamily`` entry here and one YAML file of task sets in ``configs/tasks/``.
 
-Against the reference environments (spec section 6): episode lengths are the reference's; Hopper,
+Against the reference environments (the paper's code): episode lengths are the reference's; Hopper,
 Walker and SlimHumanoid (and the crippled Hopper and Walker) never end early, as in the reference
 (``terminate_when_unhealthy=False``; ``env.early_termination`` switches it); Hopper's control
 cost is the reference's 0.1 (gymnasium: 0.001). Every other reward term is gymnasium v5's default,

@@ -1,8 +1,8 @@
 """One Learner.update against an independent computation of the reference gradient step.
 
-The independent step below is written from the spec (section 2), not from the learner's code: its own
-context gathering (a loop over the windows), its own (non-fused) Adam optimisers, one of them holding the
-encoder for both of its gradients, and the reference order: weighted contrastive step -> alpha -> TD step
+The independent step below is written from the paper's order (docs/methods.md, "One gradient step"), not
+from the learner's code: its own context gathering (a loop over the windows), its own (non-fused) Adam
+optimisers, one of them holding the encoder for both of its gradients, and the reference order: weighted contrastive step -> alpha -> TD step
 of critic and encoder -> actor on the updated critic -> Polyak. Only the loss functions are shared (each is
 checked against numpy in test_sac.py / test_contrastive.py).
 """
