@@ -90,6 +90,7 @@ LAYERS = [
             "sami_ray.config_choices",
             "sami_ray.metrics",
             "sami_ray.inputs",
+            "sami_ray.provenance",
         ],
     ),
     ("tasks", ["sami_ray", "sami_ray.tasks"]),

@@ -392,3 +392,51 @@ def test_a_kept_copy_of_the_events_holds_the_returns_alone_and_copies_to_the_sam
     (kept.parent / "events.out.tfevents.1.old-full-copy").write_bytes(b"")  # a full copy kept before
     assert collect.copy_curves(run / "tb", kept.parent).read_bytes() == first
     assert [p.name for p in kept.parent.iterdir()] == [collect.CURVES_FILE]
+
+
+def test_report_gives_each_tests_power_against_the_papers_gap(pendulum_run, tmp_path):
+    """``--paper-gap split=value``: results.json and report.md give Welch's and the paired test's power
+    against that gap, from the same per-run scores the tests read."""
+    run_dir, _ = pendulum_run
+    runs = tmp_path / "runs"
+    shifts = {"tesac": (0.0, -30.0, 10.0), "satesac": (25.0, 60.0, 5.0)}
+    for method, per_seed in shifts.items():
+        for seed, shift in enumerate(per_seed):
+            _copy_run(run_dir, runs / f"{method}-{seed}", method, seed, shift)
+    out = report.build_report(
+        [runs], tmp_path / "r", reps=200, pairs=(("satesac", "tesac"),), embeddings=False, gaps={"extreme": 40.0}
+    )
+    rows = json.loads((tmp_path / "r" / "results.json").read_text())["Pendulum"]["welch"]
+    extreme = next(r for r in rows if r["split"] == "extreme")
+    assert "reference" not in next(r for r in rows if r["split"] == "train")  # only where a gap is given
+    # every task's return moved by its run's shift: the difference of the means is that of the shifts
+    assert extreme["difference"] == pytest.approx(np.mean(shifts["satesac"]) - np.mean(shifts["tesac"]), abs=1e-6)
+    ref = extreme["reference"]
+    assert ref["gap"] == 40.0 and 0.0 < ref["welch_power"] < 1.0 and 0.0 < ref["paired_power"] <= 1.0
+    assert "Power against the paper's gap" in out.read_text()
+    assert f"| SaTESAC vs TESAC | extreme | +40 | {ref['welch_power']:.2f} |" in out.read_text()
+    from sami_ray.eval.report_cli import _gaps
+
+    with pytest.raises(EvalError, match="--paper-gap 'extreme'"):
+        _gaps(["extreme"])
+    assert _gaps(["moderate=1392", "extreme=817"]) == {"moderate": 1392.0, "extreme": 817.0}
+
+
+@pytest.mark.parametrize("n, sd", [(5, 1.0), (5, 300.0)])
+def test_the_power_against_a_gap_is_the_share_of_draws_that_reject(n, sd):
+    """A simulation: two-sided tests at p < 0.05 on normal samples whose true difference is ``gap``
+    reject in the share of draws that the power says; at the detectable difference that is 80%."""
+    from scipy.stats import ttest_ind
+
+    rng = np.random.default_rng(n)
+    se, df = sd * np.sqrt(2 / n), 2 * n - 2
+    gap = 1.2 * se
+    rejected = ttest_ind(rng.normal(gap, sd, (20_000, n)), rng.normal(0, sd, (20_000, n)), axis=1).pvalue < 0.05
+    assert rejected.mean() == pytest.approx(stats.t_test_power(gap, se, df), abs=0.015)
+    assert stats.t_test_power(stats.detectable_difference(se, df), se, df) == pytest.approx(0.8, abs=1e-6)
+    assert stats.t_test_power(0.0, se, df) == pytest.approx(0.05, abs=1e-9)
+    sample = rng.normal(0, sd, n)
+    assert stats.welch_power(sample, sample + 1.0, gap) == pytest.approx(
+        stats.t_test_power(gap, sample.std(ddof=1) * np.sqrt(2 / n), df)
+    )
+    assert np.isnan(stats.welch_power([1.0], [2.0, 3.0], gap))

@@ -319,3 +319,76 @@ def test_the_reproduction_ends_with_its_claim_runs_verdict_and_report(tmp_path, 
         "verdict partly: SaTESAC is ahead of CCM at K=4",
         f"report {rep.out / 'report.md'}",
     ]
+
+
+def test_the_large_budget_runs_the_papers_steps_and_keeps_five_checkpoints_to_evaluate():
+    from sami_ray.runtime.experiment import check_all, grid_combinations, read_sweep_file
+    from sami_ray.runtime.sweep import load_bases
+
+    assert claims.budgets_of("generalisation") == ["smoke", "small", "medium", "large", "paper"]
+    assert "large" not in claims.budgets_of("one-skill")
+    exp = read_sweep_file(claims.SWEEPS / "generalisation-large.yaml")
+    configs = check_all(load_bases(None, [], exp, None), exp, grid_combinations(exp))
+    assert {(c.algo.method, c.algo.seed) for c in configs} == {
+        (m, s) for m in ("tesac", "satesac") for s in range(100, 105)
+    }
+    assert {c.algo.total_env_steps for c in configs} == {1_600_000} and exp.eval_episodes == 0
+    for c in configs:  # every checkpoint the evaluation wants is written and still kept at the end
+        written = set(range(c.log.checkpoint_every, 1_600_001, c.log.checkpoint_every))
+        kept = sorted(written)[-c.log.keep_checkpoints :]
+        assert set(claims.TREND_STEPS["large"]) | {1_600_000} <= set(kept)
+    assert claims.TREND_STEPS["large"] == (100_000, 200_000, 400_000, 800_000)
+    assert claims.CLAIMS["generalisation"].evaluation_episodes("large") == (100, 20)
+    rep = Reproduction("generalisation", "large", root=Path("runs"), out=Path("report"))
+    assert publish.episodes_text(rep) == (
+        "100 deterministic episodes per task at the final checkpoint, 20 at 100,000, 200,000, 400,000, "
+        "800,000 env steps"
+    )
+    args = publish.report_args(rep, [], 10)
+    at = args.index("--paper-gap")
+    assert args[at : at + 4] == ["--paper-gap", "moderate=1392", "--paper-gap", "extreme=817"]
+
+
+def test_a_budget_a_claim_lacks_is_one_line_exit_2_and_writes_nothing(tmp_path):
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "sami_ray.cli",
+            "reproduce",
+            "--claim",
+            "one-skill",
+            "--budget",
+            "large",
+            "--root",
+            str(tmp_path / "runs"),
+            "--out",
+            str(tmp_path / "out"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=ROOT,
+    )
+    assert out.returncode == 2, out.stderr
+    assert out.stderr.strip().splitlines() == [
+        "sami-ray reproduce: error: --budget large: the one-skill claim has no such budget "
+        "(it has smoke, small, medium, paper)"
+    ]
+    assert not (tmp_path / "out").exists() and not (tmp_path / "runs").exists()
+
+
+def test_a_generalisation_verdict_says_whether_the_papers_gap_would_have_shown():
+    numbers = _numbers(
+        {"tesac": [100, 50, 20], "satesac": [110, 80, 30]},
+        [(("satesac", "tesac"), "moderate", 0.3), (("satesac", "tesac"), "extreme", 0.4)],
+    )
+    for row, power in zip(numbers["welch"], (0.91, 0.42)):
+        row["reference"] = {"gap": 1392.0 if row["split"] == "moderate" else 817.0, "welch_power": power}
+    word, why = verdicts.verdict_generalisation(numbers, PAIR)
+    assert word == "not reproduced"
+    assert "extreme: +10.0 (p = 0.400, power 0.42 against the paper's +817.0)" in why
+    assert why.endswith("probability 0.91 on moderate, 0.42 on extreme (80% or more on moderate)")
+    weak = _numbers({"tesac": [100, 50, 20], "satesac": [110, 80, 30]}, [(("satesac", "tesac"), "extreme", 0.4)])
+    weak["welch"][0]["reference"] = {"gap": 817.0, "welch_power": 0.3}
+    assert verdicts.verdict_generalisation(weak, PAIR)[1].endswith("(under 80% on every test split)")

@@ -158,7 +158,7 @@ def improvement_plot(probabilities: dict[str, tuple[float, float, float]], out: 
     return _save(fig, out, tight=True)
 
 
-def gap_trend(rows: list[dict], out: Path) -> Path:
+def gap_trend(rows: list[dict], out: Path, log_steps: bool = False) -> Path:
     """The gap's trend (``trend.trend`` rows), one panel per pair: the difference against env steps, a line and CI band per split."""
     plt = _pyplot()
     pairs = list(dict.fromkeys(r["pair"] for r in rows))
@@ -172,6 +172,8 @@ def gap_trend(rows: list[dict], out: Path) -> Path:
             ax.fill_between(x, low, high, alpha=0.2)
         ax.axhline(0.0, color="grey", linewidth=0.8)
         ax.set(title=pair, xlabel="env steps", ylabel="difference of mean zero-shot score")
+        if log_steps:
+            ax.set_xscale("log")
         ax.legend(title="split")
     return _save(fig, out)
 

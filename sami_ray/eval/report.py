@@ -40,9 +40,10 @@ def split_table(per_task, splits: list[str]) -> dict[str, dict[str, stats.MeanSt
     return out
 
 
-def pair_tests(per_task, splits: list[str], seeds: dict[str, int], pairs=PAIRS) -> list[dict]:
+def pair_tests(per_task, splits: list[str], seeds: dict[str, int], pairs=PAIRS, gaps: dict | None = None) -> list[dict]:
     """Each (Sa-method, base) pair per split: Welch's test over their runs, the paired test over the seeds
-    both ran (``seeds``: run -> seed), and the difference each could detect (80% power, p < 0.05)."""
+    both ran (``seeds``: run -> seed), and the difference each could detect (80% power, p < 0.05); where
+    ``gaps`` gives a split a reference gap (the paper's), each test's power against it."""
     per_run = per_task.groupby(["method", "run", "split"]).mean()
     rows = []
     for sa, base in variant_pairs(per_run.index.get_level_values("method"), pairs):
@@ -68,9 +69,18 @@ def pair_tests(per_task, splits: list[str], seeds: dict[str, int], pairs=PAIRS) 
                         "text": str(pt),
                         "detectable": stats.paired_detectable(by_seed_a, by_seed_b),
                     },
+                    **_power_at_gap((gaps or {}).get(split), a.values, b.values, by_seed_a, by_seed_b),
                 }
             )
     return rows
+
+
+def _power_at_gap(gap: float | None, a, b, by_seed_a: dict, by_seed_b: dict) -> dict:
+    """``{"reference": {gap, welch_power, paired_power}}`` for a split with a reference gap, else {}."""
+    if gap is None:
+        return {}
+    welch, paired = stats.welch_power(a, b, gap), stats.paired_power(by_seed_a, by_seed_b, gap)
+    return {"reference": {"gap": float(gap), "welch_power": welch, "paired_power": paired}}
 
 
 def run_task_matrix(per_task, method: str, split: str) -> np.ndarray:
@@ -137,6 +147,7 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
             for r in welch_rows
         ]
         lines.append("")
+        lines += _power_md(welch_rows)
     if iqm:
         lines += [
             "Interquartile mean over runs x tasks, 95% stratified-bootstrap CI (rliable):",
@@ -155,8 +166,28 @@ def _stats_md(welch_rows: list[dict], iqm: dict, improvement: dict) -> list[str]
     return lines
 
 
+def _power_md(welch_rows: list[dict]) -> list[str]:
+    """What each test, with the measured spread, detects of the reference (paper's) gap of a split."""
+    rows = [r for r in welch_rows if "reference" in r]
+    if not rows:
+        return []
+    lines = [
+        "Power against the paper's gap: the probability that each test above (p < 0.05, two-sided), with the "
+        "measured spread and these seeds, detects a true difference as large as the paper reports.",
+        "",
+        "| pair | split | paper's gap | Welch power | paired power |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {r['pair']} | {r['split']} | {r['reference']['gap']:+.0f} | {_num(r['reference']['welch_power'], 2)} | "
+        f"{_num(r['reference']['paired_power'], 2)} |"
+        for r in rows
+    ]
+    return lines + [""]
+
+
 def family_section(
-    df, runs: list[Run], out: Path, reps: int, pairs=PAIRS, embeddings: bool = True
+    df, runs: list[Run], out: Path, reps: int, pairs=PAIRS, embeddings: bool = True, gaps: dict | None = None
 ) -> tuple[list[str], dict]:
     family = df["family"].iloc[0]
     score = score_column(df)
@@ -166,7 +197,7 @@ def family_section(
     if splits:  # evaluations of whole splits, not only of custom values or sweeps
         per_task = per_task_scores(df[df["split"].isin(splits)], score)
         seeds = dict(zip(df["run"], df["run_seed"].astype(int)))
-        table, welch_rows = split_table(per_task, splits), pair_tests(per_task, splits, seeds, pairs)
+        table, welch_rows = split_table(per_task, splits), pair_tests(per_task, splits, seeds, pairs, gaps)
         iqm, improvement = rliable_estimates(per_task, splits, reps, pairs)
         lines += [*_table_md(table, splits, score), *_stats_md(welch_rows, iqm, improvement)]
     figs = figures.family_figures(df, runs, out, family, score, splits, iqm, improvement, embeddings)
@@ -202,10 +233,12 @@ def build_report(
     group_by: str = "",
     pairs=PAIRS,
     embeddings: bool = True,
+    gaps: dict | None = None,
 ) -> Path:
     """The report of the runs under ``paths``; ``group_by`` splits methods by a config field (e.g.
     ``contrast.k``), ``pairs`` are the (method, base) pairs tested, within each variant; ``embeddings``
-    False leaves out the context-embedding figures."""
+    False leaves out the context-embedding figures; ``gaps`` (split -> the paper's gap) adds each
+    test's power against that gap."""
     runs = collect.find_runs(paths, group_by)
     df, missing = collect.episodes_frame(runs)
     out.mkdir(parents=True, exist_ok=True)
@@ -217,7 +250,7 @@ def build_report(
     numbers = {}
     for family, fdf in df.groupby("family"):
         section, numbers[family] = family_section(
-            fdf, [r for r in runs if r.family == family], out, reps, pairs, embeddings
+            fdf, [r for r in runs if r.family == family], out, reps, pairs, embeddings, gaps
         )
         lines += section
     (out / "results.json").write_text(store.dumps(numbers))

@@ -7,6 +7,7 @@ The heavy libraries (pandas, matplotlib, rliable, scikit-learn, umap-learn, imag
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from sami_ray.eval.runs import EvalError
@@ -29,6 +30,18 @@ def add_report_arguments(p: argparse.ArgumentParser) -> None:
         metavar="SECTION.FIELD",
         help="split each method's runs by a config field, e.g. contrast.k (SaTESAC (k=8), ...)",
     )
+    _add_comparison_arguments(p)
+    p.add_argument(
+        "--no-embeddings",
+        dest="embeddings",
+        action="store_false",
+        help="leave out the context-embedding figures (UMAP, t-SNE, PCA); UMAP's first fit in a "
+        "process compiles for ~10-20 s",
+    )
+
+
+def _add_comparison_arguments(p: argparse.ArgumentParser) -> None:
+    """Which pairs are tested, and the paper's gaps to give each test's power against."""
     p.add_argument(
         "--pair",
         action="append",
@@ -39,11 +52,12 @@ def add_report_arguments(p: argparse.ArgumentParser) -> None:
         "--group-by, within each value)",
     )
     p.add_argument(
-        "--no-embeddings",
-        dest="embeddings",
-        action="store_false",
-        help="leave out the context-embedding figures (UMAP, t-SNE, PCA); UMAP's first fit in a "
-        "process compiles for ~10-20 s",
+        "--paper-gap",
+        action="append",
+        default=[],
+        metavar="SPLIT=DIFFERENCE",
+        help="the paper's Sa-method minus base gap on a split, e.g. extreme=817 (repeatable): the report gives "
+        "each test's power against it",
     )
 
 
@@ -59,13 +73,33 @@ def _pairs(specs: list[str]) -> tuple:
     return tuple(pairs) or PAIRS
 
 
+def _gaps(specs: list[str]) -> dict[str, float]:
+    gaps = {}
+    for spec in specs:
+        split, _, value = spec.partition("=")
+        try:
+            gaps[split] = float(value)
+        except ValueError:
+            raise EvalError(f"--paper-gap {spec!r}: expected SPLIT=DIFFERENCE, e.g. extreme=817") from None
+        if not split or not math.isfinite(gaps[split]):
+            raise EvalError(f"--paper-gap {spec!r}: expected SPLIT=DIFFERENCE with a finite difference")
+    return gaps
+
+
 def report_command(args: argparse.Namespace) -> int:
     from sami_ray.eval.report import build_report
 
     if args.bootstrap < 100:
         raise EvalError(f"--bootstrap={args.bootstrap} is out of range: allowed 100 <= x")
     path = build_report(
-        args.paths, args.out, args.bootstrap, args.note, args.group_by, _pairs(args.pair), args.embeddings
+        args.paths,
+        args.out,
+        args.bootstrap,
+        args.note,
+        args.group_by,
+        _pairs(args.pair),
+        args.embeddings,
+        _gaps(args.paper_gap),
     )
     print(f"report -> {path}")
     return 0

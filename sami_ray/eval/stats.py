@@ -156,50 +156,81 @@ def paired(a: dict[int, float], b: dict[int, float]) -> Paired:
     return Paired(float(res.statistic), float(res.pvalue), len(seeds))
 
 
-def detectable_difference(se: float, df: float, alpha: float = 0.05, power: float = 0.8) -> float:
-    """The smallest true difference that a two-sided t-test at level ``alpha`` detects with ``power``,
-    for a test whose statistic is (difference / ``se``) with ``df`` degrees of freedom: the root of the
-    power function on the noncentral t. NaN where the spread or the degrees of freedom are unknown."""
-    from scipy.optimize import brentq
+def t_test_power(delta: float, se: float, df: float, alpha: float = 0.05) -> float:
+    """The probability that a two-sided t-test at level ``alpha`` rejects when the true difference is
+    ``delta``, for a statistic (difference / ``se``) with ``df`` degrees of freedom (the noncentral t).
+    NaN where the spread or the degrees of freedom are unknown."""
     from scipy.stats import nct, t
 
     if not (np.isfinite(se) and np.isfinite(df) and se >= 0 and df > 0):
         return float("nan")
     if se == 0:
-        return 0.0
+        return 1.0 if delta != 0 else alpha
     critical = t.ppf(1 - alpha / 2, df)
+    # scipy's noncentral t gives NaN far in a tail: there the upper tail is 1 and the lower one 0
+    upper, lower = nct.sf(critical, df, delta / se), nct.cdf(-critical, df, delta / se)
+    return float(np.nan_to_num(upper, nan=1.0) + np.nan_to_num(lower, nan=0.0))
+
+
+def detectable_difference(se: float, df: float, alpha: float = 0.05, power: float = 0.8) -> float:
+    """The smallest true difference that a two-sided t-test at level ``alpha`` detects with ``power``,
+    for a test whose statistic is (difference / ``se``) with ``df`` degrees of freedom: the root of the
+    power function on the noncentral t. NaN where the spread or the degrees of freedom are unknown."""
+    from scipy.optimize import brentq
+    from scipy.stats import t
+
+    if not (np.isfinite(se) and np.isfinite(df) and se >= 0 and df > 0):
+        return float("nan")
+    if se == 0:
+        return 0.0
 
     def power_at(delta: float) -> float:
-        # scipy's noncentral t gives NaN far in a tail: there the upper tail is 1 and the lower one 0
-        upper, lower = nct.sf(critical, df, delta / se), nct.cdf(-critical, df, delta / se)
-        return float(np.nan_to_num(upper, nan=1.0) + np.nan_to_num(lower, nan=0.0))
+        return t_test_power(delta, se, df, alpha)
 
-    high = se * (critical + t.ppf(power, df) + 1)
+    high = se * (t.ppf(1 - alpha / 2, df) + t.ppf(power, df) + 1)
     while power_at(high) < power:
         high *= 2
     return float(brentq(lambda d: power_at(d) - power, 0.0, high, xtol=se * 1e-9))
 
 
+def _welch_se_df(a, b) -> tuple[float, float]:
+    """Welch's standard error and Welch-Satterthwaite degrees of freedom (NaN below 2 a side)."""
+    a, b = np.asarray(list(a), float), np.asarray(list(b), float)
+    if len(a) < 2 or len(b) < 2:
+        return float("nan"), float("nan")
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    if va + vb == 0:
+        return 0.0, float(len(a) + len(b) - 2)
+    return math.sqrt(va + vb), (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+
+
+def _paired_se_df(a: dict[int, float], b: dict[int, float]) -> tuple[float, float]:
+    seeds = sorted(set(a) & set(b))
+    if len(seeds) < 2:
+        return float("nan"), float("nan")
+    diffs = np.array([a[s] - b[s] for s in seeds], float)
+    return diffs.std(ddof=1) / math.sqrt(len(seeds)), float(len(seeds) - 1)
+
+
+def welch_power(a, b, delta: float, alpha: float = 0.05) -> float:
+    """The power of Welch's test, with samples spread like a and b, against a true difference ``delta``."""
+    return t_test_power(delta, *_welch_se_df(a, b), alpha)
+
+
+def paired_power(a: dict[int, float], b: dict[int, float], delta: float, alpha: float = 0.05) -> float:
+    """The power of the paired test over the seeds both have against a true difference ``delta``."""
+    return t_test_power(delta, *_paired_se_df(a, b), alpha)
+
+
 def welch_detectable(a, b, alpha: float = 0.05, power: float = 0.8) -> float:
     """:func:`detectable_difference` of Welch's test between samples shaped like a and b (their sample
     variances and sizes; Welch-Satterthwaite degrees of freedom)."""
-    a, b = np.asarray(list(a), float), np.asarray(list(b), float)
-    if len(a) < 2 or len(b) < 2:
-        return float("nan")
-    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
-    if va + vb == 0:
-        return 0.0
-    df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
-    return detectable_difference(math.sqrt(va + vb), df, alpha, power)
+    return detectable_difference(*_welch_se_df(a, b), alpha, power)
 
 
 def paired_detectable(a: dict[int, float], b: dict[int, float], alpha: float = 0.05, power: float = 0.8) -> float:
     """:func:`detectable_difference` of the paired test over the seeds both have."""
-    seeds = sorted(set(a) & set(b))
-    if len(seeds) < 2:
-        return float("nan")
-    diffs = np.array([a[s] - b[s] for s in seeds], float)
-    return detectable_difference(diffs.std(ddof=1) / math.sqrt(len(seeds)), len(seeds) - 1, alpha, power)
+    return detectable_difference(*_paired_se_df(a, b), alpha, power)
 
 
 def _bootstrap(score_dict: dict, func, reps: int, seed: int) -> tuple[dict, dict]:

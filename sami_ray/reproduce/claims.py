@@ -31,13 +31,15 @@ SMOKE_SET = {
     "log.checkpoint_every": 600,
     "runtime.backend": "inprocess",
 }
-BUDGETS = ("smoke", "small", "medium", "paper")
-EPISODES = {"smoke": 1, "small": 10, "medium": 100, "paper": 100}  # evaluation episodes per task
+BUDGETS = ("smoke", "small", "medium", "large", "paper")
+EPISODES = {"smoke": 1, "small": 10, "medium": 100, "large": 100, "paper": 100}  # evaluation episodes per task
 # earlier checkpoints evaluated too (env steps), with fewer episodes: the gap's trend over training
-TREND_STEPS = {"smoke": (600,), "medium": (100_000, 200_000)}
-TREND_EPISODES = {"smoke": 1, "medium": 20}
-POLL_S = {"smoke": 1.0, "small": 20.0, "medium": 60.0, "paper": 60.0}  # how often finished runs are looked for
-BOOTSTRAP = {"smoke": 200, "small": 2000, "medium": 2000, "paper": 2000}  # replications of the report's CIs
+TREND_STEPS = {"smoke": (600,), "medium": (100_000, 200_000), "large": (100_000, 200_000, 400_000, 800_000)}
+TREND_EPISODES = {"smoke": 1, "medium": 20, "large": 20}
+# how often finished runs are looked for
+POLL_S = {"smoke": 1.0, "small": 20.0, "medium": 60.0, "large": 60.0, "paper": 60.0}
+# replications of the report's CIs
+BOOTSTRAP = {"smoke": 200, "small": 2000, "medium": 2000, "large": 2000, "paper": 2000}
 
 
 @dataclass(frozen=True)
@@ -49,6 +51,9 @@ class Claim:
     group_by: str = ""  # a config field that tells variants of one method apart
     # budget -> (final, trend) episodes per task where this claim's evaluation would not fit the sitting
     episodes: dict = field(default_factory=dict)
+    # split -> the paper's Sa-method minus base gap of the first pair: the report gives each test's power
+    # against it, so that "not reproduced" says whether the paper's effect would have shown
+    paper_gaps: dict = field(default_factory=dict)
 
     def evaluation_episodes(self, budget: str) -> tuple[int, int]:
         """(episodes per task at the final checkpoint, at each trend checkpoint) for ``budget``."""
@@ -62,6 +67,7 @@ CLAIMS = {
         "Crippled HalfCheetah test return (train / moderate / extreme): TESAC 4042 / 1050 / 782, SaTESAC "
         "4385 / 2442 / 1599; HalfCheetah: TESAC 6298 / 3173 / 1159, CCM 6955 / 3963 / 1325, SaTESAC "
         "7430 / 4058 / 1780, SaCCM 7154 / 3849 / 1926 (1.6M env steps, 5 seeds).",
+        paper_gaps={"moderate": 2442.0 - 1050.0, "extreme": 1599.0 - 782.0},  # Crippled HalfCheetah
     ),
     "one-skill": Claim(
         "Where one skill suffices (Hopper), the Sa-methods lose nothing against their bases.",
@@ -87,6 +93,11 @@ CLAIMS = {
         pairs=(("saccm", "tesac"),),
     ),
 }
+
+
+def budgets_of(claim: str) -> list[str]:
+    """The budgets ``claim`` has a sweep file for (smoke runs the small one)."""
+    return [b for b in BUDGETS if (SWEEPS / f"{claim}-{'small' if b == 'smoke' else b}.yaml").is_file()]
 
 
 def sweep_file(claim: str, budget: str, out: Path) -> Path:

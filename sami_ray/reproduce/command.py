@@ -7,7 +7,7 @@ import sys
 from pathlib import Path
 
 from sami_ray import stopping
-from sami_ray.reproduce.claims import BUDGETS, CLAIMS, POLL_S, ROOT
+from sami_ray.reproduce.claims import BUDGETS, CLAIMS, POLL_S, ROOT, budgets_of
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -16,7 +16,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--budget",
         default="small",
         choices=BUDGETS,
-        help="smoke (minutes), small (a 2-core machine), medium or paper (default small)",
+        help="smoke (minutes), small (a 2-core machine), medium, large (the paper's 1.6M env steps per run, "
+        "generalisation only) or paper (the paper's networks too: a GPU cluster); default small",
     )
     p.add_argument("--address", default="", help="Ray address to join (e.g. auto); empty = Ray in-process")
     p.add_argument(
@@ -35,6 +36,13 @@ def reproduce_command(args: argparse.Namespace) -> int:
     from sami_ray.reproduce.running import run
     from sami_ray.reproduce.sitting import Reproduction
 
+    if args.budget not in budgets_of(args.claim):
+        print(
+            f"sami-ray reproduce: error: --budget {args.budget}: the {args.claim} claim has no such budget "
+            f"(it has {', '.join(budgets_of(args.claim))})",
+            file=sys.stderr,
+        )
+        return 2
     out = (args.out or ROOT / "results" / "reproduction" / args.claim / args.budget).resolve()
     rep = Reproduction(args.claim, args.budget, args.root.resolve(), out, args.address, args.commit)
     try:

@@ -50,6 +50,7 @@ def report_args(rep: Reproduction, runs: list[Path], total: int) -> list[str]:
     args = ["report", *map(str, runs), "--out", str(rep.out), "--note", note, "--bootstrap", str(BOOTSTRAP[rep.budget])]
     args += ["--no-embeddings"] if rep.budget == "smoke" else []  # UMAP's compile would be most of it
     args += ["--group-by", claim.group_by] if claim.group_by else []
+    args += [a for split, gap in claim.paper_gaps.items() for a in ("--paper-gap", f"{split}={gap:g}")]
     return args + [a for sa, base in claim.pairs for a in ("--pair", f"{sa}:{base}")]
 
 
@@ -62,7 +63,8 @@ def publish_trend(rep: Reproduction, runs: list[Path]) -> None:
     (rep.out / "trend.json").write_text(store.dumps(rows))
     if not rows:
         return
-    figure = plots.gap_trend(rows, rep.out / "trend.png")
+    # the large budget's checkpoints double from 100k to 1.6M: even steps on a log axis
+    figure = plots.gap_trend(rows, rep.out / "trend.png", log_steps=rep.budget == "large")
     report = rep.out / "report.md"
     head, sep, body = report.read_text().partition("\n## ")  # before the first family's section
     section = "\n".join(trend.trend_markdown(rows, figure.name))
@@ -90,6 +92,8 @@ def index_frame(runs: list[Path]) -> pd.DataFrame:
             "k": cfg.contrast.k,
             "env_steps": summary["counters"]["env_steps"],
             "updates": summary["counters"]["updates"],
+            # the code its last sitting trained on (older runs' summaries name none)
+            "commit": summary.get("code", {}).get("commit"),
         }
         row.update({f"eval_{s}": v["mean"] for s, v in per_split.items()})
         row.update({f"success_{s}": v["success_rate"] for s, v in per_split.items() if "success_rate" in v})

@@ -18,9 +18,13 @@ def _mean(table: dict, method: str, split: str) -> float:
 
 
 def _welch(welch: list[dict], sa: str, base: str, split: str) -> dict:
-    """Welch's test of the pair on the split: its p and detectable difference, NaN where it did not run."""
+    """Welch's test of the pair on the split: its p and detectable difference, NaN where it did not run,
+    and (where the report has the paper's gap) its power against that gap."""
     test = next((r for r in welch if r["methods"] == [sa, base] and r["split"] == split), {})
-    return {key: float("nan") if test.get(key) is None else test[key] for key in ("p", "detectable")}
+    out = {key: float("nan") if test.get(key) is None else test[key] for key in ("p", "detectable")}
+    if "reference" in test:
+        out["paper_gap"], out["power"] = test["reference"]["gap"], test["reference"]["welch_power"]
+    return out
 
 
 def _gains(numbers: dict, pairs: list[tuple[str, str]]) -> list[dict]:
@@ -54,8 +58,10 @@ def too_few_seeds(numbers: dict, pairs: list[tuple[str, str]]) -> str:
 
 def _fmt(row: dict, detectable: bool = False) -> str:
     digits = row["digits"]  # every row comes from _gains
-    power = f", detectable {row['detectable']:.{digits}f}" if detectable else ""
-    return f"{row['pair']} on {row['split']}: {row['gain']:+.{digits}f} (p = {row['p']:.3f}{power})"
+    extra = f", detectable {row['detectable']:.{digits}f}" if detectable else ""
+    if "power" in row:
+        extra += f", power {row['power']:.2f} against the paper's {row['paper_gap']:+.{digits}f}"
+    return f"{row['pair']} on {row['split']}: {row['gain']:+.{digits}f} (p = {row['p']:.3f}{extra})"
 
 
 def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
@@ -67,7 +73,20 @@ def verdict_generalisation(numbers: dict, pairs: list) -> tuple[str, str]:
     why = "; ".join(map(_fmt, rows))
     if all(r["gain"] > 0 for r in rows) and all(r["p"] < SIGNIFICANT for r in extreme):
         return "reproduced", why
-    return ("partly" if significant else "not reproduced"), why
+    return ("partly" if significant else "not reproduced"), why + _would_have_shown(rows)
+
+
+def _would_have_shown(rows: list[dict]) -> str:
+    """Whether the paper's effect, had it been there, would likely have shown with these seeds."""
+    powered = [r for r in rows if "power" in r and r["power"] == r["power"]]
+    if not powered:
+        return ""
+    likely = [r["split"] for r in powered if r["power"] >= 0.8]
+    return (
+        ". Had the paper's gap been there, Welch's test would have shown it with probability "
+        + ", ".join(f"{r['power']:.2f} on {r['split']}" for r in powered)
+        + (f" (80% or more on {', '.join(likely)})" if likely else " (under 80% on every test split)")
+    )
 
 
 def verdict_one_skill(numbers: dict, pairs: list) -> tuple[str, str]:

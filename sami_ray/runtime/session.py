@@ -19,6 +19,7 @@ from sami_ray.algo.task_envs import EnvSpec, probe_env
 from sami_ray.checkpoint import load_checkpoint, save_checkpoint
 from sami_ray.config import Config, to_yaml
 from sami_ray.eval.protocol import evaluate_final
+from sami_ray.provenance import code_version
 from sami_ray.rundir import RunDir
 from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
 from sami_ray.runtime.reporter import Reporter
@@ -98,7 +99,10 @@ def _train(
     eval_episodes: int | None,
     on_checkpoint: OnCheckpoint,
 ) -> dict:
-    log.info("run directory %s", run_dir.path)
+    code = code_version()
+    log.info(
+        "run directory %s; code: commit %s%s", run_dir.path, code["commit"], " (modified)" if code["dirty"] else ""
+    )
     dropped = _align_replay(backend, counters, replay_position)
     reporter = Reporter(cfg, run_dir.path, counters.env_steps, counters.updates)
     d = _dispatcher(cfg, env, backend, counters, reporter)
@@ -107,7 +111,7 @@ def _train(
         on_checkpoint(_checkpoint(cfg, run_dir, d), _progress_info(d, reporter))
 
     status = _drive(cfg, d, save)
-    summary = _summary(cfg, run_dir, d, backend, reporter, status, dropped)
+    summary = {**_summary(cfg, run_dir, d, backend, reporter, status, dropped), "code": code}
     if status == "completed" and eval_episodes > 0:
         weights = backend.get(backend.weights())
         summary["eval"] = evaluate(
