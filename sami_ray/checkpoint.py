@@ -167,6 +167,18 @@ def set_aside_unreadable(run_dir: Path) -> list[Path]:
     return moved
 
 
+def check_format_version(path: Path) -> None:
+    """Refuses a checkpoint directory written in another format than the one this code reads."""
+    try:
+        version = json.loads((Path(path) / "metadata.json").read_text()).get("format_version")
+    except (OSError, ValueError, AttributeError) as err:
+        raise CheckpointError(f"checkpoint {path}: metadata.json is unreadable ({type(err).__name__})") from None
+    if version != FORMAT_VERSION:
+        raise CheckpointError(
+            f"checkpoint {path} has format version {version!r}: this sami-ray reads format version {FORMAT_VERSION}"
+        )
+
+
 def load_checkpoint(path: Path) -> tuple[dict, dict, str]:
     """(learner state, counters, config yaml) of a checkpoint dir, or of a run dir's newest readable one."""
     path = Path(path)

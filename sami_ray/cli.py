@@ -1,5 +1,6 @@
 """`sami-ray`: train, sweep, tune, evaluate, report, render, reproduce a claim of the paper, submit a
-command to a cluster and fetch its results, list task families, describe config fields.
+command to a cluster and fetch its results, export an agent or a dataset, list task families, describe
+config fields.
 Parsing only; no logic: each command's module is imported when it runs."""
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from sami_ray.checkpoint import CheckpointError
 from sami_ray.command_output import json_text, stdout_for_json, train_ending
 from sami_ray.config import Config, ConfigError, field_help, load_config, to_yaml
 from sami_ray.eval.runs import EvalError
+from sami_ray.export import ExportError
 from sami_ray.preflight import check_runnable
 from sami_ray.rundir import RunDir, resolve_run_path
 from sami_ray.runtime.result_storage import job_log_root
@@ -103,6 +105,26 @@ def _product_parsers(sub: argparse._SubParsersAction) -> None:
     )
     add_submit_arguments(sub.add_parser("submit", help="run a command on a Ray cluster as a Ray job"))
     add_fetch_arguments(sub.add_parser("fetch", help="copy a finished sweep's index and results here"))
+    _takeaway_parsers(sub)
+
+
+def _takeaway_parsers(sub: argparse._SubParsersAction) -> None:
+    from sami_ray.export.commands import add_dataset_arguments, add_export_arguments  # imports no torch exporter
+
+    add_export_arguments(sub.add_parser("export", help="a trained agent's acting step as an ONNX file"))
+    add_dataset_arguments(sub.add_parser("dataset", help="a run's replay log as a Minari dataset"))
+
+
+def _export(args: argparse.Namespace) -> int:
+    from sami_ray.export.commands import export_command
+
+    return export_command(args)
+
+
+def _dataset(args: argparse.Namespace) -> int:
+    from sami_ray.export.commands import dataset_command
+
+    return dataset_command(args)
 
 
 def _reproduce(args: argparse.Namespace) -> int:
@@ -201,6 +223,8 @@ HANDLERS = {
     "reproduce": _reproduce,
     "submit": _submit,
     "fetch": _fetch,
+    "export": _export,
+    "dataset": _dataset,
 }
 
 
@@ -231,7 +255,7 @@ def _command(args: argparse.Namespace) -> int:
         for name, text in field_help():
             print(f"{name:34s} {text}")
         return 0
-    except (ConfigError, TaskError, CheckpointError, EvalError) as err:
+    except (ConfigError, TaskError, CheckpointError, EvalError, ExportError) as err:
         print(f"sami-ray: error: {err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

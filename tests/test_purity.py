@@ -31,6 +31,10 @@ PURE = [
     "sami_ray.eval.plots",
     "sami_ray.eval.render",
     "sami_ray.eval.report_cli",
+    "sami_ray.agent",
+    "sami_ray.export.onnx_file",
+    "sami_ray.export.minari_dataset",
+    "sami_ray.export.commands",
     "sami_ray.checkpoint",
     "sami_ray.rundir",
     "sami_ray.command_output",
@@ -77,6 +81,8 @@ def test_no_ray_import_outside_runtime():
 #   run       checkpoint, run directory, preflight (the checks before a run: they build an env and a
 #             learner, read checkpoints and probe the run directory)
 #   eval      zero-shot evaluation and reports over run directories and checkpoints
+#   takeaway  a trained agent outside the runtime (it acts as the evaluation acts), its ONNX file and the
+#             run's replay log as a dataset
 #   runtime   sessions, the Ray driver, Tune trials and sweeps: the one caller of preflight for a trial
 #   reproduce a claim of the paper tested through the project's commands (sweep, eval, report)
 #   cli       the command line: the one caller of preflight for train, --resume and --dry-run
@@ -98,10 +104,19 @@ LAYERS = [
     ("algo", ["sami_ray.algo"]),
     ("run", ["sami_ray.checkpoint", "sami_ray.rundir", "sami_ray.preflight"]),
     ("eval", ["sami_ray.eval"]),
+    ("takeaway", ["sami_ray.agent", "sami_ray.export"]),
     ("runtime", ["sami_ray.runtime"]),
     ("reproduce", ["sami_ray.reproduce"]),
     ("cli", ["sami_ray.cli"]),
 ]
+
+
+# The one import that climbs, on purpose: ``sami_ray.load_agent`` is the package's front door, while the
+# agent sits in the takeaway room (it builds a policy and reads checkpoints). The package imports it lazily,
+# in a module-level ``__getattr__``, at the first use of the name, so ``import sami_ray`` (which every
+# process does to register the task families) loads none of the layers above it, and the import graph still
+# has no cycle. test_the_package_imports_the_agent_only_at_first_use checks both halves.
+LAZY_CLIMBS = {("sami_ray", "sami_ray.agent")}
 
 
 def _module_name(path: Path, root: Path) -> str:
@@ -186,6 +201,19 @@ def test_no_module_imports_from_a_higher_layer():
         f"{m} ({LAYERS[_layer(m)][0]}) imports {t} ({LAYERS[_layer(t)][0]})"
         for m, targets in graph.items()
         for t in targets
-        if _layer(t) > _layer(m)
+        if _layer(t) > _layer(m) and (m, t) not in LAZY_CLIMBS
     )
     assert climbs == [], "\n".join(climbs)
+
+
+def test_the_package_imports_the_agent_only_at_first_use():
+    init = Path(__file__).resolve().parents[1] / "sami_ray" / "__init__.py"
+    top_level = {t for node in ast.parse(init.read_text()).body for t in _imported(node, "sami_ray")}
+    assert "sami_ray.agent" not in top_level  # only inside __getattr__
+    code = (
+        "import sys, sami_ray\n"
+        "assert 'sami_ray.agent' not in sys.modules and 'sami_ray.algo.policy' not in sys.modules\n"
+        "from sami_ray import load_agent\n"
+        "assert load_agent is sys.modules['sami_ray.agent'].load_agent\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

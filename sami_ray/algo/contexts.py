@@ -28,6 +28,7 @@ import torch
 from torch import nn
 
 from sami_ray.algo.acting import Layers, cell_operands, lstm_cell
+from sami_ray.algo.acting_graph import ActingStep, LSTMCellStep, PosteriorSumsStep
 from sami_ray.algo.optim import adam, polyak_
 from sami_ray.config import Config, context_dim, encoder_hidden, method_parts
 from sami_ray.config_choices import ContextKind
@@ -161,6 +162,14 @@ class Context:
         """The context after the state has read one more step, for plots and evaluation: [n, D]."""
         return np.zeros((len(s.obs), 0), np.float32)
 
+    def state_context(self, state: np.ndarray) -> np.ndarray:
+        """The context the actor read at the step that made ``state`` [n, 2, H]: [n, D]."""
+        return np.zeros((len(state), 0), np.float32)
+
+    def onnx_step(self, actor: nn.Module) -> ActingStep:
+        """The deterministic acting step as one torch graph (``sami_ray.algo.acting_graph``), for export."""
+        return ActingStep(actor)
+
 
 class NoContext(Context):
     """Plain SAC: s_t alone, no encoder, no recurrent state."""
@@ -259,6 +268,13 @@ class SharedLSTMContext(Context):
         h = torch.as_tensor(s.state[:, 0])[None].contiguous()
         c = torch.as_tensor(s.state[:, 1])[None].contiguous()
         return x[:, None], (h, c)
+
+    @torch.no_grad()
+    def state_context(self, state: np.ndarray) -> np.ndarray:
+        return self.encoder.head(torch.relu(torch.as_tensor(state[:, 0]))).numpy()
+
+    def onnx_step(self, actor: nn.Module) -> ActingStep:
+        return ActingStep(actor, self.inputs, LSTMCellStep(self.encoder))
 
 
 class PerNetworkLSTMContext(SharedLSTMContext):
@@ -363,6 +379,12 @@ class GaussianFactorContext(Context):
     def acting_context(self, s: Steps) -> np.ndarray:
         ctx, _ = self.encoder(*SharedLSTMContext._one_more_step(self, s))
         return ctx[:, 0, : self.encoder.context_dim].numpy()  # the posterior's mean
+
+    def state_context(self, state: np.ndarray) -> np.ndarray:
+        return (state[:, 1] / (1.0 + state[:, 0])).astype(np.float32)  # the posterior's mean
+
+    def onnx_step(self, actor: nn.Module) -> ActingStep:
+        return ActingStep(actor, self.inputs, PosteriorSumsStep(self.encoder))
 
 
 CONTEXTS: dict[ContextKind, type[Context]] = {

@@ -29,6 +29,7 @@ import os
 import re
 from collections.abc import Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pyarrow as pa
@@ -337,3 +338,59 @@ class TrajectoryLog:
             self._file.close()
         self._file = None
         self.appended = 0
+
+
+class LogRead(NamedTuple):
+    """What :func:`read_log` found: every intact record once, in insertion order, and what it skipped."""
+
+    records: list[Record]
+    torn: int  # log segments whose last record a crash cut short (never acknowledged)
+    undecodable: int  # records whose bytes do not match their header
+    unreadable_snapshots: int
+
+
+def read_log(root: str | Path) -> LogRead:
+    """Every record any snapshot or log segment under ``root`` still holds, once each by ``seq``, read
+    without changing a file (unlike :class:`TrajectoryLog`, which tidies the directory as it opens it)."""
+    root, found, counts = Path(root), {}, {"torn": 0, "undecodable": 0, "unreadable_snapshots": 0}
+
+    def bad(_err: Exception) -> None:
+        counts["undecodable"] += 1
+
+    for p in sorted(root.iterdir()):
+        m = _SEGMENT.match(p.name)
+        if m is None:
+            continue
+        batches, ok = (_file_batches if m.group(1) == "snapshot" else _stream_batches)(p)
+        if not ok:
+            counts["unreadable_snapshots" if m.group(1) == "snapshot" else "torn"] += 1
+        for batch in batches:
+            for seq, traj in from_record_batch(batch, bad):
+                found.setdefault(seq, traj)
+    return LogRead(sorted(found.items()), **counts)
+
+
+def _file_batches(path: Path) -> tuple[list[pa.RecordBatch], bool]:
+    try:
+        reader = ipc.open_file(pa.memory_map(str(path)))
+        batches = [reader.get_batch(i) for i in range(reader.num_record_batches)]
+        for b in batches:
+            b.validate(full=True)
+        return batches, True
+    except (pa.ArrowInvalid, OSError, ValueError):
+        return [], False
+
+
+def _stream_batches(path: Path) -> tuple[list[pa.RecordBatch], bool]:
+    """The segment's whole records, and False where its end is torn (an empty file is not)."""
+    batches: list[pa.RecordBatch] = []
+    try:
+        with pa.OSFile(str(path), "rb") as src:
+            reader = ipc.open_stream(src)
+            while True:
+                try:
+                    batches.append(reader.read_next_batch())
+                except StopIteration:
+                    return batches, True
+    except (pa.ArrowInvalid, OSError):
+        return batches, path.stat().st_size == 0
