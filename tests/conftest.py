@@ -54,3 +54,47 @@ def pendulum_run(ray_session, tmp_path_factory):
     summary = run(load_config(None, TINY_PENDULUM + [f"log.root={root}", "log.name=pendulum-satesac-s3"]))
     assert summary["status"] == "completed"
     return root / "pendulum-satesac-s3", summary
+
+
+# A tiny in-process run per method (no Ray: about 2 s each), shared by the agent, ONNX and dataset tests.
+# Its final evaluation runs 2 episodes per task of two splits, so episodes sit at many row positions.
+TINY_METHOD_RUN = [
+    "env.family=Pendulum",
+    "env.eval_splits=[train,extreme]",
+    "algo.seed=3",
+    "algo.total_env_steps=800",
+    "algo.learning_starts=400",
+    "algo.train_every=200",
+    "algo.gradient_steps=2",
+    "sac.hidden=[16,16]",
+    "encoder.hidden=8",
+    "encoder.context_dim=4",
+    "contrast.k=4",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+    "runtime.envs_per_worker=2",
+    "runtime.backend=inprocess",
+    "eval.episodes=2",
+    "log.progress=false",
+]
+
+
+@pytest.fixture(scope="session")
+def method_run(tmp_path_factory):
+    """method -> the directory of its tiny trained run (trained on first request, once per session)."""
+    from sami_ray.config import load_config
+    from sami_ray.runtime.local import run
+
+    root, done = tmp_path_factory.mktemp("method-runs"), {}
+
+    def get(method: str):
+        if method not in done:
+            cfg = load_config(
+                None, TINY_METHOD_RUN + [f"algo.method={method}", f"log.root={root}", f"log.name={method}"]
+            )
+            assert run(cfg)["status"] == "completed"
+            done[method] = root / method
+        return done[method]
+
+    return get
