@@ -5,7 +5,9 @@ reset seed and row position, and must give exactly the return its final evaluati
 method's is also checked against what ``sami-ray eval`` itself writes. No Ray."""
 
 import json
+import re
 import shutil
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -111,3 +113,13 @@ def test_a_checkpoint_of_another_format_or_a_run_without_one_is_refused(method_r
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "the run has no checkpoints" in err
     assert not (run_dir / "export").exists()
+
+
+def test_the_docs_agent_loop_runs_as_written(method_run, capsys):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "agent.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.DOTALL).group(1)
+    shown = "runs/pendulum-satesac-20261218-104704-208519"
+    assert shown in code
+    exec(code.replace(shown, str(method_run("satesac"))), {})
+    method, family, *_ = capsys.readouterr().out.split()
+    assert (method, family) == ("satesac", "Pendulum")

@@ -74,11 +74,17 @@ def test_envs_lists_the_families(tmp_path):
     assert out.returncode == 0 and "sami/HalfCheetah-v0" in out.stdout and "sami/Pendulum-v0" in out.stdout
 
 
-@pytest.mark.parametrize("command", ["reproduce", "submit", "fetch"])
+@pytest.mark.parametrize("command", ["reproduce", "submit", "fetch", "export", "dataset"])
 def test_the_product_commands_describe_their_arguments(command, tmp_path):
     out = sami(command, "--help", cwd=tmp_path)
     assert out.returncode == 0 and out.stdout.startswith(f"usage: sami-ray {command} "), out.stderr
-    assert {"reproduce": "--claim", "submit": "--no-requirements", "fetch": "--to"}[command] in out.stdout
+    assert {
+        "reproduce": "--claim",
+        "submit": "--no-requirements",
+        "fetch": "--to",
+        "export": "--checkpoint",
+        "dataset": "--allow-torn",
+    }[command] in out.stdout
 
 
 @pytest.mark.parametrize("how", ["ctrl-c", "kill"])

@@ -146,11 +146,12 @@ def test_the_dataset_holds_the_replay_logs_episodes(method, method_run, tmp_path
     assert env.reset(seed=0)[1]["split"] == "train"
 
 
-def test_the_dataset_goes_where_out_says(method_run, tmp_path):
+def test_the_dataset_goes_where_out_says(method_run, tmp_path, monkeypatch):
     import minari
 
+    monkeypatch.chdir(tmp_path)
     out = tmp_path / "data" / "pendulum"
-    assert main(["dataset", str(method_run("sac")), "--out", str(out)]) == 0
+    assert main(["dataset", str(method_run("sac")), "--out", "data/pendulum"]) == 0  # relative to here
     assert minari.MinariDataset(out / "data").total_episodes == len(read_log(method_run("sac") / "replay").records)
     assert sorted(p.name for p in out.parent.iterdir()) == ["pendulum"]
 

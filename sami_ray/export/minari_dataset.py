@@ -100,6 +100,7 @@ def write_dataset(cfg: Config, run_dir: Path, found: LogRead, out: Path, force: 
     from minari import MinariDataset
     from minari.dataset.minari_storage import MinariStorage
 
+    out = out.absolute()  # Minari's Arrow storage resolves a relative data path twice
     task_sets = run_task_sets(cfg, run_dir)
     fam = get_family(cfg.env.family)
     split = cfg.env.train_split
@@ -138,7 +139,9 @@ def read_replay(run_dir: Path, allow_torn: bool) -> tuple[LogRead, str]:
     unless ``allow_torn``."""
     root = run_dir / "replay"
     if not root.is_dir():
-        raise ExportError(f"{run_dir}: no replay log (replay/ is missing: the run had replay.durable=false)")
+        raise ExportError(
+            f"{run_dir}: no replay log (no replay/ directory; a run with replay.durable=false keeps none)"
+        )
     found = read_log(root)
     damage = damage_line(found)
     if damage and not allow_torn:
