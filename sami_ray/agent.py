@@ -45,6 +45,10 @@ def resolve_source(path: str | Path, which: str = "latest") -> Source:
     """A run directory (its checkpoint ``which``: latest or a number of env steps) or a checkpoint
     directory; a one-line CheckpointError for anything else."""
     path = Path(path)
+    if (path / "learner.pt").is_file() and which != "latest":
+        raise CheckpointError(
+            f"--checkpoint {which}: {path} is a checkpoint directory (choose one with a run directory)"
+        )
     if (path / "learner.pt").is_file():
         parent = path.parent.parent
         return Source(path, parent if (parent / "config.yaml").is_file() else None)

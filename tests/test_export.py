@@ -169,6 +169,8 @@ def test_bad_inputs_are_one_line_errors_that_write_nothing(method_run, tmp_path,
     one_line_error(capsys, "--format 'tflite'", "allowed formats are onnx")
     assert main(["dataset", run_dir, "--format", "d4rl", "--out", str(tmp_path / "d")]) == 2
     one_line_error(capsys, "--format 'd4rl'", "allowed formats are minari")
+    assert main(["export", run_dir, "--checkpoint", "5", "--out", str(tmp_path / "a.onnx")]) == 2
+    one_line_error(capsys, "--checkpoint 5", "has checkpoints at env steps 800 (or latest)")
     (tmp_path / "taken.onnx").write_text("mine")
     assert main(["export", run_dir, "--out", str(tmp_path / "taken.onnx")]) == 2
     one_line_error(capsys, "already exists (--force replaces it)")

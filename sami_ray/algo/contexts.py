@@ -15,7 +15,8 @@ method's ``METHOD_PARTS`` row):
 Each class owns its modules and their target copies (``modules``: the checkpoint's keys), its optimiser
 groups, the inputs the SAC losses read (``sac_inputs``), and its acting step: the numpy operands a rollout
 worker takes at each weight load, one step of the recurrent state (``state_width`` wide) and the actor's
-input. A policy builds its context with ``training=False``: the acting encoder only.
+input; the same deterministic step as one torch graph (``onnx_step``, for export), and the context a
+state holds (``state_context``). A policy builds its context with ``training=False``: the acting encoder only.
 """
 
 from __future__ import annotations
