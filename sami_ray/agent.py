@@ -24,10 +24,8 @@ import torch
 
 from sami_ray.algo.policy import Policy
 from sami_ray.checkpoint import PREFIX, CheckpointError, check_format_version, list_checkpoints, load_checkpoint
-from sami_ray.config import Config, load_config, terminate_when_unhealthy
+from sami_ray.config import Config, load_config, registered_env_id, task_family, terminate_when_unhealthy
 from sami_ray.eval.evaluate import ACT_BLOCK, one_thread
-from sami_ray.tasks.families import get_family
-from sami_ray.tasks.registry import env_id
 from sami_ray.tasks.tasksets import RUN_TASKS_FILE, read_task_document
 from sami_ray.types import EnvSpec
 
@@ -72,8 +70,8 @@ class Agent:
 
     def __init__(self, cfg: Config, source: Source, task_sets: dict | None, seed: int | None = None):
         self.config, self.checkpoint, self.run_dir, self.task_sets = cfg, source.checkpoint, source.run_dir, task_sets
-        self.method, self.family, self.env_id = cfg.algo.method, cfg.env.family, env_id(cfg.env.family)
-        self.feature_names = tuple(get_family(self.family).features())
+        self.method, self.family, self.env_id = cfg.algo.method, cfg.env.family, registered_env_id(cfg)
+        self.feature_names = tuple(task_family(cfg).features())
         env = self.make_env(cfg.env.train_split)
         try:
             self.observation_space, self.action_space = env.observation_space, env.action_space

@@ -381,6 +381,13 @@ def family_label(cfg: Config) -> str:
     return task_family(cfg).name
 
 
+def registered_env_id(cfg: Config) -> str:
+    """The run's family as a gymnasium id (``gymnasium.make`` builds it with the run's keyword arguments)."""
+    from sami_ray.tasks.registry import family_env_id
+
+    return family_env_id(cfg.env.family, cfg.env.id, cfg.env.features)
+
+
 def task_document(cfg: Config) -> dict:
     """The run's task-set document as plain data: ``env.task_file``, else the family's own."""
     from sami_ray.tasks.families import family_task_document

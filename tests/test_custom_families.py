@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sami_ray import cli
+from sami_ray import cli, load_agent
 from sami_ray.tasks.env import task_set_env
 from sami_ray.tasks.mujoco_any import mujoco_family
 from sami_ray.tasks.tasksets import parse_task_sets
@@ -164,6 +164,19 @@ def test_a_mujoco_env_the_package_does_not_wrap_trains_evaluates_and_reports(tmp
     assert json.loads(per_split.read_text())["extreme"]["tasks"] == 4  # 2 values x 2 scale features
     assert cli.main(["report", str(run), "--out", str(tmp_path / "report"), "--no-embeddings"]) == 0
     assert "## mujoco-InvertedDoublePendulum-v5" in (tmp_path / "report" / "report.md").read_text()
+    agent = load_agent(run)  # the trained agent outside the runtime, on the env gymnasium makes for it
+    env = agent.make_env("extreme")
+    obs, info = env.reset(seed=0)
+    agent.reset()
+    for _ in range(3):
+        obs, _, _, _, info = env.step(agent.act(obs))
+    assert agent.env_id == "sami/mujoco-InvertedDoublePendulum-v5-v0" and agent.feature_names == (
+        "mass",
+        "damping",
+        "cripple",
+    )
+    assert info["features"]["cripple"] == () and info["task_id"] in range(4)
+    env.close()
 
 
 BAD = {

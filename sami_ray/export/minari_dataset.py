@@ -23,11 +23,9 @@ import gymnasium as gym
 import numpy as np
 
 from sami_ray.agent import run_env_kwargs, run_task_sets
-from sami_ray.config import Config
+from sami_ray.config import Config, registered_env_id, task_document, task_family
 from sami_ray.export import ExportError
 from sami_ray.replay.replay_files import LogRead, read_log
-from sami_ray.tasks.families import get_family
-from sami_ray.tasks.registry import env_id
 from sami_ray.tasks.tasksets import Task, parse_task_sets
 from sami_ray.types import Trajectory
 
@@ -81,7 +79,7 @@ def episode_buffer(k: int, traj: Trajectory, task: Task, split: str):
 
 
 def env_spec(cfg: Config, task_sets: dict | None) -> gym.envs.registration.EnvSpec:
-    spec = gym.spec(env_id(cfg.env.family))
+    spec = gym.spec(registered_env_id(cfg))
     return dataclasses.replace(spec, kwargs={**spec.kwargs, **run_env_kwargs(cfg, task_sets, cfg.env.train_split)})
 
 
@@ -102,13 +100,11 @@ def write_dataset(cfg: Config, run_dir: Path, found: LogRead, out: Path, force: 
 
     out = out.absolute()  # Minari's Arrow storage resolves a relative data path twice
     task_sets = run_task_sets(cfg, run_dir)
-    fam = get_family(cfg.env.family)
+    fam = task_family(cfg)
     split = cfg.env.train_split
     tasks = parse_task_sets(fam.name, task_sets, fam.features(), "tasks.yaml")[split] if task_sets else None
     if tasks is None:
-        from sami_ray.tasks.tasksets import load_task_sets
-
-        tasks = load_task_sets(fam.name, fam.features())[split]
+        tasks = parse_task_sets(fam.name, task_document(cfg), fam.features(), fam.name)[split]
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.tmp-", dir=out.parent))
     try:

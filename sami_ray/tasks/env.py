@@ -7,9 +7,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sami_ray.tasks.families import TaskFamily, get_family
+from sami_ray.tasks.families import TaskFamily, family_task_document, get_family
 from sami_ray.tasks.features import TaskError, feature_vector
-from sami_ray.tasks.tasksets import TaskSet, load_task_sets, parse_task_sets
+from sami_ray.tasks.mujoco_any import MUJOCO_FAMILY, mujoco_family
+from sami_ray.tasks.tasksets import TaskSet, parse_task_sets
 
 
 class TaskEnv(gym.Wrapper):
@@ -115,18 +116,19 @@ def make_task_env(
     render_mode: str | None = None,
     terminate_when_unhealthy: bool | None = None,
     task_sets: dict | None = None,
+    mujoco_id: str = "",
+    features: tuple[str, ...] | list[str] = (),
 ) -> gym.Env:
     """Builds ``family`` on ``split``: TimeLimit(TaskEnv(base env)). The entry point of sami/<family>-v0.
 
     ``terminate_when_unhealthy`` (None: the family's reference choice) for families with a health check.
     ``task_sets`` (a task-set document, see :func:`~sami_ray.tasks.tasksets.freeze_task_sets`) is used
-    instead of reading a task file.
+    instead of reading a task file. ``mujoco_id`` and ``features``: the mujoco family's ``env.id`` and
+    ``env.features``.
     """
-    fam = get_family(family)
-    if task_sets is not None:
-        sets = parse_task_sets(fam.name, task_sets, fam.features(), "the run's task sets")
-    else:
-        sets = load_task_sets(fam.name, fam.features(), task_file)
+    fam = mujoco_family(mujoco_id, tuple(features)) if family == MUJOCO_FAMILY else get_family(family)
+    doc = task_sets if task_sets is not None else family_task_document(fam, task_file)
+    sets = parse_task_sets(fam.name, doc, fam.features(), "the run's task sets" if task_sets else fam.name)
     if split not in sets:
         raise TaskError(f"unknown split {split!r} for {fam.name}: choose one of {', '.join(sets)}")
     return task_set_env(
