@@ -16,6 +16,8 @@ from helpers import wait_for
 from listening import check_against_readme, listening
 from ray_head import ROOT, LoopbackHead, can_unshare, loopback_head  # noqa: F401  (fixture)
 
+from sami_ray.runtime.jobs import upload_excludes
+
 pytestmark = pytest.mark.timeout(400)
 TRIAL_FILES = ("config.yaml", "tasks.yaml", "train.log", "summary.json", "tb", "checkpoints", "replay")
 NESTED = ("ReplayActor", "LearnerActor", "RolloutWorker")
@@ -39,7 +41,9 @@ def _nested_actor_groups(head) -> dict[str, set]:
 def _submit_sweep(head, results: Path, storage: Path) -> subprocess.CompletedProcess:
     """The README's smoke sweep as a job, with the default (relative) log.root, $SAMI_RAY_RESULTS set
     for the job, and a local directory as the "shared" log.storage."""
-    env_vars = json.dumps({"env_vars": {"SAMI_RAY_RESULTS": str(results)}})
+    # the excludes `sami-ray submit` gives (every virtual environment, whatever its name), so that the
+    # upload stays under Ray's limit wherever this checkout keeps one
+    env_vars = json.dumps({"env_vars": {"SAMI_RAY_RESULTS": str(results)}, "excludes": upload_excludes(ROOT)})
     sweep = [
         "sami-ray",
         "sweep",

@@ -25,8 +25,11 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import logging
+import os
 import re
 import shlex
+import subprocess
 import sys
 import tomllib
 from pathlib import Path
@@ -37,6 +40,14 @@ from sami_ray import stopping
 EXIT_CODES = {"SUCCEEDED": 0, "FAILED": 1, "STOPPED": 3}
 DASHBOARD = "http://127.0.0.1:8265"
 LOCK = Path("requirements") / "lock.txt"
+# Ray's Jobs API refuses a request body over 100 MiB (its dashboard's `client_max_size`): the upload,
+# counted here before compression, is refused above it before anything is sent
+UPLOAD_LIMIT = 100 * 1024**2
+ALWAYS_EXCLUDED = ["/runs/", "**/__pycache__/", ".git"]  # .git: a folder, or a worktree's file
+
+
+class UploadError(ValueError):
+    """The working directory is too large to upload as a job's working directory."""
 
 
 def locked_requirements(lock: Path) -> list[str]:
@@ -62,8 +73,73 @@ def pip_requirements(working_dir: Path) -> list[str]:
     return locked_requirements(working_dir / LOCK) + [torch_pin(working_dir / "pyproject.toml")]
 
 
+def _venvs(working_dir: Path) -> list[str]:
+    """Every directory under ``working_dir`` that holds a virtual environment (its ``pyvenv.cfg``)."""
+    found = []
+    for top, dirs, files in os.walk(working_dir):
+        if "pyvenv.cfg" in files:
+            found.append(Path(top))
+            dirs.clear()
+        dirs[:] = [d for d in dirs if d not in (".git", "__pycache__")]
+    return [f"/{p.relative_to(working_dir).as_posix()}/" for p in found if p != working_dir]
+
+
+def _git_ignored(working_dir: Path) -> list[str]:
+    """What git ignores in ``working_dir`` (none outside a git checkout), as anchored patterns."""
+    try:
+        out = subprocess.run(
+            ["git", "ls-files", "--others", "--ignored", "--exclude-standard", "--directory", "-z"],
+            cwd=working_dir,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    except (OSError, subprocess.TimeoutExpired):
+        return []
+    return [f"/{p}" for p in out.stdout.split("\0") if p] if out.returncode == 0 else []
+
+
+def upload_excludes(working_dir: Path) -> list[str]:
+    """What a job's upload leaves out: ``runs/``, caches, ``.git/``, every virtual environment
+    (whatever its name) and whatever git ignores; patterns relative to ``working_dir``."""
+    return sorted(set(ALWAYS_EXCLUDED + _venvs(working_dir) + _git_ignored(working_dir)))
+
+
+def upload_sizes(working_dir: Path, excludes: list[str]) -> dict[str, int]:
+    """Bytes that Ray would upload, per top-level entry of ``working_dir`` (Ray's own walk and
+    matching of the excludes and of ``.gitignore`` files)."""
+    from ray._private.runtime_env.packaging import _dir_travel, _get_excludes
+
+    sizes: dict[str, int] = {}
+
+    def add(path: Path) -> None:
+        if path.is_file() and not path.is_symlink():
+            key = path.relative_to(working_dir).parts[0]
+            sizes[key] = sizes.get(key, 0) + path.stat().st_size
+
+    quiet = logging.getLogger("sami_ray.upload")  # Ray's walk names every .gitignore it reads
+    quiet.setLevel(logging.WARNING)
+    _dir_travel(working_dir, [_get_excludes(working_dir, excludes)], add, include_gitignore=True, logger=quiet)
+    return sizes
+
+
+def check_upload(working_dir: Path, excludes: list[str], limit: int = UPLOAD_LIMIT) -> None:
+    """Refuses an upload over Ray's limit with one line naming its largest folders."""
+    sizes = upload_sizes(working_dir, excludes)
+    total = sum(sizes.values())
+    if total > limit:
+        largest = sorted(sizes.items(), key=lambda kv: -kv[1])[:3]
+        shown = ", ".join(f"{k} ({v / 2**20:.0f} MiB)" for k, v in largest)
+        raise UploadError(
+            f"--working-dir {working_dir}: {total / 2**20:.0f} MiB to upload, over Ray's {limit / 2**20:.0f} MiB: "
+            f"largest {shown}; leave them out (.gitignore) or move them out of the directory"
+        )
+
+
 def runtime_env(working_dir: Path, requirements: bool) -> dict:
-    env: dict = {"working_dir": str(working_dir), "excludes": ["runs/", ".venv/", "**/__pycache__/", ".git/"]}
+    excludes = upload_excludes(working_dir)
+    check_upload(working_dir, excludes)
+    env: dict = {"working_dir": str(working_dir), "excludes": excludes}
     if requirements:
         env["pip"] = pip_requirements(working_dir)
     return env
@@ -103,11 +179,16 @@ def submit_command(args: argparse.Namespace) -> int:
     if not command:
         print("sami-ray submit: error: give the command after --, e.g. -- sami-ray sweep ...", file=sys.stderr)
         return 2
+    try:
+        env = runtime_env(args.working_dir.resolve(), not args.no_requirements)
+    except UploadError as err:
+        print(f"sami-ray submit: error: {err}", file=sys.stderr)
+        return 2
     client = JobSubmissionClient(args.address)
     job_id = client.submit_job(
         entrypoint=shlex.join(command),
         submission_id=args.submission_id,
-        runtime_env=runtime_env(args.working_dir.resolve(), not args.no_requirements),
+        runtime_env=env,
         entrypoint_num_cpus=args.entrypoint_num_cpus,
     )
     print(f"submission id: {job_id}", flush=True)
