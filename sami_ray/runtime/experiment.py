@@ -40,7 +40,7 @@ from pathlib import Path
 from typing import Any
 
 from sami_ray.config import Config, ConfigError, learner_resources, read_yaml_mapping
-from sami_ray.runtime.trial import BASE_AXIS, PRESET_AXIS, ROLES, trial_bundles, trial_config
+from sami_ray.runtime.trial import BASE_AXIS, PRESET_AXIS, ROLES, trial_bundles, trial_config, trial_resources
 from sami_ray.tasks import TaskError, get_family, load_task_sets
 
 COMMON_KEYS = {"set", "resources", "placement_strategy", "max_concurrent_trials", "eval_episodes", "preset"}
@@ -241,6 +241,12 @@ def axis_bases(exp: ExperimentFile) -> list[tuple[str, str]]:
     return [(named[0], value) for value in values]
 
 
+def trial_named(exp: ExperimentFile, fields: dict) -> str:
+    """A trial as its swept fields' values, e.g. ``algo.seed=100, algo.method=tesac``."""
+    shown = ", ".join(f"{k}={v}" for k, v in fields.items() if k in exp.axes or k in exp.scheduler.get("mutations", {}))
+    return shown or "set"
+
+
 def check_all(bases: dict, exp: ExperimentFile, combinations: list[dict]) -> list[Config]:
     """Every combination, validated; the first bad one is a one-line error naming it."""
     configs = []
@@ -249,8 +255,25 @@ def check_all(bases: dict, exp: ExperimentFile, combinations: list[dict]) -> lis
             configs.append(validate_trial(bases, combo))
             _check_learner_bundle(configs[-1], exp.resources)
         except (ConfigError, TaskError, ValueError) as err:
-            shown = ", ".join(
-                f"{k}={v}" for k, v in combo.items() if k in exp.axes or k in exp.scheduler.get("mutations", {})
-            )
-            raise ConfigError(f"{exp.path}: trial {shown or 'set'}: {err}") from None
+            raise ConfigError(f"{exp.path}: trial {trial_named(exp, combo)}: {err}") from None
     return configs
+
+
+class TrialSetupError(Exception):
+    """An error while Tune creates a trial (its resource request); ``exit_code`` 2 for a config error,
+    1 for a fault."""
+
+    def __init__(self, message: str, exit_code: int):
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+def resources_of(bases: dict, exp: ExperimentFile, fields: dict):
+    """A trial's placement group (Tune's resource request): an error in it is a TrialSetupError
+    naming the trial, not an exception out of Tune's controller."""
+    try:
+        return trial_resources(trial_config(bases, fields, Path("runs")), exp.resources, exp.placement_strategy)
+    except (ConfigError, TaskError, ValueError) as err:
+        raise TrialSetupError(f"{exp.path}: trial {trial_named(exp, fields)}: {err}", 2) from None
+    except Exception as err:  # noqa: BLE001 - any fault in Tune's callback becomes one line, exit 1
+        raise TrialSetupError(f"{exp.path}: trial {trial_named(exp, fields)}: {type(err).__name__}: {err}", 1) from err

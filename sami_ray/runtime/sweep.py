@@ -36,13 +36,14 @@ from sami_ray.rundir import read_summary
 from sami_ray.runtime.driver import init_ray, shutdown_ray
 from sami_ray.runtime.experiment import (
     ExperimentFile,
+    TrialSetupError,
     axis_bases,
     check_all,
     grid_combinations,
     read_search_file,
     read_sweep_file,
+    resources_of,
     search_combinations,
-    validate_trial,
 )
 from sami_ray.runtime.index import IndexCallback, print_ending
 from sami_ray.runtime.result_storage import (
@@ -54,7 +55,7 @@ from sami_ray.runtime.result_storage import (
     job_submission_id,
     write_bytes,
 )
-from sami_ray.runtime.trial import BASE_AXIS, train_trial, trial_resources
+from sami_ray.runtime.trial import BASE_AXIS, train_trial
 
 log = logging.getLogger("sami_ray")
 TRIALS_DIR = "trials"
@@ -146,9 +147,9 @@ def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str, r
         results_uri=f"{stored}/{TRIALS_DIR}" if stored else "",
         reuse_root=str(reuse.resolve()) if reuse else "",
     )
-    resources, strategy = exp.resources, exp.placement_strategy
-    # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
-    return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources, strategy))
+    # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields); the
+    # request reads no file: the trial's config was validated before the experiment started
+    return tune.with_resources(fn, lambda config: resources_of(bases, exp, config))
 
 
 def _stored(storage: str, directory: Path) -> str:
@@ -271,15 +272,20 @@ def _run(
     _quiet_tune()
     started_ray = not ray.is_initialized()
     init_ray(cfg)
-    results = None
+    results, setup_error = None, None
     try:
         with stopping.deferred_to(_stop_tune):
             results = _tuner(bases, exp, directory, param_space, search, reuse).fit()
+    except TrialSetupError as err:  # raised in Tune's controller, while it created a trial
+        setup_error = err
     finally:
         counts = None if results is None else (len(results), sum(1 for r in results if r.error is not None))
         print_ending(directory, json_out, counts)
     if started_ray:
         shutdown_ray(after_a_stop=stopping.requested())
+    if setup_error is not None:
+        print(f"sami-ray: error: {setup_error}", file=sys.stderr)
+        return setup_error.exit_code
     if stopping.requested():
         print(
             f"sami-ray: stopped; Tune saved the experiment: the same command continues it ({directory})",
