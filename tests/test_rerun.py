@@ -5,10 +5,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 QUICKSTART = ROOT / "configs" / "quickstart.yaml"
+SMOKE = ROOT / "configs" / "sweeps" / "smoke.yaml"
 
 
 def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess:
@@ -33,3 +35,55 @@ def test_an_error_in_a_trials_resource_request_is_one_line_naming_the_trial(tmp_
     named, error = line.split(": trial ")[1].split(": ", 1)
     assert set(named.split(", ")) == {"replay.state_stride=12", "replay.burn_in=16"}, line
     assert error.startswith("replay.burn_in=16 must be a multiple of replay.state_stride=12"), line
+
+
+def _index(root: Path) -> list[dict]:
+    import pandas as pd
+
+    return pd.read_parquet(root / "exp" / "index.parquet").to_dict("records")
+
+
+@pytest.mark.timeout(600)
+def test_a_rerun_runs_exactly_the_grid_it_is_given(tmp_path):
+    """A first attempt that died while Tune created its first trial leaves Tune's state with no trial:
+    the same name again runs the grid it is given (both seeds), not what was saved; a later command
+    with another grid under that name is one line naming the experiment, exit 2, nothing changed."""
+    root = tmp_path / "out"
+    search = tmp_path / "search.yaml"
+    search.write_text(
+        yaml.safe_dump({"space": {"replay.state_stride": {"choice": [12]}, "replay.burn_in": {"choice": [16]}}})
+    )
+    died = _cli(
+        "tune",
+        "--config",
+        str(QUICKSTART),
+        "--search",
+        str(search),
+        "--name",
+        "exp",
+        "--set",
+        f"log.root={root}",
+        "--set",
+        "replay.burn_in=24",
+        "--set",
+        "replay.window=24",
+        "--set",
+        "replay.state_stride=8",
+    )
+    assert died.returncode == 2 and (root / "exp" / "tuner.pkl").is_file(), died.stderr[-2000:]
+    sweep = ["sweep", "--config", str(QUICKSTART), "--name", "exp", "--set", f"log.root={root}"]
+    grid = tmp_path / "grid.yaml"
+    smoke = yaml.safe_load(SMOKE.read_text())
+    grid.write_text(yaml.safe_dump({**smoke, "eval_episodes": 0}))
+    done = _cli(*sweep, "--grid", str(grid))
+    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
+    rows = _index(root)
+    assert sorted(r["seed"] for r in rows) == [100, 101] and {r["status"] for r in rows} == {"TERMINATED"}, rows
+    before = {p: p.stat().st_mtime_ns for p in (root / "exp").rglob("*")}
+    grid.write_text(yaml.safe_dump({**smoke, "eval_episodes": 0, "grid": {"algo.seed": [7]}}))
+    other = _cli(*sweep, "--grid", str(grid))
+    assert other.returncode == 2, other.stdout[-2000:] + other.stderr[-2000:]
+    (line,) = other.stderr.strip().splitlines()
+    assert line.startswith(f"sami-ray: error: experiment {root / 'exp'} cannot be continued"), line
+    assert "another grid's" in line and "--name" in line, line
+    assert {p: p.stat().st_mtime_ns for p in (root / "exp").rglob("*")} == before  # nothing changed

@@ -33,6 +33,7 @@ from sami_ray.config import (
     read_yaml,
 )
 from sami_ray.rundir import read_summary
+from sami_ray.runtime.continuation import check_continuation, experiment_record, write_record
 from sami_ray.runtime.driver import init_ray, shutdown_ray
 from sami_ray.runtime.experiment import (
     ExperimentFile,
@@ -269,6 +270,7 @@ def _run(
 ) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
+    _continuation(bases, exp, directory, search)
     _quiet_tune()
     started_ray = not ray.is_initialized()
     init_ray(cfg)
@@ -293,6 +295,18 @@ def _run(
         )
         return stopping.EXIT_CODE
     return _exit_code(results, directory, search and exp.scheduler["type"] == "asha")
+
+
+def _continuation(bases: dict, exp: ExperimentFile, directory: Path, search: bool) -> None:
+    """Before Ray starts: a saved experiment is continued only where it is the one asked for (else a
+    one-line error); a new one records what it runs, for the next continuation's check."""
+    storage = config_from_dict(bases[""]).log.storage
+    experiment = experiment_uri(storage, directory.name) if storage else str(directory)
+    swept = [*exp.axes, *exp.scheduler.get("mutations", {})]
+    record = experiment_record(bases, swept, None if search else grid_combinations(exp))
+    check_continuation(experiment, record, experiment)
+    if not tune.Tuner.can_restore(experiment):
+        write_record(experiment, record)
 
 
 def _quiet_tune() -> None:
