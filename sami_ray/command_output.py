@@ -134,7 +134,14 @@ def _rates(summary: dict) -> tuple[str, str]:
 
 
 def _zero_shot(summary: dict) -> list[tuple[str, str | Lines]]:
-    results = summary.get("eval")
+    results, missing = summary.get("eval"), summary.get("eval_missing")
+    if missing:
+        return [
+            (
+                "zero-shot",
+                f"not finished ({missing['episodes']} of {missing['of']} episodes missing: {missing['reason']}); finish it: {missing['command']}",
+            )
+        ]
     if not results:
         return [("zero-shot", "not run (0 episodes per task)")]
     return [

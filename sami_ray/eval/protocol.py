@@ -25,6 +25,15 @@ JobRunner = Callable[
 ]
 
 
+class EvalIncomplete(RuntimeError):
+    """Episodes that no evaluation worker could run (their workers were lost, and so were the
+    replacements): ``missing`` of ``total`` episodes; nothing of the evaluation is written."""
+
+    def __init__(self, missing: int, total: int, reason: str):
+        super().__init__(f"{missing} of {total} evaluation episodes not run: {reason}")
+        self.missing, self.total, self.reason = missing, total, reason
+
+
 def run_in_process(
     cfg: Config,
     env: EnvSpec,

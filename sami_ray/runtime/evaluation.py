@@ -5,19 +5,28 @@ The per-episode maths is :mod:`sami_ray.eval.evaluate` and the protocol (jobs, f
 to ``workers`` actors in chunks of up to ``eval.width`` episodes (each actor runs a chunk in lockstep)
 and keeps each actor two chunks ahead. Each episode has its own seed and is computed alike at any
 width, so the results do not depend on the number of workers.
+
+A worker that is lost (its node died, or its process) costs only time: its chunks go back to the queue
+and run on the other workers or on a replacement placed on the driver's own node (a node that is
+alive while this runs), with the same jobs and so the same seeds and rows. When every worker and
+every replacement is lost, :class:`~sami_ray.eval.protocol.EvalIncomplete` says how many episodes
+are missing.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import logging
+from collections.abc import Callable, Iterator
 
 import ray
+from ray.exceptions import ActorUnavailableError, ObjectLostError, RayActorError, WorkerCrashedError
+from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from tqdm import tqdm
 
 from sami_ray.algo.policy import Policy
 from sami_ray.config import Config
 from sami_ray.eval.evaluate import EpisodeJob, EpisodeResult, EpisodeRunner
-from sami_ray.eval.protocol import JobRunner
+from sami_ray.eval.protocol import EvalIncomplete, JobRunner
 from sami_ray.eval.runs import Weights
 from sami_ray.eval.targets import make_target_env
 from sami_ray.runtime.actors import setup_actor_process
@@ -26,6 +35,8 @@ from sami_ray.types import EnvSpec
 
 CHUNKS_PER_WORKER = 8  # enough chunks to balance uneven episode lengths (early success ends Fetch)
 AHEAD = 2  # chunks in flight per worker: the next is queued while one runs
+LOST = (RayActorError, ActorUnavailableError, WorkerCrashedError, ObjectLostError)  # a worker or its node is gone
+log = logging.getLogger("sami_ray")
 
 
 @ray.remote
@@ -62,12 +73,21 @@ def run_parallel(
     n = max(1, min(workers, len(jobs)))
     weights_ref = ray.put(weights)
     actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref) for _ in range(n)]
+    here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True)
+
+    def spawn() -> ray.actor.ActorHandle:  # a replacement, on this (live) node where it has room
+        actor = EvalWorker.options(num_cpus=cpus_per_worker, scheduling_strategy=here)
+        actors.append(actor.remote(cfg, env, task_sets, weights_ref))
+        return actors[-1]
+
     with tqdm(total=len(jobs), unit="episode", desc=desc, disable=not progress, dynamic_ncols=True) as bar:
         try:
-            results = _drain(actors, _chunks(cfg, jobs, n), bar)
+            results = _drain(list(actors), _chunks(cfg, jobs, n), bar, spawn, replacements=n + 1)
         finally:
             for actor in actors:
                 ray.kill(actor, no_restart=True)
+    if len(results) < len(jobs):
+        raise EvalIncomplete(len(jobs) - len(results), len(jobs), "every evaluation worker was lost")
     return sorted(results, key=lambda r: (r.split, r.task_id, r.episode))
 
 
@@ -77,26 +97,53 @@ def _chunks(cfg: Config, jobs: list[EpisodeJob], n: int) -> Iterator[list[Episod
     return iter([jobs[i : i + size] for i in range(0, len(jobs), size)])
 
 
-def _drain(actors: list, chunks: Iterator[list[EpisodeJob]], bar: tqdm) -> list[EpisodeResult]:
-    """Keeps ``AHEAD`` chunks queued on every actor until none is left; the results as they come."""
-    pending: dict[ray.ObjectRef, ray.actor.ActorHandle] = {}
+def _drain(
+    actors: list,
+    chunks: Iterator[list[EpisodeJob]],
+    bar: tqdm,
+    spawn: Callable[[], ray.actor.ActorHandle] | None = None,
+    replacements: int = 0,
+) -> list[EpisodeResult]:
+    """Keeps ``AHEAD`` chunks queued on every live actor until none is left; the results as they come.
+    A lost actor's chunks are queued again, and up to ``replacements`` actors from ``spawn`` take its
+    place; what no actor is left to run is missing from the results."""
+    pending: dict[ray.ObjectRef, tuple[ray.actor.ActorHandle, list[EpisodeJob]]] = {}
+    again: list[list[EpisodeJob]] = []
+    live, results = list(actors), []
 
     def submit(actor: ray.actor.ActorHandle) -> None:
-        chunk = next(chunks, None)
+        chunk = again.pop() if again else next(chunks, None)
         if chunk is not None:
-            pending[actor.run.remote(chunk)] = actor
+            pending[actor.run.remote(chunk)] = (actor, chunk)
 
-    results: list[EpisodeResult] = []
-    for actor in actors * AHEAD:
+    for actor in live * AHEAD:
         submit(actor)
     while pending:
         (ref,), _ = ray.wait(list(pending), num_returns=1)
-        actor = pending.pop(ref)
-        batch = ray.get(ref)
+        actor, chunk = pending.pop(ref)
+        try:
+            batch = ray.get(ref)
+        except LOST as err:
+            again.append(chunk)  # the same jobs elsewhere: the same seeds, the same rows
+            if any(a is actor for a in live):
+                live = [a for a in live if a is not actor]
+                log.warning("evaluation worker lost (%s); its episodes run again on another", type(err).__name__)
+                if spawn is not None and replacements > 0:
+                    replacements -= 1
+                    live.append(spawn())
+            _refill(live, pending, submit)
+            continue
         results.extend(batch)
         bar.update(len(batch))
         submit(actor)
     return results
+
+
+def _refill(live: list, pending: dict, submit: Callable) -> None:
+    """Gives every live actor with fewer than ``AHEAD`` chunks in flight another one."""
+    for actor in live:
+        for _ in range(AHEAD - sum(1 for a, _ in pending.values() if a is actor)):
+            submit(actor)
 
 
 def ray_runner(workers: int = 0, cpus_per_worker: float = 1.0) -> JobRunner:

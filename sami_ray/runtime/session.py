@@ -18,7 +18,7 @@ from pathlib import Path
 from sami_ray.algo.task_envs import EnvSpec, probe_env
 from sami_ray.checkpoint import load_checkpoint, save_checkpoint
 from sami_ray.config import Config, to_yaml
-from sami_ray.eval.protocol import evaluate_final
+from sami_ray.eval.protocol import EvalIncomplete, evaluate_final
 from sami_ray.provenance import code_version
 from sami_ray.rundir import RunDir
 from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
@@ -114,9 +114,15 @@ def _train(
     summary = {**_summary(cfg, run_dir, d, backend, reporter, status, dropped), "code": code}
     if status == "completed" and eval_episodes > 0:
         weights = backend.get(backend.weights())
-        summary["eval"] = evaluate(
-            cfg, backend, weights, reporter, counters.env_steps, eval_episodes, Path(summary["checkpoint"])
-        )
+        try:
+            summary["eval"] = evaluate(
+                cfg, backend, weights, reporter, counters.env_steps, eval_episodes, Path(summary["checkpoint"])
+            )
+        except EvalIncomplete as err:  # the run is complete and its checkpoint written: only the evaluation waits
+            summary["eval_missing"] = eval_missing(err, run_dir.path, eval_episodes)
+            log.warning(
+                "final evaluation not finished: %s; finish it with: %s", err, summary["eval_missing"]["command"]
+            )
     summary["wall_s"] = reporter.elapsed()  # this session's, the final evaluation included
     reporter.close()
     run_dir.write_summary(summary)
@@ -244,6 +250,16 @@ def _or_none(call: Callable[[], dict]) -> dict | None:
     except Exception as err:  # noqa: BLE001 - a failed run's replay may be gone; the summary still lands
         log.error("summary: %s", one_line(err))
         return None
+
+
+def eval_missing(err: EvalIncomplete, run_dir: Path, episodes: int) -> dict:
+    """What summary.json says of a final evaluation that could not finish, and the command that does it."""
+    return {
+        "episodes": err.missing,
+        "of": err.total,
+        "reason": err.reason,
+        "command": f"sami-ray eval {run_dir} --episodes {episodes}",
+    }
 
 
 def evaluate(
