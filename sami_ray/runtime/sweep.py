@@ -56,6 +56,7 @@ from sami_ray.runtime.result_storage import (
     job_submission_id,
     write_bytes,
 )
+from sami_ray.runtime.shared_storage import check_shared_storage
 from sami_ray.runtime.trial import BASE_AXIS, train_trial
 
 log = logging.getLogger("sami_ray")
@@ -274,6 +275,7 @@ def _run(
     _quiet_tune()
     started_ray = not ray.is_initialized()
     init_ray(cfg)
+    _check_storage(cfg, directory, started_ray)
     results, setup_error = None, None
     try:
         with stopping.deferred_to(_stop_tune):
@@ -295,6 +297,17 @@ def _run(
         )
         return stopping.EXIT_CODE
     return _exit_code(results, directory, search and exp.scheduler["type"] == "asha")
+
+
+def _check_storage(cfg: Config, directory: Path, started_ray: bool) -> None:
+    """On several nodes: the experiment's place must be one every node sees (before any trial starts)."""
+    where = experiment_uri(cfg.log.storage, directory.name) if cfg.log.storage else str(directory)
+    try:
+        check_shared_storage(where, cfg.log.storage)
+    except ConfigError:
+        if started_ray:
+            shutdown_ray(after_a_stop=False)
+        raise
 
 
 def _continuation(bases: dict, exp: ExperimentFile, directory: Path, search: bool) -> None:

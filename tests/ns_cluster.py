@@ -1,0 +1,229 @@
+"""A Ray cluster of real nodes on this machine, for tests: each node in its own network namespace with
+its own address (198.51.100.0/24, documentation addresses that exist only inside these namespaces),
+its own temp directory (a private tmpfs on /tmp, in its own mount namespace) and its own PID namespace,
+so that stopping or losing a node ends exactly its processes and no other Ray on this machine.
+
+    head      198.51.100.1   (bridge br0; GCS 6379, dashboard and Jobs API 8265)
+    node i    198.51.100.(i+1)
+    client    198.51.100.10  (no Ray node: a machine outside the cluster that submits jobs)
+
+Every namespace is linked to the head's bridge by a veth pair; none has a route anywhere else. Ray's
+token authentication stays as Ray sets it (``~/.ray/auth_token``, which every namespace shares).
+A node is lost as a machine is: its link goes down first (its heartbeats stop, nobody gets a reset),
+then its processes die. Paths outside /tmp (``self.base``) are what every node shares; each node's own
+/tmp is read from here through ``/proc/<its init>/root/tmp``.
+"""
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+NET = "198.51.100"
+HEAD_IP, CLIENT_IP = f"{NET}.1", f"{NET}.10"
+BIN = str(Path(sys.executable).parent)
+
+
+def _ip(*args: str, ns: str | None = None) -> None:
+    cmd = ["ip", *(["-n", ns] if ns else []), *args]
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    if done.returncode:
+        raise RuntimeError(f"{' '.join(cmd)}: {done.stderr.strip()}")
+
+
+def why_no_namespaces() -> str:
+    """ "" where this process can make network, mount and PID namespaces, else why not."""
+    if os.geteuid() != 0 or shutil.which("ip") is None or shutil.which("unshare") is None:
+        return "needs root with `ip` (iproute2) and `unshare` to make network, mount and PID namespaces"
+    probe = f"srprobe{uuid.uuid4().hex[:6]}"
+    try:
+        _ip("netns", "add", probe)
+        _ip("netns", "del", probe)
+    except RuntimeError as err:
+        return f"cannot make a network namespace: {err}"
+    return ""
+
+
+class Node:
+    def __init__(self, cluster: "NamespaceCluster", name: str, ip: str, command: str):
+        self.name, self.ip, self.ns = name, ip, f"{cluster.tag}{name}"
+        self.started = cluster.base / f"{name}.started"
+        self.log = cluster.base / f"{name}.log"
+        script = (
+            f"mount -t tmpfs tmpfs /tmp && {command} > {self.log} 2>&1 && touch {self.started}; exec sleep infinity"
+        )
+        self.proc = subprocess.Popen(
+            ["ip", "netns", "exec", self.ns, "unshare", "--mount", "--propagation", "private", "--pid", "--fork"]
+            + ["--mount-proc", "bash", "-c", script],
+            env=cluster.env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+
+    def init_pid(self) -> int:
+        """PID 1 of the node's PID namespace, as this machine numbers it (its death ends the node)."""
+        children = Path(f"/proc/{self.proc.pid}/task/{self.proc.pid}/children").read_text().split()
+        return int(children[0])
+
+    def tmp(self) -> Path:
+        """The node's own /tmp, seen from here."""
+        return Path(f"/proc/{self.init_pid()}/root/tmp")
+
+    def wait_started(self, timeout: float = 180) -> None:
+        deadline = time.monotonic() + timeout
+        while not self.started.exists():
+            log = self.log.read_text() if self.log.exists() else ""
+            assert self.proc.poll() is None and time.monotonic() < deadline, f"{self.name} did not start:\n{log}"
+            time.sleep(0.3)
+
+    def lose(self) -> None:
+        """As a machine is lost: the link goes down (no reset reaches anyone), then every process dies."""
+        if self.proc.poll() is None:
+            _ip("link", "set", "eth0", "down", ns=self.ns)
+            os.kill(self.init_pid(), 9)
+            self.proc.wait(timeout=60)
+
+
+class NamespaceCluster:
+    def __init__(self, workers: int = 1, head_cpus: int = 1, worker_cpus: int = 1):
+        self.tag = f"sr{uuid.uuid4().hex[:5]}"
+        self.base = Path(f"/var/tmp/{self.tag}")  # what every node sees (not under any node's /tmp)
+        self.base.mkdir(parents=True)
+        self.env = {
+            **os.environ,
+            "PYTHONPATH": str(ROOT),
+            "PATH": f"{BIN}:{os.environ['PATH']}",
+            "RAY_USAGE_STATS_ENABLED": "0",
+        }
+        self.gcs = f"{HEAD_IP}:6379"
+        self.dashboard = f"http://{HEAD_IP}:8265"
+        self.nodes: list[Node] = []
+        self._namespaces: list[str] = []
+        try:
+            self._start_all(workers, head_cpus, worker_cpus)
+        except BaseException:
+            self.stop()
+            raise
+
+    def _start_all(self, workers: int, head_cpus: int, worker_cpus: int) -> None:
+        self._network(workers)
+        self.head = self._start(
+            "head",
+            HEAD_IP,
+            f"ray start --head --node-ip-address={HEAD_IP} --port=6379 --dashboard-host={HEAD_IP} "
+            f"--num-cpus={head_cpus} --disable-usage-stats",
+        )
+        self.head.wait_started()
+        self.workers = [
+            self._start(
+                f"n{i}",
+                f"{NET}.{i + 1}",
+                f"ray start --address={self.gcs} --node-ip-address={NET}.{i + 1} --num-cpus={worker_cpus} "
+                "--disable-usage-stats",
+            )
+            for i in range(1, workers + 1)
+        ]
+        for w in self.workers:
+            w.wait_started()
+        self.wait_for_nodes(1 + workers)
+
+    def wait_for_nodes(self, count: int, timeout: float = 120) -> None:
+        """Until the GCS holds ``count`` alive nodes."""
+        probe = (
+            "import ray, sys, time; ray.init(address=sys.argv[1], log_to_driver=False); "
+            "end = time.monotonic() + float(sys.argv[3]); "
+            "alive = lambda: sum(n['Alive'] for n in ray.nodes()); "
+            "[time.sleep(0.3) for _ in iter(lambda: alive() >= int(sys.argv[2]) or time.monotonic() > end, True)]; "
+            "sys.exit(0 if alive() >= int(sys.argv[2]) else 1)"
+        )
+        done = self.run("head", sys.executable, "-c", probe, self.gcs, str(count), str(timeout), timeout=timeout + 60)
+        assert done.returncode == 0, f"{count} nodes did not join: {done.stderr[-2000:]}"
+
+    def _network(self, workers: int) -> None:
+        head = f"{self.tag}head"
+        _ip("netns", "add", head)
+        self._namespaces.append(head)
+        _ip("link", "set", "lo", "up", ns=head)
+        _ip("link", "add", "br0", "type", "bridge", ns=head)
+        _ip("addr", "add", f"{HEAD_IP}/24", "dev", "br0", ns=head)
+        _ip("link", "set", "br0", "up", ns=head)
+        for i, (name, ip) in enumerate(
+            [*((f"n{i}", f"{NET}.{i + 1}") for i in range(1, workers + 1)), ("client", CLIENT_IP)]
+        ):
+            ns, outer = f"{self.tag}{name}", f"{self.tag}v{i}"
+            _ip("netns", "add", ns)
+            self._namespaces.append(ns)
+            _ip("link", "add", outer, "type", "veth", "peer", "name", f"{self.tag}p{i}")
+            _ip("link", "set", outer, "netns", head)
+            _ip("link", "set", f"{self.tag}p{i}", "netns", ns)
+            _ip("link", "set", outer, "master", "br0", ns=head)
+            _ip("link", "set", outer, "up", ns=head)
+            _ip("link", "set", f"{self.tag}p{i}", "name", "eth0", ns=ns)
+            _ip("addr", "add", f"{ip}/24", "dev", "eth0", ns=ns)
+            _ip("link", "set", "eth0", "up", ns=ns)
+            _ip("link", "set", "lo", "up", ns=ns)
+
+    def _start(self, name: str, ip: str, command: str) -> Node:
+        node = Node(self, name, ip, command)
+        self.nodes.append(node)
+        return node
+
+    def run(self, ns: str, *cmd: str, timeout: float = 600, cwd: Path = ROOT, env: dict | None = None, **kw):
+        """A command in namespace ``ns`` ("client", or a node's name: then in its network and its mounts,
+        so that it sees that node's own /tmp), and its PID namespace: a command on a node ends with it)."""
+        node = next((n for n in self.nodes if n.name == ns), None)
+        prefix = (
+            ["nsenter", f"--target={node.init_pid()}", "--net", "--mount", "--pid", f"--wd={cwd}"]
+            if node
+            else ["ip", "netns", "exec", f"{self.tag}{ns}"]
+        )
+        return subprocess.run(
+            [*prefix, *cmd],
+            cwd=cwd,
+            env={**self.env, **(env or {})},
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            **kw,
+        )
+
+    def popen(self, ns: str, *cmd: str, cwd: Path = ROOT, **kw) -> subprocess.Popen:
+        node = next(n for n in self.nodes if n.name == ns)
+        prefix = ["nsenter", f"--target={node.init_pid()}", "--net", "--mount", "--pid", f"--wd={cwd}"]
+        return subprocess.Popen([*prefix, *cmd], cwd=cwd, env=self.env, **kw)
+
+    def stop(self) -> None:
+        """Ends exactly this cluster's processes (each node's PID namespace) and its namespaces."""
+        for node in reversed(self.nodes):
+            if node.proc.poll() is None:
+                try:
+                    os.kill(node.init_pid(), 9)
+                except (OSError, IndexError, ValueError):
+                    node.proc.kill()
+                node.proc.wait(timeout=60)
+        for ns in reversed(self._namespaces):
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=60)
+        shutil.rmtree(self.base, ignore_errors=True)
+
+
+def ns_cluster_fixture(workers: int = 1, head_cpus: int = 1, worker_cpus: int = 1):
+    """A module-scoped fixture: ``ns_cluster = ns_cluster_fixture(...)`` in a test module."""
+
+    @pytest.fixture(scope="module")
+    def fixture():
+        why = why_no_namespaces()
+        if why:
+            pytest.skip(why)
+        cluster = NamespaceCluster(workers, head_cpus, worker_cpus)
+        try:
+            yield cluster
+        finally:
+            cluster.stop()
+
+    return fixture

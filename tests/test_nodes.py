@@ -1,0 +1,67 @@
+"""Several machines, tested as one: a head and a worker node, each in its own network namespace with its
+own address and its own /tmp (tests/ns_cluster.py). The commands are docs/clusters.md's ("Running on
+several machines"), sent from a third namespace outside the cluster where the docs say so."""
+
+import json
+
+import pandas as pd
+import pytest
+import yaml
+from ns_cluster import ns_cluster_fixture
+
+from sami_ray.runtime.jobs import upload_excludes
+
+pytestmark = pytest.mark.timeout(600)
+ns_cluster = ns_cluster_fixture(workers=1, head_cpus=2, worker_cpus=2)
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "configs" / "sweeps" / "smoke.yaml"
+
+
+def test_storage_that_a_node_cannot_see_is_refused_before_any_trial_starts(ns_cluster):
+    """Without log.storage, the experiment directory is on the head's own /tmp: node 2 cannot see it."""
+    sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--grid", "configs/sweeps/smoke.yaml"]
+    done = ns_cluster.run("head", *sweep, "--address", ns_cluster.gcs, "--set", "log.root=/tmp/sweeps", timeout=300)
+    assert done.returncode == 2, done.stdout[-2000:] + done.stderr[-3000:]
+    line = done.stderr.strip().splitlines()[-1]
+    assert line.startswith(
+        "sami-ray: error: log.storage is not set, and the experiment directory /tmp/sweeps/smoke is not visible "
+        f"from node {ns_cluster.workers[0].ip} (1 of 2 nodes;"
+    ), line
+    assert not (ns_cluster.head.tmp() / "sweeps" / "smoke" / "trials").exists()  # no trial started
+
+
+def _grid(ns_cluster) -> str:
+    """The smoke sweep with bundles that fit one trial per node (1.5 of each node's 2 CPUs)."""
+    data = yaml.safe_load(SMOKE.read_text())
+    data["resources"] = {
+        "driver": {"CPU": 0.5},
+        "replay": {"CPU": 0.25},
+        "learner": {"CPU": 0.5},
+        "worker": {"CPU": 0.25},
+    }
+    path = ns_cluster.base / "smoke.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return str(path)
+
+
+def test_a_sweep_sent_as_a_job_from_outside_the_cluster_runs_trials_on_both_nodes(ns_cluster):
+    storage = ns_cluster.base / "shared"  # a volume every node mounts
+    env = {"env_vars": {"SAMI_RAY_RESULTS": "/tmp/sami-ray-results"}, "excludes": upload_excludes(ROOT)}
+    submit = ["ray", "job", "submit", "--address", ns_cluster.dashboard, "--working-dir", ".", "--runtime-env-json"]
+    sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--grid", _grid(ns_cluster)]
+    done = ns_cluster.run("client", *submit, json.dumps(env), "--", *sweep, "--set", f"log.storage={storage}")
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    assert f"sami-ray: experiment results: {storage}/smoke" in done.stdout
+    index = pd.read_parquet(storage / "smoke" / "index.parquet")
+    assert sorted(index["seed"]) == [100, 101] and set(index["status"]) == {"TERMINATED"}, index
+    for run in index["run_dir"]:
+        assert (
+            json.loads((storage / "smoke" / "trials" / run.rsplit("/", 1)[1] / "summary.json").read_text())["status"]
+            == "completed"
+        )
+    # each trial's run directory is on the node its driver ran on: one on each node's own /tmp
+    per_node = [
+        sorted(p.name for p in (n.tmp() / "sami-ray-results" / "runs" / "smoke" / "trials").glob("*"))
+        for n in (ns_cluster.head, ns_cluster.workers[0])
+    ]
+    assert [len(runs) for runs in per_node] == [1, 1], per_node
