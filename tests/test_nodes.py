@@ -3,6 +3,7 @@ own address and its own /tmp (tests/ns_cluster.py). The commands are docs/cluste
 several machines"), sent from a third namespace outside the cluster where the docs say so."""
 
 import json
+import subprocess
 
 import pandas as pd
 import pytest
@@ -65,3 +66,54 @@ def test_a_sweep_sent_as_a_job_from_outside_the_cluster_runs_trials_on_both_node
         for n in (ns_cluster.head, ns_cluster.workers[0])
     ]
     assert [len(runs) for runs in per_node] == [1, 1], per_node
+
+
+def _on_node(node, title: str) -> bool:
+    """Whether a process titled ``title`` (Ray names an actor's process ``ray::<class>...``) runs on ``node``."""
+    import psutil
+
+    for p in psutil.Process(node.init_pid()).children(recursive=True):
+        try:
+            if title in " ".join(p.cmdline()):
+                return True
+        except psutil.Error:
+            pass
+    return False
+
+
+def test_a_node_lost_during_training_costs_its_worker_and_nothing_acknowledged(ns_cluster):
+    """Last in this module: it loses node 2. A run on the head whose rollout workers spread over both
+    nodes; node 2 is lost (its link first, then its processes) once the run has checkpointed. The run
+    completes on the head, its final evaluation included (whose workers Ray may still place on the lost
+    node until it marks it dead), and no acknowledged trajectory is lost."""
+    from helpers import wait_for
+
+    runs, node = ns_cluster.base / "runs", ns_cluster.workers[0]
+    fixed = yaml.safe_load(SMOKE.read_text())["set"]
+    overrides = {**fixed, "algo.total_env_steps": 12000, "log.checkpoint_every": 400, "eval.episodes": 1}
+    overrides.update({"runtime.num_workers": 2, "log.root": str(runs), "log.name": "lost", "log.progress": False})
+    sets = [a for k, v in overrides.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    out = (ns_cluster.base / "lost.out").open("w")
+    train = ["sami-ray", "train", "--config", "configs/quickstart.yaml", "--address", ns_cluster.gcs, *sets]
+    proc = ns_cluster.popen("head", *train, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for(
+            lambda: list((runs / "lost" / "checkpoints").glob("ckpt-*")) and _on_node(node, "RolloutWorker"),
+            400,
+            proc,
+            "a checkpoint, with a rollout worker on node 2",
+            seen=lambda: (ns_cluster.base / "lost.out").read_text()[-3000:],
+        )
+        node.lose()
+        proc.wait(timeout=500)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = (ns_cluster.base / "lost.out").read_text()
+    assert proc.returncode == 0, text[-3000:]
+    summary = json.loads((runs / "lost" / "summary.json").read_text())
+    c, d = summary["counters"], summary["delivery"]
+    assert summary["status"] == "completed" and c["env_steps"] >= 12000, summary
+    assert d["lost_acknowledged"] == 0 and d["acknowledged"] > 0, d
+    assert c["worker_failures"] >= 1, c  # node 2's worker, booked as failed
+    assert set(summary["eval"]) == {"train", "extreme"} and "eval_missing" not in summary, summary.get("eval_missing")
