@@ -129,14 +129,20 @@ class CheckpointReporter:
         tune.report(_metrics(info, self.run_dir), checkpoint=tune.Checkpoint.from_directory(str(path)))
 
 
-def _adopt(checkpoint_dir: Path, origin: dict, run_dir: Path, cfg: Config) -> None:
-    """Makes another trial's checkpoint this run's newest; this trial keeps its own replay data."""
+def _install(checkpoint_dir: Path, run_dir: Path, cfg: Config) -> dict:
+    """Makes ``checkpoint_dir`` the run's only checkpoint, with ``cfg`` as its config; its counters."""
     for own in list_checkpoints(run_dir):
         shutil.rmtree(own)
     counters = json.loads((checkpoint_dir / "counters.json").read_text())
     target = run_dir / "checkpoints" / f"ckpt-{counters['env_steps']:012d}"
     shutil.copytree(checkpoint_dir, target)
-    (run_dir / "config.yaml").write_text(to_yaml(cfg))  # the mutated hyper-parameters from now on
+    (run_dir / "config.yaml").write_text(to_yaml(cfg))
+    return counters
+
+
+def _adopt(checkpoint_dir: Path, origin: dict, run_dir: Path, cfg: Config) -> None:
+    """Makes another trial's checkpoint this run's newest; this trial keeps its own replay data."""
+    counters = _install(checkpoint_dir, run_dir, cfg)  # the mutated hyper-parameters from now on
     with open(run_dir / EXPLOITS_FILE, "a") as fh:
         fh.write(
             json.dumps(
@@ -153,12 +159,17 @@ def _adopt(checkpoint_dir: Path, origin: dict, run_dir: Path, cfg: Config) -> No
 
 def prepare_run_dir(run_dir: Path, checkpoint: tune.Checkpoint | None, trial_id: str, cfg: Config) -> Path | None:
     """The run directory to resume, or None for a fresh start (a start that never checkpointed is
-    discarded, so that its replay log is not replayed into a run whose counters start at zero)."""
+    discarded, so that its replay log is not replayed into a run whose counters start at zero). A run
+    directory without the checkpoint Tune gives back is rebuilt from it."""
     if checkpoint is not None:
         with checkpoint.as_directory() as d:
             origin = json.loads((Path(d) / ORIGIN_FILE).read_text())
             if origin["trial_id"] != trial_id:
                 _adopt(Path(d), origin, run_dir, cfg)
+            elif not list_checkpoints(run_dir):
+                # the run directory is gone (another node, or deleted) and Tune's copy on log.storage
+                # stands: the run resumes from it, with an empty replay that fills again
+                _install(Path(d), run_dir, cfg)
     if list_checkpoints(run_dir):
         return run_dir
     if run_dir.exists():

@@ -1,0 +1,67 @@
+"""An experiment on `log.storage` outlives the head's disk: an interrupted sweep resumes from there after
+its local experiment directory (run directories included) is deleted, and `sami-ray fetch` brings its
+results back."""
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import yaml
+from helpers import as_foreground_job, wait_for
+
+ROOT = Path(__file__).resolve().parents[1]
+SMOKE = ROOT / "configs" / "sweeps" / "smoke.yaml"
+QUICKSTART = ROOT / "configs" / "quickstart.yaml"
+pytestmark = pytest.mark.timeout(600)
+
+
+def test_a_sweep_resumes_from_its_storage_after_its_local_directory_is_deleted(tmp_path):
+    fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 6000, "log.checkpoint_every": 600}
+    grid = tmp_path / "grid.yaml"
+    smoke = yaml.safe_load(SMOKE.read_text())
+    grid.write_text(yaml.safe_dump({**smoke, "grid": {"algo.seed": [100]}, "set": fixed, "eval_episodes": 0}))
+    root, shared = tmp_path / "runs", tmp_path / "shared"
+    storage = f"file://{shared}"
+    cmd = [sys.executable, "-m", "sami_ray.cli", "sweep", "--config", str(QUICKSTART), "--grid", str(grid)]
+    cmd += ["--name", "exp", "--set", f"log.root={root}", "--set", f"log.storage={storage}"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    out = tmp_path / "first.out"
+    with out.open("w") as f:
+        proc = subprocess.Popen(
+            cmd, env=env, stdout=f, stderr=subprocess.STDOUT, start_new_session=True, preexec_fn=as_foreground_job
+        )
+    try:
+        # a trial reports synchronously: its second checkpoint on the storage means Tune has processed
+        # the first (it asked for the next result), so Tune's state holds a checkpoint when it is stopped
+        wait_for(
+            lambda: list(shared.glob("exp/train_trial_*/checkpoint_000001/trial.json")),
+            420,
+            proc,
+            "Tune's second checkpoint on the storage",
+            seen=lambda: out.read_text()[-3000:],
+        )
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 130, out.read_text()[-3000:]
+    shutil.rmtree(root / "exp")  # the head's local experiment directory, run directories included
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=400)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    fetched = tmp_path / "fetched"
+    fetch = [sys.executable, "-m", "sami_ray.cli", "fetch", f"{storage}/exp", "--to", str(fetched)]
+    got = subprocess.run(fetch, env=env, capture_output=True, text=True, timeout=120)
+    assert got.returncode == 0, got.stderr[-2000:]
+    (row,) = pd.read_parquet(fetched / "index.parquet").to_dict("records")
+    assert row["status"] == "TERMINATED" and row["seed"] == 100, row
+    summary = json.loads((fetched / "trials" / Path(row["run_dir"]).name / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 6000, summary
+    assert summary["learner"]["restored_from"]  # resumed from the checkpoint on the storage, not started over
+    assert "the replay holds none of the" in (Path(row["run_dir"]) / "train.log").read_text()
