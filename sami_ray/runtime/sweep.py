@@ -33,16 +33,18 @@ from sami_ray.config import (
     read_yaml,
 )
 from sami_ray.rundir import read_summary
+from sami_ray.runtime.continuation import check_continuation, experiment_record, write_record
 from sami_ray.runtime.driver import init_ray, shutdown_ray
 from sami_ray.runtime.experiment import (
     ExperimentFile,
+    TrialSetupError,
     axis_bases,
     check_all,
     grid_combinations,
     read_search_file,
     read_sweep_file,
+    resources_of,
     search_combinations,
-    validate_trial,
 )
 from sami_ray.runtime.index import IndexCallback, print_ending
 from sami_ray.runtime.result_storage import (
@@ -54,7 +56,8 @@ from sami_ray.runtime.result_storage import (
     job_submission_id,
     write_bytes,
 )
-from sami_ray.runtime.trial import BASE_AXIS, train_trial, trial_resources
+from sami_ray.runtime.shared_storage import check_shared_storage
+from sami_ray.runtime.trial import BASE_AXIS, train_trial
 
 log = logging.getLogger("sami_ray")
 TRIALS_DIR = "trials"
@@ -146,9 +149,9 @@ def _trainable(bases: dict, exp: ExperimentFile, directory: Path, stored: str, r
         results_uri=f"{stored}/{TRIALS_DIR}" if stored else "",
         reuse_root=str(reuse.resolve()) if reuse else "",
     )
-    resources, strategy = exp.resources, exp.placement_strategy
-    # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields)
-    return tune.with_resources(fn, lambda config: trial_resources(validate_trial(bases, config), resources, strategy))
+    # a trial's bundles follow its own config (runtime.num_workers may be one of the swept fields); the
+    # request reads no file: the trial's config was validated before the experiment started
+    return tune.with_resources(fn, lambda config: resources_of(bases, exp, config))
 
 
 def _stored(storage: str, directory: Path) -> str:
@@ -268,18 +271,25 @@ def _run(
 ) -> int:
     cfg: Config = config_from_dict(bases[""])  # where the experiment lives, which Ray it joins
     directory = (Path(cfg.log.root) / name).resolve()
+    _continuation(bases, exp, directory, search)
     _quiet_tune()
     started_ray = not ray.is_initialized()
     init_ray(cfg)
-    results = None
+    _check_storage(cfg, directory, started_ray)
+    results, setup_error = None, None
     try:
         with stopping.deferred_to(_stop_tune):
             results = _tuner(bases, exp, directory, param_space, search, reuse).fit()
+    except TrialSetupError as err:  # raised in Tune's controller, while it created a trial
+        setup_error = err
     finally:
         counts = None if results is None else (len(results), sum(1 for r in results if r.error is not None))
         print_ending(directory, json_out, counts)
     if started_ray:
         shutdown_ray(after_a_stop=stopping.requested())
+    if setup_error is not None:
+        print(f"sami-ray: error: {setup_error}", file=sys.stderr)
+        return setup_error.exit_code
     if stopping.requested():
         print(
             f"sami-ray: stopped; Tune saved the experiment: the same command continues it ({directory})",
@@ -287,6 +297,29 @@ def _run(
         )
         return stopping.EXIT_CODE
     return _exit_code(results, directory, search and exp.scheduler["type"] == "asha")
+
+
+def _check_storage(cfg: Config, directory: Path, started_ray: bool) -> None:
+    """On several nodes: the experiment's place must be one every node sees (before any trial starts)."""
+    where = experiment_uri(cfg.log.storage, directory.name) if cfg.log.storage else str(directory)
+    try:
+        check_shared_storage(where, cfg.log.storage)
+    except ConfigError:
+        if started_ray:
+            shutdown_ray(after_a_stop=False)
+        raise
+
+
+def _continuation(bases: dict, exp: ExperimentFile, directory: Path, search: bool) -> None:
+    """Before Ray starts: a saved experiment is continued only where it is the one asked for (else a
+    one-line error); a new one records what it runs, for the next continuation's check."""
+    storage = config_from_dict(bases[""]).log.storage
+    experiment = experiment_uri(storage, directory.name) if storage else str(directory)
+    swept = [*exp.axes, *exp.scheduler.get("mutations", {})]
+    record = experiment_record(bases, swept, None if search else grid_combinations(exp))
+    check_continuation(experiment, record, experiment)
+    if not tune.Tuner.can_restore(experiment):
+        write_record(experiment, record)
 
 
 def _quiet_tune() -> None:
