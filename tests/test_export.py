@@ -139,6 +139,9 @@ def test_the_dataset_holds_the_replay_logs_episodes(method, method_run, tmp_path
     assert set(episode.infos["task_id"]) == {traj.task_id} and set(episode.infos["split"]) == {"train"}
     grid = [(m, n) for m in (0.8, 1.0, 1.2) for n in (0.8, 1.0, 1.2)]  # the train split's tasks, in order
     assert (episode.infos["feature.mass"][0], episode.infos["feature.length"][0]) == grid[traj.task_id]
+    # the numbers the episode ran with, as the replay recorded them
+    np.testing.assert_array_equal(episode.infos["context"], np.tile(np.float32(traj.context), (len(traj.obs), 1)))
+    assert tuple(episode.infos["context"][0]) == pytest.approx(grid[traj.task_id])
     meta = data.storage.metadata
     assert data.spec.env_spec.id == "sami/Pendulum-v0" and meta["algorithm_name"] == method
     assert meta["dataset_id"] == f"sami/{method}-v0" and "tasks.yaml" in meta["description"]

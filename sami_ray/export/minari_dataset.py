@@ -3,8 +3,10 @@
 Each episode of the log is one Minari episode: ``observations`` [T + 1, O] (s_0..s_T), ``actions``,
 ``rewards``, ``terminations`` and ``truncations`` [T] (the last step terminated, or was cut by the time
 limit). ``infos`` [T + 1] carry ``task_id``, ``split`` (training's, the only split a replay holds) and
-``feature.<name>`` per feature: the log records a task id, not the sampled values, so the values come from the run's
-``tasks.yaml`` by task id (a number where the task has one candidate value, else its candidates as text).
+``feature.<name>`` per feature, the task's values from the run's ``tasks.yaml`` by task id (a number where the
+task has one candidate value, else its candidates as text), and ``context``, the numbers the episode itself
+ran with as the replay recorded them (its task's, or those drawn for it from a distribution; the family's
+feature vector, so a crippling is its mask), where the log has them.
 The metadata's ``env_spec`` is ``sami/<Family>-v0`` with the run's task sets and env settings as its
 keyword arguments, so ``dataset.recover_environment()`` builds the run's training env.
 """
@@ -62,6 +64,7 @@ def episode_buffer(k: int, traj: Trajectory, task: Task, split: str):
     T, steps = traj.length, traj.length + 1
     ends = np.zeros(T, bool)
     ends[-1] = True
+    context = {"context": np.tile(np.float32(traj.context), (steps, 1))} if traj.context else {}
     return EpisodeBuffer(
         id=k,
         observations=traj.obs,
@@ -74,6 +77,7 @@ def episode_buffer(k: int, traj: Trajectory, task: Task, split: str):
             "split": [split] * steps,
             # flat keys: Minari 0.5.4 reads a nested info dict back as an array of dicts
             **{f"feature.{n}": [_feature_value(v)] * steps for n, v in task.values.items()},
+            **context,
         },
     )
 
@@ -88,7 +92,8 @@ def _description(run_dir: Path, found: LogRead, from_tasks_file: bool) -> str:
     return (
         f"sami-ray run {run_dir.name}: the {len(found.records)} episodes its replay log still holds (acknowledged "
         f"inserts; those the rings evicted before the older kept snapshot are gone). Feature values derived from "
-        f"{source} by task id. Checkpoints are not included."
+        f"{source} by task id; each episode's own values (drawn ones too) in its infos' context. Checkpoints are "
+        f"not included."
     )
 
 
