@@ -68,7 +68,9 @@ class Agent:
     """``reset()`` at each episode's start, then ``act(obs, reward=...)`` at every step, where ``reward`` is
     the reward of the previous step (methods that read it: rnn_sac, pearl; the others ignore it)."""
 
-    def __init__(self, cfg: Config, source: Source, task_sets: dict | None, seed: int | None = None):
+    def __init__(
+        self, cfg: Config, source: Source, task_sets: dict | None, seed: int | None = None, device: str | None = None
+    ):
         self.config, self.checkpoint, self.run_dir, self.task_sets = cfg, source.checkpoint, source.run_dir, task_sets
         self.method, self.family, self.env_id = cfg.algo.method, cfg.env.family, registered_env_id(cfg)
         self.feature_names = tuple(task_family(cfg).features())
@@ -82,6 +84,11 @@ class Agent:
         self.policy = Policy(cfg, spec, seed)
         weights = {k: {n: t.numpy() for n, t in state[k].items()} for k in ("actor", "encoder") if k in state}
         self.policy.load_weights(int(state["counters"]["version"]), weights)
+        # a torch device: the export's deterministic graph on it (the same maths; not the evaluation's bits)
+        self.device = None if device is None else torch.device(device)
+        self.graph = None
+        if self.device is not None:
+            self.graph = self.policy.context.onnx_step(self.policy.actor).to(self.device).eval()
         self.reset()
 
     def env_kwargs(self, split: str = "train") -> dict[str, Any]:
@@ -115,6 +122,8 @@ class Agent:
         if self._prev_obs is not None:
             self._prev_obs = self._obs.copy()
         self._obs[self.row] = np.asarray(obs, np.float32)
+        if self.graph is not None:
+            return self._graph_act(deterministic)
         with one_thread(), torch.inference_mode():
             action, self._state = self.policy.act(
                 self._obs, self._prev_action, self._state, self._start, deterministic, self._prev_reward, self._prev_obs
@@ -122,6 +131,28 @@ class Agent:
         self._start[:] = False
         self._prev_action, self.steps = action, self.steps + 1
         return action[self.row].copy()
+
+    @torch.inference_mode()
+    def _graph_act(self, deterministic: bool) -> np.ndarray:
+        """One step of the torch graph on ``device`` for the agent's row (deterministic only)."""
+        if not deterministic:
+            raise ValueError("act(deterministic=False) samples with the numpy step: load_agent(path) without device")
+        r = self.row
+        rows = {"obs": self._obs[r], "prev_action": self._prev_action[r], "state": self._state[r]}
+        rows["prev_reward"] = None if self._prev_reward is None else self._prev_reward[r : r + 1]
+        rows["prev_obs"] = None if self._prev_obs is None else self._prev_obs[r]
+        rows["has_transition"] = np.float32([1.0 if self.steps else 0.0])
+        feed = [torch.as_tensor(np.asarray(rows[n], np.float32), device=self.device) for n in self.graph.input_names]
+        out = self.graph(
+            *(x if n in ("prev_reward", "has_transition") else x[None] for n, x in zip(self.graph.input_names, feed))
+        )
+        action, state = (out, None) if self.graph.recurrent is None else out
+        if state is not None:
+            self._state[r] = state[0].cpu().numpy()
+        self._prev_action[r] = action[0].cpu().numpy()
+        self._start[:] = False
+        self.steps += 1
+        return self._prev_action[r].copy()
 
     @property
     def state(self) -> np.ndarray:
@@ -166,10 +197,15 @@ def _env_spec(env: gym.Env) -> EnvSpec:
     )
 
 
-def load_agent(path: str | Path, checkpoint: str = "latest", seed: int | None = None) -> Agent:
+def load_agent(
+    path: str | Path, checkpoint: str = "latest", seed: int | None = None, device: str | None = None
+) -> Agent:
     """The agent of a run directory (its newest checkpoint, or ``checkpoint``: a number of env steps) or
-    of one checkpoint directory. ``seed`` seeds the exploration noise of ``act(deterministic=False)``."""
+    of one checkpoint directory. ``seed`` seeds the exploration noise of ``act(deterministic=False)``.
+    ``device`` None (the default) acts with the evaluation's numpy step on the CPU, bit for bit as
+    ``sami-ray eval``; a torch device (``"cpu"``, ``"cuda"``) runs the exported graph's deterministic step
+    there instead (agreeing to about 1e-6, not bit for bit)."""
     source = resolve_source(path, checkpoint)
     check_format_version(source.checkpoint)
     cfg = load_config(source.checkpoint / "config.yaml")
-    return Agent(cfg, source, run_task_sets(cfg, source.run_dir), seed)
+    return Agent(cfg, source, run_task_sets(cfg, source.run_dir), seed, device)

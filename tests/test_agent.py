@@ -53,6 +53,28 @@ def test_an_agent_plays_the_evaluations_episodes_to_the_same_return(method, meth
         env.close()
 
 
+@pytest.mark.parametrize("method", METHODS)
+def test_an_agent_told_a_torch_device_acts_as_the_numpy_agent(method, method_run):
+    """``device=``: the export's graph on that device (the CPU here; a GPU where there is one) takes the
+    same actions as the default numpy agent, to 1e-5, over whole episodes, its state kept alike."""
+    numpy_agent, torch_agent = (sami_ray.load_agent(method_run(method), device=d) for d in (None, "cpu"))
+    env = gymnasium.make(f"sami/{numpy_agent.family}-v0", **numpy_agent.env_kwargs("extreme"))
+    for seed in (0, 1):
+        numpy_agent.reset(), torch_agent.reset()
+        obs, _ = env.reset(seed=seed)
+        reward, done = None, False
+        while not done:
+            action = numpy_agent.act(obs, reward=reward)
+            np.testing.assert_allclose(torch_agent.act(obs, reward=reward), action, rtol=0, atol=1e-5)
+            # PEARL's running sums grow with the episode: float32 agreement is relative there
+            np.testing.assert_allclose(torch_agent.state, numpy_agent.state, rtol=1e-5, atol=1e-5)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            done = terminated or truncated
+    env.close()
+    with pytest.raises(ValueError, match="deterministic=False"):
+        torch_agent.act(obs, deterministic=False, reward=reward)
+
+
 def test_the_agent_matches_what_sami_ray_eval_records(method_run, tmp_path):
     run_dir = tmp_path / "run"
     shutil.copytree(method_run("satesac"), run_dir)
