@@ -338,7 +338,12 @@ class TrajectoryLog:
 
     def close(self) -> None:
         if self._file is not None:
-            self._file.close()
+            try:
+                self._file.close()  # closes the file even where its last flush fails
+            except OSError as err:
+                # what is still buffered is the record whose append failed (a full disk): never
+                # acknowledged, since an append is flushed before its acknowledgement, so it goes
+                log.warning("replay log %s: its unacknowledged last record was not written (%s)", self.root, err)
         self._file = None
         self.appended = 0
 
