@@ -28,6 +28,9 @@ ROOT = Path(__file__).resolve().parents[1]
 NET = "198.51.100"
 HEAD_IP, CLIENT_IP = f"{NET}.1", f"{NET}.10"
 BIN = str(Path(sys.executable).parent)
+# what must stay visible inside a node's private /tmp: the Python environment and the checkout, where
+# they lie under /tmp
+KEEP = sorted({p for p in (Path(sys.prefix).resolve(), ROOT.resolve()) if Path("/tmp") in p.parents})
 
 
 def _ip(*args: str, ns: str | None = None) -> None:
@@ -55,8 +58,13 @@ class Node:
         self.name, self.ip, self.ns = name, ip, f"{cluster.tag}{name}"
         self.started = cluster.base / f"{name}.started"
         self.log = cluster.base / f"{name}.log"
+        # the node's own empty /tmp, with the interpreter's environment and the checkout bound back in where
+        # they live under /tmp (as CI's fresh venv does): every node runs the same code, as machines would
+        host_tmp = cluster.base / f"{name}.host-tmp"
+        keep = "".join(f" && mkdir -p {p} && mount --bind {host_tmp}/{p.relative_to('/tmp')} {p}" for p in KEEP)
         script = (
-            f"mount -t tmpfs tmpfs /tmp && {command} > {self.log} 2>&1 && touch {self.started}; exec sleep infinity"
+            f"mkdir -p {host_tmp} && mount --bind /tmp {host_tmp} && mount -t tmpfs tmpfs /tmp{keep} && "
+            f"{command} > {self.log} 2>&1 && touch {self.started}; exec sleep infinity"
         )
         self.proc = subprocess.Popen(
             ["ip", "netns", "exec", self.ns, "unshare", "--mount", "--propagation", "private", "--pid", "--fork"]
