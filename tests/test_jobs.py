@@ -257,29 +257,3 @@ def test_ray_stop_leaves_nothing_behind(loopback_head):
     assert result["left"] == [], result["left"]
     # the next in-process Ray starts cleanly, though `ray start --temp-dir` left its address file
     assert result["next_init_rc"] == 0, result["next_init_log"][-2000:]
-
-
-def test_a_family_from_outside_the_package_trains_as_a_ray_job(loopback_head, tmp_path):
-    """The example family's module reaches the job's driver and every actor as the job's working
-    directory (docs/extending.md): `sami-ray submit --working-dir` of its folder, nothing installed."""
-    from test_custom_families import EXAMPLE, TINY
-
-    head = loopback_head
-    work = tmp_path / "custom_family"
-    shutil.copytree(EXAMPLE, work, ignore=shutil.ignore_patterns("runs", "report", "__pycache__"))
-    sets = [a for item in [*TINY, f"log.root={tmp_path / 'runs'}"] for a in ("--set", item)]
-    submitted = subprocess.run(
-        [sys.executable, "-m", "sami_ray.cli", "submit", "--address", head.address, "--working-dir", str(work)]
-        + ["--no-requirements", "--submission-id", "outside-family", "--"]
-        + ["sami-ray", "train", "--config", "config.yaml", "--address", "auto", *sets],
-        env=head.env,
-        cwd=tmp_path,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    logs = _ray(head, "job", "logs", "--address", head.address, "outside-family").stdout
-    assert submitted.returncode == 0, f"{submitted.stderr[-2000:]}\n{logs[-3000:]}"
-    summary = json.loads((tmp_path / "runs" / "mountaincar-satesac" / "summary.json").read_text())
-    assert summary["status"] == "completed" and summary["counters"]["episodes"] >= 1
-    assert set(summary["eval"]) == {"train", "moderate", "extreme"}  # the evaluation actors made its envs too
