@@ -155,13 +155,28 @@ class Context:
         """The actor's operands as the acting step reads them, copied at each weight load."""
         return actor_operands(actor)
 
-    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def acting_input(self, s: Steps, deterministic: bool) -> tuple[np.ndarray, np.ndarray]:
         """(the actor's input [n, O + D], the new state [n, 2, H]) for one step."""
         return s.obs, s.state
 
     def acting_context(self, s: Steps) -> np.ndarray:
         """The context after the state has read one more step, for plots and evaluation: [n, D]."""
         return np.zeros((len(s.obs), 0), np.float32)
+
+    def _one_more_step(self, s: Steps) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        x = torch.from_numpy(
+            encoder_inputs(
+                self.inputs,
+                np.asarray(s.obs, np.float32),
+                s.prev_action,
+                s.prev_reward,
+                s.prev_obs,
+                np.ones(len(s.obs), bool),
+            )
+        )
+        h = torch.as_tensor(s.state[:, 0])[None].contiguous()
+        c = torch.as_tensor(s.state[:, 1])[None].contiguous()
+        return x[:, None], (h, c)
 
     def state_context(self, state: np.ndarray) -> np.ndarray:
         """The context the actor read at the step that made ``state`` [n, 2, H]: [n, D]."""
@@ -239,7 +254,7 @@ class SharedLSTMContext(Context):
         first = (b1 + numpy_copy(head.bias) @ w1_ctx_t, np.ascontiguousarray(w_t))
         return (first, *layers[1:]), scale, bias
 
-    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def acting_input(self, s: Steps, deterministic: bool) -> tuple[np.ndarray, np.ndarray]:
         # previous values zero and a zero state at an episode start; the encoder's input and recurrent
         # rows side by side in one copy
         state, prev_action, prev_reward, prev_obs = zero_at_starts(
@@ -254,21 +269,6 @@ class SharedLSTMContext(Context):
     def acting_context(self, s: Steps) -> np.ndarray:
         ctx, _ = self.encoder(*self._one_more_step(s))
         return ctx[:, 0].numpy()
-
-    def _one_more_step(self, s: Steps) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
-        x = torch.from_numpy(
-            encoder_inputs(
-                self.inputs,
-                np.asarray(s.obs, np.float32),
-                s.prev_action,
-                s.prev_reward,
-                s.prev_obs,
-                np.ones(len(s.obs), bool),
-            )
-        )
-        h = torch.as_tensor(s.state[:, 0])[None].contiguous()
-        c = torch.as_tensor(s.state[:, 1])[None].contiguous()
-        return x[:, None], (h, c)
 
     @torch.no_grad()
     def state_context(self, state: np.ndarray) -> np.ndarray:
@@ -359,7 +359,7 @@ class GaussianFactorContext(Context):
     def td_optimisers(self) -> tuple[torch.optim.Optimizer, ...]:
         return (self.encoder_opt,)
 
-    def acting_input(self, s: Steps, deterministic: bool, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    def acting_input(self, s: Steps, deterministic: bool) -> tuple[np.ndarray, np.ndarray]:
         z, state = self._posterior_step(s, deterministic)
         return np.concatenate([s.obs, z], 1), state
 
@@ -378,7 +378,7 @@ class GaussianFactorContext(Context):
 
     @torch.no_grad()
     def acting_context(self, s: Steps) -> np.ndarray:
-        ctx, _ = self.encoder(*SharedLSTMContext._one_more_step(self, s))
+        ctx, _ = self.encoder(*self._one_more_step(s))
         return ctx[:, 0, : self.encoder.context_dim].numpy()  # the posterior's mean
 
     def state_context(self, state: np.ndarray) -> np.ndarray:

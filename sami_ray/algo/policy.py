@@ -73,7 +73,7 @@ class Policy:
         obs = np.asarray(obs, np.float32)
         noise = None if deterministic else self.rng.standard_normal((len(obs), self.act_dim), np.float32)
         steps = Steps(obs, prev_action, prev_reward, prev_obs, state, episode_start)
-        x, state = self.context.acting_input(steps, deterministic, self.rng)
+        x, state = self.context.acting_input(steps, deterministic)
         return actor_action(x, *self._actor_operands, noise), state
 
     def context_embedding(
