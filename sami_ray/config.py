@@ -193,6 +193,13 @@ class RuntimeConfig:
     num_workers: int = _f(1, "rollout worker actors", low=1, high=SIZE_MAX)
     envs_per_worker: int = _f(4, "environments stepped together per worker (batched inference)", low=1, high=SIZE_MAX)
     chunk_steps: int = _f(200, "env steps per worker call between weight pick-ups", low=1)
+    max_policy_lag: int = _f(
+        0,
+        "most learner updates the acting weights may trail the learner by, at every env step: "
+        "workers switch to new weights at once (mid-episode), calls shrink to fit and the learner "
+        "waits for them; 0 = no bound (weights change between episodes)",
+        low=0,
+    )
     max_inflight_inserts: int = _f(4, "trajectory inserts a worker may have unacknowledged", low=1)
     max_actor_restarts: int = _f(-1, "restarts Ray may make of a crashed actor; -1 = unlimited", low=-1)
     max_consecutive_skips: int = _f(100, "non-finite updates in a row that stop the run", low=1)

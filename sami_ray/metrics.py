@@ -19,6 +19,8 @@ ENV_STEPS_PER_S = "perf/env_steps_per_s"
 UPDATES_PER_S = "perf/updates_per_s"
 UPDATES = "perf/updates"
 POLICY_LAG = "perf/policy_lag_versions"
+POLICY_LAG_STEP_MEAN = "perf/policy_lag_per_step_mean"  # of one worker call's acting steps
+POLICY_LAG_STEP_MAX = "perf/policy_lag_per_step_max"
 SKIPPED_UPDATES = "perf/skipped_updates"
 EVAL_RETURN = "eval/{split}/return_mean"
 

@@ -252,6 +252,37 @@ def test_the_head_listens_where_the_readme_says_and_asks_for_the_token(loopback_
     assert err.value.code in (401, 403)
 
 
+def test_a_family_from_outside_the_package_trains_as_a_ray_job(loopback_head, tmp_path):
+    """The example family's module reaches the job's driver and every actor as the job's working
+    directory (docs/extending.md): `sami-ray submit --working-dir` of its folder, nothing installed."""
+    from test_custom_families import EXAMPLE, TINY
+
+    head = loopback_head
+    work = tmp_path / "custom_family"
+    shutil.copytree(EXAMPLE, work, ignore=shutil.ignore_patterns("runs", "report", "__pycache__"))
+    sets = [a for item in [*TINY, f"log.root={tmp_path / 'runs'}"] for a in ("--set", item)]
+    submitted = subprocess.run(
+        [sys.executable, "-m", "sami_ray.cli", "submit", "--address", head.address, "--working-dir", str(work)]
+        + ["--no-requirements", "--submission-id", "outside-family", "--"]
+        + ["sami-ray", "train", "--config", "config.yaml", "--address", "auto", *sets],
+        env=head.env,
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=360,
+    )
+    logs = _ray(head, "job", "logs", "--address", head.address, "outside-family").stdout
+    assert submitted.returncode == 0, f"{submitted.stderr[-2000:]}\n{logs[-3000:]}"
+    summary = json.loads((tmp_path / "runs" / "mountaincar-satesac" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["counters"]["episodes"] >= 1
+    assert set(summary["eval"]) == {"train", "moderate", "extreme"}  # the evaluation actors made its envs too
+    assert (
+        "family: mountain_car_family:make_family"
+        in (tmp_path / "runs" / "mountaincar-satesac" / "config.yaml").read_text()
+    )
+
+
+# Last in this file: it stops the module's head, which every test above shares.
 def test_ray_stop_leaves_nothing_behind(loopback_head):
     result = loopback_head.stop()
     assert result["left"] == [], result["left"]

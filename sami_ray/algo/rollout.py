@@ -195,6 +195,7 @@ class EnvLoop:
         self.act_low, self.act_high = act_space.low, act_space.high
         self.act_dim = act_space.shape[0]
         self.pending: tuple[int, dict] | None = None
+        self.acting_steps: dict[int, int] = {}  # weight version -> env steps acted with it, in the last call
         self.episodes_done = 0
         self.env_steps = 0
         self._reset_all(seed)
@@ -213,10 +214,12 @@ class EnvLoop:
             context=tuple(info.get("context", ())),
         )
 
-    def set_weights(self, version: int, weights: dict) -> None:
+    def set_weights(self, version: int, weights: dict, at_once: bool = False) -> None:
+        """Newer weights are taken when an episode ends (so that an episode is mostly acted by one
+        policy), or ``at_once`` (under a lag bound: SAC learns off-policy, a switch mid-episode is fine)."""
         if version > max(self.policy.version, self.pending[0] if self.pending else -1):
             self.pending = (version, weights)
-        if all(not ep.actions for ep in self.eps):  # nothing acted yet (new or restarted): resync now
+        if at_once or all(not ep.actions for ep in self.eps):  # nothing acted yet (new or restarted): resync now
             self._apply_pending()
 
     def _apply_pending(self) -> None:
@@ -225,11 +228,15 @@ class EnvLoop:
             self.pending = None
 
     def collect(self, num_steps: int, random_actions: bool = False) -> tuple[list[Trajectory], list[EpisodeStats]]:
-        """Steps every env ``ceil(num_steps / M)`` times; returns the episodes that finished."""
+        """Steps every env ``ceil(num_steps / M)`` times; returns the episodes that finished. The steps
+        acted by each weight version are counted in ``acting_steps`` (random actions are not)."""
         trajs, stats = [], []
+        self.acting_steps = {}
         recurrent, acting = bool(self.policy.hidden), self.acting
         for _ in range(-(-num_steps // len(self.envs))):
             action = acting.act()
+            if not random_actions:
+                self.acting_steps[self.policy.version] = self.acting_steps.get(self.policy.version, 0) + len(self.envs)
             if random_actions:
                 action = self.rng.uniform(self.act_low, self.act_high, action.shape).astype(np.float32)
             state_before = acting.state_before

@@ -99,6 +99,7 @@ class RolloutPart:
         # when it died between two calls and so no call of it failed
         self.incarnation = uuid.uuid4().hex
         self.given_weights = False
+        self.switch_at_once = cfg.runtime.max_policy_lag > 0
 
     def collect(
         self, num_steps: int, random_actions: bool, weights: tuple[int, dict] | None
@@ -108,7 +109,7 @@ class RolloutPart:
         driver sends them with a worker's first call, so this is a worker restarted between calls, whose
         own initial weights are a policy the learner never had."""
         if weights is not None:
-            self.loop.set_weights(*weights)
+            self.loop.set_weights(*weights, at_once=self.switch_at_once)
             self.given_weights = True
         if not self.given_weights:
             return [], {"needs_weights": True, "incarnation": self.incarnation}
@@ -119,6 +120,7 @@ class RolloutPart:
             "incarnation": self.incarnation,
             "env_steps": self.loop.env_steps - steps0,
             "version": self.loop.policy.version,
+            "acting_steps": sorted(self.loop.acting_steps.items()),
             "env_crashes": self.loop.env_crashes - crashes0,
             "episodes": [(s.task_id, s.episode_return, s.length, t.policy_version) for s, t in zip(stats, trajs)],
         }

@@ -62,6 +62,7 @@ class Dispatcher:
         self.max_skips = max_consecutive_skips
         self.submitted_steps = counters.env_steps
         self.worker_calls: dict = {}  # handle -> (worker index, chunk)
+        self.acting_version: dict = {}  # handle -> the weight version its worker acts with
         self.train_call = None
         self.weights_ref, self.weights_version = backend.weights(), counters.version
         n = backend.num_workers
@@ -91,12 +92,14 @@ class Dispatcher:
                 weights, self.sent_version[i] = self.weights_ref, self.weights_version
             call = self.b.sample(i, chunk, self.s.random_actions(self.submitted_steps), weights)
             self.worker_calls[call] = (i, chunk)
+            self.acting_version[call] = self.sent_version[i]
             self.submitted_steps += chunk
 
     def _submit_training(self) -> None:
         if self.train_call is not None:
             return
-        n = self.s.updates_to_request(self.c.env_steps, self.c.updates)
+        oldest = min(self.acting_version.values(), default=None)
+        n = self.s.updates_to_request(self.c.env_steps, self.c.updates, self.c.version, oldest)
         if n > 0 and self.c.acknowledged == 0 and not self.worker_calls:
             self._collect_acks()  # sampling is paused or done: wait for the first inserts' acks
         if n > 0 and self.c.acknowledged > 0:  # nothing to learn from before the first episode ends
@@ -115,6 +118,7 @@ class Dispatcher:
         self.c.env_steps += result["env_steps"]
         self.c.env_crashes += result["env_crashes"]
         self.c.worker_versions[i] = result["version"]
+        self.report.acting(result["acting_steps"], self.weights_version, self.c.env_steps)
         self._on_acked(result["acked"])
         for task_id, ret, length, version in result["episodes"]:
             self.c.episodes += 1
@@ -202,6 +206,7 @@ class Dispatcher:
                 self._on_learner_failure(err)
         else:
             i, chunk = self.worker_calls.pop(call)
+            self.acting_version.pop(call)
             try:
                 self._on_sample(i, chunk, self.b.get(call))
             except self.b.worker_errors as err:

@@ -36,6 +36,7 @@ class Reporter:
         self.window: tuple[float, int, int] | None = None  # (time, env steps, updates) at its start
         self.last: tuple[float, int, int] = (self.t0, env_steps, updates)
         self.recent_returns: deque = deque(maxlen=20)  # for the progress bar: tasks differ a lot
+        self.lag_steps = self.lag_sum = self.lag_max = 0
 
     def episode(self, task_id: int, ret: float, length: int, policy_lag: int, env_steps: int) -> None:
         self.recent_returns.append(ret)
@@ -48,6 +49,23 @@ class Reporter:
             },
             env_steps,
         )
+
+    def acting(self, steps_by_version: list, learner_version: int, env_steps: int) -> None:
+        """The lag of each env step a worker call took with its policy (random warm-up steps have none):
+        the learner's version as the driver holds it when it books the call, minus the version acted with."""
+        if not steps_by_version:
+            return
+        lags = [(max(0, learner_version - version), steps) for version, steps in steps_by_version]
+        steps = sum(n for _, n in lags)
+        total, worst = sum(lag * n for lag, n in lags), max(lag for lag, _ in lags)
+        self.lag_steps, self.lag_sum = self.lag_steps + steps, self.lag_sum + total
+        self.lag_max = max(self.lag_max, worst)
+        self.tb.scalars({M.POLICY_LAG_STEP_MEAN: total / steps, M.POLICY_LAG_STEP_MAX: worst}, env_steps)
+
+    def policy_lag(self) -> dict:
+        """This session's lag per acting env step: mean, max and the steps it covers."""
+        mean = self.lag_sum / self.lag_steps if self.lag_steps else None
+        return {"mean": mean, "max": self.lag_max if self.lag_steps else None, "steps": self.lag_steps}
 
     def learner(self, metrics: dict, env_steps: int) -> None:
         self.tb.learner_metrics(metrics, env_steps)

@@ -24,7 +24,7 @@ from sami_ray.provenance import code_version
 from sami_ray.rundir import RunDir
 from sami_ray.runtime.dispatch import Counters, Dispatcher, TrainingStopped
 from sami_ray.runtime.reporter import Reporter
-from sami_ray.runtime.schedule import Schedule, worker_chunk
+from sami_ray.runtime.schedule import Schedule, chunk_for_lag, worker_chunk
 from sami_ray.tasks.tasksets import freeze_task_sets
 
 log = logging.getLogger("sami_ray")
@@ -151,7 +151,12 @@ def _align_replay(backend, counters: Counters, replay_position: int | None) -> i
 
 def _dispatcher(cfg: Config, env: EnvSpec, backend, counters: Counters, reporter: Reporter) -> Dispatcher:
     rt = cfg.runtime
-    schedule = Schedule(cfg.algo, worker_chunk(rt.chunk_steps, rt.envs_per_worker), rt.num_workers)
+    steps = chunk_for_lag(rt.chunk_steps, rt.max_policy_lag, cfg.algo, rt.num_workers)
+    if steps < rt.chunk_steps:
+        log.info(
+            "runtime.max_policy_lag=%d: %d env steps per worker call (not %d)", rt.max_policy_lag, steps, rt.chunk_steps
+        )
+    schedule = Schedule(cfg.algo, worker_chunk(steps, rt.envs_per_worker), rt.num_workers, rt.max_policy_lag)
     uid_limit = env.num_tasks * cfg.replay.capacity_per_task
     return Dispatcher(schedule, backend, counters, reporter, rt.max_consecutive_skips, uid_limit=uid_limit)
 
@@ -172,6 +177,7 @@ def _summary(
         "counters": asdict(c),
         "rates": rates,
         "steady": steady,
+        "policy_lag": {**reporter.policy_lag(), "bound": cfg.runtime.max_policy_lag or None},
         "replay": _or_none(backend.replay_stats),
         "delivery": _or_none(d.delivery_report),
         "learner": d.last_learner_metrics,
