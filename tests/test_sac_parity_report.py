@@ -1,0 +1,36 @@
+"""The SAC parity benchmark's table: its statistics and its target, on given scores (the runs themselves
+are the benchmark's, in results/bench/)."""
+
+from sami_ray.config import load_config
+from tools.bench.bench_sac_parity import plan, sami_overrides, summarise, write_markdown
+
+
+def _rows(system, scores, bound=None):
+    lag = {"mean": 1.0, "max": 3, "steps": 10} if bound is not None else None
+    return [
+        {"system": system, "seed": s, "bound": bound, "score": v, "wall_s": 60.0, "policy_lag": lag}
+        for s, v in enumerate(scores)
+    ]
+
+
+def test_the_table_compares_each_system_with_sb3_and_checks_the_target(tmp_path):
+    rows = _rows("sb3 2.9.2", [4232, 4472, 4300]) + _rows("sami-ray", [4709, 779, 3345], 0)
+    rows += _rows("sami-ray lag<=16", [4400, 4350, 4500], 16)
+    table = {t["system"]: t for t in summarise(rows)}
+    assert table["sb3 2.9.2"]["welch_p_vs_sb3"] is None and table["sami-ray"]["worst"] == 779
+    assert 0.05 < table["sami-ray"]["welch_p_vs_sb3"] < 1 and table["sami-ray lag<=16"]["max_policy_lag"] == 3
+    write_markdown(tmp_path / "parity.md", rows, 100_000)
+    text = (tmp_path / "parity.md").read_text()
+    assert "| sami-ray | 3 |" in text and "missed: a seed below 2167" in text  # 779 < 4335 / 2
+    assert "| sami-ray lag<=16 | 3 |" in text and "| met |" in text
+
+
+def test_the_runs_interleave_by_seed_and_the_config_is_valid():
+    assert plan([0, 1], [0, 16]) == [("sb3", 0, None), ("sami", 0, 0), ("sami", 0, 16)] + [
+        ("sb3", 1, None),
+        ("sami", 1, 0),
+        ("sami", 1, 16),
+    ]
+    cfg = load_config(None, sami_overrides(100_000, 3, 16, 10, "runs"))
+    assert (cfg.algo.train_every, cfg.algo.gradient_steps, cfg.replay.batch_trajectories) == (1, 1, 256)
+    assert cfg.runtime.max_policy_lag == 16 and cfg.replay.capacity_per_task * 1000 >= 100_000
