@@ -8,7 +8,7 @@ import subprocess
 import pandas as pd
 import pytest
 import yaml
-from ns_cluster import ns_cluster_fixture
+from ns_cluster import HEAD_IP, ns_cluster_fixture
 
 from sami_ray.runtime.jobs import upload_excludes
 
@@ -45,21 +45,36 @@ def _grid(ns_cluster) -> str:
     return str(path)
 
 
-def test_a_sweep_sent_as_a_job_from_outside_the_cluster_runs_trials_on_both_nodes(ns_cluster):
-    storage = ns_cluster.base / "shared"  # a volume every node mounts
-    env = {"env_vars": {"SAMI_RAY_RESULTS": "/tmp/sami-ray-results"}, "excludes": upload_excludes(ROOT)}
-    submit = ["ray", "job", "submit", "--address", ns_cluster.dashboard, "--working-dir", ".", "--runtime-env-json"]
-    sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--grid", _grid(ns_cluster)]
-    done = ns_cluster.run("client", *submit, json.dumps(env), "--", *sweep, "--set", f"log.storage={storage}")
-    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    assert f"sami-ray: experiment results: {storage}/smoke" in done.stdout
-    index = pd.read_parquet(storage / "smoke" / "index.parquet")
+def test_a_sweep_sent_as_a_job_from_outside_the_cluster_runs_trials_on_both_nodes_onto_s3(ns_cluster):
+    """The sweep's lasting part goes to an S3-protocol server on the head's address (moto's), reached
+    from both nodes through the job's environment; `sami-ray fetch` on the client brings it back."""
+    from s3_server import S3Server
+
+    def on_head(command, **kw):
+        return ns_cluster.popen("head", *command, **kw)
+
+    s3 = S3Server(HEAD_IP, 9000, "sami-results", ns_cluster.base, popen=on_head)
+    try:
+        storage = "s3://sami-results/nodes"
+        env_vars = {"SAMI_RAY_RESULTS": "/tmp/sami-ray-results", **s3.env}
+        env = {"env_vars": env_vars, "excludes": upload_excludes(ROOT)}
+        submit = ["ray", "job", "submit", "--address", ns_cluster.dashboard, "--working-dir", "."]
+        sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--grid", _grid(ns_cluster)]
+        done = ns_cluster.run(
+            "client", *submit, "--runtime-env-json", json.dumps(env), "--", *sweep, "--set", f"log.storage={storage}"
+        )
+        assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+        assert f"sami-ray: experiment results: {storage}/smoke" in done.stdout
+        fetched = ns_cluster.base / "fetched"
+        got = ns_cluster.run("client", "sami-ray", "fetch", f"{storage}/smoke", "--to", str(fetched), env=s3.env)
+        assert got.returncode == 0, got.stderr[-2000:]
+    finally:
+        s3.stop()
+    index = pd.read_parquet(fetched / "index.parquet")
     assert sorted(index["seed"]) == [100, 101] and set(index["status"]) == {"TERMINATED"}, index
     for run in index["run_dir"]:
-        assert (
-            json.loads((storage / "smoke" / "trials" / run.rsplit("/", 1)[1] / "summary.json").read_text())["status"]
-            == "completed"
-        )
+        summary = json.loads((fetched / "trials" / run.rsplit("/", 1)[1] / "summary.json").read_text())
+        assert summary["status"] == "completed"
     # each trial's run directory is on the node its driver ran on: one on each node's own /tmp
     per_node = [
         sorted(p.name for p in (n.tmp() / "sami-ray-results" / "runs" / "smoke" / "trials").glob("*"))
