@@ -141,16 +141,19 @@ class NamespaceCluster:
             w.wait_started()
         self.wait_for_nodes(1 + workers)
 
-    def wait_for_nodes(self, count: int, timeout: float = 120) -> None:
-        """Until the GCS holds ``count`` alive nodes."""
+    def wait_for_nodes(self, count: int, timeout: float = 120, ip: str = "") -> None:
+        """Until the GCS holds ``count`` alive nodes (with ``ip``: among them one of that address)."""
         probe = (
             "import ray, sys, time; ray.init(address=sys.argv[1], log_to_driver=False); "
             "end = time.monotonic() + float(sys.argv[3]); "
-            "alive = lambda: sum(n['Alive'] for n in ray.nodes()); "
-            "[time.sleep(0.3) for _ in iter(lambda: alive() >= int(sys.argv[2]) or time.monotonic() > end, True)]; "
-            "sys.exit(0 if alive() >= int(sys.argv[2]) else 1)"
+            "live = lambda: [n['NodeManagerAddress'] for n in ray.nodes() if n['Alive']]; "
+            "ok = lambda: len(live()) >= int(sys.argv[2]) and (not sys.argv[4] or sys.argv[4] in live()); "
+            "[time.sleep(0.3) for _ in iter(lambda: ok() or time.monotonic() > end, True)]; "
+            "sys.exit(0 if ok() else 1)"
         )
-        done = self.run("head", sys.executable, "-c", probe, self.gcs, str(count), str(timeout), timeout=timeout + 60)
+        done = self.run(
+            "head", sys.executable, "-c", probe, self.gcs, str(count), str(timeout), ip, timeout=timeout + 60
+        )
         assert done.returncode == 0, f"{count} nodes did not join: {done.stderr[-2000:]}"
 
     def _network(self, workers: int) -> None:
@@ -161,21 +164,39 @@ class NamespaceCluster:
         _ip("link", "add", "br0", "type", "bridge", ns=head)
         _ip("addr", "add", f"{HEAD_IP}/24", "dev", "br0", ns=head)
         _ip("link", "set", "br0", "up", ns=head)
-        for i, (name, ip) in enumerate(
-            [*((f"n{i}", f"{NET}.{i + 1}") for i in range(1, workers + 1)), ("client", CLIENT_IP)]
-        ):
-            ns, outer = f"{self.tag}{name}", f"{self.tag}v{i}"
-            _ip("netns", "add", ns)
-            self._namespaces.append(ns)
-            _ip("link", "add", outer, "type", "veth", "peer", "name", f"{self.tag}p{i}")
-            _ip("link", "set", outer, "netns", head)
-            _ip("link", "set", f"{self.tag}p{i}", "netns", ns)
-            _ip("link", "set", outer, "master", "br0", ns=head)
-            _ip("link", "set", outer, "up", ns=head)
-            _ip("link", "set", f"{self.tag}p{i}", "name", "eth0", ns=ns)
-            _ip("addr", "add", f"{ip}/24", "dev", "eth0", ns=ns)
-            _ip("link", "set", "eth0", "up", ns=ns)
-            _ip("link", "set", "lo", "up", ns=ns)
+        for name, ip in [*((f"n{i}", f"{NET}.{i + 1}") for i in range(1, workers + 1)), ("client", CLIENT_IP)]:
+            self._link(name, ip)
+
+    def _link(self, name: str, ip: str) -> None:
+        """A namespace ``name`` with address ``ip``, linked to the head's bridge by a veth pair."""
+        i = len(self._namespaces)
+        head, ns, outer, inner = f"{self.tag}head", f"{self.tag}{name}", f"{self.tag}v{i}", f"{self.tag}p{i}"
+        _ip("netns", "add", ns)
+        self._namespaces.append(ns)
+        _ip("link", "add", outer, "type", "veth", "peer", "name", inner)
+        _ip("link", "set", outer, "netns", head)
+        _ip("link", "set", inner, "netns", ns)
+        _ip("link", "set", outer, "master", "br0", ns=head)
+        _ip("link", "set", outer, "up", ns=head)
+        _ip("link", "set", inner, "name", "eth0", ns=ns)
+        _ip("addr", "add", f"{ip}/24", "dev", "eth0", ns=ns)
+        _ip("link", "set", "eth0", "up", ns=ns)
+        _ip("link", "set", "lo", "up", ns=ns)
+
+    def add_worker(self, cpus: int = 1) -> Node:
+        """One more worker node, joined (as a machine added to the cluster, e.g. after one was lost)."""
+        index = len(self.workers) + 1
+        name, ip = f"n{index}", f"{NET}.{index + 1}"
+        self._link(name, ip)
+        node = self._start(
+            name,
+            ip,
+            f"ray start --address={self.gcs} --node-ip-address={ip} --num-cpus={cpus} --disable-usage-stats",
+        )
+        self.workers.append(node)
+        node.wait_started()
+        self.wait_for_nodes(2, ip=ip)
+        return node
 
     def _start(self, name: str, ip: str, command: str) -> Node:
         node = Node(self, name, ip, command)

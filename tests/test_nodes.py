@@ -132,3 +132,40 @@ def test_a_node_lost_during_training_costs_its_worker_and_nothing_acknowledged(n
     assert d["lost_acknowledged"] == 0 and d["acknowledged"] > 0, d
     assert c["worker_failures"] >= 1, c  # node 2's worker, booked as failed
     assert set(summary["eval"]) == {"train", "extreme"} and "eval_missing" not in summary, summary.get("eval_missing")
+
+
+def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
+    """After the node lost above: a new machine joins, and is lost while evaluation workers run on it.
+    Its episodes run again elsewhere, with the same seeds: the run completes with every episode."""
+    from helpers import wait_for
+
+    node = ns_cluster.add_worker(cpus=2)
+    runs = ns_cluster.base / "runs"
+    fixed = yaml.safe_load(SMOKE.read_text())["set"]
+    overrides = {**fixed, "algo.total_env_steps": 1200, "eval.episodes": 40, "eval.width": 4}
+    overrides.update({"log.root": str(runs), "log.name": "lost-in-eval", "log.progress": False})
+    sets = [a for k, v in overrides.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    out = (ns_cluster.base / "lost-in-eval.out").open("w")
+    train = ["sami-ray", "train", "--config", "configs/quickstart.yaml", "--address", ns_cluster.gcs, *sets]
+    proc = ns_cluster.popen("head", *train, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for(
+            lambda: _on_node(node, "EvalWorker"),
+            400,
+            proc,
+            "an evaluation worker on the new node",
+            seen=lambda: (ns_cluster.base / "lost-in-eval.out").read_text()[-3000:],
+        )
+        node.lose()
+        proc.wait(timeout=500)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    text = (ns_cluster.base / "lost-in-eval.out").read_text()
+    assert proc.returncode == 0, text[-3000:]
+    summary = json.loads((runs / "lost-in-eval" / "summary.json").read_text())
+    assert summary["status"] == "completed" and "eval_missing" not in summary, summary.get("eval_missing")
+    (episodes,) = (runs / "lost-in-eval" / "eval").glob("*/episodes.parquet")
+    rows = pd.read_parquet(episodes)
+    tasks = rows.groupby("split")["task_id"].nunique().sum()
+    assert len(rows) == tasks * 40 and not rows.duplicated(["split", "task_id", "episode"]).any()
