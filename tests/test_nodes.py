@@ -4,6 +4,7 @@ several machines"), sent from a third namespace outside the cluster where the do
 
 import json
 import subprocess
+from pathlib import Path
 
 import pandas as pd
 import pytest
@@ -14,7 +15,7 @@ from sami_ray.runtime.jobs import upload_excludes
 
 pytestmark = pytest.mark.timeout(600)
 ns_cluster = ns_cluster_fixture(workers=1, head_cpus=2, worker_cpus=2)
-ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "configs" / "sweeps" / "smoke.yaml"
 
 
@@ -96,37 +97,51 @@ def _on_node(node, title: str) -> bool:
     return False
 
 
-def test_a_node_lost_during_training_costs_its_worker_and_nothing_acknowledged(ns_cluster):
-    """Last in this module: it loses node 2. A run on the head whose rollout workers spread over both
-    nodes; node 2 is lost (its link first, then its processes) once the run has checkpointed. The run
-    completes on the head, its final evaluation included (whose workers Ray may still place on the lost
-    node until it marks it dead), and no acknowledged trajectory is lost."""
+def _train_and_lose(ns_cluster, node, name: str, overrides: dict, ready, what: str) -> Path:
+    """`sami-ray train` on the head (the smoke sweep's fixed fields, then ``overrides``); ``node`` is lost
+    once ``ready(run_dir)`` holds. The command must exit 0; returns the run directory."""
     from helpers import wait_for
 
-    runs, node = ns_cluster.base / "runs", ns_cluster.workers[0]
+    run_dir = ns_cluster.base / "runs" / name
     fixed = yaml.safe_load(SMOKE.read_text())["set"]
-    overrides = {**fixed, "algo.total_env_steps": 12000, "log.checkpoint_every": 400, "eval.episodes": 1}
-    overrides.update({"runtime.num_workers": 2, "log.root": str(runs), "log.name": "lost", "log.progress": False})
-    sets = [a for k, v in overrides.items() for a in ("--set", f"{k}={json.dumps(v)}")]
-    out = (ns_cluster.base / "lost.out").open("w")
+    settings = {**fixed, **overrides, "log.root": str(run_dir.parent), "log.name": name, "log.progress": False}
+    sets = [a for k, v in settings.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    log = ns_cluster.base / f"{name}.out"
     train = ["sami-ray", "train", "--config", "configs/quickstart.yaml", "--address", ns_cluster.gcs, *sets]
-    proc = ns_cluster.popen("head", *train, stdout=out, stderr=subprocess.STDOUT)
+    with log.open("w") as out:
+        proc = ns_cluster.popen("head", *train, stdout=out, stderr=subprocess.STDOUT)
     try:
-        wait_for(
-            lambda: list((runs / "lost" / "checkpoints").glob("ckpt-*")) and _on_node(node, "RolloutWorker"),
-            400,
-            proc,
-            "a checkpoint, with a rollout worker on node 2",
-            seen=lambda: (ns_cluster.base / "lost.out").read_text()[-3000:],
-        )
+        wait_for(lambda: ready(run_dir), 400, proc, what, seen=lambda: log.read_text()[-3000:])
         node.lose()
         proc.wait(timeout=500)
     finally:
         if proc.poll() is None:
             proc.kill()
-    text = (ns_cluster.base / "lost.out").read_text()
-    assert proc.returncode == 0, text[-3000:]
-    summary = json.loads((runs / "lost" / "summary.json").read_text())
+    assert proc.returncode == 0, log.read_text()[-3000:]
+    return run_dir
+
+
+def test_a_node_lost_during_training_costs_its_worker_and_nothing_acknowledged(ns_cluster):
+    """It loses node 2 (a test after it adds a node of its own). A run on the head whose rollout workers spread over both
+    nodes; node 2 is lost (its link first, then its processes) once the run has checkpointed. The run
+    completes on the head, its final evaluation included (whose workers Ray may still place on the lost
+    node until it marks it dead), and no acknowledged trajectory is lost."""
+    node = ns_cluster.workers[0]
+    overrides = {
+        "algo.total_env_steps": 12000,
+        "log.checkpoint_every": 400,
+        "eval.episodes": 1,
+        "runtime.num_workers": 2,
+    }
+    run_dir = _train_and_lose(
+        ns_cluster,
+        node,
+        "lost",
+        overrides,
+        lambda run: list((run / "checkpoints").glob("ckpt-*")) and _on_node(node, "RolloutWorker"),
+        "a checkpoint, with a rollout worker on node 2",
+    )
+    summary = json.loads((run_dir / "summary.json").read_text())
     c, d = summary["counters"], summary["delivery"]
     assert summary["status"] == "completed" and c["env_steps"] >= 12000, summary
     assert d["lost_acknowledged"] == 0 and d["acknowledged"] > 0, d
@@ -137,35 +152,18 @@ def test_a_node_lost_during_training_costs_its_worker_and_nothing_acknowledged(n
 def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     """After the node lost above: a new machine joins, and is lost while evaluation workers run on it.
     Its episodes run again elsewhere, with the same seeds: the run completes with every episode."""
-    from helpers import wait_for
-
     node = ns_cluster.add_worker(cpus=2)
-    runs = ns_cluster.base / "runs"
-    fixed = yaml.safe_load(SMOKE.read_text())["set"]
-    overrides = {**fixed, "algo.total_env_steps": 1200, "eval.episodes": 40, "eval.width": 4}
-    overrides.update({"log.root": str(runs), "log.name": "lost-in-eval", "log.progress": False})
-    sets = [a for k, v in overrides.items() for a in ("--set", f"{k}={json.dumps(v)}")]
-    out = (ns_cluster.base / "lost-in-eval.out").open("w")
-    train = ["sami-ray", "train", "--config", "configs/quickstart.yaml", "--address", ns_cluster.gcs, *sets]
-    proc = ns_cluster.popen("head", *train, stdout=out, stderr=subprocess.STDOUT)
-    try:
-        wait_for(
-            lambda: _on_node(node, "EvalWorker"),
-            400,
-            proc,
-            "an evaluation worker on the new node",
-            seen=lambda: (ns_cluster.base / "lost-in-eval.out").read_text()[-3000:],
-        )
-        node.lose()
-        proc.wait(timeout=500)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    text = (ns_cluster.base / "lost-in-eval.out").read_text()
-    assert proc.returncode == 0, text[-3000:]
-    summary = json.loads((runs / "lost-in-eval" / "summary.json").read_text())
+    run_dir = _train_and_lose(
+        ns_cluster,
+        node,
+        "lost-in-eval",
+        {"algo.total_env_steps": 1200, "eval.episodes": 40, "eval.width": 4},
+        lambda run: _on_node(node, "EvalWorker"),
+        "an evaluation worker on the new node",
+    )
+    summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "completed" and "eval_missing" not in summary, summary.get("eval_missing")
-    (episodes,) = (runs / "lost-in-eval" / "eval").glob("*/episodes.parquet")
+    (episodes,) = (run_dir / "eval").glob("*/episodes.parquet")
     rows = pd.read_parquet(episodes)
     tasks = rows.groupby("split")["task_id"].nunique().sum()
     assert len(rows) == tasks * 40 and not rows.duplicated(["split", "task_id", "episode"]).any()
