@@ -87,3 +87,17 @@ def test_learning_may_start_before_the_first_episode_ends(ray_session, tmp_path)
     summary = run(cfg, eval_episodes=0)
     assert summary["status"] == "completed"
     assert summary["counters"]["updates"] == ((1200 - 100) // 100 + 1) * 4
+
+
+def test_the_actors_ask_for_what_is_free_so_that_they_all_fit():
+    """Sized from the CPUs free when the run starts (a job's entrypoint may hold one of a 2-CPU head):
+    the learner and the workers together never ask for more, and a machine with all CPUs free keeps the
+    sizes it always had."""
+    from sami_ray.runtime.driver import actor_cpus
+
+    assert actor_cpus(2.0, 1, 1) == (1.0, 1.0) and actor_cpus(2.0, 1, 2) == (1.0, 0.5)
+    assert actor_cpus(16.0, 4, 4) == (4.0, 1.0)
+    for free, threads, workers in [(1.0, 1, 1), (1.0, 2, 3), (1.5, 1, 2), (0.5, 1, 1), (3.0, 8, 1)]:
+        learner, worker = actor_cpus(free, threads, workers)
+        assert 0 < learner <= threads and 0 < worker <= 1 and learner + workers * worker <= free + 1e-9
+    assert actor_cpus(0.2, 1, 1) == (0.0, 0.0)  # nothing to reserve: they share what there is

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import logging
 import os
 import time
 from collections.abc import Callable
@@ -38,6 +39,8 @@ from sami_ray.rundir import RunDir
 from sami_ray.runtime.actors import LearnerActor, ReplayActor, RolloutWorker
 from sami_ray.runtime.dispatch import TrainingStopped
 from sami_ray.runtime.session import OnCheckpoint, run_session
+
+log = logging.getLogger("sami_ray")
 
 # Where each actor goes, for a caller that runs the driver inside something else (a Tune trial):
 # (role, index) -> Ray actor options, e.g. a placement-group bundle.
@@ -141,15 +144,27 @@ def _placed(placement: Placement | None, role: str, index: int, **default) -> di
     return {**default, **placement(role, index)} if placement else default
 
 
+def actor_cpus(free: float, learner_threads: int, num_workers: int) -> tuple[float, float]:
+    """CPUs the learner and each rollout worker ask for, out of the ``free`` CPUs the cluster has when
+    the run starts (not its total: a job's entrypoint, or another run, may hold some), so that they all
+    fit: a request that cannot fit would leave its actor pending, and the run waiting, for ever. With
+    under half a CPU free they ask for none and share what there is (a warning says so)."""
+    if free < 0.5:
+        log.warning("only %.2f CPUs are free on the cluster: the run's actors reserve none and share them", free)
+        return 0.0, 0.0
+    learner = min(learner_threads, max(free - 1, free / 2))
+    return learner, min(1.0, (free - learner) / num_workers)
+
+
 def build_actors(
     cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | None = None, tasks: dict | None = None
 ) -> Actors:
     """The replay, learner and rollout-worker actors; ``placement`` overrides where each goes (a Tune
     trial's placement-group bundles), ``tasks`` is the run's task-set document sent to the workers."""
     rt = cfg.runtime
-    cpus = ray.cluster_resources().get("CPU", 2)
-    learner_cpus = min(rt.learner_threads, max(cpus - 1, 1))
-    worker_cpus = min(1.0, max(cpus - learner_cpus, 0.5) / rt.num_workers)
+    learner_cpus, worker_cpus = actor_cpus(
+        ray.available_resources().get("CPU", 0.0), rt.learner_threads, rt.num_workers
+    )
     restarts = rt.max_actor_restarts
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests
     replay_log = str(run.path / "replay") if cfg.replay.durable else None
