@@ -203,6 +203,7 @@ def test_a_restart_is_booked_once_and_the_restarted_worker_is_sent_the_weights()
             "env_steps": 10,
             "env_crashes": 0,
             "version": 3,
+            "acting_steps": [],  # random warm-up steps: no lag to book
             "acked": [],
             "episodes": [],
         }

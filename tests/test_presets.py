@@ -19,6 +19,17 @@ from sami_ray.tasks.families import missing_extra
 
 ROOT = Path(__file__).resolve().parents[1]
 RECORDED = json.loads((Path(__file__).parent / "data" / "suite_presets.json").read_text())
+# fields added to the config after the record, with the value that keeps what the recorded configs did
+ADDED_SINCE = {("runtime", "max_policy_lag"): 0}
+
+
+def as_recorded(config) -> dict:  # a Config, or one as a dict
+    """The resolved config as the record has it: each field added since must hold its old-behaviour
+    value (so that a preset or a shipped file still runs what it ran), and is then left out."""
+    fields = config if isinstance(config, dict) else to_dict(config)
+    for (section, name), value in ADDED_SINCE.items():
+        assert fields[section].pop(name) == value, f"{section}.{name}"
+    return fields
 
 
 def _family_missing(name: str) -> str | None:
@@ -34,12 +45,12 @@ def test_the_presets_are_the_former_files_one_for_one():
 def test_every_preset_resolves_to_the_config_its_former_file_gave(name):
     if _family_missing(name):
         pytest.skip(_family_missing(name))
-    assert to_dict(load_config(preset=name)) == RECORDED["presets"][name]
+    assert as_recorded(load_config(preset=name)) == RECORDED["presets"][name]
 
 
 @pytest.mark.parametrize("rel", sorted(RECORDED["configs"]))
 def test_every_run_config_resolves_as_before(rel):
-    assert to_dict(load_config(ROOT / rel)) == RECORDED["configs"][rel]
+    assert as_recorded(load_config(ROOT / rel)) == RECORDED["configs"][rel]
 
 
 def _trial_configs(path: Path) -> list:
@@ -61,7 +72,8 @@ def _trial_configs(path: Path) -> list:
 def test_every_sweep_and_search_runs_the_trials_it_ran_before(rel, monkeypatch):
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     digests = sorted(
-        hashlib.sha256(json.dumps(to_dict(c), sort_keys=True).encode()).hexdigest() for c in _trial_configs(ROOT / rel)
+        hashlib.sha256(json.dumps(as_recorded(c), sort_keys=True).encode()).hexdigest()
+        for c in _trial_configs(ROOT / rel)
     )
     assert digests == RECORDED["experiments"][rel]
 
@@ -165,7 +177,7 @@ def test_the_train_command_takes_a_preset(tmp_path, capsys):
     assert main(argv) == 0
     want = json.loads(json.dumps(RECORDED["presets"]["crippledhopper-saccm-cpu"]))
     want["algo"]["seed"], want["log"]["root"] = 2, f"{tmp_path}/runs"
-    assert yaml.safe_load(capsys.readouterr().out) == want
+    assert as_recorded(yaml.safe_load(capsys.readouterr().out)) == want
 
 
 def _trials(text: str, tmp_path: Path, preset: str | None = None) -> list:

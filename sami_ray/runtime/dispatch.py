@@ -118,7 +118,8 @@ class Dispatcher:
         self.c.env_steps += result["env_steps"]
         self.c.env_crashes += result["env_crashes"]
         self.c.worker_versions[i] = result["version"]
-        self.report.acting(result["acting_steps"], self.weights_version, self.c.env_steps)
+        if result["acting_steps"]:  # none in the random warm-up
+            self.report.acting(result["acting_steps"], self.weights_version, self.c.env_steps)
         self._on_acked(result["acked"])
         for task_id, ret, length, version in result["episodes"]:
             self.c.episodes += 1

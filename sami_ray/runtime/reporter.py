@@ -53,8 +53,6 @@ class Reporter:
     def acting(self, steps_by_version: list, learner_version: int, env_steps: int) -> None:
         """The lag of each env step a worker call took with its policy (random warm-up steps have none):
         the learner's version as the driver holds it when it books the call, minus the version acted with."""
-        if not steps_by_version:
-            return
         lags = [(max(0, learner_version - version), steps) for version, steps in steps_by_version]
         steps = sum(n for _, n in lags)
         total, worst = sum(lag * n for lag, n in lags), max(lag for lag, _ in lags)
