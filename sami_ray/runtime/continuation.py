@@ -6,7 +6,9 @@ base configs (every section but ``log`` and ``runtime``, which say where and how
 grid, its trials' field values. A rerun compares that record and Tune's restored trials with the command
 it is given, before Ray starts:
 
-- the same config and grid: Tune restores the experiment (finished trials stay, others resume);
+- the same config and grid: Tune restores the experiment (finished trials stay, others resume); a grid
+  run a few trials at a time may have had only some of its trials created: Tune's restored variant
+  generator creates the rest;
 - a saved state with no trial, or in which no trial ever started (the first attempt died while Tune
   created its first trial): nothing is lost by starting afresh, so Tune's state is set aside and the grid starts anew;
 - anything else (another grid, another config): a one-line error naming the experiment directory and
@@ -27,7 +29,8 @@ from sami_ray.runtime.result_storage import filesystem, write_bytes
 log = logging.getLogger("sami_ray")
 RECORD_FILE = "sami-ray-experiment.json"
 STATE_FILE = "experiment_state-*.json"
-TUNE_STATE = (STATE_FILE, "basic-variant-state-*.json", "search_gen_state-*.json", "searcher-state-*.pkl", "tuner.pkl")
+GENERATOR_STATE = "basic-variant-state-*.json"
+TUNE_STATE = (STATE_FILE, GENERATOR_STATE, "search_gen_state-*.json", "searcher-state-*.pkl", "tuner.pkl")
 
 
 def _canonical(fields: dict) -> str:
@@ -87,17 +90,23 @@ def _set_aside(experiment: str) -> None:
             fs.move(info.path, f"{path}/.abandoned/{os.path.basename(info.path)}")
 
 
-def _mismatch(record: dict, stored: dict | None, trials: list[tuple[dict, bool]]) -> str:
-    """Why the restored state is not the experiment the command asks for, or ""."""
+def _mismatch(record: dict, stored: dict | None, trials: list[tuple[dict, bool]], generator_saved: bool) -> str:
+    """Why the restored state is not the experiment the command asks for, or "". ``generator_saved``: Tune
+    saved its variant generator, which goes on creating a grid's trials where it stopped."""
     if stored is not None and stored.get("config_digest") != record["config_digest"]:
         return "it was started with another config (the base config, --set or the grid file's set: differ)"
     restored = sorted(_canonical(fields) for fields, _ in trials)
     if any(set(json.loads(t)) - set(record["fields"]) for t in restored):
         return f"its trials sweep other fields than {', '.join(record['fields'])}"
-    if record["trials"] is not None and restored != record["trials"]:
-        other = sorted(set(restored) - set(record["trials"])) or sorted(set(record["trials"]) - set(restored))
-        return f"its trials are another grid's ({len(restored)} restored, {len(record['trials'])} in the grid; e.g. {other[0]})"
-    return ""
+    if record["trials"] is None or restored == record["trials"]:
+        return ""
+    foreign = sorted(set(restored) - set(record["trials"]))
+    if not foreign and generator_saved:
+        # a grid run a few trials at a time: Tune had created only some when it stopped, and its restored
+        # variant generator creates the rest
+        return ""
+    other = foreign or sorted(set(record["trials"]) - set(restored))
+    return f"its trials are another grid's ({len(restored)} restored, {len(record['trials'])} in the grid; e.g. {other[0]})"
 
 
 def check_continuation(experiment: str, record: dict, shown: str) -> None:
@@ -112,7 +121,8 @@ def check_continuation(experiment: str, record: dict, shown: str) -> None:
         return
     stored = _read_json(fs, f"{path}/{RECORD_FILE}") if any(i.base_name == RECORD_FILE for i in files) else None
     trials = restored_trials(experiment)
-    why = _mismatch(record, stored, trials)
+    generator_saved = any(fnmatch.fnmatch(i.base_name, GENERATOR_STATE) for i in files)
+    why = _mismatch(record, stored, trials, generator_saved)
     if not why:
         return
     if not any(started for _, started in trials):
