@@ -2,6 +2,7 @@ import os
 import signal
 
 import pytest
+from helpers import TINY_MODEL
 
 os.environ.setdefault("RAY_DEDUP_LOGS", "0")
 # A suite started in the background of a script (`... &`) inherits SIGINT ignored, and so would every
@@ -31,13 +32,8 @@ TINY_PENDULUM = [
     "algo.learning_starts=400",
     "algo.train_every=100",
     "algo.gradient_steps=4",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
+    *TINY_MODEL,
     "encoder.context_dim=4",
-    "contrast.k=4",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
     "runtime.envs_per_worker=4",
     "eval.episodes=1",
     "log.progress=false",
@@ -66,13 +62,8 @@ TINY_METHOD_RUN = [
     "algo.learning_starts=400",
     "algo.train_every=200",
     "algo.gradient_steps=2",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
+    *TINY_MODEL,
     "encoder.context_dim=4",
-    "contrast.k=4",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
     "runtime.envs_per_worker=2",
     "runtime.backend=inprocess",
     "eval.episodes=2",

@@ -8,6 +8,16 @@ from sami_ray.config import Config, config_from_dict
 from sami_ray.replay.buffer import TrajectoryReplay
 from sami_ray.types import EnvSpec, Trajectory
 
+# The networks and batches of the tests' tiny runs: small enough for a run of a few seconds on 2 cores.
+TINY_MODEL = [
+    "sac.hidden=[16,16]",
+    "encoder.hidden=8",
+    "contrast.k=4",
+    "replay.batch_trajectories=4",
+    "replay.window=16",
+    "replay.burn_in=16",
+]
+
 
 def make_traj(
     task_id: int,

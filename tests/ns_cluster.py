@@ -28,6 +28,15 @@ ROOT = Path(__file__).resolve().parents[1]
 NET = "198.51.100"
 HEAD_IP, CLIENT_IP = f"{NET}.1", f"{NET}.10"
 BIN = str(Path(sys.executable).parent)
+# The head's GCS marks a silent node dead after its health checks fail: by Ray's defaults (a check every
+# 3 s, each timing out after 10 s, 5 failures) about a minute after its link goes down. The same path in
+# about 12 s (4 failed checks of 3 s), so that each lost-node test does not wait a minute for it; a
+# healthy node would need 4 checks in a row slower than 3 s to be taken for lost.
+FAST_HEALTH_CHECKS = {
+    "RAY_health_check_period_ms": "2000",
+    "RAY_health_check_timeout_ms": "3000",
+    "RAY_health_check_failure_threshold": "4",
+}
 # what must stay visible inside a node's private /tmp: the Python environment and the checkout, where
 # they lie under /tmp
 KEEP = sorted({p for p in (Path(sys.prefix).resolve(), ROOT.resolve()) if Path("/tmp") in p.parents})
@@ -108,6 +117,7 @@ class NamespaceCluster:
             "PYTHONPATH": str(ROOT),
             "PATH": f"{BIN}:{os.environ['PATH']}",
             "RAY_USAGE_STATS_ENABLED": "0",
+            **FAST_HEALTH_CHECKS,
         }
         self.gcs = f"{HEAD_IP}:6379"
         self.dashboard = f"http://{HEAD_IP}:8265"

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import TINY_MODEL
 
 from sami_ray import cli, load_agent
 from sami_ray.tasks.env import task_set_env
@@ -24,13 +25,8 @@ TINY = [
     "algo.learning_starts=300",
     "algo.train_every=100",
     "algo.gradient_steps=2",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
+    *TINY_MODEL,
     "encoder.context_dim=4",
-    "contrast.k=4",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
     "runtime.envs_per_worker=2",
     "eval.episodes=1",
     "log.progress=false",

@@ -4,6 +4,7 @@ import json
 import math
 
 import pytest
+from helpers import TINY_MODEL
 
 from sami_ray import command_output
 from sami_ray.config import load_config
@@ -14,13 +15,8 @@ TINY = [
     "algo.learning_starts=200",
     "algo.train_every=100",
     "algo.gradient_steps=2",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
+    *TINY_MODEL,
     "encoder.context_dim=4",
-    "contrast.k=4",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
     "runtime.envs_per_worker=2",
     "runtime.backend=inprocess",
     "eval.episodes=1",

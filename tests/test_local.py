@@ -6,7 +6,7 @@ import subprocess
 import sys
 
 import pytest
-from helpers import poison_critic
+from helpers import TINY_MODEL, poison_critic
 
 from sami_ray.config import load_config
 from sami_ray.runtime.schedule import MAX_UPDATES_PER_CALL, Schedule
@@ -18,13 +18,8 @@ PENDULUM = [
     "algo.learning_starts=400",
     "algo.train_every=100",
     "algo.gradient_steps=8",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
-    "contrast.k=4",
+    *TINY_MODEL,
     "contrast.window=16",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
     "runtime.num_workers=1",
     "runtime.envs_per_worker=2",
     "runtime.chunk_steps=200",

@@ -32,9 +32,11 @@ def test_storage_that_a_node_cannot_see_is_refused_before_any_trial_starts(ns_cl
     assert not (ns_cluster.head.tmp() / "sweeps" / "smoke" / "trials").exists()  # no trial started
 
 
-def _grid(ns_cluster) -> str:
-    """The smoke sweep with bundles that fit one trial per node (1.5 of each node's 2 CPUs)."""
+def _grid(ns_cluster, **fixed) -> str:
+    """The smoke sweep with bundles that fit one trial per node (1.5 of each node's 2 CPUs); ``fixed``:
+    fields set for every trial, over the smoke sweep's."""
     data = yaml.safe_load(SMOKE.read_text())
+    data["set"] = {**data["set"], **fixed}
     data["resources"] = {
         "driver": {"CPU": 0.5},
         "replay": {"CPU": 0.25},
@@ -167,3 +169,75 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     rows = pd.read_parquet(episodes)
     tasks = rows.groupby("split")["task_id"].nunique().sum()
     assert len(rows) == tasks * 40 and not rows.duplicated(["split", "task_id", "episode"]).any()
+
+
+def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> tuple[Path, subprocess.CompletedProcess]:
+    """The smoke sweep (longer trials, one per node) on the head, onto a `log.storage` every node sees,
+    run directories on each node's own /tmp; a node that joins for it is lost once ``ready(node)`` holds.
+    The sweep must exit 1 (Tune books the lost node's trial errored); returns the experiment on the
+    storage and the same command's second run, which needs no lost node."""
+    from helpers import wait_for
+
+    node = ns_cluster.add_worker(cpus=2)
+    storage = ns_cluster.base / "storage"
+    sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--name", name, "--address", ns_cluster.gcs]
+    sweep += ["--grid", _grid(ns_cluster, **{"algo.total_env_steps": 3000, "log.checkpoint_every": 400})]
+    sweep += ["--set", "log.root=/tmp/sweeps", "--set", f"log.storage=file://{storage}"]
+    log = ns_cluster.base / f"{name}.out"
+    with log.open("w") as out:
+        proc = ns_cluster.popen("head", *sweep, stdout=out, stderr=subprocess.STDOUT)
+    try:
+        wait_for(lambda: ready(node), 400, proc, what, seen=lambda: log.read_text()[-3000:])
+        node.lose()
+        proc.wait(timeout=500)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 1, log.read_text()[-3000:]
+    assert "1 finished, 1 errored (of 2)" in log.read_text(), log.read_text()[-3000:]
+    again = ns_cluster.run("head", *sweep, timeout=500)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    return storage / name, again
+
+
+def _finished_trials(experiment: Path) -> dict[int, dict]:
+    """seed -> the summary of its run, from the experiment on the storage (each run's small files)."""
+    index = pd.read_parquet(experiment / "index.parquet")
+    assert sorted(index["seed"]) == [100, 101] and set(index["status"]) == {"TERMINATED"}, index
+    summaries = {}
+    for seed, run in zip(index["seed"], index["run_dir"]):
+        summary = json.loads((experiment / "trials" / run.rsplit("/", 1)[1] / "summary.json").read_text())
+        assert summary["status"] == "completed" and summary["delivery"]["lost_acknowledged"] == 0, summary
+        summaries[int(seed)] = summary
+    return summaries
+
+
+def _run_dirs(node) -> list[Path]:
+    return sorted((node.tmp() / "sweeps").glob("*/trials/*"))
+
+
+def test_a_node_lost_during_a_sweep_costs_its_trial_after_the_newest_checkpoint(ns_cluster):
+    """A trial's driver on a node that is lost once it has checkpointed: Tune books it errored, the sweep
+    exits 1, and the same command again resumes it from its checkpoint on the storage (its run directory
+    went with the node), on the head, where it completes."""
+    experiment, _ = _sweep_and_lose(
+        ns_cluster,
+        "lost-in-sweep",
+        lambda node: any(list((run / "checkpoints").glob("ckpt-*")) for run in _run_dirs(node)),
+        "a checkpoint of the trial on the new node",
+    )
+    summaries = _finished_trials(experiment)
+    assert sum(bool(s["learner"]["restored_from"]) for s in summaries.values()) == 1, summaries
+
+
+def test_a_node_lost_while_tune_starts_its_trial_costs_nothing_but_time(ns_cluster):
+    """The node is lost as soon as Tune's trial process is on it, before that trial's run has begun:
+    Tune books the trial errored, and the same command again runs it from the start on the head."""
+    experiment, _ = _sweep_and_lose(
+        ns_cluster,
+        "lost-at-start",
+        lambda node: _on_node(node, "ImplicitFunc") and not _run_dirs(node),
+        "Tune's trial process on the new node",
+    )
+    summaries = _finished_trials(experiment)
+    assert not any(s["learner"]["restored_from"] for s in summaries.values()), summaries

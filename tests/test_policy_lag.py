@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers import TINY_MODEL
 
 from sami_ray.algo.task_envs import probe_env
 from sami_ray.config import load_config
@@ -21,12 +22,7 @@ ONE_PER_STEP = [
     "algo.learning_starts=400",
     "algo.train_every=1",
     "algo.gradient_steps=1",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
-    "contrast.k=4",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
+    *TINY_MODEL,
     "runtime.num_workers=1",
     "runtime.envs_per_worker=1",
     "runtime.chunk_steps=50",  # an episode (200 steps) spans calls

@@ -79,6 +79,9 @@ def test_a_rerun_runs_exactly_the_grid_it_is_given(tmp_path):
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     rows = _index(root)
     assert sorted(r["seed"] for r in rows) == [100, 101] and {r["status"] for r in rows} == {"TERMINATED"}, rows
+    for run in rows:  # the trials' bundles (0.8 of 2 CPUs each) say what their actors hold: none is sized
+        # from the CPUs left free, which two trials side by side leave under half a CPU
+        assert "CPUs are free on the cluster" not in (Path(run["run_dir"]) / "train.log").read_text()
     before = {p: p.stat().st_mtime_ns for p in (root / "exp").rglob("*")}
     grid.write_text(yaml.safe_dump({**smoke, "eval_episodes": 0, "grid": {"algo.seed": [7]}}))
     other = _cli(*sweep, "--grid", str(grid))
@@ -87,3 +90,21 @@ def test_a_rerun_runs_exactly_the_grid_it_is_given(tmp_path):
     assert line.startswith(f"sami-ray: error: experiment {root / 'exp'} cannot be continued"), line
     assert "another grid's" in line and "--name" in line, line
     assert {p: p.stat().st_mtime_ns for p in (root / "exp").rglob("*")} == before  # nothing changed
+
+
+def test_only_the_recorded_grid_may_have_trials_that_tune_has_not_created_yet():
+    """A restored state holding some of the grid's trials is the same experiment only where Tune saved its
+    variant generator and the grid is the one recorded at the first start (the generator was made from
+    it): a grid that grew since is another grid, though every restored trial is in it."""
+    from sami_ray.runtime.continuation import _mismatch, experiment_record
+
+    bases = {"": {"algo": {"total_env_steps": 600}, "log": {"root": "runs"}}}
+    first = [{"algo.seed": s} for s in (100, 101, 102)]
+    stored = experiment_record(bases, ["algo.seed"], first)
+    created = [({"algo.seed": 100}, True), ({"algo.seed": 101}, True)]  # the third: not created yet
+    assert _mismatch(stored, stored, created, generator_saved=True) == ""
+    assert "another grid's (2 restored, 3 in the grid" in _mismatch(stored, stored, created, generator_saved=False)
+    grown = experiment_record(bases, ["algo.seed"], [*first, {"algo.seed": 103}])
+    assert "another grid's (2 restored, 4 in the grid" in _mismatch(grown, stored, created, generator_saved=True)
+    assert "another grid's" in _mismatch(grown, None, created, generator_saved=True)  # nothing recorded
+    assert "another config" in _mismatch(experiment_record({"": {}}, ["algo.seed"], first), stored, created, True)

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+from helpers import TINY_MODEL
 
 from sami_ray.config import load_config
 from sami_ray.replay.replay_files import PIN_FILE
@@ -17,13 +18,8 @@ DETERMINISTIC = [
     "algo.learning_starts=400",
     "algo.train_every=100",
     "algo.gradient_steps=8",
-    "sac.hidden=[16,16]",
-    "encoder.hidden=8",
-    "contrast.k=4",
+    *TINY_MODEL,
     "contrast.window=16",
-    "replay.batch_trajectories=4",
-    "replay.window=16",
-    "replay.burn_in=16",
     "runtime.num_workers=1",
     "runtime.envs_per_worker=2",
     "runtime.chunk_steps=400",  # one whole 200-step episode per env per chunk

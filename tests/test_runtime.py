@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from helpers import TINY_MODEL
 
 from sami_ray.config import load_config
 
@@ -71,12 +72,7 @@ def test_learning_may_start_before_the_first_episode_ends(ray_session, tmp_path)
             "algo.learning_starts=100",
             "algo.train_every=100",
             "algo.gradient_steps=4",
-            "sac.hidden=[16,16]",
-            "encoder.hidden=8",
-            "contrast.k=4",
-            "replay.batch_trajectories=4",
-            "replay.window=16",
-            "replay.burn_in=16",
+            *TINY_MODEL,
             "runtime.envs_per_worker=4",
             "runtime.chunk_steps=200",
             "log.progress=false",

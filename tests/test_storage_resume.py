@@ -4,6 +4,7 @@ results back; on a shared directory (`file://`) and on an S3-protocol server (mo
 
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -21,21 +22,34 @@ ROOT = Path(__file__).resolve().parents[1]
 SMOKE = ROOT / "configs" / "sweeps" / "smoke.yaml"
 QUICKSTART = ROOT / "configs" / "quickstart.yaml"
 pytestmark = pytest.mark.timeout(600)
+# Tune keeps the newest two checkpoints: one of the 2nd to 4th (of 11) is on the storage from the 2nd's
+# report until the 6th's, however fast the box, and the trial still has 5 to go when it is stopped
+LATER_CHECKPOINT = re.compile(r"/checkpoint_00000[1-3]/trial\.json$")
 
 
-class FileStorage:
+class Storage:
+    """Where the experiment goes; ``paths()``: every file on it."""
+
+    def has(self, suffix: str) -> bool:
+        return any(p.endswith(suffix) for p in self.paths())
+
+    def has_any(self, pattern: re.Pattern) -> bool:
+        return any(pattern.search(p) for p in self.paths())
+
+
+class FileStorage(Storage):
     def __init__(self, tmp_path: Path):
         self.shared = tmp_path / "shared"
         self.uri, self.env = f"file://{self.shared}", {}
 
-    def has(self, suffix: str) -> bool:
-        return any(str(p).endswith(suffix) for p in self.shared.glob("**/*"))
+    def paths(self) -> list[str]:
+        return [str(p) for p in self.shared.glob("**/*")]
 
     def stop(self) -> None:
         pass
 
 
-class S3Storage:
+class S3Storage(Storage):
     """A bucket on an S3-protocol server on loopback; this process lists it with the endpoint given."""
 
     def __init__(self, tmp_path: Path):
@@ -51,11 +65,11 @@ class S3Storage:
             region=KEYS["AWS_REGION"],
         )
 
-    def has(self, suffix: str) -> bool:
+    def paths(self) -> list[str]:
         import pyarrow.fs as pafs
 
         found = self.fs.get_file_info(pafs.FileSelector("sami-results/shared", recursive=True, allow_not_found=True))
-        return any(info.path.endswith(suffix) for info in found)
+        return [info.path for info in found]
 
     def stop(self) -> None:
         self.server.stop()
@@ -86,7 +100,7 @@ def test_a_sweep_resumes_from_its_storage_after_its_local_directory_is_deleted(t
         # a trial reports synchronously: its second checkpoint on the storage means Tune has processed
         # the first (it asked for the next result), so Tune's state holds a checkpoint when it is stopped
         wait_for(
-            lambda: storage.has("/checkpoint_000001/trial.json"),
+            lambda: storage.has_any(LATER_CHECKPOINT),
             420,
             proc,
             "Tune's second checkpoint on the storage",

@@ -138,9 +138,13 @@ def test_a_trial_learner_runs_with_the_resource_its_bundle_reserved(tmp_path):
 
 @pytest.mark.timeout(600)
 def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_path):
+    """Run one at a time, the grid's third trial does not exist yet when the sweep is stopped during the
+    second: the rerun finishes the second from its checkpoint and then creates and runs the third."""
     # long enough that the second trial is still running when the interrupt arrives
     fixed = {**yaml.safe_load(SMOKE.read_text())["set"], "algo.total_env_steps": 1400}
-    grid = _grid_file(tmp_path, max_concurrent_trials=1, eval_episodes=0, set=fixed)
+    grid = _grid_file(
+        tmp_path, max_concurrent_trials=1, eval_episodes=0, set=fixed, grid={"algo.seed": [100, 101, 102]}
+    )
     root, env = tmp_path / "runs", {**os.environ, "PYTHONPATH": str(ROOT)}
     proc = subprocess.Popen(
         _sweep_cmd(grid, root),
@@ -168,8 +172,10 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
     assert proc.returncode == 130  # stopped, not done
-    first, second = _trial_dirs(root)
+    first, second = _trial_dirs(root)  # the third: not created
     assert not (second / "summary.json").exists()
+    stopped = pd.read_parquet(root / "sweep" / "index.parquet").sort_values("seed")
+    assert list(stopped["status"]) == ["TERMINATED", "STOPPED"], stopped  # Tune holds both as TERMINATED
     before = {p: p.stat().st_mtime_ns for p in first.rglob("*")}
     done = subprocess.run(_sweep_cmd(grid, root), env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
@@ -177,8 +183,10 @@ def test_an_interrupted_sweep_continues_without_rerunning_finished_trials(tmp_pa
     summary = json.loads((second / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["counters"]["env_steps"] == 1400
     assert summary["learner"]["restored_from"]  # the unfinished trial resumed from its checkpoint
+    third = next(d for d in _trial_dirs(root) if d not in (first, second))
+    assert json.loads((third / "summary.json").read_text())["status"] == "completed"
     index = pd.read_parquet(root / "sweep" / "index.parquet")
-    assert sorted(index["status"]) == ["TERMINATED", "TERMINATED"] and sorted(index["seed"]) == [100, 101]
+    assert sorted(index["status"]) == ["TERMINATED"] * 3 and sorted(index["seed"]) == [100, 101, 102]
     # Tune holds both trials as done; a run directory without its summary is still not a finished run
     (second / "summary.json").unlink()
     again = subprocess.run(_sweep_cmd(grid, root), env=env, capture_output=True, text=True, timeout=300)

@@ -101,9 +101,9 @@ def _mismatch(record: dict, stored: dict | None, trials: list[tuple[dict, bool]]
     if record["trials"] is None or restored == record["trials"]:
         return ""
     foreign = sorted(set(restored) - set(record["trials"]))
-    if not foreign and generator_saved:
+    if not foreign and generator_saved and stored is not None and stored.get("trials") == record["trials"]:
         # a grid run a few trials at a time: Tune had created only some when it stopped, and its restored
-        # variant generator creates the rest
+        # variant generator, made from this very grid, creates the rest
         return ""
     other = foreign or sorted(set(record["trials"]) - set(restored))
     return f"its trials are another grid's ({len(restored)} restored, {len(record['trials'])} in the grid; e.g. {other[0]})"

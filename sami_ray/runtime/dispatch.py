@@ -61,8 +61,7 @@ class Dispatcher:
         self.s, self.b, self.c, self.report = schedule, backend, counters, reporter
         self.max_skips = max_consecutive_skips
         self.submitted_steps = counters.env_steps
-        self.worker_calls: dict = {}  # handle -> (worker index, chunk)
-        self.acting_version: dict = {}  # handle -> the weight version its worker acts with
+        self.worker_calls: dict = {}  # handle -> (worker index, chunk, the weight version it acts with)
         self.train_call = None
         self.weights_ref, self.weights_version = backend.weights(), counters.version
         n = backend.num_workers
@@ -80,7 +79,7 @@ class Dispatcher:
 
     # ---- submitting ------------------------------------------------------------------------------
     def _submit_samples(self) -> None:
-        busy = {i for i, _ in self.worker_calls.values()}
+        busy = {i for i, _, _ in self.worker_calls.values()}
         for i in range(self.b.num_workers):
             if i in busy or not self.alive[i]:
                 continue
@@ -91,14 +90,13 @@ class Dispatcher:
             if self.sent_version[i] < self.weights_version:
                 weights, self.sent_version[i] = self.weights_ref, self.weights_version
             call = self.b.sample(i, chunk, self.s.random_actions(self.submitted_steps), weights)
-            self.worker_calls[call] = (i, chunk)
-            self.acting_version[call] = self.sent_version[i]
+            self.worker_calls[call] = (i, chunk, self.sent_version[i])
             self.submitted_steps += chunk
 
     def _submit_training(self) -> None:
         if self.train_call is not None:
             return
-        oldest = min(self.acting_version.values(), default=None)
+        oldest = min((version for _, _, version in self.worker_calls.values()), default=None)
         n = self.s.updates_to_request(self.c.env_steps, self.c.updates, self.c.version, oldest)
         if n > 0 and self.c.acknowledged == 0 and not self.worker_calls:
             self._collect_acks()  # sampling is paused or done: wait for the first inserts' acks
@@ -206,8 +204,7 @@ class Dispatcher:
             except self.b.learner_errors as err:
                 self._on_learner_failure(err)
         else:
-            i, chunk = self.worker_calls.pop(call)
-            self.acting_version.pop(call)
+            i, chunk, _ = self.worker_calls.pop(call)
             try:
                 self._on_sample(i, chunk, self.b.get(call))
             except self.b.worker_errors as err:

@@ -162,8 +162,11 @@ def build_actors(
     """The replay, learner and rollout-worker actors; ``placement`` overrides where each goes (a Tune
     trial's placement-group bundles), ``tasks`` is the run's task-set document sent to the workers."""
     rt = cfg.runtime
-    learner_cpus, worker_cpus = actor_cpus(
-        ray.available_resources().get("CPU", 0.0), rt.learner_threads, rt.num_workers
+    # a placement's bundles say what each actor holds; else they ask for what is free now
+    learner_cpus, worker_cpus = (
+        (0.0, 0.0)
+        if placement
+        else actor_cpus(ray.available_resources().get("CPU", 0.0), rt.learner_threads, rt.num_workers)
     )
     restarts = rt.max_actor_restarts
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests

@@ -1,7 +1,9 @@
 """The results index of a sweep or search: ``<dir>/index.parquet``, one row per trial, and a summary.
 
 Columns: ``trial_id``, ``method``, ``family``, ``seed``, every swept or searched field (by its dotted
-name), ``status`` (Tune's: TERMINATED, ERROR, RUNNING, PENDING, PAUSED), ``run_status`` (the run's own:
+name), ``status`` (Tune's: TERMINATED, ERROR, RUNNING, PENDING, PAUSED; STOPPED for a trial that was
+running when the experiment was stopped, which Tune then holds as TERMINATED, though the same command
+resumes it), ``run_status`` (the run's own:
 completed, stopped: ...), ``env_steps``, ``updates``, ``wall_s``, ``eval_<split>`` (the final
 zero-shot mean return per split), ``run_dir``, ``error`` and ``error_file``. It is rewritten (atomically)
 whenever a trial finishes or errors, and reads with ``pandas.read_parquet`` or DuckDB
@@ -35,6 +37,7 @@ INDEX_FILE = "index.parquet"
 EVAL_PREFIX = "eval/"
 TUNE_ERROR_FILE = "error.txt"  # Tune's, in its trial directory: each failure's traceback, appended
 RUN_LOG = "train.log"
+STOPPED = "STOPPED"  # the index's status of a trial that was running when the experiment was stopped
 RUN_FAILED = ("failed:", "stopped:")  # a run's own endings with an error (see sami_ray.runtime.session)
 
 
@@ -134,11 +137,17 @@ class IndexCallback(tune.Callback):
     def __init__(self, directory: Path, bases: dict, stored: str = ""):
         self.directory, self.bases, self.stored = Path(directory), bases, stored
         self.trials: list = []
+        # trials that ran in this session, and those of them that Tune ended (done, stopped by a
+        # scheduler, or errored): one that ran and was not ended was stopped with the experiment
+        self.ran: set[str] = set()
+        self.ended: set[str] = set()
 
     def rows(self, finished=None, status: str = "") -> list[dict]:
         rows = []
         for t in self.trials:
             now = status if t is finished else t.status
+            if now == "TERMINATED" and t.trial_id in self.ran - self.ended and t is not finished:
+                now = STOPPED  # Tune ends a running trial so when the experiment stops: not finished
             rows.append(
                 trial_row(
                     t.trial_id,
@@ -165,10 +174,15 @@ class IndexCallback(tune.Callback):
         if self.stored:
             upload_file(index, f"{self.stored}/{INDEX_FILE}")
 
+    def on_trial_start(self, iteration, trials, trial, **info):
+        self.ran.add(trial.trial_id)
+
     def on_trial_complete(self, iteration, trials, trial, **info):
+        self.ended.add(trial.trial_id)
         self._write(trials, trial, "TERMINATED")  # called before Tune sets the trial's status
 
     def on_trial_error(self, iteration, trials, trial, **info):
+        self.ended.add(trial.trial_id)
         self._write(trials, trial, "ERROR")
 
     def on_experiment_end(self, trials, **info):
