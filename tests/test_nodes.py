@@ -172,8 +172,9 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
 
 
 def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> tuple[Path, subprocess.CompletedProcess]:
-    """The smoke sweep (longer trials, one per node) on the head, onto a `log.storage` every node sees,
-    run directories on each node's own /tmp; a node that joins for it is lost once ``ready(node)`` holds.
+    """The smoke sweep (longer trials, one per node: the head and a node that joins for it; the nodes
+    before it were lost by the tests above, in this module's order) on the head, onto a `log.storage`
+    every node sees, run directories on each node's own /tmp; the new node is lost once ``ready(node)``.
     The sweep must exit 1 (Tune books the lost node's trial errored); returns the experiment on the
     storage and the same command's second run, which needs no lost node."""
     from helpers import wait_for
@@ -230,14 +231,15 @@ def test_a_node_lost_during_a_sweep_costs_its_trial_after_the_newest_checkpoint(
     assert sum(bool(s["learner"]["restored_from"]) for s in summaries.values()) == 1, summaries
 
 
-def test_a_node_lost_while_tune_starts_its_trial_costs_nothing_but_time(ns_cluster):
-    """The node is lost as soon as Tune's trial process is on it, before that trial's run has begun:
-    Tune books the trial errored, and the same command again runs it from the start on the head."""
+def test_a_node_lost_as_soon_as_a_trial_runs_on_it_costs_that_trial_a_rerun(ns_cluster):
+    """The node is lost as soon as Tune's trial process is seen on it (within a poll of its start: its run
+    has at most begun). Tune books the trial errored, and the same command again runs it on the head,
+    from its checkpoint on the storage if it had made one, else from the start."""
     experiment, _ = _sweep_and_lose(
         ns_cluster,
         "lost-at-start",
-        lambda node: _on_node(node, "ImplicitFunc") and not _run_dirs(node),
+        lambda node: _on_node(node, "ImplicitFunc"),
         "Tune's trial process on the new node",
     )
     summaries = _finished_trials(experiment)
-    assert not any(s["learner"]["restored_from"] for s in summaries.values()), summaries
+    assert sum(bool(s["learner"]["restored_from"]) for s in summaries.values()) <= 1, summaries

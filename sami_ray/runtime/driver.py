@@ -156,6 +156,10 @@ def actor_cpus(free: float, learner_threads: int, num_workers: int) -> tuple[flo
     return learner, min(1.0, (free - learner) / num_workers)
 
 
+def _sized_from_free_cpus(rt) -> tuple[float, float]:
+    return actor_cpus(ray.available_resources().get("CPU", 0.0), rt.learner_threads, rt.num_workers)
+
+
 def build_actors(
     cfg: Config, env: EnvSpec, run: RunDir, placement: Placement | None = None, tasks: dict | None = None
 ) -> Actors:
@@ -163,11 +167,7 @@ def build_actors(
     trial's placement-group bundles), ``tasks`` is the run's task-set document sent to the workers."""
     rt = cfg.runtime
     # a placement's bundles say what each actor holds; else they ask for what is free now
-    learner_cpus, worker_cpus = (
-        (0.0, 0.0)
-        if placement
-        else actor_cpus(ray.available_resources().get("CPU", 0.0), rt.learner_threads, rt.num_workers)
-    )
+    learner_cpus, worker_cpus = (0.0, 0.0) if placement else _sized_from_free_cpus(rt)
     restarts = rt.max_actor_restarts
     name = f"sami-ray/{run.path.name}/"  # named actors: visible in `ray list actors`, found by tests
     replay_log = str(run.path / "replay") if cfg.replay.durable else None
