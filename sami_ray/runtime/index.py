@@ -146,7 +146,7 @@ class IndexCallback(tune.Callback):
         rows = []
         for t in self.trials:
             now = status if t is finished else t.status
-            if now == "TERMINATED" and t.trial_id in self.ran and t.trial_id not in self.ended:
+            if now == "TERMINATED" and t.trial_id in self.ran - self.ended and t is not finished:
                 now = STOPPED  # Tune ends a running trial so when the experiment stops: not finished
             rows.append(
                 trial_row(
