@@ -148,3 +148,31 @@ def test_a_sweep_that_wrote_no_index_says_so_once_tune_has_ended(tmp_path, capsy
     print_ending(tmp_path, outcome=(0, 0))
     lines = [" ".join(x.split()) for x in capsys.readouterr().out.strip().splitlines()]
     assert lines == ["trials none in the index: no trial started", f"experiment {tmp_path}", "index none written"]
+
+
+def test_a_callback_pickled_by_an_older_version_is_rebuilt_with_this_versions_fields(tmp_path):
+    """Tune keeps the index callback pickled in the experiment (tuner.pkl) and a continuing command
+    unpickles it; one pickled before the callback had its per-session sets must still run."""
+    import copyreg
+    import pickle
+    from types import SimpleNamespace
+
+    from sami_ray.config import read_yaml
+    from sami_ray.runtime.index import INDEX_FILE, STOPPED, IndexCallback
+
+    bases = {"": read_yaml(Path(__file__).resolve().parents[1] / "configs" / "quickstart.yaml")}
+    older = {"directory": tmp_path, "bases": bases, "stored": "", "trials": []}
+
+    class OlderPickle:  # what pickle wrote for an older version's callback: its class and its __dict__
+        def __reduce__(self):
+            return copyreg._reconstructor, (IndexCallback, object, None), older
+
+    callback = pickle.loads(pickle.dumps(OlderPickle()))
+    trial = SimpleNamespace(trial_id="t0", config={"algo.seed": 1}, status="RUNNING", last_result={})
+    callback.on_trial_start(0, [trial], trial)
+    trial.status = "TERMINATED"  # as Tune leaves a trial still running when the experiment stops
+    callback.on_experiment_end([trial])
+    assert pd.read_parquet(tmp_path / INDEX_FILE)["status"].tolist() == [STOPPED]
+
+    again = pickle.loads(pickle.dumps(callback))  # this version's own pickle: the arguments, no session state
+    assert (again.directory, again.stored, again.ran, again.ended, again.trials) == (tmp_path, "", set(), set(), [])

@@ -142,6 +142,14 @@ class IndexCallback(tune.Callback):
         self.ran: set[str] = set()
         self.ended: set[str] = set()
 
+    def __getstate__(self) -> dict:
+        return {"directory": self.directory, "bases": self.bases, "stored": self.stored}
+
+    def __setstate__(self, state: dict) -> None:
+        # Tune pickles the callback into the experiment (tuner.pkl) and a continuing command unpickles it:
+        # rebuilt from its arguments alone, one pickled by an older sami-ray gets this version's fields
+        self.__init__(state["directory"], state["bases"], state.get("stored", ""))
+
     def rows(self, finished=None, status: str = "") -> list[dict]:
         rows = []
         for t in self.trials:
