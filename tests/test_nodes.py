@@ -99,27 +99,34 @@ def _on_node(node, title: str) -> bool:
     return False
 
 
-def _train_and_lose(ns_cluster, node, name: str, overrides: dict, ready, what: str) -> Path:
-    """`sami-ray train` on the head (the smoke sweep's fixed fields, then ``overrides``); ``node`` is lost
-    once ``ready(run_dir)`` holds. The command must exit 0; returns the run directory."""
+def _run_and_lose(ns_cluster, node, command: list[str], name: str, ready, what: str) -> tuple[int, str]:
+    """``command`` on the head, its output in ``<name>.out``; ``node`` is lost once ``ready()`` holds.
+    Returns the command's exit code and output."""
     from helpers import wait_for
 
-    run_dir = ns_cluster.base / "runs" / name
-    fixed = yaml.safe_load(SMOKE.read_text())["set"]
-    settings = {**fixed, **overrides, "log.root": str(run_dir.parent), "log.name": name, "log.progress": False}
-    sets = [a for k, v in settings.items() for a in ("--set", f"{k}={json.dumps(v)}")]
     log = ns_cluster.base / f"{name}.out"
-    train = ["sami-ray", "train", "--config", "configs/quickstart.yaml", "--address", ns_cluster.gcs, *sets]
     with log.open("w") as out:
-        proc = ns_cluster.popen("head", *train, stdout=out, stderr=subprocess.STDOUT)
+        proc = ns_cluster.popen("head", *command, stdout=out, stderr=subprocess.STDOUT)
     try:
-        wait_for(lambda: ready(run_dir), 400, proc, what, seen=lambda: log.read_text()[-3000:])
+        wait_for(ready, 400, proc, what, seen=lambda: log.read_text()[-3000:])
         node.lose()
         proc.wait(timeout=500)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 0, log.read_text()[-3000:]
+    return proc.returncode, log.read_text()
+
+
+def _train_and_lose(ns_cluster, node, name: str, overrides: dict, ready, what: str) -> Path:
+    """`sami-ray train` on the head (the smoke sweep's fixed fields, then ``overrides``); ``node`` is lost
+    once ``ready(run_dir)`` holds. The command must exit 0; returns the run directory."""
+    run_dir = ns_cluster.base / "runs" / name
+    fixed = yaml.safe_load(SMOKE.read_text())["set"]
+    settings = {**fixed, **overrides, "log.root": str(run_dir.parent), "log.name": name, "log.progress": False}
+    sets = [a for k, v in settings.items() for a in ("--set", f"{k}={json.dumps(v)}")]
+    train = ["sami-ray", "train", "--config", "configs/quickstart.yaml", "--address", ns_cluster.gcs, *sets]
+    returncode, log = _run_and_lose(ns_cluster, node, train, name, lambda: ready(run_dir), what)
+    assert returncode == 0, log[-3000:]
     return run_dir
 
 
@@ -177,25 +184,13 @@ def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> tuple[Path, subp
     every node sees, run directories on each node's own /tmp; the new node is lost once ``ready(node)``.
     The sweep must exit 1 (Tune books the lost node's trial errored); returns the experiment on the
     storage and the same command's second run, which needs no lost node."""
-    from helpers import wait_for
-
     node = ns_cluster.add_worker(cpus=2)
     storage = ns_cluster.base / "storage"
     sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--name", name, "--address", ns_cluster.gcs]
     sweep += ["--grid", _grid(ns_cluster, **{"algo.total_env_steps": 3000, "log.checkpoint_every": 400})]
     sweep += ["--set", "log.root=/tmp/sweeps", "--set", f"log.storage=file://{storage}"]
-    log = ns_cluster.base / f"{name}.out"
-    with log.open("w") as out:
-        proc = ns_cluster.popen("head", *sweep, stdout=out, stderr=subprocess.STDOUT)
-    try:
-        wait_for(lambda: ready(node), 400, proc, what, seen=lambda: log.read_text()[-3000:])
-        node.lose()
-        proc.wait(timeout=500)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-    assert proc.returncode == 1, log.read_text()[-3000:]
-    assert "1 finished, 1 errored (of 2)" in log.read_text(), log.read_text()[-3000:]
+    returncode, log = _run_and_lose(ns_cluster, node, sweep, name, lambda: ready(node), what)
+    assert returncode == 1 and "1 finished, 1 errored (of 2)" in log, log[-3000:]
     again = ns_cluster.run("head", *sweep, timeout=500)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     return storage / name, again
