@@ -178,12 +178,12 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     assert len(rows) == tasks * 40 and not rows.duplicated(["split", "task_id", "episode"]).any()
 
 
-def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> tuple[Path, subprocess.CompletedProcess]:
+def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> Path:
     """The smoke sweep (longer trials, one per node: the head and a node that joins for it; the nodes
     before it were lost by the tests above, in this module's order) on the head, onto a `log.storage`
     every node sees, run directories on each node's own /tmp; the new node is lost once ``ready(node)``.
-    The sweep must exit 1 (Tune books the lost node's trial errored); returns the experiment on the
-    storage and the same command's second run, which needs no lost node."""
+    The sweep must exit 1 (Tune books the lost node's trial errored), and the same command again, which
+    needs no lost node, exit 0; returns the experiment on the storage."""
     node = ns_cluster.add_worker(cpus=2)
     storage = ns_cluster.base / "storage"
     sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--name", name, "--address", ns_cluster.gcs]
@@ -193,7 +193,7 @@ def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> tuple[Path, subp
     assert returncode == 1 and "1 finished, 1 errored (of 2)" in log, log[-3000:]
     again = ns_cluster.run("head", *sweep, timeout=500)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
-    return storage / name, again
+    return storage / name
 
 
 def _finished_trials(experiment: Path) -> dict[int, dict]:
@@ -216,7 +216,7 @@ def test_a_node_lost_during_a_sweep_costs_its_trial_after_the_newest_checkpoint(
     """A trial's driver on a node that is lost once it has checkpointed: Tune books it errored, the sweep
     exits 1, and the same command again resumes it from its checkpoint on the storage (its run directory
     went with the node), on the head, where it completes."""
-    experiment, _ = _sweep_and_lose(
+    experiment = _sweep_and_lose(
         ns_cluster,
         "lost-in-sweep",
         lambda node: any(list((run / "checkpoints").glob("ckpt-*")) for run in _run_dirs(node)),
@@ -230,7 +230,7 @@ def test_a_node_lost_as_soon_as_a_trial_runs_on_it_costs_that_trial_a_rerun(ns_c
     """The node is lost as soon as Tune's trial process is seen on it (within a poll of its start: its run
     has at most begun). Tune books the trial errored, and the same command again runs it on the head,
     from its checkpoint on the storage if it had made one, else from the start."""
-    experiment, _ = _sweep_and_lose(
+    experiment = _sweep_and_lose(
         ns_cluster,
         "lost-at-start",
         lambda node: _on_node(node, "ImplicitFunc"),
