@@ -176,3 +176,12 @@ def test_a_callback_pickled_by_an_older_version_is_rebuilt_with_this_versions_fi
 
     again = pickle.loads(pickle.dumps(callback))  # this version's own pickle: the arguments, no session state
     assert (again.directory, again.stored, again.ran, again.ended, again.trials) == (tmp_path, "", set(), set(), [])
+
+
+def test_the_index_is_written_where_no_trial_made_the_experiment_directory(tmp_path):
+    """With log.storage, a sweep whose trials all ran on other nodes has no experiment directory on the
+    driver's node until the index is written there."""
+    from sami_ray.runtime.index import write_index
+
+    index = write_index(tmp_path / "sweeps" / "smoke", [{"trial_id": "a", "status": "TERMINATED"}])
+    assert pd.read_parquet(index)["trial_id"].tolist() == ["a"]

@@ -88,6 +88,8 @@ def trial_row(
 def write_index(directory: Path, rows: list[dict]) -> Path:
     frame = pd.DataFrame(rows)
     target = Path(directory) / INDEX_FILE
+    # with log.storage no trial may have run on this node, so nothing created the experiment here yet
+    target.parent.mkdir(parents=True, exist_ok=True)
     tmp = target.with_name(f".{INDEX_FILE}.tmp")
     frame.to_parquet(tmp, index=False)
     tmp.replace(target)
