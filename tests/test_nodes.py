@@ -164,12 +164,12 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     node = ns_cluster.add_worker(cpus=2)
     # long enough that the new node's workers start before the head's have run every episode: with 40,
     # an idle fast box finished the evaluation on the head while they were still starting
-    episodes = 160
+    per_task = 160
     run_dir = _train_and_lose(
         ns_cluster,
         node,
         "lost-in-eval",
-        {"algo.total_env_steps": 1200, "eval.episodes": episodes, "eval.width": 4},
+        {"algo.total_env_steps": 1200, "eval.episodes": per_task, "eval.width": 4},
         lambda run: _on_node(node, "EvalWorker"),
         "an evaluation worker on the new node",
     )
@@ -178,7 +178,7 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     (episodes,) = (run_dir / "eval").glob("*/episodes.parquet")
     rows = pd.read_parquet(episodes)
     tasks = rows.groupby("split")["task_id"].nunique().sum()
-    assert len(rows) == tasks * episodes and not rows.duplicated(["split", "task_id", "episode"]).any()
+    assert len(rows) == tasks * per_task and not rows.duplicated(["split", "task_id", "episode"]).any()
 
 
 def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> Path:
