@@ -73,3 +73,16 @@ def test_what_no_worker_is_left_to_run_is_missing_not_an_actor_error(setup):
             1,
         )
     assert results == [] and len(spawned) == 1
+
+
+def test_workers_that_ask_for_no_cpus_follow_the_live_nodes_cpus():
+    from sami_ray.runtime.evaluation import spread_over
+
+    def node(name, cpus, alive=True):
+        return {"NodeID": name, "Alive": alive, "Resources": {"CPU": cpus} if cpus else {}}
+
+    # a dead node and a head that keeps no CPUs take none; a node with 1.5 CPUs takes two turns
+    nodes = [node("head", 0), node("lost", 4, alive=False), node("a", 2), node("b", 1.5), node("c", 1)]
+    assert spread_over(nodes, 6) == ["a", "b", "c", "a", "b", "a"]
+    assert spread_over(nodes, 2) == ["a", "b"]
+    assert spread_over([node("head", 0), node("lost", 2, alive=False)], 3) == []

@@ -100,8 +100,9 @@ def _on_node(node, title: str) -> bool:
 
 
 def _run_and_lose(ns_cluster, node, command: list[str], name: str, ready, what: str) -> tuple[int, str]:
-    """``command`` on the head, its output in ``<name>.out``; ``node`` is lost once ``ready()`` holds.
-    Returns the command's exit code and output."""
+    """``command`` on the head, its output in ``<name>.out``; ``node`` is lost once ``ready()`` holds
+    (and if it never does, lost all the same, so that the next test does not find it). Returns the
+    command's exit code and output."""
     from helpers import wait_for
 
     log = ns_cluster.base / f"{name}.out"
@@ -112,6 +113,7 @@ def _run_and_lose(ns_cluster, node, command: list[str], name: str, ready, what: 
         node.lose()
         proc.wait(timeout=500)
     finally:
+        node.lose()
         if proc.poll() is None:
             proc.kill()
     return proc.returncode, log.read_text()
@@ -162,8 +164,8 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     """After the node lost above: a new machine joins, and is lost while evaluation workers run on it.
     Its episodes run again elsewhere, with the same seeds: the run completes with every episode."""
     node = ns_cluster.add_worker(cpus=2)
-    # long enough that the new node's workers start before the head's have run every episode: with 40,
-    # an idle fast box finished the evaluation on the head while they were still starting
+    # the evaluation's workers ask for no CPUs and are spread by the nodes' CPUs: two on the new node.
+    # Enough episodes that they run for seconds, well beyond a poll, on an idle fast box too
     per_task = 160
     run_dir = _train_and_lose(
         ns_cluster,

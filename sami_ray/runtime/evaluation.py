@@ -4,7 +4,9 @@ The per-episode maths is :mod:`sami_ray.eval.evaluate` and the protocol (jobs, f
 :mod:`sami_ray.eval.protocol`; this module only fans the episodes of every (split, task, episode) out
 to ``workers`` actors in chunks of up to ``eval.width`` episodes (each actor runs a chunk in lockstep)
 and keeps each actor two chunks ahead. Each episode has its own seed and is computed alike at any
-width, so the results do not depend on the number of workers.
+width, so the results do not depend on the number of workers. Workers that ask for no CPUs (the final
+evaluation, beside the idle training actors that keep theirs) are spread over the live nodes by their
+CPUs, as many on a node as it has CPUs.
 
 A worker that is lost (its node died, or its process) costs only time: its chunks go back to the queue
 and run on the other workers or on a replacement placed on the driver's own node (a node that is
@@ -16,6 +18,7 @@ are missing.
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Iterator
 
 import ray
@@ -53,6 +56,16 @@ class EvalWorker:
         return self.runner.run(jobs)
 
 
+def spread_over(nodes: list[dict], n: int) -> list[str]:
+    """Node ids for ``n`` evaluation workers that ask for no CPUs: the live nodes with CPUs take them in
+    turn, a node taking as many turns as it has CPUs. Ray places an actor that asks for nothing wherever
+    its scheduler prefers, often all of them on the driver's node; this follows the cluster's CPUs.
+    ``nodes``: as ``ray.nodes()`` gives them. Empty where no live node has a CPU."""
+    cpus = {node["NodeID"]: math.ceil(node["Resources"].get("CPU", 0)) for node in nodes if node.get("Alive")}
+    turns = [node for turn in range(max(cpus.values(), default=0)) for node, c in cpus.items() if c > turn]
+    return [turns[i % len(turns)] for i in range(n)] if turns else []
+
+
 def default_workers() -> int:
     """One evaluation worker per CPU of the cluster."""
     return max(1, int(ray.cluster_resources().get("CPU", 1)))
@@ -72,7 +85,13 @@ def run_parallel(
     """Every job, on ``workers`` actors; results sorted by (split, task, episode)."""
     n = max(1, min(workers, len(jobs)))
     weights_ref = ray.put(weights)
-    actors = [EvalWorker.options(num_cpus=cpus_per_worker).remote(cfg, env, task_sets, weights_ref) for _ in range(n)]
+    # workers that ask for CPUs go where Ray finds them free; those that ask for none, spread by hand
+    placed = spread_over(ray.nodes(), n) if cpus_per_worker == 0 else []
+    strategies = [NodeAffinitySchedulingStrategy(node, soft=True) for node in placed] or ["DEFAULT"] * n
+    actors = [
+        EvalWorker.options(num_cpus=cpus_per_worker, scheduling_strategy=where).remote(cfg, env, task_sets, weights_ref)
+        for where in strategies
+    ]
     here = NodeAffinitySchedulingStrategy(ray.get_runtime_context().get_node_id(), soft=True)
 
     def spawn() -> ray.actor.ActorHandle:  # a replacement, on this (live) node where it has room
