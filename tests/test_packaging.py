@@ -107,7 +107,7 @@ def test_ci_installs_what_the_readme_test_command_installs():
     (command,) = [
         line
         for line in (ROOT / "README.md").read_text().splitlines()
-        if line.endswith("&& python -m pytest -q --durations=15")
+        if line.endswith("&& python -m pytest -q --durations=40")
     ]
     installs = re.findall(r"pip install (.+?) &&", command)
     assert installs == ["-r requirements/lock-dev.txt", '-e ".[dev]"'], command
