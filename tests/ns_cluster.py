@@ -166,6 +166,27 @@ class NamespaceCluster:
         )
         assert done.returncode == 0, f"{count} nodes did not join: {done.stderr[-2000:]}"
 
+    def watch_placement(self, node: Node) -> subprocess.Popen:
+        """A driver on the head, connected once this returns, that exits 0 as soon as a placement group
+        has a bundle reserved on ``node``: where Tune creates a trial, its resources are reserved so, and
+        the trial's process is started in them next."""
+        from helpers import wait_for
+
+        probe = (
+            "import ray, sys, time; from ray.util.placement_group import placement_group_table; "
+            "ray.init(address=sys.argv[1], log_to_driver=False); "
+            "node = next(n['NodeID'] for n in ray.nodes() if n['Alive'] and n['NodeManagerAddress'] == sys.argv[2]); "
+            "print('watching', flush=True); "
+            "placed = lambda: any(g['state'] == 'CREATED' and node in g['bundles_to_node_id'].values() "
+            "for g in placement_group_table().values()); "
+            "[time.sleep(0.05) for _ in iter(placed, True)]"
+        )
+        log = self.base / f"watch-{node.name}.out"
+        with log.open("w") as out:
+            proc = self.popen("head", sys.executable, "-c", probe, self.gcs, node.ip, stdout=out, stderr=out)
+        wait_for(lambda: "watching" in log.read_text(), 120, proc, "the placement watcher", seen=log.read_text)
+        return proc
+
     def _network(self, workers: int) -> None:
         head = f"{self.tag}head"
         _ip("netns", "add", head)

@@ -183,22 +183,24 @@ def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
     assert len(rows) == tasks * per_task and not rows.duplicated(["split", "task_id", "episode"]).any()
 
 
-def _sweep_and_lose(ns_cluster, name: str, ready, what: str) -> Path:
+def _sweep_and_lose(ns_cluster, name: str, watch, what: str) -> tuple[Path, int]:
     """The smoke sweep (longer trials, one per node: the head and a node that joins for it; the nodes
     before it were lost by the tests above, in this module's order) on the head, onto a `log.storage`
-    every node sees, run directories on each node's own /tmp; the new node is lost once ``ready(node)``.
-    The sweep must exit 1 (Tune books the lost node's trial errored), and the same command again, which
-    needs no lost node, exit 0; returns the experiment on the storage."""
+    every node sees, run directories on each node's own /tmp; ``watch(node)``, called before the sweep
+    starts, gives the test after which the new node is lost. Tune books the lost node's trial errored
+    (the sweep exits 1) unless Ray moved it before it had started; the same command again, which needs
+    no lost node, exits 0. Returns the experiment on the storage and the first command's exit code."""
     node = ns_cluster.add_worker(cpus=2)
     storage = ns_cluster.base / "storage"
     sweep = ["sami-ray", "sweep", "--config", "configs/quickstart.yaml", "--name", name, "--address", ns_cluster.gcs]
     sweep += ["--grid", _grid(ns_cluster, **{"algo.total_env_steps": 3000, "log.checkpoint_every": 400})]
     sweep += ["--set", "log.root=/tmp/sweeps", "--set", f"log.storage=file://{storage}"]
-    returncode, log = _run_and_lose(ns_cluster, node, sweep, name, lambda: ready(node), what)
-    assert returncode == 1 and "1 finished, 1 errored (of 2)" in log, log[-3000:]
+    returncode, log = _run_and_lose(ns_cluster, node, sweep, name, watch(node), what)
+    ending = {0: "2 finished, 0 errored (of 2)", 1: "1 finished, 1 errored (of 2)"}
+    assert ending.get(returncode, "no such ending") in log, log[-3000:]
     again = ns_cluster.run("head", *sweep, timeout=500)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
-    return storage / name
+    return storage / name, returncode
 
 
 def _finished_trials(experiment: Path) -> dict[int, dict]:
@@ -221,25 +223,31 @@ def test_a_node_lost_during_a_sweep_costs_its_trial_after_the_newest_checkpoint(
     """A trial's driver on a node that is lost once it has checkpointed: Tune books it errored, the sweep
     exits 1, and the same command again resumes it from its checkpoint on the storage (its run directory
     went with the node), on the head, where it completes."""
-    experiment = _sweep_and_lose(
+    experiment, returncode = _sweep_and_lose(
         ns_cluster,
         "lost-in-sweep",
-        lambda node: any(list((run / "checkpoints").glob("ckpt-*")) for run in _run_dirs(node)),
+        lambda node: lambda: any(list((run / "checkpoints").glob("ckpt-*")) for run in _run_dirs(node)),
         "a checkpoint of the trial on the new node",
     )
     summaries = _finished_trials(experiment)
-    assert sum(bool(s["learner"]["restored_from"]) for s in summaries.values()) == 1, summaries
+    assert returncode == 1 and sum(bool(s["learner"]["restored_from"]) for s in summaries.values()) == 1, summaries
 
 
-def test_a_node_lost_as_soon_as_a_trial_runs_on_it_costs_that_trial_a_rerun(ns_cluster):
-    """The node is lost as soon as Tune's trial process is seen on it (within a poll of its start: its run
-    has at most begun). Tune books the trial errored, and the same command again runs it on the head,
-    from its checkpoint on the storage if it had made one, else from the start."""
-    experiment = _sweep_and_lose(
-        ns_cluster,
-        "lost-at-start",
-        lambda node: _on_node(node, "ImplicitFunc"),
-        "Tune's trial process on the new node",
-    )
+def test_a_node_lost_while_tune_creates_a_trial_on_it_costs_that_trial_a_rerun(ns_cluster):
+    """The node is lost as soon as Tune has reserved a trial's resources on it (its placement group's
+    bundles), when the trial's process is about to start there. Either Ray moves the reservation to a live
+    node before the process started, and the trial runs there, or Tune books it errored and the same
+    command again runs it on the head, from its checkpoint on the storage if it had made one."""
+    watchers = []
+
+    def watch(node):
+        watchers.append(ns_cluster.watch_placement(node))
+        return lambda: watchers[-1].poll() == 0
+
+    try:
+        experiment, _ = _sweep_and_lose(ns_cluster, "lost-in-creation", watch, "a trial's bundles on the new node")
+    finally:
+        for watcher in watchers:
+            watcher.kill()
     summaries = _finished_trials(experiment)
     assert sum(bool(s["learner"]["restored_from"]) for s in summaries.values()) <= 1, summaries
