@@ -6,7 +6,7 @@ to ``workers`` actors in chunks of up to ``eval.width`` episodes (each actor run
 and keeps each actor two chunks ahead. Each episode has its own seed and is computed alike at any
 width, so the results do not depend on the number of workers. Workers that ask for no CPUs (the final
 evaluation, beside the idle training actors that keep theirs) are spread over the live nodes by their
-CPUs, as many on a node as it has CPUs.
+CPUs, as many on a node as it has CPUs; in a Tune trial they stay in the trial's placement group.
 
 A worker that is lost (its node died, or its process) costs only time: its chunks go back to the queue
 and run on the other workers or on a replacement placed on the driver's own node (a node that is
@@ -23,6 +23,7 @@ from collections.abc import Callable, Iterator
 
 import ray
 from ray.exceptions import ActorUnavailableError, ObjectLostError, RayActorError, WorkerCrashedError
+from ray.util.placement_group import get_current_placement_group
 from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 from tqdm import tqdm
 
@@ -85,9 +86,12 @@ def run_parallel(
     """Every job, on ``workers`` actors; results sorted by (split, task, episode)."""
     n = max(1, min(workers, len(jobs)))
     weights_ref = ray.put(weights)
-    # workers that ask for CPUs go where Ray finds them free; those that ask for none, spread by hand
-    placed = spread_over(ray.nodes(), n) if cpus_per_worker == 0 else []
-    strategies = [NodeAffinitySchedulingStrategy(node, soft=True) for node in placed] or ["DEFAULT"] * n
+    # Workers that ask for CPUs go where Ray finds them free, and a Tune trial's stay in its placement
+    # group, which captures them where no strategy is given; those that ask for none, outside a trial,
+    # are spread by hand.
+    by_hand = cpus_per_worker == 0 and get_current_placement_group() is None
+    placed = spread_over(ray.nodes(), n) if by_hand else []
+    strategies = [NodeAffinitySchedulingStrategy(node, soft=True) for node in placed] or [None] * n
     actors = [
         EvalWorker.options(num_cpus=cpus_per_worker, scheduling_strategy=where).remote(cfg, env, task_sets, weights_ref)
         for where in strategies
