@@ -1,12 +1,13 @@
 """tools/bench/throughput_report.py's merge: a re-measured row replaces its old one, and rows of another
 machine never stay beside new ones (no ratio may be formed across machines); tools/bench/bench_throughput.py
-refuses at start a peer that is not installed."""
+refuses at start a peer that is not installed; a row with the policy lag bounded says what the bound costs
+against the unbounded row beside it."""
 
 import importlib.util
 
 import pytest
 
-from tools.bench.throughput_report import merge
+from tools.bench.throughput_report import add_ratios, bound_lines, merge
 
 HERE = {"cores": 2, "cpu": "AMD EPYC", "gpu": None}
 THERE = {"cores": 2, "cpu": "Intel(R) Xeon(R) Processor @ 2.00GHz", "gpu": None}
@@ -58,3 +59,16 @@ def test_the_benchmark_refuses_a_peer_that_is_not_installed(monkeypatch, capsys)
         "bare-env",
         "rollout-worker",
     ]
+
+
+def test_a_bounded_row_is_set_against_the_unbounded_one_of_its_schedule():
+    bounded = {**_row("sami-ray-sac-bounded", 60.0, HERE), "max_policy_lag": 16}
+    bounded["policy_lag"] = {"mean": 7.5, "max": 16, "steps": 2000}
+    rows = [_row("sami-ray-sac", 80.0, HERE), _row("sami-ray-sac", 40.0, HERE, "reference"), bounded]
+    add_ratios(rows)
+    assert bounded["ratio_vs_unbounded"] == 0.75 and "ratio_vs_unbounded" not in rows[0]
+    assert bound_lines(rows)[-1] == (
+        "- sami-ray-sac-bounded, utd1 (runtime.max_policy_lag 16): 0.75 of the unbounded env steps/s; "
+        "policy lag per env step mean 7.5, max 16 updates"
+    )
+    assert bound_lines(rows[:2]) == []

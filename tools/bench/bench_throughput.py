@@ -10,6 +10,9 @@ Measures, on the same machine and in the same process tree:
   learner-actor   the learner actor pulling batches from the replay actor (prefetch) in a real Ray run
   sami-ray-<m>    the whole system (driver, workers, replay, learner) for method m and a schedule,
                   steady state after learning starts
+  sami-ray-sac-bounded
+                  sami-ray-sac at utd1 with runtime.max_policy_lag = --lag-bound (default 16), measured
+                  between the two unbounded runs: what bounding the acting policy's lag costs
   sb3-sac         stable-baselines3 SAC, same networks, batch and schedule (tools/bench/bench_peers.py)
   rllib-sac       RLlib SAC, same networks, batch and schedule (tools/bench/bench_peers.py)
 
@@ -332,8 +335,15 @@ def bench_learner_pair(method: str, updates: int, threads: int, data_steps: int,
 
 # ---- the whole system ---------------------------------------------------------------------------
 def bench_system(
-    method: str, schedule: str, measured_steps: int, learning_starts: int, learner_threads: int, precision: str = "fp32"
+    method: str,
+    schedule: str,
+    measured_steps: int,
+    learning_starts: int,
+    learner_threads: int,
+    precision: str = "fp32",
+    max_policy_lag: int = 0,
 ) -> dict:
+    """A row ``sami-ray-<method>``, or ``sami-ray-<method>-bounded`` with ``runtime.max_policy_lag``."""
     from sami_ray.runtime.driver import run
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -344,6 +354,7 @@ def bench_system(
                 f"algo.learning_starts={learning_starts}",
                 f"algo.total_env_steps={learning_starts + measured_steps}",
                 f"runtime.learner_threads={learner_threads}",
+                f"runtime.max_policy_lag={max_policy_lag}",
                 f"log.root={tmp}",
                 "log.name=bench",
                 "env.eval_splits=[]",
@@ -353,7 +364,7 @@ def bench_system(
         summary = run(cfg, eval_episodes=0)
     steady = summary["steady"]
     return row(
-        f"sami-ray-{method}",
+        f"sami-ray-{method}" + ("-bounded" if max_policy_lag else ""),
         schedule,
         steady["env_steps_per_s"],
         steady["updates_per_s"],
@@ -362,6 +373,8 @@ def bench_system(
         seconds=round(steady["seconds"], 1),
         learner_threads=learner_threads,
         precision=precision,
+        max_policy_lag=max_policy_lag or None,
+        policy_lag={k: round(v, 1) if isinstance(v, float) else v for k, v in summary["policy_lag"].items()},
         notes="driver + 1 rollout worker (4 envs) + replay + learner actors, after learning starts",
     )
 
@@ -414,6 +427,7 @@ class Bench:
     precisions: list[str]
     out: Path
     cpu_preset_methods: list[str] = field(default_factory=lambda: ["tesac", "satesac", "pearl", "rnn_sac"])
+    lag_bound: int = 16
     rows: list[dict] = field(default_factory=list)
 
     def wants(self, *systems: str) -> bool:
@@ -503,28 +517,29 @@ def phase_learner_actor(b: Bench) -> None:
 
 
 def phase_sac_against_peers(b: Bench) -> None:
-    """sami-ray-sac and sb3-sac in the order sb3, ours, ours, sb3 (ABBA), then rllib-sac."""
+    """sami-ray-sac and sb3-sac in the order sb3, ours, ours, sb3 (ABBA); at utd1 with ``--lag-bound``,
+    sb3, ours, bounded, bounded, ours, sb3; then rllib-sac."""
     if "sac" not in b.methods:
         return
     for schedule in ("utd1", "reference"):
-        steps, ours, sb3 = b.system_steps(schedule), [], []
+        steps, bound = b.system_steps(schedule), b.lag_bound if schedule == "utd1" else 0
         measure = {
-            "sb3-sac": (
-                sb3,
-                lambda schedule=schedule, steps=steps: guarded(
-                    bench_peer, "sb3-sac", schedule, steps, STARTS, b.threads
-                ),
+            "sb3-sac": lambda schedule=schedule, steps=steps: guarded(
+                bench_peer, "sb3-sac", schedule, steps, STARTS, b.threads
             ),
-            "sami-ray": (
-                ours,
-                lambda schedule=schedule, steps=steps: guarded(bench_system, "sac", schedule, steps, STARTS, b.threads),
+            "sami-ray": lambda schedule=schedule, steps=steps: guarded(
+                bench_system, "sac", schedule, steps, STARTS, b.threads
+            ),
+            "bounded": lambda schedule=schedule, steps=steps, bound=bound: guarded(
+                bench_system, "sac", schedule, steps, STARTS, b.threads, max_policy_lag=bound
             ),
         }
-        for system in ("sb3-sac", "sami-ray", "sami-ray", "sb3-sac"):
-            if b.wants(system):
-                rows, measured = measure[system]
-                rows += measured()
-        b.rows += [mean_rows(x) for x in (ours, sb3) if x]
+        middle = ("sami-ray", "bounded", "bounded", "sami-ray") if bound else ("sami-ray", "sami-ray")
+        rows: dict[str, list] = {system: [] for system in measure}
+        for system in ("sb3-sac", *middle, "sb3-sac"):
+            if b.wants("sami-ray" if system == "bounded" else system):
+                rows[system] += measure[system]()
+        b.rows += [mean_rows(x) for x in rows.values() if x]
         if b.wants("rllib-sac"):
             steps = (100 if b.quick else 200) if schedule == "utd1" else (512 if b.quick else 1024)
             b.rows += guarded(bench_peer, "rllib-sac", schedule, steps, STARTS, b.threads)
@@ -605,6 +620,13 @@ def parse_args(argv: list[str] | None = None) -> Bench:
         default="fp32,bf16",
         help="learner precisions measured at the manipulation batch (runtime.learner_precision)",
     )
+    p.add_argument(
+        "--lag-bound",
+        type=int,
+        default=16,
+        help="runtime.max_policy_lag of the sami-ray-sac-bounded row at utd1, measured beside the unbounded "
+        "one (0: no such row)",
+    )
     p.add_argument("--out", type=Path, default=ROOT / "results/bench/throughput.json")
     a = p.parse_args(argv)
     systems = a.systems.split(",")
@@ -621,6 +643,7 @@ def parse_args(argv: list[str] | None = None) -> Bench:
         a.manipulation_precisions.split(","),
         a.out,
         a.cpu_preset_methods.split(","),
+        a.lag_bound,
     )
 
 

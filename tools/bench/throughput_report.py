@@ -105,6 +105,10 @@ def add_ratios(rows: list[dict]) -> None:
                 p = _find(rows, (peer, r["schedule"]), "env_steps_per_s")
                 if p and p["env_steps_per_s"]:
                     r[f"ratio_vs_{peer.replace('-', '_')}"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
+        if r["system"].endswith("-bounded"):  # what runtime.max_policy_lag costs, beside the unbounded row
+            p = _find(rows, (r["system"].removesuffix("-bounded"), r["schedule"]), "env_steps_per_s")
+            if p and p["env_steps_per_s"]:
+                r["ratio_vs_unbounded"] = round(r["env_steps_per_s"] / p["env_steps_per_s"], 3)
         if r["system"] == "learner-actor":
             p = _find(
                 rows, ("bare-update", r["schedule"], r.get("method", ""), "", _threads(r)), precision=_precision(r)
@@ -158,6 +162,20 @@ def target_table(rows: list[dict]) -> list[str]:
                 2.0,
             )
     return lines
+
+
+def bound_lines(rows: list[dict]) -> list[str]:
+    """The cost of ``runtime.max_policy_lag``: each bounded row against the unbounded one beside it."""
+    lines = []
+    for r in rows:
+        if "ratio_vs_unbounded" in r:
+            lag = r.get("policy_lag") or {}
+            lines.append(
+                f"- {r['system']}, {r['schedule']} (runtime.max_policy_lag {r['max_policy_lag']}): "
+                f"{r['ratio_vs_unbounded']:.2f} of the unbounded env steps/s; policy lag per env step "
+                f"mean {lag.get('mean', 'n/a')}, max {lag.get('max', 'n/a')} updates"
+            )
+    return ["", "## What bounding the policy lag costs", "", *lines] if lines else []
 
 
 INTRO = (
@@ -225,6 +243,7 @@ def write(rows: list[dict], out: Path) -> None:
     lines = (
         [f"# Throughput ({machine_line(m)}, torch {m['torch']})", "", INTRO, "", "## Ratios against the targets", ""]
         + target_table(merged)
+        + bound_lines(merged)
         + ["", "## Rows", ""]
         + table
         + ["", "Notes per row are in `throughput.json`."]
