@@ -516,6 +516,14 @@ def phase_learner_actor(b: Bench) -> None:
     write(b.rows, b.out)
 
 
+def _sac_rows(system: str, schedule: str, steps: int, bound: int, threads: int) -> list[dict]:
+    """One measurement of sb3-sac, sami-ray-sac or (``system`` "bounded") sami-ray-sac-bounded."""
+    if system == "sb3-sac":
+        return guarded(bench_peer, "sb3-sac", schedule, steps, STARTS, threads)
+    lag = bound if system == "bounded" else 0
+    return guarded(bench_system, "sac", schedule, steps, STARTS, threads, max_policy_lag=lag)
+
+
 def phase_sac_against_peers(b: Bench) -> None:
     """sami-ray-sac and sb3-sac in the order sb3, ours, ours, sb3 (ABBA); at utd1 with ``--lag-bound``,
     sb3, ours, bounded, bounded, ours, sb3; then rllib-sac."""
@@ -523,22 +531,11 @@ def phase_sac_against_peers(b: Bench) -> None:
         return
     for schedule in ("utd1", "reference"):
         steps, bound = b.system_steps(schedule), b.lag_bound if schedule == "utd1" else 0
-        measure = {
-            "sb3-sac": lambda schedule=schedule, steps=steps: guarded(
-                bench_peer, "sb3-sac", schedule, steps, STARTS, b.threads
-            ),
-            "sami-ray": lambda schedule=schedule, steps=steps: guarded(
-                bench_system, "sac", schedule, steps, STARTS, b.threads
-            ),
-            "bounded": lambda schedule=schedule, steps=steps, bound=bound: guarded(
-                bench_system, "sac", schedule, steps, STARTS, b.threads, max_policy_lag=bound
-            ),
-        }
         middle = ("sami-ray", "bounded", "bounded", "sami-ray") if bound else ("sami-ray", "sami-ray")
-        rows: dict[str, list] = {system: [] for system in measure}
+        rows: dict[str, list] = {"sb3-sac": [], "sami-ray": [], "bounded": []}
         for system in ("sb3-sac", *middle, "sb3-sac"):
             if b.wants("sami-ray" if system == "bounded" else system):
-                rows[system] += measure[system]()
+                rows[system] += _sac_rows(system, schedule, steps, bound, b.threads)
         b.rows += [mean_rows(x) for x in rows.values() if x]
         if b.wants("rllib-sac"):
             steps = (100 if b.quick else 200) if schedule == "utd1" else (512 if b.quick else 1024)
