@@ -60,7 +60,7 @@ class EvalWorker:
 def spread_over(nodes: list[dict], n: int) -> list[str]:
     """Node ids for ``n`` evaluation workers that ask for no CPUs: the live nodes with CPUs take them in
     turn, a node taking as many turns as it has CPUs. Ray places an actor that asks for nothing wherever
-    its scheduler prefers, often all of them on the driver's node; this follows the cluster's CPUs.
+    its scheduler prefers, and can put all of them on the driver's node; this follows the cluster's CPUs.
     ``nodes``: as ``ray.nodes()`` gives them. Empty where no live node has a CPU."""
     cpus = {node["NodeID"]: math.ceil(node["Resources"].get("CPU", 0)) for node in nodes if node.get("Alive")}
     turns = [node for turn in range(max(cpus.values(), default=0)) for node, c in cpus.items() if c > turn]
