@@ -170,21 +170,40 @@ class NamespaceCluster:
         """A driver on the head, connected once this returns, that exits 0 as soon as a placement group
         has a bundle reserved on ``node``: where Tune creates a trial, its resources are reserved so, and
         the trial's process is started in them next."""
+        return self._watch(
+            node,
+            "from ray.util.placement_group import placement_group_table; "
+            "placed = lambda: any(g['state'] == 'CREATED' and node in g['bundles_to_node_id'].values() "
+            "for g in placement_group_table().values())",
+        )
+
+    def watch_actor(self, node: Node, class_name: str) -> subprocess.Popen:
+        """A driver on the head, connected once this returns, that exits 0 as soon as an actor of
+        ``class_name`` is placed on ``node``: from when its worker process is leased there (before its
+        ``__init__`` runs) to its end. A poll of the node's processes can miss an actor that lives a
+        second; the GCS holds its node from the lease on."""
+        return self._watch(
+            node,
+            "placed = lambda: any(a['ActorClassName'] == sys.argv[3] and a['Address']['NodeID'] == node "
+            "and a['State'] in ('PENDING_CREATION', 'ALIVE') for a in ray._private.state.actors().values())",
+            class_name,
+        )
+
+    def _watch(self, node: Node, placed: str, *args: str) -> subprocess.Popen:
+        """A driver on the head that exits 0 once ``placed()`` (Python defining it from ``node``, the
+        node's id, and ``sys.argv[3:]``, ``args``) holds; returned once connected."""
         from helpers import wait_for
 
         probe = (
-            "import ray, sys, time; from ray.util.placement_group import placement_group_table; "
-            "ray.init(address=sys.argv[1], log_to_driver=False); "
+            "import ray, sys, time; ray.init(address=sys.argv[1], log_to_driver=False); "
             "node = next(n['NodeID'] for n in ray.nodes() if n['Alive'] and n['NodeManagerAddress'] == sys.argv[2]); "
-            "print('watching', flush=True); "
-            "placed = lambda: any(g['state'] == 'CREATED' and node in g['bundles_to_node_id'].values() "
-            "for g in placement_group_table().values()); "
+            f"{placed}; print('watching', flush=True); "
             "[time.sleep(0.05) for _ in iter(placed, True)]"
         )
         log = self.base / f"watch-{node.name}.out"
         with log.open("w") as out:
-            proc = self.popen("head", sys.executable, "-c", probe, self.gcs, node.ip, stdout=out, stderr=out)
-        wait_for(lambda: "watching" in log.read_text(), 120, proc, "the placement watcher", seen=log.read_text)
+            proc = self.popen("head", sys.executable, "-c", probe, self.gcs, node.ip, *args, stdout=out, stderr=out)
+        wait_for(lambda: "watching" in log.read_text(), 120, proc, "the watcher", seen=log.read_text)
         return proc
 
     def _network(self, workers: int) -> None:

@@ -161,20 +161,26 @@ def test_a_node_lost_during_training_costs_its_worker_and_nothing_acknowledged(n
 
 
 def test_a_node_lost_during_the_final_evaluation_costs_time_only(ns_cluster):
-    """After the node lost above: a new machine joins, and is lost while evaluation workers run on it.
-    Its episodes run again elsewhere, with the same seeds: the run completes with every episode."""
+    """After the node lost above: a new machine joins, and is lost as soon as an evaluation worker is
+    placed on it. Its episodes run again elsewhere, with the same seeds: the run completes with every
+    episode."""
     node = ns_cluster.add_worker(cpus=2)
     # the evaluation's workers ask for no CPUs and are spread by the nodes' CPUs: two on the new node.
-    # Enough episodes that they run for seconds, well beyond a poll, on an idle fast box too
+    # The GCS says where one is placed before it starts: a fast box's evaluation may end within seconds
+    watcher = ns_cluster.watch_actor(node, "EvalWorker")
     per_task = 160
-    run_dir = _train_and_lose(
-        ns_cluster,
-        node,
-        "lost-in-eval",
-        {"algo.total_env_steps": 1200, "eval.episodes": per_task, "eval.width": 4},
-        lambda run: _on_node(node, "EvalWorker"),
-        "an evaluation worker on the new node",
-    )
+    try:
+        run_dir = _train_and_lose(
+            ns_cluster,
+            node,
+            "lost-in-eval",
+            {"algo.total_env_steps": 1200, "eval.episodes": per_task, "eval.width": 4},
+            lambda run: watcher.poll() == 0,
+            "an evaluation worker placed on the new node",
+        )
+    finally:
+        watcher.kill()
+    assert "evaluation worker lost" in (run_dir / "train.log").read_text()  # lost while it ran
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["status"] == "completed" and "eval_missing" not in summary, summary.get("eval_missing")
     (episodes,) = (run_dir / "eval").glob("*/episodes.parquet")
