@@ -345,6 +345,9 @@ def test_the_large_budget_runs_the_papers_steps_and_keeps_five_checkpoints_to_ev
         "800,000 env steps"
     )
     args = publish.report_args(rep, [], 10)
+    note = args[args.index("--note") + 1]
+    assert "`configs/reproduction/generalisation-large.yaml`" in note  # the report names the sweep file it ran
+    assert (claims.ROOT / "configs/reproduction/generalisation-large.yaml").is_file()
     at = args.index("--paper-gap")
     assert args[at : at + 4] == ["--paper-gap", "moderate=1392", "--paper-gap", "extreme=817"]
 
