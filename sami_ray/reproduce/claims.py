@@ -95,14 +95,19 @@ CLAIMS = {
 }
 
 
+def source_sweep(claim: str, budget: str) -> Path:
+    """The committed sweep file of ``claim`` at ``budget`` (smoke derives its own from the small one)."""
+    return SWEEPS / f"{claim}-{'small' if budget == 'smoke' else budget}.yaml"
+
+
 def budgets_of(claim: str) -> list[str]:
     """The budgets ``claim`` has a sweep file for (smoke runs the small one)."""
-    return [b for b in BUDGETS if (SWEEPS / f"{claim}-{'small' if b == 'smoke' else b}.yaml").is_file()]
+    return [b for b in BUDGETS if source_sweep(claim, b).is_file()]
 
 
 def sweep_file(claim: str, budget: str, out: Path) -> Path:
     """The sweep file this budget runs, copied to ``out/configs/`` (the smoke budget's is derived)."""
-    data = yaml.safe_load((SWEEPS / f"{claim}-{'small' if budget == 'smoke' else budget}.yaml").read_text())
+    data = yaml.safe_load(source_sweep(claim, budget).read_text())
     if budget == "smoke":
         data["grid"]["algo.seed"] = [100]
         data["set"] = {**data.get("set", {}), **SMOKE_SET}

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from sami_ray.reproduce.children import cli, run_child
-from sami_ray.reproduce.claims import BOOTSTRAP, CLAIMS, ROOT, SWEEPS, TREND_STEPS
+from sami_ray.reproduce.claims import BOOTSTRAP, CLAIMS, ROOT, TREND_STEPS, source_sweep
 from sami_ray.reproduce.sitting import Reproduction
 from sami_ray.reproduce.verdicts import VERDICTS, rule_text, skill_rates, too_few_seeds, verdict_skills
 
@@ -44,7 +44,7 @@ def report_args(rep: Reproduction, runs: list[Path], total: int) -> list[str]:
     claim = CLAIMS[rep.claim]
     note = (
         f"**Claim.** {claim.statement}\n\n**Paper.** {claim.paper}\n\n**Budget.** `{rep.budget}`: "
-        f"`{(SWEEPS / rep.name).relative_to(ROOT)}.yaml` ({len(runs)} of {total} runs finished and evaluated, "
+        f"`{source_sweep(rep.claim, rep.budget).relative_to(ROOT)}` ({len(runs)} of {total} runs finished and evaluated, "
         f"{episodes_text(rep)})."
     )
     args = ["report", *map(str, runs), "--out", str(rep.out), "--note", note, "--bootstrap", str(BOOTSTRAP[rep.budget])]
