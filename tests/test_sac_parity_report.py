@@ -34,3 +34,10 @@ def test_the_runs_interleave_by_seed_and_the_config_is_valid():
     cfg = load_config(None, sami_overrides(100_000, 3, 16, 10, "runs"))
     assert (cfg.algo.train_every, cfg.algo.gradient_steps, cfg.replay.batch_trajectories) == (1, 1, 256)
     assert cfg.runtime.max_policy_lag == 16 and cfg.replay.capacity_per_task * 1000 >= 100_000
+
+
+def test_a_single_seed_shows_its_score_without_a_spread(tmp_path):
+    rows = _rows("sb3 2.9.2", [4335]) + _rows("sami-ray", [1185], 0)
+    write_markdown(tmp_path / "parity.md", rows, 100_000)
+    text = (tmp_path / "parity.md").read_text()
+    assert "| sami-ray | 1 | 1185 (one seed) |" in text and "nan" not in text

@@ -178,8 +178,9 @@ def write_markdown(path: Path, rows: list[dict], steps: int) -> None:
         p = "" if t["welch_p_vs_sb3"] is None else f"{t['welch_p_vs_sb3']:.3f}"
         low = "" if sb3 is None or t["system"].startswith("sb3") else _target(t, sb3)
         lag = "" if t["max_policy_lag"] is None else str(t["max_policy_lag"])
+        spread = f"{t['mean']:.0f} +- {t['std']:.0f}" if t["seeds"] > 1 else f"{t['mean']:.0f} (one seed)"
         lines.append(
-            f"| {t['system']} | {t['seeds']} | {t['mean']:.0f} +- {t['std']:.0f} | {t['worst']:.0f} | {p} | {low} "
+            f"| {t['system']} | {t['seeds']} | {spread} | {t['worst']:.0f} | {p} | {low} "
             f"| {t['wall_s_mean'] / 60:.1f} | {lag} |"
         )
     lines += ["", "Runs (in the order they ran):", ""]
