@@ -2,7 +2,7 @@
 are the benchmark's, in results/bench/)."""
 
 from sami_ray.config import load_config
-from tools.bench.bench_sac_parity import plan, sami_overrides, summarise, write_markdown
+from tools.bench.bench_sac_parity import plan, run_key, sami_overrides, summarise, write_markdown
 
 
 def _rows(system, scores, bound=None):
@@ -41,3 +41,19 @@ def test_a_single_seed_shows_its_score_without_a_spread(tmp_path):
     write_markdown(tmp_path / "parity.md", rows, 100_000)
     text = (tmp_path / "parity.md").read_text()
     assert "| sami-ray | 1 | 1185 (one seed) |" in text and "nan" not in text
+
+
+def test_sb3_with_whole_episode_replay_is_compared_with_plain_sb3_not_part_of_it(tmp_path):
+    rows = _rows("sb3 2.9.2", [4232, 4472, 4300]) + _rows("sb3 2.9.2 whole-episode replay", [1200, 4400, 1300])
+    table = {t["system"]: t for t in summarise(rows)}
+    assert abs(table["sb3 2.9.2"]["mean"] - 4334.7) < 0.1  # the baseline is plain SB3's three seeds alone
+    assert table["sb3 2.9.2 whole-episode replay"]["welch_p_vs_sb3"] is not None
+    write_markdown(tmp_path / "parity.md", rows, 100_000)
+    assert "| sb3 2.9.2 whole-episode replay | 3 |" in (tmp_path / "parity.md").read_text()
+    assert "missed: a seed below 2167" in (tmp_path / "parity.md").read_text()
+
+
+def test_a_rerun_skips_each_finished_run_by_its_place_in_the_plan():
+    assert plan([0], [16], whole_episodes=True) == [("sb3", 0, None), ("sb3-whole-episodes", 0, None), ("sami", 0, 16)]
+    rows = _rows("sb3 2.9.2", [1]) + _rows("sb3 2.9.2 whole-episode replay", [1]) + _rows("sami-ray lag<=16", [1], 16)
+    assert [run_key(r) for r in rows] == plan([0], [16], whole_episodes=True)

@@ -7,6 +7,10 @@ SB3, then sami-ray at every ``--bounds`` value of ``runtime.max_policy_lag`` (0 
 time, so that the systems share the machine's load alike. The score of a run is its final policy's
 mean return over ``--eval-episodes`` deterministic episodes.
 
+``--sb3-whole-episodes`` adds, per seed, SB3 with a replay that serves a transition only once its
+episode has ended, as sami-ray's replay does (workers send whole trajectories): the same learner with
+sami-ray's data delay, which tells that delay's effect apart from the acting policy's lag.
+
 Every finished run is appended to ``<out>.json`` at once; a second call with the same ``--out`` skips
 the runs found there (a sitting that stops loses only the run in progress). ``<out>.md`` is rewritten
 after each run: per system mean +- std, worst seed, Welch's p against SB3, wall time, lag.
@@ -90,12 +94,14 @@ import json, sys, time
 import gymnasium as gym, torch
 from stable_baselines3 import SAC, __version__
 from stable_baselines3.common.evaluation import evaluate_policy
-steps, seed, episodes = map(int, sys.argv[1:4])
+from tools.bench.sb3_replay import WholeEpisodeReplay
+steps, seed, episodes, whole_episodes = map(int, sys.argv[1:5])
 torch.set_num_threads(1)
 t0 = time.monotonic()
 model = SAC("MlpPolicy", gym.make("{env}"), learning_rate=3e-4, buffer_size=1_000_000, learning_starts={starts},
             batch_size=256, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto",
-            policy_kwargs={{"net_arch": [256, 256]}}, device="cpu", seed=seed, verbose=0)
+            policy_kwargs={{"net_arch": [256, 256]}}, device="cpu", seed=seed, verbose=0,
+            replay_buffer_class=WholeEpisodeReplay if whole_episodes else None)
 model.learn(total_timesteps=steps, progress_bar=False)
 mean, _ = evaluate_policy(model, gym.make("{env}"), n_eval_episodes=episodes, deterministic=True)
 print(json.dumps({{"score": float(mean), "wall_s": time.monotonic() - t0, "updates": int(model._n_updates),
@@ -103,32 +109,42 @@ print(json.dumps({{"score": float(mean), "wall_s": time.monotonic() - t0, "updat
 """
 
 
-def run_sb3(steps: int, seed: int, eval_episodes: int) -> dict:
+WHOLE_EPISODES = " whole-episode replay"  # the suffix of SB3's system name with sami-ray's data delay
+
+
+def is_baseline(system: str) -> bool:
+    """Plain SB3: what every other system is compared with."""
+    return system.startswith("sb3") and not system.endswith(WHOLE_EPISODES)
+
+
+def run_sb3(steps: int, seed: int, eval_episodes: int, whole_episodes: bool = False) -> dict:
     code = SB3_CHILD.format(env=ENV_ID, starts=LEARNING_STARTS)
     done = subprocess.run(
-        [sys.executable, "-c", code, str(steps), str(seed), str(eval_episodes)],
+        [sys.executable, "-c", code, str(steps), str(seed), str(eval_episodes), str(int(whole_episodes))],
         capture_output=True,
+        cwd=ROOT,
         text=True,
         env={**os.environ, "OMP_NUM_THREADS": "1"},
     )
     if done.returncode != 0:
         raise RuntimeError(f"SB3 run (seed {seed}) failed: {done.stderr[-2000:]}")
     row = json.loads(done.stdout.strip().splitlines()[-1])
-    return {"system": f"sb3 {row.pop('version')}", "seed": seed, "bound": None, **row}
+    system = f"sb3 {row.pop('version')}{WHOLE_EPISODES if whole_episodes else ''}"
+    return {"system": system, "seed": seed, "bound": None, **row}
 
 
 def summarise(rows: list[dict]) -> list[dict]:
     """Per system: mean +- std of the scores, the worst seed, Welch's p against SB3, the wall time."""
     from sami_ray.eval.stats import mean_std, welch
 
-    systems = sorted({r["system"] for r in rows}, key=lambda s: (not s.startswith("sb3"), s))
-    sb3 = [r["score"] for r in rows if r["system"].startswith("sb3")]
+    systems = sorted({r["system"] for r in rows}, key=lambda s: (not is_baseline(s), not s.startswith("sb3"), s))
+    sb3 = [r["score"] for r in rows if is_baseline(r["system"])]
     table = []
     for system in systems:
         mine = [r for r in rows if r["system"] == system]
         scores = [r["score"] for r in mine]
         ms = mean_std(scores)
-        p = welch(scores, sb3).p if len(scores) > 1 and len(sb3) > 1 and not system.startswith("sb3") else None
+        p = welch(scores, sb3).p if len(scores) > 1 and len(sb3) > 1 and not is_baseline(system) else None
         lags = [r["policy_lag"]["max"] for r in mine if r.get("policy_lag")]
         table.append(
             {
@@ -162,7 +178,7 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def write_markdown(path: Path, rows: list[dict], steps: int) -> None:
     table = summarise(rows)
-    sb3 = next((t["mean"] for t in table if t["system"].startswith("sb3")), None)
+    sb3 = next((t["mean"] for t in table if is_baseline(t["system"])), None)
     lines = [
         f"# SAC parity with Stable-Baselines3: HalfCheetah-v5, {steps:,} env steps, one update per step",
         "",
@@ -176,7 +192,7 @@ def write_markdown(path: Path, rows: list[dict], steps: int) -> None:
     ]
     for t in table:
         p = "" if t["welch_p_vs_sb3"] is None else f"{t['welch_p_vs_sb3']:.3f}"
-        low = "" if sb3 is None or t["system"].startswith("sb3") else _target(t, sb3)
+        low = "" if sb3 is None or is_baseline(t["system"]) else _target(t, sb3)
         lag = "" if t["max_policy_lag"] is None else str(t["max_policy_lag"])
         spread = f"{t['mean']:.0f} +- {t['std']:.0f}" if t["seeds"] > 1 else f"{t['mean']:.0f} (one seed)"
         lines.append(
@@ -188,9 +204,18 @@ def write_markdown(path: Path, rows: list[dict], steps: int) -> None:
     _write_atomic(path, "\n".join(lines) + "\n")
 
 
-def plan(seeds: list[int], bounds: list[int]) -> list[tuple[str, int, int | None]]:
-    """Interleaved: each seed's SB3 run, then its sami-ray runs, before the next seed."""
-    return [item for seed in seeds for item in [("sb3", seed, None)] + [("sami", seed, b) for b in bounds]]
+def plan(seeds: list[int], bounds: list[int], whole_episodes: bool = False) -> list[tuple[str, int, int | None]]:
+    """Interleaved: each seed's SB3 run (and SB3 with whole-episode replay), then its sami-ray runs,
+    before the next seed."""
+    sb3 = ["sb3", "sb3-whole-episodes"] if whole_episodes else ["sb3"]
+    return [item for seed in seeds for item in [(k, seed, None) for k in sb3] + [("sami", seed, b) for b in bounds]]
+
+
+def run_key(row: dict) -> tuple[str, int, int | None]:
+    """A finished run's place in the plan."""
+    if row["system"].startswith("sb3"):
+        return ("sb3" if is_baseline(row["system"]) else "sb3-whole-episodes", row["seed"], None)
+    return ("sami", row["seed"], row["bound"])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -199,26 +224,25 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     p.add_argument("--bounds", type=int, nargs="+", default=[0, 16], help="runtime.max_policy_lag values")
     p.add_argument("--eval-episodes", type=int, default=10)
+    p.add_argument(
+        "--sb3-whole-episodes", action="store_true", help="also SB3 with a replay of ended episodes only, per seed"
+    )
     p.add_argument("--out", type=Path, default=DEFAULT_OUT, help="writes OUT.json and OUT.md")
     args = p.parse_args(argv)
     out_json, out_md = args.out.with_suffix(".json"), args.out.with_suffix(".md")
     saved = json.loads(out_json.read_text()) if out_json.is_file() else {"steps": args.steps, "runs": []}
     if saved["steps"] != args.steps:
         raise SystemExit(f"--steps {args.steps}: {out_json} holds runs of {saved['steps']} steps; use another --out")
-    done = {
-        (r["system"].split()[0] if r["system"].startswith("sb3") else "sami", r["seed"], r["bound"])
-        for r in saved["runs"]
-    }
+    done = {run_key(r) for r in saved["runs"]}
     work = Path(tempfile.mkdtemp(prefix="sac-parity-"))
-    for kind, seed, bound in plan(args.seeds, args.bounds):
-        key = ("sb3", seed, None) if kind == "sb3" else ("sami", seed, bound)
-        if key in done:
+    for kind, seed, bound in plan(args.seeds, args.bounds, args.sb3_whole_episodes):
+        if (kind, seed, bound) in done:
             continue
         print(f"{kind} seed {seed}{'' if bound is None else f' bound {bound}'} ...", flush=True)
         row = (
-            run_sb3(args.steps, seed, args.eval_episodes)
-            if kind == "sb3"
-            else run_sami(args.steps, seed, bound, args.eval_episodes, work)
+            run_sami(args.steps, seed, bound, args.eval_episodes, work)
+            if kind == "sami"
+            else run_sb3(args.steps, seed, args.eval_episodes, whole_episodes=kind == "sb3-whole-episodes")
         )
         saved["runs"].append(row)
         _write_atomic(out_json, json.dumps(saved, indent=1))
