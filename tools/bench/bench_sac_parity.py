@@ -94,14 +94,16 @@ import json, sys, time
 import gymnasium as gym, torch
 from stable_baselines3 import SAC, __version__
 from stable_baselines3.common.evaluation import evaluate_policy
-from tools.bench.sb3_replay import WholeEpisodeReplay
 steps, seed, episodes, whole_episodes = map(int, sys.argv[1:5])
+replay = None
+if whole_episodes:  # plain SB3 runs exactly as shipped
+    from tools.bench.sb3_replay import WholeEpisodeReplay as replay
 torch.set_num_threads(1)
 t0 = time.monotonic()
 model = SAC("MlpPolicy", gym.make("{env}"), learning_rate=3e-4, buffer_size=1_000_000, learning_starts={starts},
             batch_size=256, tau=0.005, gamma=0.99, train_freq=1, gradient_steps=1, ent_coef="auto",
             policy_kwargs={{"net_arch": [256, 256]}}, device="cpu", seed=seed, verbose=0,
-            replay_buffer_class=WholeEpisodeReplay if whole_episodes else None)
+            replay_buffer_class=replay)
 model.learn(total_timesteps=steps, progress_bar=False)
 mean, _ = evaluate_policy(model, gym.make("{env}"), n_eval_episodes=episodes, deterministic=True)
 print(json.dumps({{"score": float(mean), "wall_s": time.monotonic() - t0, "updates": int(model._n_updates),
